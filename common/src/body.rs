@@ -1,0 +1,207 @@
+//! The body plan: the developed robot as plain data, and its forward
+//! kinematics.
+//!
+//! This is the hinge of the system. The simulator, the hardware worker,
+//! the renderer, the URDF exporter and the build sheets all read a body
+//! plan and nothing else of the genome. Everything is given in the world
+//! frame with every servo at 0 rad; [`BodyPlan::segment_poses`] moves the
+//! rigid segments for other joint angles.
+
+use crate::catalogue::{ModuleKind, Part};
+use crate::controller::Network;
+use crate::environment::Environment;
+use crate::geometry::{Obb, Pose, plain_pose};
+use nalgebra::{Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// One placed module.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlacedModule {
+    /// Index in [`BodyPlan::modules`]; 0 is the base. Creation order.
+    pub id: usize,
+    pub kind: ModuleKind,
+    /// The genome state it was grown from.
+    pub state: u32,
+    pub parent: Option<usize>,
+    /// The parent's female face it sits on.
+    pub parent_face: Option<u32>,
+    /// Quarter turns about that face's normal.
+    pub orientation: u32,
+    /// Development iteration that placed it (0 for the base, 1-5).
+    pub depth: u32,
+    /// World pose of the module frame (origin at the male face centre).
+    #[serde(with = "plain_pose")]
+    pub pose: Pose,
+    /// Colour of its state, as RGB.
+    pub colour: [u8; 3],
+    /// The segment its fixed part belongs to.
+    pub segment: usize,
+    /// For a servo: the segment its bracket turns with.
+    pub bracket_segment: Option<usize>,
+    /// For a servo: its bus ID (1..N in creation order).
+    pub servo_id: Option<u32>,
+}
+
+/// One box of the robot, in the world at zero joint angles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlacedShape {
+    pub module: usize,
+    pub name: String,
+    pub segment: usize,
+    pub obb: Obb,
+    pub mass: f64,
+    pub is_panel: bool,
+}
+
+/// One servo hinge.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ServoJoint {
+    pub module: usize,
+    /// Bus ID: 1..N in the order servos were created.
+    pub servo_id: u32,
+    pub state: u32,
+    pub parent_segment: usize,
+    pub child_segment: usize,
+    pub anchor: Point3<f64>,
+    /// Unit axis; positive angles turn right-handed about it.
+    pub axis: Vector3<f64>,
+    pub lower_limit: f64,
+    pub upper_limit: f64,
+    pub max_torque: f64,
+    pub max_speed: f64,
+    /// The network this servo runs (a copy of its state's).
+    pub controller: Network,
+}
+
+/// One light-harvesting surface.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Panel {
+    pub module: usize,
+    pub segment: usize,
+    pub centre: Point3<f64>,
+    pub normal: Vector3<f64>,
+    pub ray_origins: [Point3<f64>; 5],
+}
+
+/// Modules joined without a servo between them: one rigid body.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Segment {
+    pub id: usize,
+    pub parent: Option<usize>,
+    /// The joint that connects it to its parent (None for the base segment).
+    pub joint: Option<usize>,
+    /// The segment frame in the world at zero angles: at the hinge with x
+    /// along the joint axis, or the world frame for the base segment.
+    #[serde(with = "plain_pose")]
+    pub frame: Pose,
+    /// Modules whose fixed part is here (a servo's bracket lies in the next segment).
+    pub modules: Vec<usize>,
+    pub mass: f64,
+    pub centre_of_mass: Point3<f64>,
+}
+
+/// The developed robot.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BodyPlan {
+    pub environment: Environment,
+    pub modules: Vec<PlacedModule>,
+    pub shapes: Vec<PlacedShape>,
+    pub joints: Vec<ServoJoint>,
+    pub panels: Vec<Panel>,
+    pub segments: Vec<Segment>,
+    /// Modules of each kind (every kind listed, zeros included).
+    pub counts: BTreeMap<ModuleKind, u32>,
+}
+
+/// Colours per state, repeating past twelve. State 0 (the base) is grey.
+pub const STATE_COLOURS: [[u8; 3]; 12] = [
+    [128, 128, 128],
+    [230, 159, 0],
+    [86, 180, 233],
+    [0, 158, 115],
+    [240, 228, 66],
+    [0, 114, 178],
+    [213, 94, 0],
+    [204, 121, 167],
+    [153, 102, 51],
+    [102, 204, 204],
+    [170, 68, 153],
+    [68, 170, 68],
+];
+
+pub fn state_colour(state: u32) -> [u8; 3] {
+    STATE_COLOURS[state as usize % STATE_COLOURS.len()]
+}
+
+/// Rotation by `angle` about the x axis through the origin.
+fn turn_about_x(angle: f64) -> Pose {
+    Pose::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::x()), angle),
+    )
+}
+
+impl BodyPlan {
+    pub fn count(&self, kind: ModuleKind) -> u32 {
+        self.counts.get(&kind).copied().unwrap_or(0)
+    }
+
+    pub fn servo_count(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// World poses of every segment frame for the given joint angles (one
+    /// per joint, in joint order; missing angles count as 0).
+    pub fn segment_poses(&self, angles: &[f64]) -> Vec<Pose> {
+        let mut poses: Vec<Pose> = Vec::with_capacity(self.segments.len());
+        for seg in &self.segments {
+            let pose = match (seg.parent, seg.joint) {
+                (Some(parent), Some(joint)) => {
+                    let rest = self.segments[parent].frame.inverse() * seg.frame;
+                    let angle = angles.get(joint).copied().unwrap_or(0.0);
+                    poses[parent] * rest * turn_about_x(angle)
+                }
+                _ => seg.frame,
+            };
+            poses.push(pose);
+        }
+        poses
+    }
+
+    /// The transform taking zero-angle world coordinates of something in
+    /// segment `s` to its world coordinates under `poses`.
+    pub fn displacement(&self, poses: &[Pose], s: usize) -> Pose {
+        poses[s] * self.segments[s].frame.inverse()
+    }
+
+    /// Panel normals for the given joint angles.
+    pub fn panel_normals(&self, angles: &[f64]) -> Vec<Vector3<f64>> {
+        let poses = self.segment_poses(angles);
+        self.panels
+            .iter()
+            .map(|p| self.displacement(&poses, p.segment) * p.normal)
+            .collect()
+    }
+
+    /// Every shape moved to the given joint angles.
+    pub fn shapes_at(&self, angles: &[f64]) -> Vec<Obb> {
+        let poses = self.segment_poses(angles);
+        let moves: Vec<Pose> = (0..self.segments.len())
+            .map(|s| self.displacement(&poses, s))
+            .collect();
+        self.shapes
+            .iter()
+            .map(|s| s.obb.transformed(&moves[s.segment]))
+            .collect()
+    }
+
+    /// The part of module `m` a face or shape of `part` moves with.
+    pub fn segment_of(&self, m: usize, part: Part) -> usize {
+        let module = &self.modules[m];
+        match part {
+            Part::Bracket => module.bracket_segment.unwrap_or(module.segment),
+            Part::Fixed => module.segment,
+        }
+    }
+}

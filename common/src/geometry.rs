@@ -1,0 +1,300 @@
+//! Poses, oriented boxes and the exact overlap tests development relies on.
+//!
+//! Every module is a handful of boxes, so an exact box–box test is all
+//! development needs. It is the separating-axis test on the 15 candidate
+//! axes of two oriented boxes, written here rather than taken from a
+//! collision crate: the only pure-geometry crates of the rapier family speak
+//! glam, and `common` keeps one math library (nalgebra) and no physics
+//! engine. Boxes that only touch (a child sitting flush on its parent's
+//! face) do not overlap: a penetration has to exceed [`CONTACT_TOLERANCE`]
+//! along every axis to count.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// A rigid transform in metres: rotation, then translation.
+pub type Pose = Isometry3<f64>;
+
+/// Depth (m) below which two boxes are taken to touch rather than overlap.
+/// It absorbs floating-point round-off of flush faces (around 1e-16 m), far
+/// below any physical clearance in the catalogue (the tightest is 0.9 mm).
+pub const CONTACT_TOLERANCE: f64 = 1e-6;
+
+/// Builds a pose from a translation and a rotation about an axis.
+pub fn pose(translation: [f64; 3], axis: Vector3<f64>, angle: f64) -> Pose {
+    let rotation = if angle == 0.0 {
+        UnitQuaternion::identity()
+    } else {
+        UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle)
+    };
+    Isometry3::from_parts(
+        Translation3::new(translation[0], translation[1], translation[2]),
+        rotation,
+    )
+}
+
+/// A pose whose z axis is `normal` and whose x axis is `tangent` (both
+/// unit and orthogonal), at `origin`: the frame of a connection face.
+pub fn frame(origin: Point3<f64>, normal: Vector3<f64>, tangent: Vector3<f64>) -> Pose {
+    let z = normal.normalize();
+    let x = (tangent - z * tangent.dot(&z)).normalize();
+    let y = z.cross(&x);
+    let matrix = nalgebra::Matrix3::from_columns(&[x, y, z]);
+    let rotation =
+        UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(matrix));
+    Isometry3::from_parts(Translation3::from(origin.coords), rotation)
+}
+
+/// An oriented box: a centre pose and half extents along its own axes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Obb {
+    pub pose: Pose,
+    pub half_extents: Vector3<f64>,
+}
+
+impl Obb {
+    pub fn new(pose: Pose, half_extents: Vector3<f64>) -> Self {
+        Self { pose, half_extents }
+    }
+
+    /// An axis-aligned box with its centre at `centre`.
+    pub fn aligned(centre: [f64; 3], half_extents: [f64; 3]) -> Self {
+        Self::new(
+            Isometry3::translation(centre[0], centre[1], centre[2]),
+            Vector3::from(half_extents),
+        )
+    }
+
+    /// The same box seen through `by` (e.g. module frame to world).
+    pub fn transformed(&self, by: &Pose) -> Obb {
+        Obb::new(by * self.pose, self.half_extents)
+    }
+
+    /// The box's own axes as unit vectors in the outer frame.
+    pub fn axes(&self) -> [Vector3<f64>; 3] {
+        let m = self.pose.rotation.to_rotation_matrix();
+        [
+            m.matrix().column(0).into_owned(),
+            m.matrix().column(1).into_owned(),
+            m.matrix().column(2).into_owned(),
+        ]
+    }
+
+    pub fn centre(&self) -> Point3<f64> {
+        Point3::from(self.pose.translation.vector)
+    }
+
+    /// Half the box's extent when projected on the unit vector `axis`.
+    pub fn projected_radius(&self, axis: &Vector3<f64>) -> f64 {
+        let [a, b, c] = self.axes();
+        self.half_extents.x * a.dot(axis).abs()
+            + self.half_extents.y * b.dot(axis).abs()
+            + self.half_extents.z * c.dot(axis).abs()
+    }
+
+    /// The lowest z any point of the box reaches.
+    pub fn lowest_z(&self) -> f64 {
+        self.centre().z - self.projected_radius(&Vector3::z())
+    }
+
+    /// The eight corners, in the outer frame.
+    pub fn corners(&self) -> [Point3<f64>; 8] {
+        let h = self.half_extents;
+        let mut out = [Point3::origin(); 8];
+        for (i, corner) in out.iter_mut().enumerate() {
+            let local = Point3::new(
+                if i & 1 == 0 { -h.x } else { h.x },
+                if i & 2 == 0 { -h.y } else { h.y },
+                if i & 4 == 0 { -h.z } else { h.z },
+            );
+            *corner = self.pose * local;
+        }
+        out
+    }
+
+    /// True when the two boxes interpenetrate by more than
+    /// [`CONTACT_TOLERANCE`]; boxes that touch or are apart do not overlap.
+    pub fn overlaps(&self, other: &Obb) -> bool {
+        let a = self.axes();
+        let b = other.axes();
+        let offset = other.centre() - self.centre();
+        let separates = |axis: Vector3<f64>| -> bool {
+            let norm = axis.norm();
+            // Cross products of (nearly) parallel edges carry no new
+            // information: the face axes already cover that direction.
+            if norm < 1e-6 {
+                return false;
+            }
+            let axis = axis / norm;
+            let distance = offset.dot(&axis).abs();
+            distance
+                >= self.projected_radius(&axis) + other.projected_radius(&axis) - CONTACT_TOLERANCE
+        };
+        for axis in a.iter().chain(b.iter()) {
+            if separates(*axis) {
+                return false;
+            }
+        }
+        for ea in &a {
+            for eb in &b {
+                if separates(ea.cross(eb)) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// Distance along a ray to where it enters this box, if it does within
+    /// `max_distance` (slab method). A ray starting inside hits at 0.
+    pub fn ray_hit(
+        &self,
+        origin: &Point3<f64>,
+        direction: &Vector3<f64>,
+        max_distance: f64,
+    ) -> Option<f64> {
+        let local_origin = self.pose.inverse_transform_point(origin);
+        let local_direction = self.pose.inverse_transform_vector(direction);
+        let mut t_min: f64 = 0.0;
+        let mut t_max = max_distance;
+        for i in 0..3 {
+            let o = local_origin[i];
+            let d = local_direction[i];
+            let h = self.half_extents[i];
+            if d.abs() < 1e-12 {
+                if o < -h || o > h {
+                    return None;
+                }
+            } else {
+                let inv = 1.0 / d;
+                let (mut t0, mut t1) = ((-h - o) * inv, (h - o) * inv);
+                if t0 > t1 {
+                    std::mem::swap(&mut t0, &mut t1);
+                }
+                t_min = t_min.max(t0);
+                t_max = t_max.min(t1);
+                if t_min > t_max {
+                    return None;
+                }
+            }
+        }
+        Some(t_min)
+    }
+}
+
+/// Pose serialised as plain arrays, for files people open in pandas or
+/// numpy: `translation` [x, y, z] and `rotation` as a quaternion [w, x, y, z].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlainPose {
+    pub translation: [f64; 3],
+    pub rotation: [f64; 4],
+}
+
+impl From<&Pose> for PlainPose {
+    fn from(p: &Pose) -> Self {
+        let q = p.rotation.quaternion();
+        PlainPose {
+            translation: [p.translation.x, p.translation.y, p.translation.z],
+            rotation: [q.w, q.i, q.j, q.k],
+        }
+    }
+}
+
+impl From<PlainPose> for Pose {
+    fn from(p: PlainPose) -> Self {
+        let [w, i, j, k] = p.rotation;
+        Isometry3::from_parts(
+            Translation3::from(Vector3::from(p.translation)),
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, i, j, k)),
+        )
+    }
+}
+
+/// serde adapter: `#[serde(with = "plain_pose")]` on a [`Pose`] field.
+pub mod plain_pose {
+    use super::{PlainPose, Pose};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(pose: &Pose, s: S) -> Result<S::Ok, S::Error> {
+        PlainPose::from(pose).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Pose, D::Error> {
+        PlainPose::deserialize(d).map(Pose::from)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::FRAC_PI_4;
+
+    #[test]
+    fn flush_boxes_touch_but_do_not_overlap() {
+        let a = Obb::aligned([0.0, 0.0, 0.0], [0.5, 0.5, 0.5]);
+        let b = Obb::aligned([1.0, 0.0, 0.0], [0.5, 0.5, 0.5]);
+        assert!(!a.overlaps(&b));
+        let c = Obb::aligned([0.999, 0.0, 0.0], [0.5, 0.5, 0.5]);
+        assert!(a.overlaps(&c));
+    }
+
+    #[test]
+    fn rotated_box_separated_only_by_an_edge_axis() {
+        // Two cubes turned 45° about different axes: their faces' axes
+        // overlap, and only an edge-edge cross axis separates them.
+        let a = Obb::new(
+            pose([0.0, 0.0, 0.0], Vector3::z(), FRAC_PI_4),
+            Vector3::repeat(0.5),
+        );
+        let b = Obb::new(
+            pose([1.3, 1.3, 0.0], Vector3::x(), FRAC_PI_4),
+            Vector3::repeat(0.5),
+        );
+        // Face axes of a: x' and y' at 45°; projection distance of centres
+        // on (1,1,0)/√2 is 1.838; radii 0.707 + 0.5·(...) -> they separate.
+        assert!(!a.overlaps(&b));
+        let b_near = Obb::new(
+            pose([0.7, 0.7, 0.0], Vector3::x(), FRAC_PI_4),
+            Vector3::repeat(0.5),
+        );
+        assert!(a.overlaps(&b_near));
+    }
+
+    #[test]
+    fn lowest_z_of_a_tilted_box() {
+        // A unit cube turned 45° about y reaches 0.5·√2 below its centre.
+        let b = Obb::new(
+            pose([0.0, 0.0, 1.0], Vector3::y(), FRAC_PI_4),
+            Vector3::repeat(0.5),
+        );
+        assert!((b.lowest_z() - (1.0 - 0.5 * 2f64.sqrt())).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ray_hits_and_misses() {
+        let b = Obb::aligned([0.0, 0.0, 1.0], [0.1, 0.1, 0.1]);
+        let up = Vector3::z();
+        let hit = b.ray_hit(&Point3::origin(), &up, 10.0).unwrap();
+        assert!((hit - 0.9).abs() < 1e-12);
+        assert!(b.ray_hit(&Point3::new(0.2, 0.0, 0.0), &up, 10.0).is_none());
+        assert!(b.ray_hit(&Point3::origin(), &up, 0.5).is_none());
+    }
+
+    #[test]
+    fn frame_axes_are_as_asked() {
+        let f = frame(Point3::new(1.0, 2.0, 3.0), Vector3::x(), Vector3::z());
+        let r = f.rotation;
+        assert!((r * Vector3::z() - Vector3::x()).norm() < 1e-12);
+        assert!((r * Vector3::x() - Vector3::z()).norm() < 1e-12);
+        // y = z × x = x_world × z_world = −y_world.
+        assert!((r * Vector3::y() + Vector3::y()).norm() < 1e-12);
+    }
+
+    #[test]
+    fn plain_pose_round_trips() {
+        let p = pose([0.1, -0.2, 0.3], Vector3::new(1.0, 2.0, 3.0), 0.7);
+        let back = Pose::from(PlainPose::from(&p));
+        assert!((back.translation.vector - p.translation.vector).norm() < 1e-15);
+        assert!(back.rotation.angle_to(&p.rotation) < 1e-12);
+    }
+}
