@@ -112,6 +112,23 @@ pub struct BodyPlan {
     pub segments: Vec<Segment>,
     /// Modules of each kind (every kind listed, zeros included).
     pub counts: BTreeMap<ModuleKind, u32>,
+    /// Why rules did not fire: the context the L-system was sensitive to.
+    pub skipped: SkippedRules,
+}
+
+/// Rules that development skipped, by reason.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SkippedRules {
+    /// The face already held a module.
+    pub occupied: u32,
+    /// The child's type cap or the total cap was reached.
+    pub cap: u32,
+    /// The child would reach below the floor.
+    pub floor: u32,
+    /// The child would overlap a module of the robot.
+    pub overlap: u32,
+    /// The child would enter an environment obstacle.
+    pub obstacle: u32,
 }
 
 /// Colours per state, repeating past twelve. State 0 (the base) is grey.

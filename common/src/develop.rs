@@ -14,7 +14,9 @@
 //! exactly once, in the iteration after its creation: development is a
 //! breadth-first growth of depth at most five, and cheap.
 
-use crate::body::{BodyPlan, Panel, PlacedModule, PlacedShape, Segment, ServoJoint, state_colour};
+use crate::body::{
+    BodyPlan, Panel, PlacedModule, PlacedShape, Segment, ServoJoint, SkippedRules, state_colour,
+};
 use crate::catalogue::{Caps, ModuleKind, Part, orientation_pose, servo};
 use crate::environment::Environment;
 use crate::genome::{Genome, GenomeError};
@@ -59,7 +61,6 @@ pub fn develop(
 
 struct Growth<'g> {
     genome: &'g Genome,
-    environment: Environment,
     caps: Caps,
     obstacles: Vec<Placed>,
     placed: Vec<Placed>,
@@ -88,10 +89,10 @@ impl<'g> Growth<'g> {
                 .into_iter()
                 .map(|k| (k, 0))
                 .collect::<BTreeMap<_, _>>(),
+            skipped: SkippedRules::default(),
         };
         Growth {
             genome,
-            environment,
             caps,
             obstacles: environment
                 .obstacles()
@@ -153,10 +154,12 @@ impl<'g> Growth<'g> {
         depth: u32,
     ) -> Option<usize> {
         if self.occupied.contains(&(parent, face)) {
+            self.plan.skipped.occupied += 1;
             return None;
         }
         let kind = self.genome.states[child_state as usize].module;
         if self.plan.count(kind) >= self.caps.of(kind) || self.total() >= self.caps.total {
+            self.plan.skipped.cap += 1;
             return None;
         }
         let parent_module = &self.plan.modules[parent];
@@ -165,15 +168,21 @@ impl<'g> Growth<'g> {
         let shapes = self.shapes_of(kind, &pose);
         let below_floor = shapes.iter().any(|s| s.obb.lowest_z() < -CONTACT_TOLERANCE);
         if below_floor {
+            self.plan.skipped.floor += 1;
             return None;
         }
-        let hits = shapes.iter().any(|s| {
-            self.placed
-                .iter()
-                .chain(self.obstacles.iter())
-                .any(|other| s.overlaps(other))
-        });
-        if hits {
+        if shapes
+            .iter()
+            .any(|s| self.placed.iter().any(|other| s.overlaps(other)))
+        {
+            self.plan.skipped.overlap += 1;
+            return None;
+        }
+        if shapes
+            .iter()
+            .any(|s| self.obstacles.iter().any(|other| s.overlaps(other)))
+        {
+            self.plan.skipped.obstacle += 1;
             return None;
         }
         self.occupied.insert((parent, face));
@@ -290,7 +299,6 @@ impl<'g> Growth<'g> {
     }
 
     fn finish(mut self) -> BodyPlan {
-        let _ = (self.environment, &self.caps);
         for seg in &mut self.plan.segments {
             let mut mass = 0.0;
             let mut moment = nalgebra::Vector3::zeros();
@@ -548,6 +556,7 @@ mod tests {
         )
         .unwrap();
         assert_eq!(plan.count(ModuleKind::Servo), 3);
+        assert_eq!(plan.skipped.cap, 1);
         assert_eq!(
             plan.joints.iter().map(|j| j.servo_id).collect::<Vec<_>>(),
             vec![1, 2, 3]
@@ -587,11 +596,10 @@ mod tests {
 
     #[test]
     fn a_child_that_would_overlap_is_skipped() {
-        // Cube on site 1, then solar modules on its left and right faces: each panel
-        // (141 × 124) hangs down past the cube and hits the base body? No: they
-        // stand vertically beside the cube. A solar panel on top and another on
-        // the front collide with each other (the front panel's 141 mm edge reaches
-        // up past the top panel).
+        // Cube on site 1 with solar modules on its top and its front face. The
+        // top panel (141 × 124, 8 mm above the cube) overhangs the front face by
+        // 43 mm, right where the front panel, standing 36-42 mm out from the cube
+        // centre and spanning z 0.02-0.145, would go: the front one is skipped.
         let states = vec![
             state(ModuleKind::Base, &[(1, 1, 0)]),
             state(ModuleKind::Cube, &[(0, 2, 0), (3, 2, 1)]),
@@ -604,18 +612,18 @@ mod tests {
             "the front panel overlaps the top one"
         );
         assert_eq!(plan.modules[2].parent_face, Some(0));
+        assert_eq!(plan.skipped.overlap, 1);
     }
 
     #[test]
     fn a_child_below_the_floor_is_skipped() {
-        // A cube on site 1 with a solar module on its side, panel turned so its
-        // 141 mm side runs vertically: from the cube's centre at z = 0.0825 it
-        // would reach down to 0.0825 − 0.0705 = 0.012 (fine); from a servo side
-        // face at z = 0.1 the 124 mm side reaches 0.038 (fine) -- so lower it:
-        // cube on a tilted site, solar on its downward-facing side face.
+        // A cube on the +45° site has its front face (module +x) pointing down and
+        // out, centred at z = 0.035. A solar module there, orientation 0, runs its
+        // 141 mm side along the cube's up axis, tilted 45°: it would reach
+        // 0.0705·sin 45° ≈ 0.05 below that centre, under the floor.
         let states = vec![
             state(ModuleKind::Base, &[(2, 1, 0)]),
-            state(ModuleKind::Cube, &[(4, 2, 0)]),
+            state(ModuleKind::Cube, &[(3, 2, 0)]),
             state(ModuleKind::Solar, &[]),
         ];
         let plan = grow(states, Environment::Stationary);
@@ -624,6 +632,7 @@ mod tests {
             0,
             "the panel would sink below the floor"
         );
+        assert_eq!(plan.skipped.floor, 1);
         for s in &plan.shapes {
             if s.module != 0 {
                 assert!(s.obb.lowest_z() >= -CONTACT_TOLERANCE);
@@ -658,6 +667,7 @@ mod tests {
             0,
             "the cube would enter the plate"
         );
+        assert_eq!((blocked.skipped.obstacle, open.skipped.obstacle), (1, 0));
     }
 
     #[test]

@@ -48,6 +48,7 @@ pub fn frame(origin: Point3<f64>, normal: Vector3<f64>, tangent: Vector3<f64>) -
 /// An oriented box: a centre pose and half extents along its own axes.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Obb {
+    #[serde(with = "plain_pose")]
     pub pose: Pose,
     pub half_extents: Vector3<f64>,
 }
@@ -203,10 +204,15 @@ impl From<&Pose> for PlainPose {
 impl From<PlainPose> for Pose {
     fn from(p: PlainPose) -> Self {
         let [w, i, j, k] = p.rotation;
-        Isometry3::from_parts(
-            Translation3::from(Vector3::from(p.translation)),
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, i, j, k)),
-        )
+        let q = nalgebra::Quaternion::new(w, i, j, k);
+        // Keep a unit quaternion bit for bit, so that files round-trip
+        // exactly; normalise only what is visibly off the unit sphere.
+        let rotation = if (q.norm_squared() - 1.0).abs() < 1e-9 {
+            UnitQuaternion::new_unchecked(q)
+        } else {
+            UnitQuaternion::from_quaternion(q)
+        };
+        Isometry3::from_parts(Translation3::from(Vector3::from(p.translation)), rotation)
     }
 }
 

@@ -1,1 +1,158 @@
-fn main() {}
+//! `master`: the pulvinus command line.
+//!
+//! Today it creates and develops genomes; the GA, the worker service and
+//! the run store build on the same commands.
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use pulvinus_common::genome::DEFAULT_LAYOUT;
+use pulvinus_common::{Caps, Environment, Genome, SeededRng, Variation, develop};
+use rand::SeedableRng;
+use std::io::Write;
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "master",
+    version,
+    about = "pulvinus: evolve plant-like modular robots that harvest light",
+    long_about = "pulvinus evolves sessile, plant-like modular robots (a fixed base, a cube, \
+                  servos and solar panels) grown from an L-system genome, scores them by the \
+                  light their panels absorb in simulation, and drives the result on real servos.\n\n\
+                  Set RUST_LOG (e.g. RUST_LOG=debug) for more log output on stderr."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Create genomes.
+    #[command(subcommand)]
+    Genome(GenomeCommand),
+    /// Develop a genome into its body plan and print it as JSON.
+    ///
+    /// The body plan lists every module (kind, state, parent, face,
+    /// orientation, world pose, colour), the servo joints, the solar panels
+    /// with their ray origins, the rigid segments, the count of each kind
+    /// and why rules were skipped.
+    Develop {
+        /// The genome file (JSON).
+        genome: PathBuf,
+        #[command(flatten)]
+        conditions: Conditions,
+        /// Print a one-line summary instead of the whole body plan.
+        #[arg(long)]
+        summary: bool,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum GenomeCommand {
+    /// Print a random genome (the paper's 8-state layout) as JSON.
+    ///
+    /// The same seed always gives the same genome. A summary of what it
+    /// develops into under the given conditions goes to stderr.
+    Random {
+        /// Seed of the random number generator.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        conditions: Conditions,
+        /// Write the genome to this file instead of stdout.
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
+}
+
+/// The conditions a genome develops under.
+#[derive(Args, Debug, Clone)]
+struct Conditions {
+    /// Environment: stationary, constrained, blocked or moving. Obstacles
+    /// block placement, so the same genome can grow differently.
+    #[arg(long, default_value = "moving")]
+    env: Environment,
+    /// Most solar modules a robot may use (the paper runs 1, 2 and 5; the lab has 5).
+    #[arg(long, default_value_t = 5)]
+    max_solar: u32,
+}
+
+impl Conditions {
+    fn caps(&self) -> Result<Caps> {
+        Caps::with_max_solar(self.max_solar).context("--max-solar")
+    }
+}
+
+fn summary(plan: &pulvinus_common::BodyPlan) -> String {
+    let kinds: Vec<String> = plan
+        .counts
+        .iter()
+        .filter(|(_, n)| **n > 0)
+        .map(|(k, n)| format!("{n} {k}"))
+        .collect();
+    format!(
+        "{} modules ({}), {} servos, {} panels in the {} environment",
+        plan.modules.len(),
+        kinds.join(", "),
+        plan.joints.len(),
+        plan.panels.len(),
+        plan.environment
+    )
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Genome(GenomeCommand::Random {
+            seed,
+            conditions,
+            out,
+        }) => {
+            let caps = conditions.caps()?;
+            let mut rng = SeededRng::seed_from_u64(seed);
+            let genome = Variation::default().random_genome(&DEFAULT_LAYOUT, &mut rng);
+            let plan = develop(&genome, conditions.env, &caps)?;
+            eprintln!("seed {seed}: develops into {}", summary(&plan));
+            match out {
+                Some(path) => genome.save(&path)?,
+                None => writeln!(std::io::stdout(), "{}", genome.to_json())?,
+            }
+        }
+        Command::Develop {
+            genome,
+            conditions,
+            summary: short,
+        } => {
+            let caps = conditions.caps()?;
+            let genome =
+                Genome::load(&genome).with_context(|| format!("loading {}", genome.display()))?;
+            let plan = develop(&genome, conditions.env, &caps)?;
+            if short {
+                writeln!(std::io::stdout(), "{}", summary(&plan))?;
+            } else {
+                writeln!(
+                    std::io::stdout(),
+                    "{}",
+                    serde_json::to_string_pretty(&plan)?
+                )?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

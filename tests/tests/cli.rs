@@ -1,0 +1,116 @@
+//! The `master` command line as a user meets it: genomes created in one
+//! process and developed in another, `--help` that explains, and clear
+//! errors for bad input.
+
+use pulvinus_common::{BodyPlan, Genome, ModuleKind};
+use pulvinus_tests::{master, run, run_ok};
+
+#[test]
+fn random_genome_is_reproducible_and_develops() {
+    let a = run_ok(master().args(["genome", "random", "--seed", "42"]));
+    let b = run_ok(master().args(["genome", "random", "--seed", "42"]));
+    let c = run_ok(master().args(["genome", "random", "--seed", "43"]));
+    assert_eq!(a, b, "same seed, same genome");
+    assert_ne!(a, c);
+    let genome = Genome::from_json(&a).expect("valid genome JSON");
+    assert_eq!(genome.states.len(), 8);
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("g.json");
+    std::fs::write(&path, &a).unwrap();
+    let text = run_ok(
+        master()
+            .arg("develop")
+            .arg(&path)
+            .args(["--env", "stationary"]),
+    );
+    let plan: BodyPlan = serde_json::from_str(&text).expect("body plan JSON");
+    let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+    // Modules carry their kind; counts per kind add up.
+    let kinds: Vec<&str> = value["modules"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds[0], "base");
+    let total: u64 = value["counts"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(total as usize, kinds.len());
+    assert_eq!(plan.count(ModuleKind::Servo) as usize, plan.joints.len());
+}
+
+#[test]
+fn max_solar_caps_development() {
+    let dir = tempfile::tempdir().unwrap();
+    // Find a seed whose genome grows more than one panel, then cap it at 1.
+    for seed in 0..200u64 {
+        let path = dir.path().join(format!("{seed}.json"));
+        run_ok(
+            master()
+                .args(["genome", "random", "--seed", &seed.to_string(), "--out"])
+                .arg(&path),
+        );
+        let plan = |cap: &str| -> BodyPlan {
+            serde_json::from_str(&run_ok(master().arg("develop").arg(&path).args([
+                "--env",
+                "stationary",
+                "--max-solar",
+                cap,
+            ])))
+            .unwrap()
+        };
+        let free = plan("5");
+        if free.count(ModuleKind::Solar) > 1 {
+            let capped = plan("1");
+            assert_eq!(capped.count(ModuleKind::Solar), 1);
+            return;
+        }
+    }
+    panic!("no seed in 0..200 grew two panels");
+}
+
+#[test]
+fn bad_input_gets_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.json");
+    std::fs::write(&path, r#"{"states":[{"module":"base","rules":[{"face":7,"child":1,"orientation":0}]},{"module":"cube"}]}"#).unwrap();
+    let out = run(master().arg("develop").arg(&path));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("states[0].rules[0].face"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+
+    std::fs::write(&path, r#"{"states":[{"module":"base","rul"#).unwrap();
+    let err = String::from_utf8_lossy(&run(master().arg("develop").arg(&path)).stderr).into_owned();
+    assert!(err.contains("malformed") && err.contains("line 1"), "{err}");
+
+    let err = String::from_utf8_lossy(
+        &run(master().args(["develop", "/nonexistent/genome.json"])).stderr,
+    )
+    .into_owned();
+    assert!(err.contains("/nonexistent/genome.json"), "{err}");
+
+    let out = run(master().args(["genome", "random", "--max-solar", "9"]));
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("only 5"));
+
+    let out = run(master().args(["develop", "x.json", "--env", "sunny"]));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("stationary, constrained, blocked or moving")
+    );
+}
+
+#[test]
+fn help_explains_every_command() {
+    let help = run_ok(master().arg("--help"));
+    assert!(help.contains("genome") && help.contains("develop"));
+    let help = run_ok(master().args(["genome", "random", "--help"]));
+    for flag in ["--seed", "--max-solar", "--env", "--out"] {
+        assert!(help.contains(flag), "{flag} missing from:\n{help}");
+    }
+}
