@@ -12,7 +12,8 @@
 //!   sheet) reads.
 //! - [`controller`]: the tiny sinusoid/step network that drives each servo.
 //! - [`variation`]: random genomes, mutation and crossover, RNG passed in.
-//! - [`environment`]: the four environments (light path, obstacles).
+//! - [`environment`]: the four environments (light path, obstacles);
+//!   [`scenario`]: what an evaluation is asked and answers, and its trace.
 //! - [`geometry`]: poses and exact box tests.
 
 pub mod body;
@@ -24,6 +25,7 @@ pub mod environment;
 pub mod genome;
 pub mod geometry;
 pub mod proto;
+pub mod scenario;
 pub mod variation;
 
 pub use body::BodyPlan;

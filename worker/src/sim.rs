@@ -1,0 +1,467 @@
+//! The evaluator: a body plan, its controllers and a scenario in; light,
+//! energy, angular movement, fitness (and on request a full trace) out.
+//!
+//! Each control step k (t = k·dt) first measures (joint angles, panel
+//! normals, rays toward the light), then steps the controllers and sets the
+//! new joint targets, then advances the physics by one control period in
+//! substeps. Light counts from t = 0.2 s: for a 5 s episode at 50 ms that is
+//! steps 4-99, so an unoccluded panel facing the light earns
+//! (1 − 0.2/5)·cos = 0.96·cos.
+//!
+//! Failures never panic and never hang: the step count is bounded by the
+//! settings' budget; a panic inside rapier (it has one on NaN) is caught and
+//! reported; a quarantined (non-finite) body, a speed beyond the bounds or a
+//! non-finite angle ends the run as `unstable`; an overloaded connection as
+//! `broken`. Each scores 0.
+
+use crate::settings::PhysicsSettings;
+use crate::world::{RobotWorld, point3};
+use pulvinus_common::BodyPlan;
+use pulvinus_common::controller::Controller;
+use pulvinus_common::scenario::{
+    Evaluation, LIGHT_FROM_SECONDS, Scenario, Status, Trace, TraceStep,
+};
+use rapier3d::prelude::*;
+use std::time::{Duration, Instant};
+
+/// A connection loaded past this force (N) ...
+pub const BREAK_FORCE: f32 = 80_000.0;
+/// ... or this torque (N·m) ...
+pub const BREAK_TORQUE: f32 = 10_000.0;
+/// ... for this many consecutive physics steps breaks (MODEL.md §1).
+pub const BREAK_STEPS: u32 = 100;
+
+/// What to produce besides the evaluation.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RunOptions {
+    /// Record a full per-step trace.
+    pub trace: bool,
+}
+
+/// Where the time of one evaluation went.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Timing {
+    pub build: Duration,
+    pub physics: Duration,
+    pub rays: Duration,
+    pub control: Duration,
+    pub total: Duration,
+    pub physics_steps: u64,
+    pub rays_cast: u64,
+}
+
+impl std::ops::AddAssign for Timing {
+    fn add_assign(&mut self, o: Timing) {
+        self.build += o.build;
+        self.physics += o.physics;
+        self.rays += o.rays;
+        self.control += o.control;
+        self.total += o.total;
+        self.physics_steps += o.physics_steps;
+        self.rays_cast += o.rays_cast;
+    }
+}
+
+/// An evaluation with its optional trace and its timing.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    pub evaluation: Evaluation,
+    pub trace: Option<Trace>,
+    pub timing: Timing,
+    /// Largest hinge gap seen at a control step, m (0 for multibody joints
+    /// up to round-off); for the accuracy study.
+    pub max_joint_gap: f32,
+}
+
+/// Evaluates a body plan in a scenario with the given physics.
+pub fn evaluate(plan: &BodyPlan, scenario: &Scenario, settings: &PhysicsSettings) -> Evaluation {
+    run(plan, scenario, settings, RunOptions::default()).evaluation
+}
+
+/// Evaluates, with a trace if asked, containing any panic of the engine.
+pub fn run(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    options: RunOptions,
+) -> Outcome {
+    let failed = |status| Outcome {
+        evaluation: Evaluation::failed(status),
+        trace: None,
+        timing: Timing::default(),
+        max_joint_gap: 0.0,
+    };
+    if let Err(e) = scenario.validate() {
+        return failed(Status::Failed(format!("invalid scenario: {e}")));
+    }
+    let substeps = settings.substeps(scenario.control_period) as u64;
+    let steps = scenario.steps() as u64;
+    if steps.saturating_mul(substeps) > settings.step_budget {
+        return failed(Status::Failed(format!(
+            "episode needs {} physics steps, over the budget of {}",
+            steps * substeps,
+            settings.step_budget
+        )));
+    }
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        Episode::new(plan, scenario, settings, options).run()
+    })) {
+        Ok(outcome) => outcome,
+        Err(panic) => {
+            let message = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            failed(Status::Unstable(format!(
+                "physics engine panicked: {message}"
+            )))
+        }
+    }
+}
+
+struct Episode<'a> {
+    plan: &'a BodyPlan,
+    scenario: &'a Scenario,
+    settings: &'a PhysicsSettings,
+    options: RunOptions,
+    robot: RobotWorld,
+    controllers: Vec<Controller>,
+    timing: Timing,
+    gravity: Vector,
+    subtrees: Vec<Vec<usize>>,
+    forces: Vec<Vector>,
+    centres: Vec<Vector>,
+}
+
+impl<'a> Episode<'a> {
+    fn new(
+        plan: &'a BodyPlan,
+        scenario: &'a Scenario,
+        settings: &'a PhysicsSettings,
+        options: RunOptions,
+    ) -> Self {
+        let start = Instant::now();
+        let substeps = settings.substeps(scenario.control_period);
+        let physics_dt = scenario.control_period / substeps as f64;
+        let robot = RobotWorld::build(plan, settings, physics_dt);
+        let controllers = plan
+            .joints
+            .iter()
+            .map(|j| Controller::new(&j.controller, scenario.control_period))
+            .collect();
+        let timing = Timing {
+            build: start.elapsed(),
+            ..Timing::default()
+        };
+        let gravity = robot.world.gravity;
+        let n = plan.segments.len();
+        Episode {
+            plan,
+            scenario,
+            settings,
+            options,
+            robot,
+            controllers,
+            timing,
+            gravity,
+            subtrees: subtrees(plan),
+            forces: vec![Vector::ZERO; n],
+            centres: vec![Vector::ZERO; n],
+        }
+    }
+
+    fn run(mut self) -> Outcome {
+        let start = Instant::now();
+        let scenario = self.scenario;
+        let steps = scenario.steps();
+        let dt = scenario.control_period;
+        let episode = scenario.episode_seconds;
+        let substeps = self.settings.substeps(dt);
+        let h = (dt / substeps as f64) as f32;
+        let servos = self.plan.joints.len();
+        let panels = self.robot.panels.len();
+        let max_step = self
+            .plan
+            .joints
+            .iter()
+            .map(|j| j.max_speed as f32 * h)
+            .collect::<Vec<_>>();
+
+        let mut setpoints = vec![0.0f32; servos];
+        let mut targets = vec![0.0f32; servos];
+        let mut previous_angles = vec![0.0f32; servos];
+        let mut previous_normals: Vec<Vector> = vec![Vector::ZERO; panels];
+        let mut light = 0.0f64;
+        let mut energy = 0.0f64;
+        let mut movement_per_panel = vec![0.0f64; panels];
+        let mut movement_trace = Vec::with_capacity(steps);
+        let mut trace = self.options.trace.then(|| Trace {
+            steps: Vec::with_capacity(steps),
+        });
+        let mut max_gap = 0.0f32;
+        let mut overload = vec![0u32; servos + 1];
+        let mut previous_velocities = Vec::new();
+        self.velocities(&mut previous_velocities);
+        let mut velocities = Vec::new();
+        let mut status = Status::Ok;
+
+        'episode: for k in 0..steps {
+            let t = k as f64 * dt;
+            // Measure.
+            let angles: Vec<f32> = (0..servos).map(|j| self.robot.angle(j)).collect();
+            if let Some(j) = angles.iter().position(|a| !a.is_finite()) {
+                status = Status::Unstable(format!(
+                    "servo {} angle is not finite at t = {t:.2} s",
+                    j + 1
+                ));
+                break;
+            }
+            for j in 0..servos {
+                max_gap = max_gap.max(self.robot.joint_gap(j));
+            }
+            let poses: Vec<Pose> = (0..self.robot.bodies.len())
+                .map(|s| self.robot.body_pose(s))
+                .collect();
+            let normals: Vec<Vector> = self
+                .robot
+                .panels
+                .iter()
+                .map(|p| poses[p.segment].rotation * p.normal)
+                .collect();
+            if k > 0 {
+                energy += angles
+                    .iter()
+                    .zip(&previous_angles)
+                    .map(|(a, b)| (a - b).abs() as f64)
+                    .sum::<f64>();
+                let mut step_movement = 0.0;
+                for (p, (n, m)) in normals.iter().zip(&previous_normals).enumerate() {
+                    let turned = n.angle_between(*m) as f64;
+                    movement_per_panel[p] += turned;
+                    step_movement += turned;
+                }
+                movement_trace.push(if panels > 0 {
+                    step_movement / panels as f64
+                } else {
+                    0.0
+                });
+            } else {
+                movement_trace.push(0.0);
+            }
+            let light_position = scenario.environment.light_position(t, episode);
+            let counts_light = t >= LIGHT_FROM_SECONDS - 1e-9;
+            let ray_start = Instant::now();
+            let mut visible_rays = vec![0u8; panels];
+            if counts_light || trace.is_some() {
+                let lamp = point3(&light_position);
+                let pipeline = self.robot.world.query_pipeline_with_filter(
+                    QueryFilter::default().exclude_collider(self.robot.floor),
+                );
+                for (p, panel) in self.robot.panels.iter().enumerate() {
+                    let pose = &poses[panel.segment];
+                    let normal = normals[p];
+                    let mut sum = 0.0f64;
+                    for origin in &panel.ray_origins {
+                        let from = pose.transform_point(*origin);
+                        let to_light = lamp - from;
+                        let distance = to_light.length();
+                        let direction = to_light / distance;
+                        let cos = normal.dot(direction);
+                        if cos <= 0.0 || distance <= 0.0 {
+                            continue;
+                        }
+                        self.timing.rays_cast += 1;
+                        if pipeline
+                            .cast_ray(&Ray::new(from, direction), distance, true)
+                            .is_none()
+                        {
+                            visible_rays[p] += 1;
+                            sum += cos as f64;
+                        }
+                    }
+                    if counts_light {
+                        light += (dt / episode) * sum / panel.ray_origins.len() as f64;
+                    }
+                }
+            }
+            self.timing.rays += ray_start.elapsed();
+
+            // Control.
+            let control_start = Instant::now();
+            for (j, c) in self.controllers.iter_mut().enumerate() {
+                targets[j] = Controller::target_angle(c.step()) as f32;
+            }
+            self.timing.control += control_start.elapsed();
+            if let Some(trace) = trace.as_mut() {
+                trace.steps.push(TraceStep {
+                    step: k,
+                    time: t,
+                    light_position: [light_position.x, light_position.y, light_position.z],
+                    targets: targets.iter().map(|&x| x as f64).collect(),
+                    angles: angles.iter().map(|&x| x as f64).collect(),
+                    panel_normals: normals
+                        .iter()
+                        .map(|n| [n.x as f64, n.y as f64, n.z as f64])
+                        .collect(),
+                    visible_rays: visible_rays.clone(),
+                });
+            }
+            previous_angles = angles;
+            previous_normals = normals;
+
+            // Physics.
+            let physics_start = Instant::now();
+            for _ in 0..substeps {
+                for j in 0..servos {
+                    let next =
+                        setpoints[j] + (targets[j] - setpoints[j]).clamp(-max_step[j], max_step[j]);
+                    let velocity = (next - setpoints[j]) / h;
+                    setpoints[j] = next;
+                    self.robot.set_motor(j, next, velocity, self.settings);
+                }
+                self.robot.world.step();
+                self.timing.physics_steps += 1;
+                if !self.robot.world.quarantine().is_empty() {
+                    status = Status::Unstable(format!("a body went non-finite at t = {t:.2} s"));
+                    break 'episode;
+                }
+                if let Some(problem) = self.speed_problem() {
+                    status = Status::Unstable(format!("{problem} at t = {t:.2} s"));
+                    break 'episode;
+                }
+                self.velocities(&mut velocities);
+                if let Some(broken) =
+                    self.watch_connections(&previous_velocities, &velocities, h, &mut overload)
+                {
+                    status = Status::Broken(format!("{broken} at t = {t:.2} s"));
+                    break 'episode;
+                }
+                std::mem::swap(&mut previous_velocities, &mut velocities);
+            }
+            self.timing.physics += physics_start.elapsed();
+        }
+
+        let angular_movement = if panels > 0 {
+            movement_per_panel.iter().sum::<f64>() / panels as f64
+        } else {
+            0.0
+        };
+        let evaluation = if status.is_ok() {
+            let fitness = light - scenario.energy_cost * energy / episode;
+            Evaluation {
+                status,
+                fitness,
+                light,
+                energy,
+                angular_movement,
+                movement_trace,
+            }
+        } else {
+            Evaluation {
+                status,
+                fitness: 0.0,
+                light,
+                energy,
+                angular_movement,
+                movement_trace,
+            }
+        };
+        self.timing.total = self.timing.build + start.elapsed();
+        Outcome {
+            evaluation,
+            trace,
+            timing: self.timing,
+            max_joint_gap: max_gap,
+        }
+    }
+
+    fn velocities(&self, out: &mut Vec<(Vector, Vector)>) {
+        out.clear();
+        out.extend(self.robot.bodies.iter().map(|&b| {
+            let body = &self.robot.world.bodies[b];
+            (body.linvel(), body.angvel())
+        }));
+    }
+
+    fn speed_problem(&self) -> Option<String> {
+        for (s, &b) in self.robot.bodies.iter().enumerate().skip(1) {
+            let body = &self.robot.world.bodies[b];
+            let (v, w) = (body.linvel().length(), body.angvel().length());
+            if !(v.is_finite() && w.is_finite()) {
+                return Some(format!("segment {s} has a non-finite velocity"));
+            }
+            if v > self.settings.max_linear_speed {
+                return Some(format!("segment {s} moved at {v:.1} m/s"));
+            }
+            if w > self.settings.max_angular_speed {
+                return Some(format!("segment {s} spun at {w:.1} rad/s"));
+            }
+        }
+        None
+    }
+
+    /// The load each connection carries, from the momentum change of what
+    /// hangs on it: the force on a servo's hinge is Σ m(a − g) over its
+    /// subtree, the torque the moment of those forces about the hinge. The
+    /// last counter is the base connection, carrying the whole robot.
+    fn watch_connections(
+        &mut self,
+        before: &[(Vector, Vector)],
+        after: &[(Vector, Vector)],
+        h: f32,
+        overload: &mut [u32],
+    ) -> Option<String> {
+        let n = self.robot.bodies.len();
+        for s in 1..n {
+            let body = &self.robot.world.bodies[self.robot.bodies[s]];
+            let acceleration = (after[s].0 - before[s].0) / h;
+            self.forces[s] = body.mass() * (acceleration - self.gravity);
+            self.centres[s] = body.center_of_mass();
+        }
+        for (j, joint) in self.robot.joints.iter().enumerate() {
+            let anchor = self
+                .robot
+                .body_pose(joint.parent_segment)
+                .transform_point(joint.anchor_in_parent);
+            let mut force = Vector::ZERO;
+            let mut torque = Vector::ZERO;
+            for &s in &self.subtrees[joint.child_segment] {
+                force += self.forces[s];
+                torque += (self.centres[s] - anchor).cross(self.forces[s]);
+            }
+            let over = force.length() > BREAK_FORCE || torque.length() > BREAK_TORQUE;
+            overload[j] = if over { overload[j] + 1 } else { 0 };
+            if overload[j] >= BREAK_STEPS {
+                return Some(format!(
+                    "servo {} connection overloaded for {BREAK_STEPS} steps",
+                    j + 1
+                ));
+            }
+        }
+        let base_force: Vector = self.forces[1..].iter().copied().sum();
+        let last = overload.len() - 1;
+        overload[last] = if base_force.length() > BREAK_FORCE {
+            overload[last] + 1
+        } else {
+            0
+        };
+        if overload[last] >= BREAK_STEPS {
+            return Some("base connection overloaded".into());
+        }
+        None
+    }
+}
+
+/// For each segment, the segments of its subtree (itself included).
+fn subtrees(plan: &BodyPlan) -> Vec<Vec<usize>> {
+    let n = plan.segments.len();
+    let mut out: Vec<Vec<usize>> = (0..n).map(|s| vec![s]).collect();
+    for s in (1..n).rev() {
+        if let Some(p) = plan.segments[s].parent {
+            let below = out[s].clone();
+            out[p].extend(below);
+        }
+    }
+    out
+}

@@ -1,0 +1,293 @@
+//! Body plan → rapier world: the one place where nalgebra (f64, `common`)
+//! meets rapier's glam types (f32).
+//!
+//! - The base segment is a fixed body; every other rigid segment (modules
+//!   joined without a servo between them) is one dynamic body whose
+//!   colliders are the segment's boxes, each with its module's mass, so
+//!   rapier derives the compound mass, centre of mass and inertia.
+//! - Each servo is a revolute joint in one multibody (reduced coordinates:
+//!   no joint drift by construction), driven by a force-based position motor
+//!   capped at the servo torque, with ±90° limits.
+//! - Self-collision is filtered (see `../shared/PHYSICS.md`): a segment
+//!   does not touch its parent, children, siblings, grandparent or
+//!   grandchildren, or the base segment; panels touch only the floor and
+//!   obstacles; everything touches the floor and obstacles.
+
+use crate::settings::PhysicsSettings;
+use nalgebra::{Isometry3, Point3, Vector3};
+use pulvinus_common::BodyPlan;
+use rapier3d::prelude::*;
+
+pub(crate) fn vec3(v: &Vector3<f64>) -> Vector {
+    Vector::new(v.x as f32, v.y as f32, v.z as f32)
+}
+
+pub(crate) fn point3(p: &Point3<f64>) -> Vector {
+    Vector::new(p.x as f32, p.y as f32, p.z as f32)
+}
+
+pub(crate) fn pose(p: &Isometry3<f64>) -> Pose {
+    let q = p.rotation.quaternion();
+    Pose::from_parts(
+        vec3(&p.translation.vector),
+        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
+}
+
+/// Collision group bit of the floor and the environment's obstacles.
+const ENVIRONMENT_BIT: u32 = 1 << 31;
+/// Half-thickness of the floor slab, whose top is z = 0.
+const FLOOR_HALF_THICKNESS: f32 = 0.05;
+const FLOOR_HALF_SIZE: f32 = 5.0;
+
+/// A solar panel as seen from its segment's body.
+#[derive(Clone, Debug)]
+pub(crate) struct LocalPanel {
+    pub segment: usize,
+    pub normal: Vector,
+    pub ray_origins: [Vector; 5],
+}
+
+/// One servo in the world.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct LocalJoint {
+    pub handle: MultibodyJointHandle,
+    pub parent_segment: usize,
+    pub child_segment: usize,
+    /// The hinge point in the parent body's frame and in the child's.
+    pub anchor_in_parent: Vector,
+    pub anchor_in_child: Vector,
+}
+
+/// The simulated robot and its world.
+pub(crate) struct RobotWorld {
+    pub world: PhysicsWorld,
+    pub bodies: Vec<RigidBodyHandle>,
+    pub joints: Vec<LocalJoint>,
+    pub panels: Vec<LocalPanel>,
+    pub floor: ColliderHandle,
+}
+
+/// Segments that one segment must not collide with.
+fn excluded_segments(plan: &BodyPlan, s: usize) -> Vec<usize> {
+    let parent = |i: usize| plan.segments[i].parent;
+    let mut out = vec![s, 0];
+    if let Some(p) = parent(s) {
+        out.push(p);
+        if let Some(g) = parent(p) {
+            out.push(g);
+        }
+        // siblings
+        out.extend(
+            plan.segments
+                .iter()
+                .filter(|o| o.parent == Some(p))
+                .map(|o| o.id),
+        );
+    }
+    for child in plan.segments.iter().filter(|o| o.parent == Some(s)) {
+        out.push(child.id);
+        out.extend(
+            plan.segments
+                .iter()
+                .filter(|o| o.parent == Some(child.id))
+                .map(|o| o.id),
+        );
+    }
+    out
+}
+
+fn segment_bit(s: usize) -> u32 {
+    // Segments beyond 30 (not reachable with the lab's 8 servos) share the
+    // last bit, which only makes them collide less.
+    1 << s.min(30)
+}
+
+impl RobotWorld {
+    pub fn build(plan: &BodyPlan, settings: &PhysicsSettings, physics_dt: f64) -> RobotWorld {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = physics_dt as f32;
+        world.integration_parameters.num_solver_iterations = settings.solver_iterations;
+
+        let all_segments: u32 = plan
+            .segments
+            .iter()
+            .map(|s| segment_bit(s.id))
+            .fold(0, |a, b| a | b);
+        let mut bodies = Vec::with_capacity(plan.segments.len());
+        for seg in &plan.segments {
+            // Every body starts fixed; see the broad-phase note below.
+            let builder = RigidBodyBuilder::fixed().can_sleep(false);
+            bodies.push(world.insert_body(builder.pose(pose(&seg.frame))));
+        }
+        for shape in &plan.shapes {
+            let seg = &plan.segments[shape.segment];
+            let local = seg.frame.inverse() * shape.obb.pose;
+            let h = &shape.obb.half_extents;
+            let groups = if shape.is_panel {
+                InteractionGroups::new(
+                    Group::from_bits_retain(segment_bit(seg.id)),
+                    Group::from_bits_retain(ENVIRONMENT_BIT),
+                    InteractionTestMode::And,
+                )
+            } else {
+                let excluded: u32 = excluded_segments(plan, seg.id)
+                    .into_iter()
+                    .map(segment_bit)
+                    .fold(0, |a, b| a | b);
+                InteractionGroups::new(
+                    Group::from_bits_retain(segment_bit(seg.id)),
+                    Group::from_bits_retain((all_segments & !excluded) | ENVIRONMENT_BIT),
+                    InteractionTestMode::And,
+                )
+            };
+            let mut collider = ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
+                .position(pose(&local))
+                .collision_groups(groups)
+                .friction(0.8);
+            collider = if shape.mass > 0.0 {
+                collider.mass(shape.mass as f32)
+            } else {
+                collider.density(0.0)
+            };
+            world.insert_collider(collider, Some(bodies[shape.segment]));
+        }
+
+        let environment_groups = InteractionGroups::new(
+            Group::from_bits_retain(ENVIRONMENT_BIT),
+            Group::from_bits_retain(all_segments),
+            InteractionTestMode::And,
+        );
+        let ground = world.insert_body(RigidBodyBuilder::fixed());
+        let floor = world.insert_collider(
+            ColliderBuilder::cuboid(FLOOR_HALF_SIZE, FLOOR_HALF_SIZE, FLOOR_HALF_THICKNESS)
+                .translation(Vector::new(0.0, 0.0, -FLOOR_HALF_THICKNESS))
+                .collision_groups(environment_groups)
+                .friction(0.8),
+            Some(ground),
+        );
+        for obstacle in plan.environment.obstacles() {
+            let h = obstacle.half_extents;
+            world.insert_collider(
+                ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
+                    .position(pose(&obstacle.pose))
+                    .collision_groups(environment_groups),
+                Some(ground),
+            );
+        }
+
+        // Build the broad phase now, so that scene queries (light rays)
+        // already see every collider at t = 0, before the first step.
+        // rapier 0.36's collision pipeline consumes the bodies' change flags
+        // without registering dynamic bodies with the island manager, which
+        // would leave them inert; so the bodies go in fixed and turn dynamic
+        // afterwards, a change the next physics step registers properly.
+        world.detect_collisions(&(), &());
+        for seg in plan.segments.iter().filter(|s| s.parent.is_some()) {
+            world.bodies[bodies[seg.id]].set_body_type(RigidBodyType::Dynamic, true);
+        }
+
+        let mut joints = Vec::with_capacity(plan.joints.len());
+        for joint in &plan.joints {
+            let parent = &plan.segments[joint.parent_segment];
+            let child = &plan.segments[joint.child_segment];
+            // The child's frame sits on the hinge with x along the axis.
+            let frame1 = parent.frame.inverse() * child.frame;
+            let data = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                .local_frame1(pose(&frame1))
+                .local_frame2(Pose::IDENTITY)
+                .limits(
+                    JointAxis::AngX,
+                    [joint.lower_limit as f32, joint.upper_limit as f32],
+                )
+                .motor_model(JointAxis::AngX, MotorModel::ForceBased)
+                .motor_position(JointAxis::AngX, 0.0, settings.stiffness, settings.damping)
+                .motor_max_force(JointAxis::AngX, joint.max_torque as f32)
+                .contacts_enabled(false)
+                .build();
+            let handle = world
+                .insert_multibody_joint(
+                    bodies[joint.parent_segment],
+                    bodies[joint.child_segment],
+                    data,
+                )
+                .expect("a body plan is a tree, so every joint extends the multibody");
+            joints.push(LocalJoint {
+                handle,
+                parent_segment: joint.parent_segment,
+                child_segment: joint.child_segment,
+                anchor_in_parent: point3(&(parent.frame.inverse() * joint.anchor)),
+                anchor_in_child: Vector::ZERO,
+            });
+        }
+
+        let panels = plan
+            .panels
+            .iter()
+            .map(|p| {
+                let inv = plan.segments[p.segment].frame.inverse();
+                LocalPanel {
+                    segment: p.segment,
+                    normal: vec3(&(inv * p.normal)),
+                    ray_origins: p.ray_origins.map(|o| point3(&(inv * o))),
+                }
+            })
+            .collect();
+
+        RobotWorld {
+            world,
+            bodies,
+            joints,
+            panels,
+            floor,
+        }
+    }
+
+    /// Measured joint angle of servo `j`, rad.
+    pub fn angle(&self, j: usize) -> f32 {
+        self.world
+            .multibody_joints
+            .get(self.joints[j].handle)
+            .and_then(|(mb, link)| mb.link(link))
+            .map_or(f32::NAN, |l| l.joint().coords()[3])
+    }
+
+    /// Sets servo `j`'s motor to hold `position` while moving at `velocity`.
+    pub fn set_motor(
+        &mut self,
+        j: usize,
+        position: f32,
+        velocity: f32,
+        settings: &PhysicsSettings,
+    ) {
+        if let Some((mb, link)) = self.world.multibody_joints.get_mut(self.joints[j].handle)
+            && let Some(l) = mb.link_mut(link)
+        {
+            l.joint.data.set_motor(
+                JointAxis::AngX,
+                position,
+                velocity,
+                settings.stiffness,
+                settings.damping,
+            );
+        }
+    }
+
+    pub fn body_pose(&self, segment: usize) -> Pose {
+        *self.world.bodies[self.bodies[segment]].position()
+    }
+
+    /// Distance between the hinge point as carried by the parent body and
+    /// by the child body: 0 for a perfect joint.
+    pub fn joint_gap(&self, j: usize) -> f32 {
+        let joint = &self.joints[j];
+        let a = self
+            .body_pose(joint.parent_segment)
+            .transform_point(joint.anchor_in_parent);
+        let b = self
+            .body_pose(joint.child_segment)
+            .transform_point(joint.anchor_in_child);
+        (a - b).length()
+    }
+}
