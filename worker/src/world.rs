@@ -109,6 +109,11 @@ impl RobotWorld {
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = physics_dt as f32;
         world.integration_parameters.num_solver_iterations = settings.solver_iterations;
+        world.integration_parameters.length_unit = settings.length_unit;
+        world
+            .integration_parameters
+            .contact_softness
+            .natural_frequency = settings.contact_frequency;
 
         let all_segments: u32 = plan
             .segments
@@ -125,7 +130,9 @@ impl RobotWorld {
             let seg = &plan.segments[shape.segment];
             let local = seg.frame.inverse() * shape.obb.pose;
             let h = &shape.obb.half_extents;
-            let groups = if shape.is_panel {
+            let groups = if !settings.contacts {
+                InteractionGroups::none()
+            } else if shape.is_panel {
                 InteractionGroups::new(
                     Group::from_bits_retain(segment_bit(seg.id)),
                     Group::from_bits_retain(ENVIRONMENT_BIT),
@@ -145,7 +152,7 @@ impl RobotWorld {
             let mut collider = ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
                 .position(pose(&local))
                 .collision_groups(groups)
-                .friction(0.8);
+                .friction(settings.friction);
             collider = if shape.mass > 0.0 {
                 collider.mass(shape.mass as f32)
             } else {
@@ -164,7 +171,7 @@ impl RobotWorld {
             ColliderBuilder::cuboid(FLOOR_HALF_SIZE, FLOOR_HALF_SIZE, FLOOR_HALF_THICKNESS)
                 .translation(Vector::new(0.0, 0.0, -FLOOR_HALF_THICKNESS))
                 .collision_groups(environment_groups)
-                .friction(0.8),
+                .friction(settings.friction),
             Some(ground),
         );
         for obstacle in plan.environment.obstacles() {
