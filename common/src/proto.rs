@@ -232,3 +232,310 @@ impl Genome {
         Genome::try_from(&wire)
     }
 }
+
+mod evaluation {
+    //! Scenario, evaluation and trace conversions.
+
+    use super::v1;
+    use crate::catalogue::Caps;
+    use crate::environment::Environment;
+    use crate::scenario::{Evaluation, Scenario, ScenarioError, Status, Trace, TraceStep};
+
+    /// A wire message that does not make a valid domain value.
+    #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+    pub enum WireError {
+        #[error("{field}: {problem}")]
+        Invalid { field: String, problem: String },
+        #[error("scenario: {0}")]
+        Scenario(#[from] ScenarioError),
+    }
+
+    fn invalid(field: &str, problem: impl Into<String>) -> WireError {
+        WireError::Invalid {
+            field: field.into(),
+            problem: problem.into(),
+        }
+    }
+
+    impl From<Environment> for v1::Environment {
+        fn from(e: Environment) -> Self {
+            match e {
+                Environment::Stationary => v1::Environment::Stationary,
+                Environment::Constrained => v1::Environment::Constrained,
+                Environment::Blocked => v1::Environment::Blocked,
+                Environment::Moving => v1::Environment::Moving,
+            }
+        }
+    }
+
+    fn environment_from_wire(raw: i32) -> Result<Environment, WireError> {
+        match v1::Environment::try_from(raw) {
+            Ok(v1::Environment::Stationary) => Ok(Environment::Stationary),
+            Ok(v1::Environment::Constrained) => Ok(Environment::Constrained),
+            Ok(v1::Environment::Blocked) => Ok(Environment::Blocked),
+            Ok(v1::Environment::Moving) => Ok(Environment::Moving),
+            Ok(v1::Environment::Unspecified) => Err(invalid("environment", "unspecified")),
+            Err(_) => Err(invalid("environment", format!("unknown environment {raw}"))),
+        }
+    }
+
+    impl From<&Caps> for v1::Caps {
+        fn from(c: &Caps) -> Self {
+            v1::Caps {
+                base: c.base,
+                cube: c.cube,
+                servo: c.servo,
+                solar: c.solar,
+                flower: c.flower,
+                total: c.total,
+            }
+        }
+    }
+
+    impl From<&Scenario> for v1::Scenario {
+        fn from(s: &Scenario) -> Self {
+            v1::Scenario {
+                environment: v1::Environment::from(s.environment) as i32,
+                episode_seconds: s.episode_seconds,
+                control_period: s.control_period,
+                energy_cost: s.energy_cost,
+                caps: Some(v1::Caps::from(&s.caps)),
+            }
+        }
+    }
+
+    impl TryFrom<&v1::Scenario> for Scenario {
+        type Error = WireError;
+        /// Converts and validates (ranges, caps within the inventory).
+        fn try_from(w: &v1::Scenario) -> Result<Self, WireError> {
+            let c = w.caps.as_ref().ok_or_else(|| invalid("caps", "missing"))?;
+            let scenario = Scenario {
+                environment: environment_from_wire(w.environment)?,
+                episode_seconds: w.episode_seconds,
+                control_period: w.control_period,
+                energy_cost: w.energy_cost,
+                caps: Caps {
+                    base: c.base,
+                    cube: c.cube,
+                    servo: c.servo,
+                    solar: c.solar,
+                    flower: c.flower,
+                    total: c.total,
+                },
+            };
+            scenario.validate()?;
+            Ok(scenario)
+        }
+    }
+
+    impl From<&Evaluation> for v1::Evaluation {
+        fn from(e: &Evaluation) -> Self {
+            let status = match e.status {
+                Status::Ok => v1::Status::Ok,
+                Status::Broken(_) => v1::Status::Broken,
+                Status::Unstable(_) => v1::Status::Unstable,
+                Status::Failed(_) => v1::Status::Failed,
+            };
+            v1::Evaluation {
+                status: status as i32,
+                reason: e.status.reason().unwrap_or_default().to_owned(),
+                fitness: e.fitness,
+                light: e.light,
+                energy: e.energy,
+                angular_movement: e.angular_movement,
+                movement_trace: e.movement_trace.clone(),
+            }
+        }
+    }
+
+    impl TryFrom<&v1::Evaluation> for Evaluation {
+        type Error = WireError;
+        /// Converts and checks: a known status, finite numbers, a bounded trace.
+        fn try_from(w: &v1::Evaluation) -> Result<Self, WireError> {
+            let reason = w.reason.clone();
+            let status = match v1::Status::try_from(w.status) {
+                Ok(v1::Status::Ok) => Status::Ok,
+                Ok(v1::Status::Broken) => Status::Broken(reason),
+                Ok(v1::Status::Unstable) => Status::Unstable(reason),
+                Ok(v1::Status::Failed) => Status::Failed(reason),
+                Ok(v1::Status::Unspecified) => return Err(invalid("status", "unspecified")),
+                Err(_) => return Err(invalid("status", format!("unknown status {}", w.status))),
+            };
+            for (field, value) in [
+                ("fitness", w.fitness),
+                ("light", w.light),
+                ("energy", w.energy),
+                ("angular_movement", w.angular_movement),
+            ] {
+                if !value.is_finite() {
+                    return Err(invalid(field, format!("{value} is not a finite number")));
+                }
+            }
+            if let Some(i) = w.movement_trace.iter().position(|x| !x.is_finite()) {
+                return Err(invalid(
+                    &format!("movement_trace[{i}]"),
+                    "not a finite number",
+                ));
+            }
+            if w.movement_trace.len() > crate::scenario::MAX_TRACE_STEPS {
+                return Err(invalid(
+                    "movement_trace",
+                    format!("{} steps, more than allowed", w.movement_trace.len()),
+                ));
+            }
+            Ok(Evaluation {
+                status,
+                fitness: w.fitness,
+                light: w.light,
+                energy: w.energy,
+                angular_movement: w.angular_movement,
+                movement_trace: w.movement_trace.clone(),
+            })
+        }
+    }
+
+    impl From<&Trace> for v1::Trace {
+        fn from(t: &Trace) -> Self {
+            v1::Trace {
+                steps: t
+                    .steps
+                    .iter()
+                    .map(|s| v1::TraceStep {
+                        step: s.step as u32,
+                        time: s.time,
+                        light_position: s.light_position.to_vec(),
+                        targets: s.targets.clone(),
+                        angles: s.angles.clone(),
+                        panel_normals: s.panel_normals.iter().flatten().copied().collect(),
+                        visible_rays: s.visible_rays.iter().map(|&v| v as u32).collect(),
+                    })
+                    .collect(),
+            }
+        }
+    }
+
+    impl TryFrom<&v1::Trace> for Trace {
+        type Error = WireError;
+        fn try_from(w: &v1::Trace) -> Result<Self, WireError> {
+            if w.steps.len() > crate::scenario::MAX_TRACE_STEPS {
+                return Err(invalid(
+                    "steps",
+                    format!("{} steps, more than allowed", w.steps.len()),
+                ));
+            }
+            let steps = w
+                .steps
+                .iter()
+                .enumerate()
+                .map(|(i, s)| {
+                    let at = |f: &str| format!("steps[{i}].{f}");
+                    let light: [f64; 3] = s
+                        .light_position
+                        .as_slice()
+                        .try_into()
+                        .map_err(|_| invalid(&at("light_position"), "needs 3 numbers"))?;
+                    if s.panel_normals.len() != 3 * s.visible_rays.len() {
+                        return Err(invalid(&at("panel_normals"), "needs 3 numbers per panel"));
+                    }
+                    if s.targets.len() != s.angles.len() {
+                        return Err(invalid(&at("angles"), "needs one angle per target"));
+                    }
+                    if s.visible_rays.iter().any(|&v| v > 5) {
+                        return Err(invalid(&at("visible_rays"), "a panel has 5 rays"));
+                    }
+                    Ok(TraceStep {
+                        step: s.step as usize,
+                        time: s.time,
+                        light_position: light,
+                        targets: s.targets.clone(),
+                        angles: s.angles.clone(),
+                        panel_normals: s
+                            .panel_normals
+                            .chunks(3)
+                            .map(|c| [c[0], c[1], c[2]])
+                            .collect(),
+                        visible_rays: s.visible_rays.iter().map(|&v| v as u8).collect(),
+                    })
+                })
+                .collect::<Result<_, _>>()?;
+            Ok(Trace { steps })
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn scenario_round_trips_and_refuses_bad_caps() {
+            let s = Scenario {
+                energy_cost: 0.5,
+                caps: Caps::with_max_solar(2).unwrap(),
+                ..Scenario::default()
+            };
+            assert_eq!(Scenario::try_from(&v1::Scenario::from(&s)).unwrap(), s);
+            let mut w = v1::Scenario::from(&s);
+            w.caps.as_mut().unwrap().servo = 99;
+            assert!(
+                Scenario::try_from(&w)
+                    .unwrap_err()
+                    .to_string()
+                    .contains("servo")
+            );
+            w.caps = None;
+            assert!(
+                Scenario::try_from(&w)
+                    .unwrap_err()
+                    .to_string()
+                    .contains("caps")
+            );
+        }
+
+        #[test]
+        fn evaluation_round_trips_and_refuses_nan() {
+            let e = Evaluation {
+                status: Status::Unstable("spun".into()),
+                fitness: 0.0,
+                light: 0.25,
+                energy: 1.5,
+                angular_movement: 0.3,
+                movement_trace: vec![0.0, 0.1],
+            };
+            assert_eq!(Evaluation::try_from(&v1::Evaluation::from(&e)).unwrap(), e);
+            let mut w = v1::Evaluation::from(&e);
+            w.fitness = f64::NAN;
+            assert!(
+                Evaluation::try_from(&w)
+                    .unwrap_err()
+                    .to_string()
+                    .contains("fitness")
+            );
+            w.fitness = 0.0;
+            w.status = 0;
+            assert!(
+                Evaluation::try_from(&w)
+                    .unwrap_err()
+                    .to_string()
+                    .contains("status")
+            );
+        }
+
+        #[test]
+        fn trace_round_trips() {
+            let t = Trace {
+                steps: vec![TraceStep {
+                    step: 3,
+                    time: 0.15,
+                    light_position: [0.0, 0.5, 1.0],
+                    targets: vec![0.1],
+                    angles: vec![0.09],
+                    panel_normals: vec![[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]],
+                    visible_rays: vec![5, 2],
+                }],
+            };
+            assert_eq!(Trace::try_from(&v1::Trace::from(&t)).unwrap(), t);
+        }
+    }
+}
+
+pub use evaluation::WireError;

@@ -7,6 +7,9 @@ use crate::catalogue::Caps;
 use crate::environment::Environment;
 use serde::{Deserialize, Serialize};
 
+/// Longest trace a message may carry (an hour at 1 ms).
+pub const MAX_TRACE_STEPS: usize = 3_600_000;
+
 /// Light counts only from this time on, so the robot can settle (MODEL.md §6).
 pub const LIGHT_FROM_SECONDS: f64 = 0.2;
 

@@ -1,12 +1,14 @@
 //! `master`: the pulvinus command line.
 //!
-//! Today it creates and develops genomes; the GA, the worker service and
-//! the run store build on the same commands.
+//! Today it creates, develops and evaluates genomes; the GA, the worker
+//! service and the run store build on the same commands.
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use pulvinus_common::genome::DEFAULT_LAYOUT;
+use pulvinus_common::scenario::Scenario;
 use pulvinus_common::{Caps, Environment, Genome, SeededRng, Variation, develop};
+use pulvinus_worker::{PhysicsSettings, RunOptions};
 use rand::SeedableRng;
 use std::io::Write;
 use std::path::PathBuf;
@@ -45,6 +47,33 @@ enum Command {
         /// Print a one-line summary instead of the whole body plan.
         #[arg(long)]
         summary: bool,
+    },
+    /// Evaluate one genome in the simulator and print the result as JSON.
+    ///
+    /// The result holds the fitness and its parts (light, energy, angular
+    /// movement), the status (ok, or why the run was scored 0) and the
+    /// angular-movement trace. With --trace, the full per-step trace (joint
+    /// targets and measured angles, panel normals, visible rays, light
+    /// position) is written as CSV.
+    Evaluate {
+        /// The genome file (JSON).
+        genome: PathBuf,
+        #[command(flatten)]
+        conditions: Conditions,
+        /// Energy cost c: fitness = light − c · Σ|Δθ| / T.
+        #[arg(long, default_value_t = 0.0)]
+        energy_cost: f64,
+        /// Episode length T in seconds.
+        #[arg(long, default_value_t = 5.0)]
+        episode: f64,
+        /// Write the full per-step trace to this CSV file.
+        #[arg(long, value_name = "FILE.csv")]
+        trace: Option<PathBuf>,
+        /// Physics settings for studies, as key=value pairs (dt in ms, it,
+        /// unit, hz, mu, k, d, contacts), e.g. "dt=1,it=4". Default: the
+        /// measured defaults (5 ms, 1 iteration).
+        #[arg(long, default_value = "")]
+        physics: String,
     },
 }
 
@@ -117,6 +146,55 @@ fn run(cli: Cli) -> Result<()> {
                 Some(path) => genome.save(&path)?,
                 None => writeln!(std::io::stdout(), "{}", genome.to_json())?,
             }
+        }
+        Command::Evaluate {
+            genome,
+            conditions,
+            energy_cost,
+            episode,
+            trace,
+            physics,
+        } => {
+            let caps = conditions.caps()?;
+            let path = genome;
+            let genome =
+                Genome::load(&path).with_context(|| format!("loading {}", path.display()))?;
+            let scenario = Scenario {
+                environment: conditions.env,
+                episode_seconds: episode,
+                energy_cost,
+                caps,
+                ..Scenario::default()
+            };
+            scenario.validate()?;
+            let settings = PhysicsSettings::from_spec(&physics)
+                .map_err(|e| anyhow::anyhow!("--physics: {e}"))?;
+            let plan = develop(&genome, conditions.env, &caps)?;
+            let outcome = pulvinus_worker::run(
+                &plan,
+                &scenario,
+                &settings,
+                RunOptions {
+                    trace: trace.is_some(),
+                },
+            );
+            if let (Some(file), Some(t)) = (&trace, &outcome.trace) {
+                pulvinus_common::write_atomically(file, t.to_csv().as_bytes())
+                    .with_context(|| format!("writing {}", file.display()))?;
+            }
+            let report = serde_json::json!({
+                "genome": path,
+                "scenario": scenario,
+                "robot": summary(&plan),
+                "evaluation": outcome.evaluation,
+                "seconds": outcome.timing.total.as_secs_f64(),
+                "trace": trace,
+            });
+            writeln!(
+                std::io::stdout(),
+                "{}",
+                serde_json::to_string_pretty(&report)?
+            )?;
         }
         Command::Develop {
             genome,

@@ -13,4 +13,4 @@ pub mod sim;
 mod world;
 
 pub use settings::PhysicsSettings;
-pub use sim::{Outcome, RunOptions, Timing, evaluate, run};
+pub use sim::{Outcome, RunOptions, Timing, bare_physics, evaluate, run};

@@ -120,6 +120,19 @@ pub fn run(
     }
 }
 
+/// Steps the same world as [`run`] would build, the same number of times,
+/// with the motors left at rest and nothing else: the bare cost of rapier's
+/// `step()`, against which the benchmark sets a whole evaluation.
+pub fn bare_physics(plan: &BodyPlan, scenario: &Scenario, settings: &PhysicsSettings) -> Duration {
+    let substeps = settings.substeps(scenario.control_period);
+    let mut robot = RobotWorld::build(plan, settings, scenario.control_period / substeps as f64);
+    let start = Instant::now();
+    for _ in 0..scenario.steps() as u64 * substeps as u64 {
+        robot.world.step();
+    }
+    start.elapsed()
+}
+
 struct Episode<'a> {
     plan: &'a BodyPlan,
     scenario: &'a Scenario,

@@ -1,0 +1,156 @@
+//! Evaluation speed on one core.
+//!
+//! 1. Random genomes at the paper's caps (the lab inventory: up to 8
+//!    servos and 5 panels), in the moving-light scenario: evaluations per
+//!    second and where the time goes (world building, physics, rays,
+//!    controller).
+//! 2. A fixed 15-module robot (1 base, 1 cube, 8 servos, 5 solar panels,
+//!    found by a seeded search): seconds per 5 s evaluation, against the
+//!    0.54 s Revolve2 took here for a 15-module robot.
+//! 3. The ratio of a whole evaluation to bare `step()` calls on the same
+//!    world: the overhead outside physics.
+//!
+//! `cargo bench -p pulvinus-worker --bench evaluate -- [--genomes N] [--reps R]`.
+//! Speeds are medians of R repetitions (these machines are shared).
+
+use pulvinus_common::catalogue::Caps;
+use pulvinus_common::genome::DEFAULT_LAYOUT;
+use pulvinus_common::scenario::Scenario;
+use pulvinus_common::{BodyPlan, Environment, Genome, SeededRng, Variation, develop};
+use pulvinus_worker::{PhysicsSettings, RunOptions, Timing, bare_physics, run};
+use rand::SeedableRng;
+use std::time::{Duration, Instant};
+
+fn arg(name: &str, default: usize) -> usize {
+    let raw: Vec<String> = std::env::args().collect();
+    raw.iter()
+        .position(|a| a == name)
+        .and_then(|i| raw.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
+}
+
+/// A genome that develops into exactly 1 base, 1 cube, 8 servos and 5
+/// panels in the moving environment: a seeded hill-climb on module count.
+fn fifteen_module_robot() -> (Genome, BodyPlan) {
+    let v = Variation {
+        morphology_rate: 0.3,
+        ..Variation::default()
+    };
+    let caps = Caps::inventory();
+    let mut rng = SeededRng::seed_from_u64(15);
+    let mut best = Variation::default().random_genome(&DEFAULT_LAYOUT, &mut rng);
+    let mut best_plan = develop(&best, Environment::Moving, &caps).expect("valid");
+    for _ in 0..200_000 {
+        if best_plan.modules.len() == 15 {
+            return (best, best_plan);
+        }
+        let child = v.offspring(&best, &best, &mut rng);
+        let plan = develop(&child, Environment::Moving, &caps).expect("valid");
+        if plan.modules.len() >= best_plan.modules.len() {
+            best = child;
+            best_plan = plan;
+        }
+    }
+    panic!(
+        "no 15-module robot found; best had {}",
+        best_plan.modules.len()
+    );
+}
+
+fn main() {
+    let genomes = arg("--genomes", 200);
+    let reps = arg("--reps", 5);
+    let settings = PhysicsSettings::default();
+    let scenario = Scenario::default();
+    let caps = Caps::inventory();
+
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(2017);
+    let mut population: Vec<Genome> = (0..genomes)
+        .map(|_| v.random_genome(&DEFAULT_LAYOUT, &mut rng))
+        .collect();
+    // A few offspring rounds so the sample looks like a population mid-run.
+    for _ in 0..3 {
+        for i in 0..population.len() {
+            let other = population[(i * 31 + 7) % population.len()].clone();
+            population[i] = v.offspring(&population[i], &other, &mut rng);
+        }
+    }
+    let plans: Vec<BodyPlan> = population
+        .iter()
+        .map(|g| develop(g, scenario.environment, &caps).expect("valid"))
+        .collect();
+    let modules: usize = plans.iter().map(|p| p.modules.len()).sum();
+    let servos: usize = plans.iter().map(|p| p.joints.len()).sum();
+    let panels: usize = plans.iter().map(|p| p.panels.len()).sum();
+    println!(
+        "{genomes} random genomes at the paper's caps, moving light, 5 s episodes, physics every {} ms; {:.1} modules, {:.1} servos, {:.1} panels per robot",
+        settings.physics_dt * 1000.0,
+        modules as f64 / genomes as f64,
+        servos as f64 / genomes as f64,
+        panels as f64 / genomes as f64
+    );
+    let mut rates = Vec::new();
+    let mut timing = Timing::default();
+    for _ in 0..reps {
+        timing = Timing::default();
+        let start = Instant::now();
+        for plan in &plans {
+            timing += run(plan, &scenario, &settings, RunOptions::default()).timing;
+        }
+        rates.push(genomes as f64 / start.elapsed().as_secs_f64());
+    }
+    let share = |d: Duration| 100.0 * d.as_secs_f64() / timing.total.as_secs_f64();
+    println!(
+        "  {:.1} evaluations/s on one core (median of {reps}; {:.2} ms each): build {:.1}%, physics {:.1}%, rays {:.1}%, controller {:.2}%, other {:.1}%",
+        median(rates.clone()),
+        1000.0 / median(rates),
+        share(timing.build),
+        share(timing.physics),
+        share(timing.rays),
+        share(timing.control),
+        100.0
+            - share(timing.build)
+            - share(timing.physics)
+            - share(timing.rays)
+            - share(timing.control)
+    );
+    println!(
+        "  {} rays cast per evaluation on average",
+        timing.rays_cast / genomes as u64
+    );
+
+    let (_genome, robot) = fifteen_module_robot();
+    let mut per_eval = Vec::new();
+    let mut bare = Vec::new();
+    for _ in 0..reps.max(3) * 2 {
+        let start = Instant::now();
+        let outcome = run(&robot, &scenario, &settings, RunOptions::default());
+        per_eval.push(start.elapsed().as_secs_f64());
+        assert!(
+            outcome.evaluation.status.is_ok(),
+            "{:?}",
+            outcome.evaluation.status
+        );
+        bare.push(bare_physics(&robot, &scenario, &settings).as_secs_f64());
+    }
+    let (eval_s, bare_s) = (median(per_eval), median(bare));
+    println!(
+        "fixed 15-module robot ({} servos, {} panels): {:.2} ms per evaluation (median), {:.0}× faster than Revolve2's 0.54 s",
+        robot.joints.len(),
+        robot.panels.len(),
+        eval_s * 1000.0,
+        0.54 / eval_s
+    );
+    println!(
+        "  bare step() calls on the same world: {:.2} ms; whole evaluation ÷ bare physics = {:.3}",
+        bare_s * 1000.0,
+        eval_s / bare_s
+    );
+}
