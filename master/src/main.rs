@@ -3,6 +3,10 @@
 //! Today it creates, develops and evaluates genomes; the GA, the worker
 //! service and the run store build on the same commands.
 
+mod ga;
+mod run;
+mod store;
+
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use pulvinus_common::genome::DEFAULT_LAYOUT;
@@ -30,6 +34,28 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Run evolution: the steady-state GA of the paper, its evaluations in
+    /// the simulator, every evaluation stored in DIR/run.db.
+    ///
+    /// With no flags: the paper's moving-light scenario, energy cost 0, up to
+    /// 5 panels, population 92, 46 000 evaluations, seed 0, on every core.
+    /// DIR gets run.db (SQLite: every evaluation, each round's population,
+    /// the checkpoint), evaluations.csv (for pandas or R), best.json (the best
+    /// genome, its body plan and its result) and summary.json. Ctrl-C or
+    /// SIGTERM stops after the current round; `master resume DIR` continues
+    /// exactly where it stopped.
+    Run(RunArgs),
+    /// Continue a stopped or killed run from its last committed round.
+    ///
+    /// The continued run is bit for bit the run that would have happened
+    /// without the interruption.
+    Resume {
+        /// The run directory.
+        dir: PathBuf,
+        /// Evaluation threads (default: every core).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// Create genomes.
     #[command(subcommand)]
     Genome(GenomeCommand),
@@ -95,6 +121,34 @@ enum GenomeCommand {
     },
 }
 
+#[derive(Args, Debug)]
+struct RunArgs {
+    #[command(flatten)]
+    conditions: Conditions,
+    /// Energy cost c: fitness = light − c · Σ|Δθ| / T (the paper: 0, 0.1, 0.5, 2, 8).
+    #[arg(long, default_value_t = 0.0)]
+    energy_cost: f64,
+    /// Seed: the run is a pure function of scenario, seed and budget.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Evaluations in the whole run, the initial population included.
+    #[arg(long, default_value_t = 46_000)]
+    evaluations: u64,
+    /// Population size (and the size of each round of offspring).
+    #[arg(long, default_value_t = 92)]
+    population: usize,
+    /// The run directory (must not hold a run yet).
+    #[arg(long, default_value = "runs/run")]
+    out: PathBuf,
+    /// Evaluation threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Simulate every offspring, even repeats of an evaluated phenotype
+    /// (results are identical; only slower).
+    #[arg(long)]
+    no_cache: bool,
+}
+
 /// The conditions a genome develops under.
 #[derive(Args, Debug, Clone)]
 struct Conditions {
@@ -130,8 +184,67 @@ fn summary(plan: &pulvinus_common::BodyPlan) -> String {
     )
 }
 
+fn execution(threads: Option<usize>) -> Result<run::Execution> {
+    let mut execution = run::Execution::default();
+    if let Some(t) = threads {
+        anyhow::ensure!(t >= 1, "--threads must be at least 1");
+        execution.threads = t;
+    }
+    let stop = execution.stop.clone();
+    ctrlc::set_handler(move || {
+        if stop.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\nstopping after this round (press again to quit at once)");
+    })
+    .context("installing the Ctrl-C / SIGTERM handler")?;
+    Ok(execution)
+}
+
+fn report(summary: &run::Summary, dir: &std::path::Path) {
+    eprintln!(
+        "{}: {} of {} evaluations, best fitness {:.4} (evaluation {}), {} cache hits, {:.1} evaluations/s",
+        summary.status,
+        summary.evaluations,
+        summary.budget,
+        summary.best_fitness,
+        summary.best_evaluation,
+        summary.cache_hits,
+        summary.evaluations_per_second
+    );
+    if summary.status != "complete" {
+        eprintln!("continue with: master resume {}", dir.display());
+    }
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Run(args) => {
+            let caps = args.conditions.caps()?;
+            let config = run::RunConfig {
+                scenario: Scenario {
+                    environment: args.conditions.env,
+                    energy_cost: args.energy_cost,
+                    caps,
+                    ..Scenario::default()
+                },
+                ga: ga::GaConfig {
+                    population: args.population,
+                    round_size: args.population,
+                    budget: args.evaluations,
+                    ..ga::GaConfig::default()
+                },
+                seed: args.seed,
+                physics: PhysicsSettings::default(),
+                cache: !args.no_cache,
+            };
+            let summary = run::start(&args.out, config, &execution(args.threads)?)?;
+            report(&summary, &args.out);
+        }
+        Command::Resume { dir, threads } => {
+            let summary = run::resume(&dir, &execution(threads)?)?;
+            report(&summary, &dir);
+        }
         Command::Genome(GenomeCommand::Random {
             seed,
             conditions,

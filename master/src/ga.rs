@@ -1,0 +1,364 @@
+//! The steady-state GA of MODEL.md §5, as ask/tell.
+//!
+//! [`Ga::ask`] hands out a whole batch: first the random initial
+//! population, then rounds of offspring, each from a uniformly random
+//! parent, crossed with a second random parent and mutated. Everything
+//! random about a round (parents, offspring genomes, and the population
+//! member each offspring will be compared with) is drawn when the round is
+//! asked, before anything is evaluated. [`Ga::tell`] folds the results in
+//! offspring order, never arrival order: an offspring replaces its drawn
+//! member when its fitness is at least as high. So a run is a pure function
+//! of (scenario, seed, budget), however and wherever its evaluations ran.
+
+use pulvinus_common::{Genome, ModuleKind, SeededRng, Variation};
+use rand::{RngExt, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+/// The GA's parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GaConfig {
+    pub population: usize,
+    /// Offspring per round.
+    pub round_size: usize,
+    /// Evaluations in the whole run, the initial population included.
+    pub budget: u64,
+    pub variation: Variation,
+    pub layout: Vec<ModuleKind>,
+}
+
+impl Default for GaConfig {
+    /// The paper's: 92 individuals, rounds of 92, 46 000 evaluations.
+    fn default() -> Self {
+        GaConfig {
+            population: 92,
+            round_size: 92,
+            budget: 46_000,
+            variation: Variation::default(),
+            layout: pulvinus_common::genome::DEFAULT_LAYOUT.to_vec(),
+        }
+    }
+}
+
+/// Where a candidate came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Origin {
+    /// A member of the random initial population, at this index.
+    Initial { index: usize },
+    /// An offspring of `parent` (crossed with `second`) that will be
+    /// compared with population member `rival`.
+    Offspring {
+        parent: usize,
+        second: usize,
+        rival: usize,
+    },
+}
+
+/// One genome to evaluate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    /// Evaluation number, 0-based, in ask order.
+    pub id: u64,
+    pub round: u64,
+    pub origin: Origin,
+    pub genome: Genome,
+}
+
+/// A population member.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Member {
+    pub genome: Genome,
+    pub fitness: f64,
+    /// The evaluation that scored it.
+    pub evaluation: u64,
+}
+
+/// Everything needed to continue a run exactly: the checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GaState {
+    pub rng: SeededRng,
+    pub population: Vec<Member>,
+    /// Evaluations asked and told so far.
+    pub evaluations: u64,
+    /// Rounds completed (the initial population is round 0).
+    pub rounds: u64,
+}
+
+/// What folding a round did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Folded {
+    /// Per candidate, whether it entered the population.
+    pub accepted: Vec<bool>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum GaError {
+    #[error("told {told} results for a batch of {asked}")]
+    WrongCount { asked: usize, told: usize },
+    #[error("result for evaluation {got} where {expected} was asked")]
+    WrongOrder { expected: u64, got: u64 },
+    #[error("fitness of evaluation {0} is not a finite number")]
+    NotFinite(u64),
+    #[error("population must be at least 1 and rounds at least 1 offspring")]
+    Empty,
+}
+
+pub struct Ga {
+    config: GaConfig,
+    state: GaState,
+    pending: Option<Vec<Candidate>>,
+}
+
+impl Ga {
+    /// A new run from `seed`.
+    pub fn new(config: GaConfig, seed: u64) -> Result<Self, GaError> {
+        if config.population == 0 || config.round_size == 0 {
+            return Err(GaError::Empty);
+        }
+        let state = GaState {
+            rng: SeededRng::seed_from_u64(seed),
+            population: vec![],
+            evaluations: 0,
+            rounds: 0,
+        };
+        Ok(Ga {
+            config,
+            state,
+            pending: None,
+        })
+    }
+
+    /// A run continued from a checkpoint.
+    pub fn resume(config: GaConfig, state: GaState) -> Self {
+        Ga {
+            config,
+            state,
+            pending: None,
+        }
+    }
+
+    pub fn state(&self) -> &GaState {
+        &self.state
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.state.evaluations >= self.config.budget
+    }
+
+    /// The next batch: the initial population, then one round of offspring
+    /// (the last one cut to the budget). Empty when the budget is spent.
+    /// Asking again before telling returns the same batch.
+    pub fn ask(&mut self) -> Vec<Candidate> {
+        if let Some(p) = &self.pending {
+            return p.clone();
+        }
+        let remaining = self.config.budget.saturating_sub(self.state.evaluations) as usize;
+        if remaining == 0 {
+            return vec![];
+        }
+        let round = self.state.rounds;
+        let first = self.state.evaluations;
+        let rng = &mut self.state.rng;
+        let v = &self.config.variation;
+        let batch: Vec<Candidate> = if self.state.population.is_empty() {
+            (0..self.config.population.min(remaining))
+                .map(|index| Candidate {
+                    id: first + index as u64,
+                    round,
+                    origin: Origin::Initial { index },
+                    genome: v.random_genome(&self.config.layout, rng),
+                })
+                .collect()
+        } else {
+            let n = self.state.population.len();
+            (0..self.config.round_size.min(remaining))
+                .map(|k| {
+                    let parent = rng.random_range(0..n);
+                    let second = rng.random_range(0..n);
+                    let genome = v.offspring(
+                        &self.state.population[parent].genome,
+                        &self.state.population[second].genome,
+                        rng,
+                    );
+                    let rival = rng.random_range(0..n);
+                    Candidate {
+                        id: first + k as u64,
+                        round,
+                        origin: Origin::Offspring {
+                            parent,
+                            second,
+                            rival,
+                        },
+                        genome,
+                    }
+                })
+                .collect()
+        };
+        self.pending = Some(batch.clone());
+        batch
+    }
+
+    /// Folds the fitness of every candidate of the asked batch, in order.
+    pub fn tell(&mut self, results: &[(u64, f64)]) -> Result<Folded, GaError> {
+        let batch = self.pending.as_ref().map_or(&[][..], |p| &p[..]);
+        if results.len() != batch.len() {
+            return Err(GaError::WrongCount {
+                asked: batch.len(),
+                told: results.len(),
+            });
+        }
+        for (c, &(id, fitness)) in batch.iter().zip(results) {
+            if c.id != id {
+                return Err(GaError::WrongOrder {
+                    expected: c.id,
+                    got: id,
+                });
+            }
+            if !fitness.is_finite() {
+                return Err(GaError::NotFinite(id));
+            }
+        }
+        let batch = self.pending.take().unwrap_or_default();
+        let mut accepted = Vec::with_capacity(batch.len());
+        for (c, &(_, fitness)) in batch.into_iter().zip(results) {
+            let member = Member {
+                genome: c.genome,
+                fitness,
+                evaluation: c.id,
+            };
+            match c.origin {
+                Origin::Initial { .. } => {
+                    self.state.population.push(member);
+                    accepted.push(true);
+                }
+                Origin::Offspring { rival, .. } => {
+                    let wins = fitness >= self.state.population[rival].fitness;
+                    if wins {
+                        self.state.population[rival] = member;
+                    }
+                    accepted.push(wins);
+                }
+            }
+            self.state.evaluations += 1;
+        }
+        self.state.rounds += 1;
+        Ok(Folded { accepted })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A fitness that rewards more rules: cheap, deterministic, non-trivial.
+    fn toy_fitness(g: &Genome) -> f64 {
+        g.states.iter().map(|s| s.rules.len()).sum::<usize>() as f64
+    }
+
+    fn run(seed: u64, config: GaConfig) -> (Vec<(u64, f64)>, GaState) {
+        let mut ga = Ga::new(config, seed).unwrap();
+        let mut all = vec![];
+        while !ga.is_done() {
+            let batch = ga.ask();
+            let results: Vec<(u64, f64)> = batch
+                .iter()
+                .map(|c| (c.id, toy_fitness(&c.genome)))
+                .collect();
+            ga.tell(&results).unwrap();
+            all.extend(results);
+        }
+        (all, ga.state().clone())
+    }
+
+    fn small() -> GaConfig {
+        GaConfig {
+            population: 10,
+            round_size: 7,
+            budget: 200,
+            ..GaConfig::default()
+        }
+    }
+
+    #[test]
+    fn budget_is_spent_exactly() {
+        let (all, state) = run(1, small());
+        assert_eq!(all.len(), 200);
+        assert_eq!(state.evaluations, 200);
+        // 10 initial, then 27 rounds of 7 (189) and a last round of 1.
+        assert_eq!(state.rounds, 1 + 27 + 1);
+        assert_eq!(
+            all.iter().map(|r| r.0).collect::<Vec<_>>(),
+            (0..200).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn same_seed_same_run() {
+        assert_eq!(run(5, small()), run(5, small()));
+        assert_ne!(run(5, small()).0, run(6, small()).0);
+    }
+
+    #[test]
+    fn selection_never_loses_the_best() {
+        let (_, state) = run(3, small());
+        let best_initial = {
+            let mut ga = Ga::new(small(), 3).unwrap();
+            ga.ask()
+                .iter()
+                .map(|c| toy_fitness(&c.genome))
+                .fold(f64::MIN, f64::max)
+        };
+        // Steady state with ≥ replacement: the population's best never drops.
+        let best = state
+            .population
+            .iter()
+            .map(|m| m.fitness)
+            .fold(f64::MIN, f64::max);
+        assert!(best >= best_initial);
+    }
+
+    #[test]
+    fn resuming_from_a_checkpoint_changes_nothing() {
+        let (whole, _) = run(9, small());
+        let mut ga = Ga::new(small(), 9).unwrap();
+        let mut first = vec![];
+        for _ in 0..5 {
+            let batch = ga.ask();
+            let r: Vec<_> = batch
+                .iter()
+                .map(|c| (c.id, toy_fitness(&c.genome)))
+                .collect();
+            ga.tell(&r).unwrap();
+            first.extend(r);
+        }
+        // Serialise the checkpoint as a store would, and continue from it.
+        let text = serde_json::to_string(ga.state()).unwrap();
+        let mut resumed = Ga::resume(small(), serde_json::from_str(&text).unwrap());
+        while !resumed.is_done() {
+            let batch = resumed.ask();
+            let r: Vec<_> = batch
+                .iter()
+                .map(|c| (c.id, toy_fitness(&c.genome)))
+                .collect();
+            resumed.tell(&r).unwrap();
+            first.extend(r);
+        }
+        assert_eq!(first, whole);
+    }
+
+    #[test]
+    fn tell_checks_what_it_is_told() {
+        let mut ga = Ga::new(small(), 1).unwrap();
+        let batch = ga.ask();
+        assert!(matches!(ga.tell(&[]), Err(GaError::WrongCount { .. })));
+        let mut r: Vec<_> = batch.iter().map(|c| (c.id, 1.0)).collect();
+        r.swap(0, 1);
+        assert!(matches!(ga.tell(&r), Err(GaError::WrongOrder { .. })));
+        r.swap(0, 1);
+        r[3].1 = f64::NAN;
+        assert!(matches!(ga.tell(&r), Err(GaError::NotFinite(3))));
+        r[3].1 = 1.0;
+        ga.tell(&r).unwrap();
+    }
+}

@@ -1,0 +1,468 @@
+//! A run: the GA, its evaluations, the store and the files beside it.
+//!
+//! Each round is asked from the GA, evaluated (in parallel, in order of
+//! nothing: results are placed by candidate), told back in candidate order,
+//! and committed to the store in one transaction; then `best.json` and
+//! `summary.json` are rewritten. Evaluations run on local threads in this
+//! slice; the gRPC worker processes plug in at [`evaluate_batch`].
+//!
+//! The phenotype cache: offspring whose mutations touched only dormant
+//! genes develop into a robot identical to one already evaluated. Because
+//! evaluation is deterministic, such offspring are answered from a cache
+//! keyed by a SHA-256 of the canonical JSON of what the simulator reads
+//! (scenario, physics settings, environment, boxes, joints with their
+//! controllers, panels, segments), and recorded as cache hits. Results are
+//! identical with the cache on and off; only the time differs.
+
+use crate::ga::{Candidate, Ga, GaConfig};
+use crate::store::{EvaluationRow, RoundSummary, RunStore};
+use anyhow::{Context, Result};
+use pulvinus_common::scenario::{Evaluation, Scenario, Status};
+use pulvinus_common::{BodyPlan, develop};
+use pulvinus_worker::PhysicsSettings;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::collections::HashMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Instant;
+
+/// Everything a run is a function of.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    pub scenario: Scenario,
+    pub ga: GaConfig,
+    pub seed: u64,
+    pub physics: PhysicsSettings,
+    /// Answer repeated phenotypes from the cache (changes speed, not results).
+    pub cache: bool,
+}
+
+/// How to run (not part of the result).
+#[derive(Clone, Debug)]
+pub struct Execution {
+    pub threads: usize,
+    /// Draw a progress bar (on a terminal) instead of periodic log lines.
+    pub progress_bar: bool,
+    /// Set to stop after the current round (Ctrl-C, SIGTERM).
+    pub stop: Arc<AtomicBool>,
+    /// Stop after this many rounds in this process (tests of resume).
+    pub max_rounds: Option<u64>,
+}
+
+impl Default for Execution {
+    fn default() -> Self {
+        Execution {
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            progress_bar: std::io::stderr().is_terminal(),
+            stop: Arc::new(AtomicBool::new(false)),
+            max_rounds: None,
+        }
+    }
+}
+
+/// `summary.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Summary {
+    pub status: String,
+    pub evaluations: u64,
+    pub budget: u64,
+    pub rounds: u64,
+    pub best_fitness: f64,
+    pub best_evaluation: u64,
+    pub cache_hits: u64,
+    /// Wall time of this process's part of the run.
+    pub wall_seconds: f64,
+    pub evaluations_per_second: f64,
+    pub seed: u64,
+    pub threads: usize,
+    pub scenario: Scenario,
+    pub ga: GaConfig,
+}
+
+/// `best.json`.
+#[derive(Serialize)]
+struct Best<'a> {
+    evaluation: u64,
+    fitness: f64,
+    genome: &'a pulvinus_common::Genome,
+    result: &'a Evaluation,
+    body_plan: &'a BodyPlan,
+}
+
+/// The cache key of a developed robot in a scenario.
+pub fn phenotype_key(plan: &BodyPlan, scenario: &Scenario, physics: &PhysicsSettings) -> [u8; 32] {
+    #[derive(Serialize)]
+    struct Key<'a> {
+        scenario: &'a Scenario,
+        physics: &'a PhysicsSettings,
+        environment: pulvinus_common::Environment,
+        shapes: &'a [pulvinus_common::body::PlacedShape],
+        joints: &'a [pulvinus_common::body::ServoJoint],
+        panels: &'a [pulvinus_common::body::Panel],
+        segments: &'a [pulvinus_common::body::Segment],
+    }
+    let key = Key {
+        scenario,
+        physics,
+        environment: plan.environment,
+        shapes: &plan.shapes,
+        joints: &plan.joints,
+        panels: &plan.panels,
+        segments: &plan.segments,
+    };
+    let bytes = serde_json::to_vec(&key).expect("body plans serialise");
+    Sha256::digest(&bytes).into()
+}
+
+/// One candidate's evaluation, before it is folded.
+struct Evaluated {
+    evaluation: Evaluation,
+    plan: Option<BodyPlan>,
+    key: [u8; 32],
+    cache_hit: bool,
+    seconds: f64,
+}
+
+/// Evaluates a batch: develops every candidate, answers repeats from the
+/// cache (the first occurrence in batch order is simulated), simulates the
+/// rest on `threads` threads, and returns results in candidate order.
+fn evaluate_batch(
+    batch: &[Candidate],
+    config: &RunConfig,
+    cache: &mut HashMap<[u8; 32], Evaluation>,
+    threads: usize,
+) -> Vec<Evaluated> {
+    let plans: Vec<Result<BodyPlan, String>> = batch
+        .iter()
+        .map(|c| {
+            develop(
+                &c.genome,
+                config.scenario.environment,
+                &config.scenario.caps,
+            )
+            .map_err(|e| e.to_string())
+        })
+        .collect();
+    let keys: Vec<[u8; 32]> = plans
+        .iter()
+        .map(|p| match p {
+            Ok(plan) => phenotype_key(plan, &config.scenario, &config.physics),
+            Err(e) => Sha256::digest(e.as_bytes()).into(),
+        })
+        .collect();
+    // Which candidates must be simulated: valid, not cached, first of their key in this batch.
+    let mut first_of_key: HashMap<[u8; 32], usize> = HashMap::new();
+    let mut to_simulate = Vec::new();
+    for (i, (plan, key)) in plans.iter().zip(&keys).enumerate() {
+        if plan.is_ok() && !(config.cache && cache.contains_key(key)) {
+            if config.cache {
+                if first_of_key.contains_key(key) {
+                    continue;
+                }
+                first_of_key.insert(*key, i);
+            }
+            to_simulate.push(i);
+        }
+    }
+    let next = AtomicUsize::new(0);
+    let mut simulated: Vec<Option<(Evaluation, f64)>> = vec![None; batch.len()];
+    {
+        let slots: Vec<std::sync::Mutex<&mut Option<(Evaluation, f64)>>> =
+            simulated.iter_mut().map(std::sync::Mutex::new).collect();
+        std::thread::scope(|scope| {
+            for _ in 0..threads.max(1).min(to_simulate.len().max(1)) {
+                scope.spawn(|| {
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(&i) = to_simulate.get(k) else { break };
+                        let Ok(plan) = &plans[i] else { continue };
+                        let start = Instant::now();
+                        let evaluation =
+                            pulvinus_worker::evaluate(plan, &config.scenario, &config.physics);
+                        **slots[i].lock().expect("slot") =
+                            Some((evaluation, start.elapsed().as_secs_f64()));
+                    }
+                });
+            }
+        });
+    }
+    let mut out = Vec::with_capacity(batch.len());
+    for (i, plan) in plans.into_iter().enumerate() {
+        let key = keys[i];
+        let (evaluation, cache_hit, seconds) = match (&plan, simulated[i].take()) {
+            (Err(e), _) => (
+                Evaluation::failed(Status::Failed(format!("genome does not develop: {e}"))),
+                false,
+                0.0,
+            ),
+            (Ok(_), Some((e, s))) => {
+                if config.cache {
+                    cache.insert(key, e.clone());
+                }
+                (e, false, s)
+            }
+            (Ok(_), None) => (
+                cache
+                    .get(&key)
+                    .cloned()
+                    .expect("cached or simulated earlier in the batch"),
+                true,
+                0.0,
+            ),
+        };
+        out.push(Evaluated {
+            evaluation,
+            plan: plan.ok(),
+            key,
+            cache_hit,
+            seconds,
+        });
+    }
+    out
+}
+
+fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    pulvinus_common::write_atomically(path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Starts a new run in `dir`.
+pub fn start(dir: &Path, config: RunConfig, execution: &Execution) -> Result<Summary> {
+    config.scenario.validate().context("scenario")?;
+    let ga = Ga::new(config.ga.clone(), config.seed)?;
+    let store = RunStore::create(dir, &serde_json::to_string_pretty(&config)?)?;
+    tracing::info!(dir = %dir.display(), seed = config.seed, budget = config.ga.budget, "run started");
+    drive(dir, store, ga, config, HashMap::new(), execution)
+}
+
+/// Continues the run in `dir` from its last committed round.
+pub fn resume(dir: &Path, execution: &Execution) -> Result<Summary> {
+    let store = RunStore::open(dir)?;
+    let config: RunConfig = serde_json::from_str(&store.config_json()?)
+        .context("the run's stored configuration does not parse")?;
+    let ga = match store.checkpoint()? {
+        Some(state) => Ga::resume(config.ga.clone(), state),
+        None => Ga::new(config.ga.clone(), config.seed)?,
+    };
+    let mut cache = HashMap::new();
+    if config.cache {
+        for (key, evaluation) in store.cached_evaluations()? {
+            cache.entry(key).or_insert(evaluation);
+        }
+    }
+    store.export_csv()?;
+    tracing::info!(
+        dir = %dir.display(),
+        evaluations = ga.state().evaluations,
+        budget = config.ga.budget,
+        "run resumed"
+    );
+    drive(dir, store, ga, config, cache, execution)
+}
+
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    last_log: Instant,
+}
+
+impl Progress {
+    fn new(execution: &Execution, done: u64, budget: u64) -> Self {
+        let bar = execution.progress_bar.then(|| {
+            let bar = indicatif::ProgressBar::new(budget);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:30}] {pos}/{len} evaluations ({per_sec}, ETA {eta}) {msg}",
+                )
+                .expect("template")
+                .progress_chars("=> "),
+            );
+            bar.set_position(done);
+            bar
+        });
+        Progress {
+            bar,
+            last_log: Instant::now(),
+        }
+    }
+
+    fn update(&mut self, done: u64, budget: u64, best: f64, rate: f64, threads: usize) {
+        let message = format!("best fitness {best:.4}, {threads} threads");
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(done);
+                bar.set_message(message);
+            }
+            None if self.last_log.elapsed().as_secs() >= 10 || done >= budget => {
+                let eta = if rate > 0.0 {
+                    (budget - done) as f64 / rate
+                } else {
+                    f64::NAN
+                };
+                tracing::info!(
+                    "{done}/{budget} evaluations, {message}, {rate:.1} evaluations/s, ETA {eta:.0} s"
+                );
+                self.last_log = Instant::now();
+            }
+            None => {}
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish();
+        }
+    }
+}
+
+fn drive(
+    dir: &Path,
+    mut store: RunStore,
+    mut ga: Ga,
+    config: RunConfig,
+    mut cache: HashMap<[u8; 32], Evaluation>,
+    execution: &Execution,
+) -> Result<Summary> {
+    let started = Instant::now();
+    let dir: PathBuf = dir.to_owned();
+    let (_, stored_hits) = store.counts()?;
+    let mut cache_hits = stored_hits;
+    let done_at_start = ga.state().evaluations;
+    let mut progress = Progress::new(execution, done_at_start, config.ga.budget);
+    let mut rounds_here = 0u64;
+    let mut best: Option<(u64, f64)> = store.best()?;
+    let mut status = "complete";
+    while !ga.is_done() {
+        if execution.stop.load(Ordering::SeqCst)
+            || execution.max_rounds.is_some_and(|m| rounds_here >= m)
+        {
+            status = "stopped";
+            break;
+        }
+        let batch = ga.ask();
+        let results = evaluate_batch(&batch, &config, &mut cache, execution.threads);
+        let told: Vec<(u64, f64)> = batch
+            .iter()
+            .zip(&results)
+            .map(|(c, r)| (c.id, r.evaluation.fitness))
+            .collect();
+        let folded = ga.tell(&told)?;
+        let mut rows = Vec::with_capacity(batch.len());
+        let mut new_best = None;
+        for ((c, r), accepted) in batch.iter().zip(&results).zip(&folded.accepted) {
+            cache_hits += r.cache_hit as u64;
+            let (modules, servos, panels) = r.plan.as_ref().map_or((0, 0, 0), |p| {
+                (
+                    p.modules.len() as u32,
+                    p.joints.len() as u32,
+                    p.panels.len() as u32,
+                )
+            });
+            if best.is_none_or(|(_, f)| r.evaluation.fitness > f) {
+                best = Some((c.id, r.evaluation.fitness));
+                new_best = Some((c, r));
+            }
+            rows.push(EvaluationRow {
+                id: c.id,
+                round: c.round,
+                origin: c.origin,
+                accepted: *accepted,
+                evaluation: r.evaluation.clone(),
+                modules,
+                servos,
+                panels,
+                genome_json: serde_json::to_string(&c.genome)?,
+                phenotype: r.key,
+                cache_hit: r.cache_hit,
+                worker: "local".into(),
+                seconds: r.seconds,
+            });
+        }
+        let fitness: Vec<f64> = ga.state().population.iter().map(|m| m.fitness).collect();
+        let summary = RoundSummary {
+            round: batch[0].round,
+            evaluations: ga.state().evaluations,
+            best_fitness: fitness.iter().copied().fold(f64::MIN, f64::max),
+            mean_fitness: fitness.iter().sum::<f64>() / fitness.len() as f64,
+        };
+        store.commit_round(&rows, &summary, ga.state())?;
+        if let Some((c, r)) = new_best
+            && let Some(plan) = &r.plan
+        {
+            write_json(
+                &dir.join("best.json"),
+                &Best {
+                    evaluation: c.id,
+                    fitness: r.evaluation.fitness,
+                    genome: &c.genome,
+                    result: &r.evaluation,
+                    body_plan: plan,
+                },
+            )?;
+        }
+        rounds_here += 1;
+        let elapsed = started.elapsed().as_secs_f64();
+        let rate = (ga.state().evaluations - done_at_start) as f64 / elapsed.max(1e-9);
+        progress.update(
+            ga.state().evaluations,
+            config.ga.budget,
+            summary.best_fitness,
+            rate,
+            execution.threads,
+        );
+        write_json(
+            &dir.join("summary.json"),
+            &summary_of(
+                &ga, &config, best, cache_hits, elapsed, rate, "running", execution,
+            ),
+        )?;
+    }
+    progress.finish();
+    let elapsed = started.elapsed().as_secs_f64();
+    let rate = (ga.state().evaluations - done_at_start) as f64 / elapsed.max(1e-9);
+    let summary = summary_of(
+        &ga, &config, best, cache_hits, elapsed, rate, status, execution,
+    );
+    write_json(&dir.join("summary.json"), &summary)?;
+    tracing::info!(
+        status,
+        evaluations = summary.evaluations,
+        best_fitness = summary.best_fitness,
+        cache_hits,
+        seconds = format!("{elapsed:.1}"),
+        "run {status}"
+    );
+    Ok(summary)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn summary_of(
+    ga: &Ga,
+    config: &RunConfig,
+    best: Option<(u64, f64)>,
+    cache_hits: u64,
+    elapsed: f64,
+    rate: f64,
+    status: &str,
+    execution: &Execution,
+) -> Summary {
+    Summary {
+        status: status.into(),
+        evaluations: ga.state().evaluations,
+        budget: config.ga.budget,
+        rounds: ga.state().rounds,
+        best_fitness: best.map_or(0.0, |b| b.1),
+        best_evaluation: best.map_or(0, |b| b.0),
+        cache_hits,
+        wall_seconds: elapsed,
+        evaluations_per_second: rate,
+        seed: config.seed,
+        threads: execution.threads,
+        scenario: config.scenario,
+        ga: config.ga.clone(),
+    }
+}

@@ -1,0 +1,584 @@
+//! The run store: one SQLite database (`run.db`) per run directory.
+//!
+//! It holds the run's configuration, every evaluation (genome, fitness
+//! parts, angular-movement trace, status, cache hit, timing), each round's
+//! population, and the checkpoint (GA state with its RNG) to resume from.
+//! A round is committed in one transaction, so a crash at any moment leaves
+//! the store at the end of a whole round. `evaluations.csv` beside it is an
+//! export for pandas and R, appended after each commit and rewritten from
+//! the database on resume.
+//!
+//! A database that is not a pulvinus run (another application's, a newer
+//! schema, a truncated or corrupt file) is refused with an error that says
+//! so; nothing stored is ever overwritten: creating a run where one exists
+//! is refused, and a resumed run only appends.
+
+use crate::ga::{GaState, Origin};
+use anyhow::{Context, Result, bail};
+use pulvinus_common::scenario::{Evaluation, Status};
+use rusqlite::{Connection, OptionalExtension, params};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// `PRAGMA application_id` of a pulvinus run database ("PLVN").
+const APPLICATION_ID: i32 = 0x504c_564e;
+/// Schema version (`PRAGMA user_version`).
+const SCHEMA_VERSION: i32 = 1;
+
+pub const DATABASE: &str = "run.db";
+pub const EVALUATIONS_CSV: &str = "evaluations.csv";
+
+/// One evaluation as stored.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EvaluationRow {
+    pub id: u64,
+    pub round: u64,
+    pub origin: Origin,
+    pub accepted: bool,
+    pub evaluation: Evaluation,
+    pub modules: u32,
+    pub servos: u32,
+    pub panels: u32,
+    pub genome_json: String,
+    /// Canonical hash of the phenotype and scenario (the cache key).
+    pub phenotype: [u8; 32],
+    pub cache_hit: bool,
+    pub worker: String,
+    pub seconds: f64,
+}
+
+/// A summary of one committed round.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RoundSummary {
+    pub round: u64,
+    pub evaluations: u64,
+    pub best_fitness: f64,
+    pub mean_fitness: f64,
+}
+
+pub struct RunStore {
+    conn: Connection,
+    dir: PathBuf,
+}
+
+const CSV_HEADER: &str = "evaluation,round,origin,parent,second_parent,rival,accepted,status,fitness,light,energy,angular_movement,modules,servos,panels,cache_hit,worker,seconds,reason\n";
+
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_owned()
+    }
+}
+
+fn csv_row(r: &EvaluationRow) -> String {
+    let (origin, parent, second, rival) = match r.origin {
+        Origin::Initial { index } => ("initial", index.to_string(), String::new(), String::new()),
+        Origin::Offspring {
+            parent,
+            second,
+            rival,
+        } => (
+            "offspring",
+            parent.to_string(),
+            second.to_string(),
+            rival.to_string(),
+        ),
+    };
+    let e = &r.evaluation;
+    format!(
+        "{},{},{origin},{parent},{second},{rival},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+        r.id,
+        r.round,
+        r.accepted as u8,
+        e.status.name(),
+        e.fitness,
+        e.light,
+        e.energy,
+        e.angular_movement,
+        r.modules,
+        r.servos,
+        r.panels,
+        r.cache_hit as u8,
+        csv_field(&r.worker),
+        r.seconds,
+        csv_field(e.status.reason().unwrap_or("")),
+    )
+}
+
+fn trace_bytes(trace: &[f64]) -> Vec<u8> {
+    trace.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn trace_from_bytes(bytes: &[u8]) -> Vec<f64> {
+    bytes
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+        .collect()
+}
+
+fn status_from(name: &str, reason: Option<String>) -> Status {
+    let reason = reason.unwrap_or_default();
+    match name {
+        "ok" => Status::Ok,
+        "broken" => Status::Broken(reason),
+        "unstable" => Status::Unstable(reason),
+        _ => Status::Failed(reason),
+    }
+}
+
+impl RunStore {
+    fn path(dir: &Path) -> PathBuf {
+        dir.join(DATABASE)
+    }
+
+    /// Creates a new run store in `dir` with its configuration (JSON).
+    /// Refuses if the directory already holds a run.
+    pub fn create(dir: &Path, config_json: &str) -> Result<Self> {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating run directory {}", dir.display()))?;
+        let path = Self::path(dir);
+        if path.exists() {
+            bail!(
+                "{} already holds a run; continue it with `master resume {}` or choose another --out",
+                dir.display(),
+                dir.display()
+            );
+        }
+        let conn =
+            Connection::open(&path).with_context(|| format!("creating {}", path.display()))?;
+        conn.execute_batch(&format!(
+            "PRAGMA application_id = {APPLICATION_ID};
+             PRAGMA user_version = {SCHEMA_VERSION};
+             PRAGMA journal_mode = WAL;
+             PRAGMA synchronous = FULL;
+             CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+             CREATE TABLE evaluations (
+                id INTEGER PRIMARY KEY,
+                round INTEGER NOT NULL,
+                origin TEXT NOT NULL,
+                parent INTEGER, second_parent INTEGER, rival INTEGER,
+                accepted INTEGER NOT NULL,
+                status TEXT NOT NULL,
+                reason TEXT,
+                fitness REAL NOT NULL,
+                light REAL NOT NULL,
+                energy REAL NOT NULL,
+                angular_movement REAL NOT NULL,
+                movement_trace BLOB NOT NULL,
+                modules INTEGER NOT NULL, servos INTEGER NOT NULL, panels INTEGER NOT NULL,
+                genome TEXT NOT NULL,
+                phenotype BLOB NOT NULL,
+                cache_hit INTEGER NOT NULL,
+                worker TEXT NOT NULL,
+                seconds REAL NOT NULL);
+             CREATE INDEX evaluations_phenotype ON evaluations (phenotype);
+             CREATE TABLE rounds (
+                round INTEGER PRIMARY KEY,
+                evaluations INTEGER NOT NULL,
+                best_fitness REAL NOT NULL,
+                mean_fitness REAL NOT NULL,
+                population TEXT NOT NULL);
+             CREATE TABLE checkpoint (id INTEGER PRIMARY KEY CHECK (id = 1), round INTEGER NOT NULL, state TEXT NOT NULL);"
+        ))
+        .with_context(|| format!("initialising {}", path.display()))?;
+        conn.execute(
+            "INSERT INTO meta (key, value) VALUES ('config', ?1)",
+            params![config_json],
+        )?;
+        let store = RunStore {
+            conn,
+            dir: dir.to_owned(),
+        };
+        std::fs::write(dir.join(EVALUATIONS_CSV), CSV_HEADER)
+            .with_context(|| format!("writing {}", dir.join(EVALUATIONS_CSV).display()))?;
+        Ok(store)
+    }
+
+    /// Opens an existing run store, checking that it is one.
+    pub fn open(dir: &Path) -> Result<Self> {
+        let path = Self::path(dir);
+        if !path.exists() {
+            bail!("{} holds no run (no {DATABASE})", dir.display());
+        }
+        let conn =
+            Connection::open(&path).with_context(|| format!("opening {}", path.display()))?;
+        let not_ours = || {
+            format!(
+                "{} is not a pulvinus run database (or it is damaged)",
+                path.display()
+            )
+        };
+        let app: i32 = conn
+            .query_row("PRAGMA application_id", [], |r| r.get(0))
+            .with_context(not_ours)?;
+        if app != APPLICATION_ID {
+            bail!("{}: application_id {app:#x} is not pulvinus's", not_ours());
+        }
+        let version: i32 = conn
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .with_context(not_ours)?;
+        if version != SCHEMA_VERSION {
+            bail!(
+                "{} has schema version {version}; this master reads version {SCHEMA_VERSION}",
+                path.display()
+            );
+        }
+        let check: String = conn
+            .query_row("PRAGMA quick_check", [], |r| r.get(0))
+            .with_context(not_ours)?;
+        if check != "ok" {
+            bail!("{}: integrity check failed: {check}", not_ours());
+        }
+        conn.execute_batch("PRAGMA synchronous = FULL;")?;
+        Ok(RunStore {
+            conn,
+            dir: dir.to_owned(),
+        })
+    }
+
+    pub fn config_json(&self) -> Result<String> {
+        self.conn
+            .query_row("SELECT value FROM meta WHERE key = 'config'", [], |r| {
+                r.get(0)
+            })
+            .context("the run database has no configuration")
+    }
+
+    /// The checkpoint of the last committed round, if any round was committed.
+    pub fn checkpoint(&self) -> Result<Option<GaState>> {
+        let text: Option<String> = self
+            .conn
+            .query_row("SELECT state FROM checkpoint WHERE id = 1", [], |r| {
+                r.get(0)
+            })
+            .optional()?;
+        text.map(|t| {
+            serde_json::from_str(&t).context("the checkpoint in the run database does not parse")
+        })
+        .transpose()
+    }
+
+    /// Commits one round: its evaluations, its population and the checkpoint,
+    /// in one transaction; then appends the rows to `evaluations.csv`.
+    pub fn commit_round(
+        &mut self,
+        rows: &[EvaluationRow],
+        summary: &RoundSummary,
+        state: &GaState,
+    ) -> Result<()> {
+        let population: Vec<(u64, f64)> = state
+            .population
+            .iter()
+            .map(|m| (m.evaluation, m.fitness))
+            .collect();
+        let tx = self.conn.transaction()?;
+        {
+            let mut insert = tx.prepare_cached(
+                "INSERT INTO evaluations (id, round, origin, parent, second_parent, rival, accepted, status, reason,
+                    fitness, light, energy, angular_movement, movement_trace, modules, servos, panels, genome,
+                    phenotype, cache_hit, worker, seconds)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22)",
+            )?;
+            for r in rows {
+                let (origin, parent, second, rival) = match r.origin {
+                    Origin::Initial { index } => ("initial", Some(index as i64), None, None),
+                    Origin::Offspring {
+                        parent,
+                        second,
+                        rival,
+                    } => (
+                        "offspring",
+                        Some(parent as i64),
+                        Some(second as i64),
+                        Some(rival as i64),
+                    ),
+                };
+                let e = &r.evaluation;
+                insert.execute(params![
+                    r.id as i64,
+                    r.round as i64,
+                    origin,
+                    parent,
+                    second,
+                    rival,
+                    r.accepted,
+                    e.status.name(),
+                    e.status.reason(),
+                    e.fitness,
+                    e.light,
+                    e.energy,
+                    e.angular_movement,
+                    trace_bytes(&e.movement_trace),
+                    r.modules,
+                    r.servos,
+                    r.panels,
+                    r.genome_json,
+                    &r.phenotype[..],
+                    r.cache_hit,
+                    r.worker,
+                    r.seconds,
+                ])?;
+            }
+            tx.execute(
+                "INSERT INTO rounds (round, evaluations, best_fitness, mean_fitness, population) VALUES (?1, ?2, ?3, ?4, ?5)",
+                params![
+                    summary.round as i64,
+                    summary.evaluations as i64,
+                    summary.best_fitness,
+                    summary.mean_fitness,
+                    serde_json::to_string(&population)?
+                ],
+            )?;
+            tx.execute(
+                "INSERT INTO checkpoint (id, round, state) VALUES (1, ?1, ?2)
+                 ON CONFLICT (id) DO UPDATE SET round = excluded.round, state = excluded.state",
+                params![summary.round as i64, serde_json::to_string(state)?],
+            )?;
+        }
+        tx.commit()
+            .context("committing the round to the run database")?;
+        let mut csv = std::fs::OpenOptions::new()
+            .append(true)
+            .open(self.dir.join(EVALUATIONS_CSV))?;
+        let text: String = rows.iter().map(csv_row).collect();
+        csv.write_all(text.as_bytes())?;
+        Ok(())
+    }
+
+    /// Every stored evaluation by phenotype hash, first occurrence first:
+    /// what the phenotype cache knew when the last round was committed.
+    pub fn cached_evaluations(&self) -> Result<Vec<([u8; 32], Evaluation)>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT phenotype, status, reason, fitness, light, energy, angular_movement, movement_trace
+             FROM evaluations WHERE cache_hit = 0 ORDER BY id",
+        )?;
+        let rows = stmt.query_map([], |r| {
+            let key: Vec<u8> = r.get(0)?;
+            let status: String = r.get(1)?;
+            let reason: Option<String> = r.get(2)?;
+            let trace: Vec<u8> = r.get(7)?;
+            Ok((
+                key,
+                Evaluation {
+                    status: status_from(&status, reason),
+                    fitness: r.get(3)?,
+                    light: r.get(4)?,
+                    energy: r.get(5)?,
+                    angular_movement: r.get(6)?,
+                    movement_trace: trace_from_bytes(&trace),
+                },
+            ))
+        })?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (key, e) = row?;
+            let key: [u8; 32] = key
+                .as_slice()
+                .try_into()
+                .context("a stored phenotype hash is not 32 bytes")?;
+            out.push((key, e));
+        }
+        Ok(out)
+    }
+
+    /// The best stored evaluation (highest fitness, earliest on ties).
+    pub fn best(&self) -> Result<Option<(u64, f64)>> {
+        Ok(self
+            .conn
+            .query_row(
+                "SELECT id, fitness FROM evaluations ORDER BY fitness DESC, id ASC LIMIT 1",
+                [],
+                |r| Ok((r.get::<_, i64>(0)? as u64, r.get::<_, f64>(1)?)),
+            )
+            .optional()?)
+    }
+
+    /// Counts of evaluations and cache hits stored.
+    pub fn counts(&self) -> Result<(u64, u64)> {
+        Ok(self.conn.query_row(
+            "SELECT COUNT(*), COALESCE(SUM(cache_hit), 0) FROM evaluations",
+            [],
+            |r| Ok((r.get::<_, i64>(0)? as u64, r.get::<_, i64>(1)? as u64)),
+        )?)
+    }
+
+    /// Rewrites `evaluations.csv` from the database (after a resume, so the
+    /// export matches exactly what was committed).
+    pub fn export_csv(&self) -> Result<()> {
+        let mut stmt = self.conn.prepare(
+            "SELECT id, round, origin, parent, second_parent, rival, accepted, status, reason, fitness, light, energy,
+                    angular_movement, modules, servos, panels, cache_hit, worker, seconds
+             FROM evaluations ORDER BY id",
+        )?;
+        let mut text = String::from(CSV_HEADER);
+        let mut rows = stmt.query([])?;
+        while let Some(r) = rows.next()? {
+            let origin: String = r.get(2)?;
+            let opt = |i: usize| -> rusqlite::Result<String> {
+                Ok(r.get::<_, Option<i64>>(i)?
+                    .map(|v| v.to_string())
+                    .unwrap_or_default())
+            };
+            let reason: Option<String> = r.get(8)?;
+            text.push_str(&format!(
+                "{},{},{origin},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                r.get::<_, i64>(0)?,
+                r.get::<_, i64>(1)?,
+                opt(3)?,
+                opt(4)?,
+                opt(5)?,
+                r.get::<_, i64>(6)?,
+                r.get::<_, String>(7)?,
+                r.get::<_, f64>(9)?,
+                r.get::<_, f64>(10)?,
+                r.get::<_, f64>(11)?,
+                r.get::<_, f64>(12)?,
+                r.get::<_, i64>(13)?,
+                r.get::<_, i64>(14)?,
+                r.get::<_, i64>(15)?,
+                r.get::<_, i64>(16)?,
+                csv_field(&r.get::<_, String>(17)?),
+                r.get::<_, f64>(18)?,
+                csv_field(reason.as_deref().unwrap_or("")),
+            ));
+        }
+        pulvinus_common::write_atomically(&self.dir.join(EVALUATIONS_CSV), text.as_bytes())?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pulvinus_common::SeededRng;
+    use rand::SeedableRng;
+
+    fn row(id: u64) -> EvaluationRow {
+        EvaluationRow {
+            id,
+            round: 0,
+            origin: Origin::Initial { index: id as usize },
+            accepted: true,
+            evaluation: Evaluation {
+                status: Status::Unstable("spun, fast".into()),
+                fitness: 0.1 + 0.2,
+                light: 1.0 / 3.0,
+                energy: 2.0,
+                angular_movement: 0.5,
+                movement_trace: vec![0.0, 0.25],
+            },
+            modules: 3,
+            servos: 1,
+            panels: 1,
+            genome_json: "{}".into(),
+            phenotype: [id as u8; 32],
+            cache_hit: false,
+            worker: "local".into(),
+            seconds: 0.01,
+        }
+    }
+
+    fn state() -> GaState {
+        GaState {
+            rng: SeededRng::seed_from_u64(1),
+            population: vec![],
+            evaluations: 2,
+            rounds: 1,
+        }
+    }
+
+    #[test]
+    fn a_round_round_trips_bit_for_bit() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut store = RunStore::create(dir.path(), "{\"x\":1}").unwrap();
+        let rows = vec![row(0), row(1)];
+        let summary = RoundSummary {
+            round: 0,
+            evaluations: 2,
+            best_fitness: 0.3,
+            mean_fitness: 0.3,
+        };
+        store.commit_round(&rows, &summary, &state()).unwrap();
+        drop(store);
+        let store = RunStore::open(dir.path()).unwrap();
+        assert_eq!(store.config_json().unwrap(), "{\"x\":1}");
+        assert_eq!(store.checkpoint().unwrap().unwrap(), state());
+        let cached = store.cached_evaluations().unwrap();
+        assert_eq!(cached.len(), 2);
+        assert_eq!(cached[0].1.fitness.to_bits(), (0.1f64 + 0.2).to_bits());
+        assert_eq!(cached[1].1, rows[1].evaluation);
+        let csv = std::fs::read_to_string(dir.path().join(EVALUATIONS_CSV)).unwrap();
+        store.export_csv().unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.path().join(EVALUATIONS_CSV)).unwrap(),
+            csv
+        );
+        assert!(csv.contains("\"spun, fast\""));
+    }
+
+    #[test]
+    fn an_existing_run_is_never_overwritten() {
+        let dir = tempfile::tempdir().unwrap();
+        RunStore::create(dir.path(), "{}").unwrap();
+        let e = RunStore::create(dir.path(), "{}")
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("already holds a run") && e.contains("resume"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn foreign_and_corrupt_databases_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        // Another application's SQLite database.
+        let foreign = Connection::open(dir.path().join(DATABASE)).unwrap();
+        foreign
+            .execute_batch("CREATE TABLE t (x); INSERT INTO t VALUES (1);")
+            .unwrap();
+        drop(foreign);
+        let e = RunStore::open(dir.path()).err().unwrap().to_string();
+        assert!(e.contains("not a pulvinus run database"), "{e}");
+        // Not a database at all.
+        std::fs::write(
+            dir.path().join(DATABASE),
+            b"this is not sqlite, just some text that is long enough",
+        )
+        .unwrap();
+        let e = format!("{:#}", RunStore::open(dir.path()).err().unwrap());
+        assert!(e.contains("not a pulvinus run database"), "{e}");
+    }
+
+    #[test]
+    fn a_truncated_database_is_refused_without_damage() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut store = RunStore::create(dir.path(), "{}").unwrap();
+        let rows: Vec<EvaluationRow> = (0..500).map(row).collect();
+        let summary = RoundSummary {
+            round: 0,
+            evaluations: 500,
+            best_fitness: 0.3,
+            mean_fitness: 0.3,
+        };
+        store.commit_round(&rows, &summary, &state()).unwrap();
+        store
+            .conn
+            .execute_batch("PRAGMA wal_checkpoint(TRUNCATE);")
+            .unwrap();
+        drop(store);
+        let path = dir.path().join(DATABASE);
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        let e = format!("{:#}", RunStore::open(dir.path()).err().unwrap());
+        assert!(
+            e.contains("not a pulvinus run database") || e.contains("integrity"),
+            "{e}"
+        );
+        // The file is left as it was found.
+        assert_eq!(std::fs::read(&path).unwrap().len(), bytes.len() / 2);
+    }
+}

@@ -1,0 +1,181 @@
+//! Runs as a user starts them: determinism across thread counts and with
+//! the phenotype cache on or off, `kill -9` then `master resume` giving the
+//! same evaluations as an undisturbed run, and a run directory that is
+//! never overwritten.
+
+use pulvinus_tests::{master, run, run_ok};
+use std::path::Path;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+/// The deterministic columns of evaluations.csv (all but worker, seconds, reason).
+fn deterministic(dir: &Path, with_cache_column: bool) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("evaluations.csv")).expect("evaluations.csv");
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let keep: Vec<usize> = header
+        .iter()
+        .enumerate()
+        .filter(|(_, h)| {
+            !matches!(**h, "worker" | "seconds" | "reason")
+                && (with_cache_column || **h != "cache_hit")
+        })
+        .map(|(i, _)| i)
+        .collect();
+    text.lines()
+        .map(|line| {
+            let cells: Vec<&str> = line.split(',').collect();
+            keep.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",")
+        })
+        .collect()
+}
+
+fn small_run(out: &Path, extra: &[&str]) {
+    run_ok(
+        master()
+            .args([
+                "run",
+                "--env",
+                "stationary",
+                "--evaluations",
+                "150",
+                "--population",
+                "15",
+                "--seed",
+                "4",
+                "--out",
+            ])
+            .arg(out)
+            .args(extra),
+    );
+}
+
+#[test]
+fn one_thread_or_two_give_the_same_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    small_run(&a, &["--threads", "1"]);
+    small_run(&b, &["--threads", "2"]);
+    let (ra, rb) = (deterministic(&a, true), deterministic(&b, true));
+    assert_eq!(ra.len(), 151, "header and 150 evaluations");
+    assert_eq!(ra, rb);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "complete");
+    assert_eq!(summary["evaluations"], 150);
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("best.json")).unwrap()).unwrap();
+    assert_eq!(best["fitness"], summary["best_fitness"]);
+    assert!(best["body_plan"]["modules"].is_array() && best["genome"]["states"].is_array());
+}
+
+#[test]
+fn the_cache_changes_speed_not_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("cached"), dir.path().join("uncached"));
+    small_run(&a, &[]);
+    small_run(&b, &["--no-cache"]);
+    assert_eq!(deterministic(&a, false), deterministic(&b, false));
+    let hits = |d: &Path| -> u64 {
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap())
+                .unwrap();
+        s["cache_hits"].as_u64().unwrap()
+    };
+    assert!(hits(&a) > 0, "dormant mutations give cache hits");
+    assert_eq!(hits(&b), 0);
+}
+
+#[test]
+fn kill_nine_then_resume_gives_the_undisturbed_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, killed) = (dir.path().join("whole"), dir.path().join("killed"));
+    let args = [
+        "run",
+        "--env",
+        "moving",
+        "--evaluations",
+        "600",
+        "--population",
+        "20",
+        "--seed",
+        "11",
+        "--threads",
+        "1",
+    ];
+    run_ok(master().args(args).arg("--out").arg(&whole));
+
+    let mut child = master()
+        .args(args)
+        .arg("--out")
+        .arg(&killed)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it once at least two rounds are committed (summary.json is rewritten after each).
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let rounds = std::fs::read_to_string(killed.join("summary.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v["rounds"].as_u64())
+            .unwrap_or(0);
+        if rounds >= 2 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the run never committed two rounds"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before it could be killed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let partial = deterministic(&killed, true).len();
+    assert!(partial < 601, "killed before the end ({partial} rows)");
+
+    let out = run_ok(master().arg("resume").arg(&killed).args(["--threads", "2"]));
+    let _ = out;
+    assert_eq!(deterministic(&killed, true), deterministic(&whole, true));
+}
+
+#[test]
+fn a_run_directory_is_never_overwritten() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    small_run(&a, &[]);
+    let before = std::fs::read(a.join("run.db")).unwrap();
+    let out = run(master()
+        .args(["run", "--evaluations", "30", "--population", "15", "--out"])
+        .arg(&a));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("already holds a run") && err.contains("resume"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(a.join("run.db")).unwrap(), before);
+
+    // Resuming a finished run changes nothing.
+    let rows = deterministic(&a, true);
+    run_ok(master().arg("resume").arg(&a));
+    assert_eq!(deterministic(&a, true), rows);
+}
+
+#[test]
+fn a_foreign_database_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("run.db"),
+        b"SQLite format 3\0 but then nothing sensible at all",
+    )
+    .unwrap();
+    let out = run(master().arg("resume").arg(dir.path()));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not a pulvinus run database"), "{err}");
+    assert!(!err.contains("panicked"));
+}
