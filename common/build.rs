@@ -3,7 +3,11 @@
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let proto_root = "../proto";
-    let files = ["pulvinus/v1/genome.proto", "pulvinus/v1/evaluation.proto"];
+    let files = [
+        "pulvinus/v1/genome.proto",
+        "pulvinus/v1/evaluation.proto",
+        "pulvinus/v1/worker.proto",
+    ];
     for file in files {
         println!("cargo:rerun-if-changed={proto_root}/{file}");
     }

@@ -3,6 +3,7 @@
 //! Today it creates, develops and evaluates genomes; the GA, the worker
 //! service and the run store build on the same commands.
 
+mod cluster;
 mod ga;
 mod run;
 mod store;
@@ -27,9 +28,13 @@ use std::path::PathBuf;
                   light their panels absorb in simulation, and drives the result on real servos.\n\n\
                   Set RUST_LOG (e.g. RUST_LOG=debug) for more log output on stderr."
 )]
+#[command(args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    /// With no command, `master` runs evolution with these flags (see `master run --help`).
+    #[command(flatten)]
+    run: RunArgs,
 }
 
 #[derive(Subcommand, Debug)]
@@ -48,13 +53,12 @@ enum Command {
     /// Continue a stopped or killed run from its last committed round.
     ///
     /// The continued run is bit for bit the run that would have happened
-    /// without the interruption.
+    /// without the interruption, whatever the workers.
     Resume {
         /// The run directory.
         dir: PathBuf,
-        /// Evaluation threads (default: every core).
-        #[arg(long)]
-        threads: Option<usize>,
+        #[command(flatten)]
+        exec: ExecArgs,
     },
     /// Create genomes.
     #[command(subcommand)]
@@ -140,13 +144,33 @@ struct RunArgs {
     /// The run directory (must not hold a run yet).
     #[arg(long, default_value = "runs/run")]
     out: PathBuf,
-    /// Evaluation threads (default: every core).
-    #[arg(long)]
-    threads: Option<usize>,
+    #[command(flatten)]
+    exec: ExecArgs,
     /// Simulate every offspring, even repeats of an evaluated phenotype
     /// (results are identical; only slower).
     #[arg(long)]
     no_cache: bool,
+}
+
+/// Where evaluations run.
+#[derive(Args, Debug, Clone)]
+struct ExecArgs {
+    /// Local worker processes to start (default: one per core). They run
+    /// the `worker` binary beside this one, on the loopback address, and
+    /// are restarted if they die. 0: only remote workers (needs --listen).
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Also serve remote workers here, e.g. 0.0.0.0:50051. Anything but a
+    /// loopback address needs --token.
+    #[arg(long)]
+    listen: Option<std::net::SocketAddr>,
+    /// Shared secret workers must present (default for a loopback-only
+    /// master: a random one given to the local workers).
+    #[arg(long, env = "PULVINUS_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// Evaluate on this many threads of the master instead of worker processes.
+    #[arg(long, conflicts_with_all = ["workers", "listen"])]
+    threads: Option<usize>,
 }
 
 /// The conditions a genome develops under.
@@ -184,21 +208,116 @@ fn summary(plan: &pulvinus_common::BodyPlan) -> String {
     )
 }
 
-fn execution(threads: Option<usize>) -> Result<run::Execution> {
-    let mut execution = run::Execution::default();
-    if let Some(t) = threads {
-        anyhow::ensure!(t >= 1, "--threads must be at least 1");
-        execution.threads = t;
+fn random_token() -> String {
+    use rand::TryRng;
+    let mut bytes = [0u8; 16];
+    rand::rngs::SysRng.try_fill_bytes(&mut bytes).ok();
+    if bytes == [0u8; 16] {
+        // No OS randomness: fall back to time and process id (local use only).
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_nanos();
+        bytes[..16].copy_from_slice(&(t ^ std::process::id() as u128).to_le_bytes());
     }
-    let stop = execution.stop.clone();
-    ctrlc::set_handler(move || {
-        if stop.swap(true, std::sync::atomic::Ordering::SeqCst) {
-            std::process::exit(130);
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The evaluation machinery of a run: threads, or a service with workers.
+struct Evaluators {
+    execution: run::Execution,
+    runtime: Option<tokio::runtime::Runtime>,
+    service: Option<cluster::Service>,
+    locals: Option<cluster::LocalWorkers>,
+}
+
+impl Evaluators {
+    fn start(args: &ExecArgs) -> Result<Self> {
+        let mut execution = run::Execution::default();
+        let stop = execution.stop.clone();
+        ctrlc::set_handler(move || {
+            if stop.swap(true, std::sync::atomic::Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+            eprintln!("\nstopping after this round (press again to quit at once)");
+        })
+        .context("installing the Ctrl-C / SIGTERM handler")?;
+        if let Some(t) = args.threads {
+            anyhow::ensure!(t >= 1, "--threads must be at least 1");
+            execution.backend = run::Backend::Threads(t);
+            return Ok(Evaluators {
+                execution,
+                runtime: None,
+                service: None,
+                locals: None,
+            });
         }
-        eprintln!("\nstopping after this round (press again to quit at once)");
-    })
-    .context("installing the Ctrl-C / SIGTERM handler")?;
-    Ok(execution)
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let local = args.workers.unwrap_or(cores);
+        let listen = args
+            .listen
+            .unwrap_or_else(|| std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
+        if !listen.ip().is_loopback() && args.token.as_deref().unwrap_or("").is_empty() {
+            anyhow::bail!(
+                "refusing to serve {listen} without a token: anyone who can reach it could join the run. \
+                 Give --token (or PULVINUS_TOKEN) and pass the same to the workers"
+            );
+        }
+        anyhow::ensure!(
+            local > 0 || args.listen.is_some(),
+            "--workers 0 needs --listen, or nothing will evaluate"
+        );
+        let token = args
+            .token
+            .clone()
+            .filter(|t| !t.is_empty())
+            .unwrap_or_else(random_token);
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()?;
+        let service = runtime.block_on(cluster::serve(listen, token.clone()))?;
+        let url = format!("http://127.0.0.1:{}", service.address.port());
+        let locals = if local > 0 {
+            let _guard = runtime.enter();
+            Some(cluster::LocalWorkers::start(local, &url, &token)?)
+        } else {
+            None
+        };
+        if args.listen.is_some() {
+            eprintln!(
+                "serving workers at {} (worker --master http://<this host>:{} --token …)",
+                service.address,
+                service.address.port()
+            );
+        }
+        execution.backend = run::Backend::Workers {
+            runtime: runtime.handle().clone(),
+            scheduler: service.scheduler.clone(),
+        };
+        Ok(Evaluators {
+            execution,
+            runtime: Some(runtime),
+            service: Some(service),
+            locals,
+        })
+    }
+
+    fn stop(self) {
+        if let Some(runtime) = self.runtime {
+            runtime.block_on(async {
+                if let Some(locals) = &self.locals {
+                    locals.begin_stop();
+                }
+                if let Some(service) = self.service {
+                    service.stop().await;
+                }
+                if let Some(locals) = self.locals {
+                    locals.stop().await;
+                }
+            });
+        }
+    }
 }
 
 fn report(summary: &run::Summary, dir: &std::path::Path) {
@@ -218,7 +337,7 @@ fn report(summary: &run::Summary, dir: &std::path::Path) {
 }
 
 fn run(cli: Cli) -> Result<()> {
-    match cli.command {
+    match cli.command.unwrap_or(Command::Run(cli.run)) {
         Command::Run(args) => {
             let caps = args.conditions.caps()?;
             let config = run::RunConfig {
@@ -238,12 +357,16 @@ fn run(cli: Cli) -> Result<()> {
                 physics: PhysicsSettings::default(),
                 cache: !args.no_cache,
             };
-            let summary = run::start(&args.out, config, &execution(args.threads)?)?;
-            report(&summary, &args.out);
+            let evaluators = Evaluators::start(&args.exec)?;
+            let result = run::start(&args.out, config, &evaluators.execution);
+            evaluators.stop();
+            report(&result?, &args.out);
         }
-        Command::Resume { dir, threads } => {
-            let summary = run::resume(&dir, &execution(threads)?)?;
-            report(&summary, &dir);
+        Command::Resume { dir, exec } => {
+            let evaluators = Evaluators::start(&exec)?;
+            let result = run::resume(&dir, &evaluators.execution);
+            evaluators.stop();
+            report(&result?, &dir);
         }
         Command::Genome(GenomeCommand::Random {
             seed,

@@ -3,8 +3,8 @@
 //! Each round is asked from the GA, evaluated (in parallel, in order of
 //! nothing: results are placed by candidate), told back in candidate order,
 //! and committed to the store in one transaction; then `best.json` and
-//! `summary.json` are rewritten. Evaluations run on local threads in this
-//! slice; the gRPC worker processes plug in at [`evaluate_batch`].
+//! `summary.json` are rewritten. Evaluations run on worker processes over
+//! gRPC (`cluster`), or on threads of this process.
 //!
 //! The phenotype cache: offspring whose mutations touched only dormant
 //! genes develop into a robot identical to one already evaluated. Because
@@ -41,10 +41,31 @@ pub struct RunConfig {
     pub cache: bool,
 }
 
+/// Where evaluations run.
+#[derive(Clone)]
+pub enum Backend {
+    /// Threads of this process.
+    Threads(usize),
+    /// Worker processes over gRPC, through the scheduler.
+    Workers {
+        runtime: tokio::runtime::Handle,
+        scheduler: crate::cluster::Scheduler,
+    },
+}
+
+impl Backend {
+    fn describe(&self) -> String {
+        match self {
+            Backend::Threads(n) => format!("{n} threads"),
+            Backend::Workers { scheduler, .. } => format!("{} workers", scheduler.workers()),
+        }
+    }
+}
+
 /// How to run (not part of the result).
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct Execution {
-    pub threads: usize,
+    pub backend: Backend,
     /// Draw a progress bar (on a terminal) instead of periodic log lines.
     pub progress_bar: bool,
     /// Set to stop after the current round (Ctrl-C, SIGTERM).
@@ -56,7 +77,7 @@ pub struct Execution {
 impl Default for Execution {
     fn default() -> Self {
         Execution {
-            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            backend: Backend::Threads(std::thread::available_parallelism().map_or(1, |n| n.get())),
             progress_bar: std::io::stderr().is_terminal(),
             stop: Arc::new(AtomicBool::new(false)),
             max_rounds: None,
@@ -78,7 +99,8 @@ pub struct Summary {
     pub wall_seconds: f64,
     pub evaluations_per_second: f64,
     pub seed: u64,
-    pub threads: usize,
+    /// Where evaluations ran, e.g. "2 workers".
+    pub evaluators: String,
     pub scenario: Scenario,
     pub ga: GaConfig,
 }
@@ -125,6 +147,7 @@ struct Evaluated {
     key: [u8; 32],
     cache_hit: bool,
     seconds: f64,
+    worker: String,
 }
 
 /// Evaluates a batch: develops every candidate, answers repeats from the
@@ -134,7 +157,7 @@ fn evaluate_batch(
     batch: &[Candidate],
     config: &RunConfig,
     cache: &mut HashMap<[u8; 32], Evaluation>,
-    threads: usize,
+    backend: &Backend,
 ) -> Vec<Evaluated> {
     let plans: Vec<Result<BodyPlan, String>> = batch
         .iter()
@@ -168,42 +191,68 @@ fn evaluate_batch(
             to_simulate.push(i);
         }
     }
-    let next = AtomicUsize::new(0);
-    let mut simulated: Vec<Option<(Evaluation, f64)>> = vec![None; batch.len()];
-    {
-        let slots: Vec<std::sync::Mutex<&mut Option<(Evaluation, f64)>>> =
-            simulated.iter_mut().map(std::sync::Mutex::new).collect();
-        std::thread::scope(|scope| {
-            for _ in 0..threads.max(1).min(to_simulate.len().max(1)) {
-                scope.spawn(|| {
-                    loop {
-                        let k = next.fetch_add(1, Ordering::Relaxed);
-                        let Some(&i) = to_simulate.get(k) else { break };
-                        let Ok(plan) = &plans[i] else { continue };
-                        let start = Instant::now();
-                        let evaluation =
-                            pulvinus_worker::evaluate(plan, &config.scenario, &config.physics);
-                        **slots[i].lock().expect("slot") =
-                            Some((evaluation, start.elapsed().as_secs_f64()));
-                    }
-                });
+    // Per candidate: the evaluation, its seconds and the worker that ran it.
+    type Slot = Option<(Evaluation, f64, String)>;
+    let mut simulated: Vec<Slot> = vec![None; batch.len()];
+    match backend {
+        Backend::Threads(threads) => {
+            let next = AtomicUsize::new(0);
+            let slots: Vec<std::sync::Mutex<&mut Slot>> =
+                simulated.iter_mut().map(std::sync::Mutex::new).collect();
+            std::thread::scope(|scope| {
+                for _ in 0..(*threads).max(1).min(to_simulate.len().max(1)) {
+                    scope.spawn(|| {
+                        loop {
+                            let k = next.fetch_add(1, Ordering::Relaxed);
+                            let Some(&i) = to_simulate.get(k) else { break };
+                            let Ok(plan) = &plans[i] else { continue };
+                            let start = Instant::now();
+                            let evaluation =
+                                pulvinus_worker::evaluate(plan, &config.scenario, &config.physics);
+                            **slots[i].lock().expect("slot") =
+                                Some((evaluation, start.elapsed().as_secs_f64(), "local".into()));
+                        }
+                    });
+                }
+            });
+        }
+        Backend::Workers { runtime, scheduler } => {
+            let scenario = pulvinus_common::proto::v1::Scenario::from(&config.scenario);
+            let physics = pulvinus_common::proto::v1::PhysicsSettings::from(&config.physics);
+            let tasks: Vec<_> = to_simulate
+                .iter()
+                .map(|&i| pulvinus_common::proto::v1::Task {
+                    task_id: batch[i].id,
+                    genome: Some(pulvinus_common::proto::v1::Genome::from(&batch[i].genome)),
+                    scenario: Some(scenario),
+                    physics: Some(physics),
+                })
+                .collect();
+            let ids: Vec<u64> = tasks.iter().map(|t| t.task_id).collect();
+            scheduler.submit(tasks);
+            let mut answers = runtime.block_on(scheduler.collect(&ids));
+            for &i in &to_simulate {
+                if let Some(a) = answers.remove(&batch[i].id) {
+                    simulated[i] = Some((a.evaluation, a.seconds, a.worker));
+                }
             }
-        });
+        }
     }
     let mut out = Vec::with_capacity(batch.len());
     for (i, plan) in plans.into_iter().enumerate() {
         let key = keys[i];
-        let (evaluation, cache_hit, seconds) = match (&plan, simulated[i].take()) {
+        let (evaluation, cache_hit, seconds, worker) = match (&plan, simulated[i].take()) {
             (Err(e), _) => (
                 Evaluation::failed(Status::Failed(format!("genome does not develop: {e}"))),
                 false,
                 0.0,
+                "master".to_string(),
             ),
-            (Ok(_), Some((e, s))) => {
+            (Ok(_), Some((e, s, w))) => {
                 if config.cache {
                     cache.insert(key, e.clone());
                 }
-                (e, false, s)
+                (e, false, s, w)
             }
             (Ok(_), None) => (
                 cache
@@ -212,6 +261,7 @@ fn evaluate_batch(
                     .expect("cached or simulated earlier in the batch"),
                 true,
                 0.0,
+                "cache".to_string(),
             ),
         };
         out.push(Evaluated {
@@ -220,6 +270,7 @@ fn evaluate_batch(
             key,
             cache_hit,
             seconds,
+            worker,
         });
     }
     out
@@ -290,8 +341,8 @@ impl Progress {
         }
     }
 
-    fn update(&mut self, done: u64, budget: u64, best: f64, rate: f64, threads: usize) {
-        let message = format!("best fitness {best:.4}, {threads} threads");
+    fn update(&mut self, done: u64, budget: u64, best: f64, rate: f64, evaluators: &str) {
+        let message = format!("best fitness {best:.4}, {evaluators}");
         match &self.bar {
             Some(bar) => {
                 bar.set_position(done);
@@ -344,7 +395,7 @@ fn drive(
             break;
         }
         let batch = ga.ask();
-        let results = evaluate_batch(&batch, &config, &mut cache, execution.threads);
+        let results = evaluate_batch(&batch, &config, &mut cache, &execution.backend);
         let told: Vec<(u64, f64)> = batch
             .iter()
             .zip(&results)
@@ -378,7 +429,7 @@ fn drive(
                 genome_json: serde_json::to_string(&c.genome)?,
                 phenotype: r.key,
                 cache_hit: r.cache_hit,
-                worker: "local".into(),
+                worker: r.worker.clone(),
                 seconds: r.seconds,
             });
         }
@@ -412,7 +463,7 @@ fn drive(
             config.ga.budget,
             summary.best_fitness,
             rate,
-            execution.threads,
+            &execution.backend.describe(),
         );
         write_json(
             &dir.join("summary.json"),
@@ -461,7 +512,7 @@ fn summary_of(
         wall_seconds: elapsed,
         evaluations_per_second: rate,
         seed: config.seed,
-        threads: execution.threads,
+        evaluators: execution.backend.describe(),
         scenario: config.scenario,
         ga: config.ga.clone(),
     }

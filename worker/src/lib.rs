@@ -5,9 +5,11 @@
 //! and on request a full trace) by stepping a rapier3d world built from the
 //! body plan ([`world`]) with the tunables of [`settings`].
 //!
-//! The simulator knows nothing of gRPC; the worker binary's connection loop
-//! (a later layer) calls it.
+//! The simulator knows nothing of gRPC; [`client`] is the worker's
+//! connection loop to the master, generic over an `Evaluator`, and the
+//! `worker` binary runs it with the simulator.
 
+pub mod client;
 pub mod settings;
 pub mod sim;
 mod world;

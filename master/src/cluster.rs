@@ -1,0 +1,604 @@
+//! The master's side of the wire: the gRPC `Work` service, the scheduler
+//! behind it, and the supervisor of local worker processes.
+//!
+//! The handler is thin: it checks the hello (token, protocol version),
+//! converts messages and hands them to the [`Scheduler`], a plain state
+//! object behind a std mutex that is never held across an `.await`.
+//!
+//! Scheduling: every task is leased to a worker when it asks for work. A
+//! worker whose stream ends or whose heartbeats stop (a sweep every second)
+//! loses its leases, and those tasks go back to the front of the queue. A
+//! task that has taken down 3 workers is answered as failed (fitness 0,
+//! with the reason) and the run goes on. A result for a task already
+//! answered, or unknown, is dropped: the first answer wins. When the queue
+//! is empty, an idle worker is given a copy of the longest-running leased
+//! task (at most two leases per task), so one slow worker cannot stall a
+//! round. A result that does not decode (NaN fitness, missing fields)
+//! is refused and its sender disconnected, as if it had crashed.
+
+use anyhow::{Context, Result};
+use pulvinus_common::proto::v1 as wire;
+use pulvinus_common::scenario::{Evaluation, Status};
+use pulvinus_proto::v1::master_server::{Master, MasterServer};
+use pulvinus_proto::{MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::pin::Pin;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::{mpsc, watch};
+use tokio::time::Instant;
+use tokio_stream::Stream;
+use tonic::{Request, Response, Status as RpcStatus, Streaming};
+
+/// A worker that has been silent this long is taken for dead.
+pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(10);
+/// Workers send heartbeats this often.
+pub const HEARTBEAT_INTERVAL: Duration = Duration::from_millis(1000);
+/// Worker losses a task may cause before it is recorded as failed.
+pub const ALLOWED_FAILURES: u32 = 3;
+/// Most simultaneous leases of one task (the original and one re-issue).
+const MAX_LEASES: usize = 2;
+
+/// An answered task.
+#[derive(Clone, Debug)]
+pub struct Answer {
+    pub task_id: u64,
+    pub evaluation: Evaluation,
+    pub worker: String,
+    pub seconds: f64,
+}
+
+struct TaskEntry {
+    message: wire::Task,
+    /// Workers currently holding it, and since when.
+    leases: Vec<(u64, Instant)>,
+    failures: u32,
+}
+
+struct WorkerEntry {
+    name: String,
+    sender: mpsc::Sender<Result<wire::MasterMessage, RpcStatus>>,
+    free: u32,
+    leased: HashSet<u64>,
+    last_seen: Instant,
+}
+
+/// The scheduler's state.
+#[derive(Default)]
+struct State {
+    queue: VecDeque<u64>,
+    tasks: HashMap<u64, TaskEntry>,
+    workers: HashMap<u64, WorkerEntry>,
+    next_worker: u64,
+    answers: Vec<Answer>,
+}
+
+/// Leases tasks to workers and collects their answers.
+#[derive(Clone)]
+pub struct Scheduler {
+    state: Arc<Mutex<State>>,
+    /// Bumped whenever answers arrive.
+    answered: Arc<watch::Sender<u64>>,
+    token: Arc<String>,
+}
+
+fn task_message(m: wire::master_message::Message) -> wire::MasterMessage {
+    wire::MasterMessage { message: Some(m) }
+}
+
+impl Scheduler {
+    pub fn new(token: String) -> Self {
+        let (answered, _) = watch::channel(0);
+        Scheduler {
+            state: Arc::new(Mutex::new(State::default())),
+            answered: Arc::new(answered),
+            token: Arc::new(token),
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// Number of connected workers.
+    pub fn workers(&self) -> usize {
+        self.lock().workers.len()
+    }
+
+    /// Queues tasks for evaluation.
+    pub fn submit(&self, tasks: Vec<wire::Task>) {
+        let mut state = self.lock();
+        for t in tasks {
+            state.queue.push_back(t.task_id);
+            state.tasks.insert(
+                t.task_id,
+                TaskEntry {
+                    message: t,
+                    leases: vec![],
+                    failures: 0,
+                },
+            );
+        }
+        Self::dispatch(&mut state);
+    }
+
+    /// Waits until every task in `ids` is answered, and returns the answers.
+    pub async fn collect(&self, ids: &[u64]) -> HashMap<u64, Answer> {
+        let wanted: HashSet<u64> = ids.iter().copied().collect();
+        let mut got: HashMap<u64, Answer> = HashMap::new();
+        let mut changes = self.answered.subscribe();
+        loop {
+            {
+                let mut state = self.lock();
+                let answers = std::mem::take(&mut state.answers);
+                for a in answers {
+                    if wanted.contains(&a.task_id) {
+                        got.entry(a.task_id).or_insert(a);
+                    }
+                }
+            }
+            if got.len() == wanted.len() {
+                return got;
+            }
+            let _ = tokio::time::timeout(Duration::from_millis(500), changes.changed()).await;
+        }
+    }
+
+    fn answer(
+        state: &mut State,
+        task_id: u64,
+        evaluation: Evaluation,
+        worker: String,
+        seconds: f64,
+    ) -> bool {
+        let Some(entry) = state.tasks.remove(&task_id) else {
+            return false;
+        };
+        state.queue.retain(|&t| t != task_id);
+        for (w, _) in entry.leases {
+            if let Some(worker) = state.workers.get_mut(&w) {
+                worker.leased.remove(&task_id);
+            }
+        }
+        state.answers.push(Answer {
+            task_id,
+            evaluation,
+            worker,
+            seconds,
+        });
+        true
+    }
+
+    /// Hands queued tasks (or, with nothing queued, copies of the oldest
+    /// running ones) to workers with free slots.
+    fn dispatch(state: &mut State) {
+        let worker_ids: Vec<u64> = state.workers.keys().copied().collect();
+        let mut ids = worker_ids;
+        ids.sort_unstable();
+        for w in ids {
+            while let Some(worker) = state.workers.get(&w) {
+                if worker.free == 0 {
+                    break;
+                }
+                let next = match state.queue.pop_front() {
+                    Some(t) => Some(t),
+                    None => state
+                        .tasks
+                        .iter()
+                        .filter(|(id, e)| {
+                            e.leases.len() < MAX_LEASES
+                                && !e.leases.is_empty()
+                                && !worker.leased.contains(id)
+                        })
+                        .min_by_key(|(id, e)| (e.leases[0].1, **id))
+                        .map(|(id, _)| *id),
+                };
+                let Some(task_id) = next else { break };
+                let Some(entry) = state.tasks.get_mut(&task_id) else {
+                    continue;
+                };
+                let message =
+                    task_message(wire::master_message::Message::Task(entry.message.clone()));
+                let worker = state.workers.get_mut(&w).expect("present");
+                if worker.sender.try_send(Ok(message)).is_err() {
+                    // The stream is gone or full; the sweep will clean it up.
+                    state.queue.push_front(task_id);
+                    break;
+                }
+                entry.leases.push((w, Instant::now()));
+                worker.free -= 1;
+                worker.leased.insert(task_id);
+            }
+        }
+    }
+
+    /// Removes a worker; its leased tasks go back to the queue, or are
+    /// answered as failed once they have taken down enough workers.
+    fn lose_worker(&self, w: u64, why: &str) {
+        let mut state = self.lock();
+        let Some(worker) = state.workers.remove(&w) else {
+            return;
+        };
+        tracing::warn!(
+            worker = worker.name,
+            "worker lost: {why}; {} tasks requeued",
+            worker.leased.len()
+        );
+        let mut failed = vec![];
+        for task_id in worker.leased {
+            if let Some(entry) = state.tasks.get_mut(&task_id) {
+                entry.leases.retain(|(holder, _)| *holder != w);
+                entry.failures += 1;
+                if entry.failures >= ALLOWED_FAILURES {
+                    failed.push((task_id, entry.failures));
+                } else if entry.leases.is_empty() {
+                    state.queue.push_front(task_id);
+                }
+            }
+        }
+        let any_failed = !failed.is_empty();
+        for (task_id, n) in failed {
+            let reason = format!("task took down {n} workers (last: {why})");
+            tracing::error!(task_id, "{reason}; recorded as failed");
+            Self::answer(
+                &mut state,
+                task_id,
+                Evaluation::failed(Status::Failed(reason)),
+                "none".into(),
+                0.0,
+            );
+        }
+        Self::dispatch(&mut state);
+        drop(state);
+        if any_failed {
+            self.answered.send_modify(|n| *n += 1);
+        }
+    }
+
+    /// Drops workers that have missed their heartbeats.
+    pub fn sweep(&self) {
+        let silent: Vec<u64> = {
+            let state = self.lock();
+            state
+                .workers
+                .iter()
+                .filter(|(_, w)| w.last_seen.elapsed() > HEARTBEAT_TIMEOUT)
+                .map(|(id, _)| *id)
+                .collect()
+        };
+        for w in silent {
+            self.lose_worker(w, "missed its heartbeats");
+        }
+    }
+
+    /// Tells every worker to leave.
+    pub fn shutdown(&self, reason: &str) {
+        let state = self.lock();
+        for w in state.workers.values() {
+            let _ = w
+                .sender
+                .try_send(Ok(task_message(wire::master_message::Message::Shutdown(
+                    wire::Shutdown {
+                        reason: reason.into(),
+                    },
+                ))));
+        }
+    }
+
+    fn on_message(&self, w: u64, message: wire::worker_message::Message) -> Result<(), RpcStatus> {
+        let mut state = self.lock();
+        if let Some(worker) = state.workers.get_mut(&w) {
+            worker.last_seen = Instant::now();
+        }
+        match message {
+            wire::worker_message::Message::Hello(_) => {
+                return Err(RpcStatus::invalid_argument("hello sent twice"));
+            }
+            wire::worker_message::Message::Heartbeat(_) => {}
+            wire::worker_message::Message::Request(r) => {
+                if let Some(worker) = state.workers.get_mut(&w) {
+                    worker.free = (worker.free + r.free_slots).min(1024);
+                }
+                Self::dispatch(&mut state);
+            }
+            wire::worker_message::Message::Result(r) => {
+                let holds = state
+                    .workers
+                    .get(&w)
+                    .is_some_and(|worker| worker.leased.contains(&r.task_id));
+                if !state.tasks.contains_key(&r.task_id) || !holds {
+                    tracing::debug!(
+                        task_id = r.task_id,
+                        "late, duplicate or unknown result dropped"
+                    );
+                    return Ok(());
+                }
+                let evaluation = r
+                    .evaluation
+                    .as_ref()
+                    .ok_or_else(|| {
+                        RpcStatus::invalid_argument(format!(
+                            "result for task {} has no evaluation",
+                            r.task_id
+                        ))
+                    })
+                    .and_then(|e| {
+                        Evaluation::try_from(e).map_err(|e| {
+                            RpcStatus::invalid_argument(format!(
+                                "result for task {}: {e}",
+                                r.task_id
+                            ))
+                        })
+                    })?;
+                let seconds = if r.seconds.is_finite() {
+                    r.seconds.max(0.0)
+                } else {
+                    0.0
+                };
+                let name = state
+                    .workers
+                    .get(&w)
+                    .map(|x| x.name.clone())
+                    .unwrap_or_default();
+                Self::answer(&mut state, r.task_id, evaluation, name, seconds);
+                drop(state);
+                self.answered.send_modify(|n| *n += 1);
+            }
+        }
+        Ok(())
+    }
+}
+
+type OutStream = Pin<Box<dyn Stream<Item = Result<wire::MasterMessage, RpcStatus>> + Send>>;
+
+#[tonic::async_trait]
+impl Master for Scheduler {
+    type WorkStream = OutStream;
+
+    async fn work(
+        &self,
+        request: Request<Streaming<wire::WorkerMessage>>,
+    ) -> Result<Response<OutStream>, RpcStatus> {
+        let mut inbound = request.into_inner();
+        let first = tokio::time::timeout(HEARTBEAT_TIMEOUT, inbound.message())
+            .await
+            .map_err(|_| RpcStatus::deadline_exceeded("no hello"))??
+            .and_then(|m| m.message);
+        let Some(wire::worker_message::Message::Hello(hello)) = first else {
+            return Err(RpcStatus::invalid_argument(
+                "the first message must be a hello",
+            ));
+        };
+        if hello.protocol_version != PROTOCOL_VERSION {
+            return Err(RpcStatus::failed_precondition(format!(
+                "this worker speaks protocol version {}; the master speaks {PROTOCOL_VERSION}: run matching pulvinus builds",
+                hello.protocol_version
+            )));
+        }
+        if !constant_time_eq(hello.token.as_bytes(), self.token.as_bytes()) {
+            return Err(RpcStatus::unauthenticated(
+                "wrong token: give the master's with --token or PULVINUS_TOKEN",
+            ));
+        }
+        if hello.kind != wire::WorkerKind::Simulation as i32 {
+            return Err(RpcStatus::failed_precondition(
+                "this master has only simulation tasks",
+            ));
+        }
+        let (tx, rx) = mpsc::channel(1024);
+        let w = {
+            let mut state = self.lock();
+            state.next_worker += 1;
+            let w = state.next_worker;
+            let name = if hello.name.is_empty() {
+                format!("worker-{w}")
+            } else {
+                hello.name.chars().take(200).collect()
+            };
+            tracing::info!(worker = name, slots = hello.slots, "worker joined");
+            state.workers.insert(
+                w,
+                WorkerEntry {
+                    name,
+                    sender: tx.clone(),
+                    free: 0,
+                    leased: HashSet::new(),
+                    last_seen: Instant::now(),
+                },
+            );
+            w
+        };
+        let _ = tx
+            .send(Ok(task_message(wire::master_message::Message::Welcome(
+                wire::Welcome {
+                    protocol_version: PROTOCOL_VERSION,
+                    heartbeat_millis: HEARTBEAT_INTERVAL.as_millis() as u32,
+                },
+            ))))
+            .await;
+        let scheduler = self.clone();
+        tokio::spawn(async move {
+            let why = loop {
+                match inbound.message().await {
+                    Ok(Some(wire::WorkerMessage { message: Some(m) })) => {
+                        if let Err(status) = scheduler.on_message(w, m) {
+                            let _ = tx.send(Err(status.clone())).await;
+                            break format!("sent a bad message: {}", status.message());
+                        }
+                    }
+                    Ok(Some(_)) => {}
+                    Ok(None) => break "closed its stream".to_string(),
+                    Err(e) => break format!("stream error: {}", e.message()),
+                }
+            };
+            scheduler.lose_worker(w, &why);
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// A running master service.
+pub struct Service {
+    pub scheduler: Scheduler,
+    pub address: SocketAddr,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    server: tokio::task::JoinHandle<()>,
+}
+
+/// Binds `listen` and serves the Work stream and gRPC health checking.
+pub async fn serve(listen: SocketAddr, token: String) -> Result<Service> {
+    let listener = tokio::net::TcpListener::bind(listen)
+        .await
+        .with_context(|| format!("binding {listen}"))?;
+    let address = listener.local_addr()?;
+    let scheduler = Scheduler::new(token);
+    let (health_reporter, health_service) = tonic_health::server::health_reporter();
+    health_reporter
+        .set_serving::<MasterServer<Scheduler>>()
+        .await;
+    let service = MasterServer::new(scheduler.clone())
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let (shutdown_tx, shutdown_rx) = tokio::sync::oneshot::channel::<()>();
+    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+    let server = tokio::spawn(async move {
+        let result = tonic::transport::Server::builder()
+            .add_service(health_service)
+            .add_service(service)
+            .serve_with_incoming_shutdown(incoming, async {
+                let _ = shutdown_rx.await;
+            })
+            .await;
+        if let Err(e) = result {
+            tracing::error!("gRPC server stopped: {e}");
+        }
+    });
+    let sweeper = scheduler.clone();
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_secs(1));
+        loop {
+            tick.tick().await;
+            sweeper.sweep();
+        }
+    });
+    tracing::info!(%address, "master listening");
+    Ok(Service {
+        scheduler,
+        address,
+        shutdown: Some(shutdown_tx),
+        server,
+    })
+}
+
+impl Service {
+    /// Says goodbye to the workers and stops serving.
+    pub async fn stop(mut self) {
+        self.scheduler.shutdown("the run is over");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        let _ = tokio::time::timeout(Duration::from_secs(2), &mut self.server).await;
+    }
+}
+
+/// Local worker processes, restarted when they die, killed on drop.
+pub struct LocalWorkers {
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+/// The `worker` binary beside this `master`.
+pub fn worker_binary() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the master binary")?;
+    let path = exe.with_file_name(if cfg!(windows) {
+        "worker.exe"
+    } else {
+        "worker"
+    });
+    anyhow::ensure!(
+        path.exists(),
+        "no worker binary beside the master at {}",
+        path.display()
+    );
+    Ok(path)
+}
+
+impl LocalWorkers {
+    /// Starts `count` workers against `master_url`.
+    pub fn start(count: usize, master_url: &str, token: &str) -> Result<Self> {
+        let binary = worker_binary()?;
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let mut tasks = Vec::new();
+        for i in 0..count {
+            let (binary, url, token, stop) = (
+                binary.clone(),
+                master_url.to_owned(),
+                token.to_owned(),
+                stop.clone(),
+            );
+            tasks.push(tokio::spawn(async move {
+                let mut restarts = 0u32;
+                while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+                    let child = tokio::process::Command::new(&binary)
+                        .args(["--master", &url, "--slots", "1", "--name", &format!("local-{i}"), "--retry-seconds", "10"])
+                        .env("PULVINUS_TOKEN", &token)
+                        .kill_on_drop(true)
+                        .stdin(std::process::Stdio::null())
+                        .spawn();
+                    let mut child = match child {
+                        Ok(c) => c,
+                        Err(e) => {
+                            tracing::error!("cannot start worker {i}: {e}");
+                            tokio::time::sleep(Duration::from_secs(1)).await;
+                            continue;
+                        }
+                    };
+                    loop {
+                        tokio::select! {
+                            status = child.wait() => {
+                                if !stop.load(std::sync::atomic::Ordering::SeqCst) {
+                                    restarts += 1;
+                                    tracing::warn!("local worker {i} exited ({status:?}); restarting (restart {restarts})");
+                                    tokio::time::sleep(Duration::from_millis(200)).await;
+                                }
+                                break;
+                            }
+                            _ = tokio::time::sleep(Duration::from_millis(200)) => {
+                                if stop.load(std::sync::atomic::Ordering::SeqCst) {
+                                    let _ = tokio::time::timeout(Duration::from_secs(3), child.wait()).await;
+                                    let _ = child.kill().await;
+                                    return;
+                                }
+                            }
+                        }
+                    }
+                }
+            }));
+        }
+        Ok(LocalWorkers { stop, tasks })
+    }
+
+    /// From now on, workers that exit are not restarted.
+    pub fn begin_stop(&self) {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    }
+
+    /// Stops the workers (they were told to shut down; stragglers are killed).
+    pub async fn stop(self) {
+        self.begin_stop();
+        for t in self.tasks {
+            let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
+        }
+    }
+}

@@ -1,0 +1,418 @@
+//! The master and its workers as separate processes on loopback: the same
+//! run with 1 or 3 workers, a worker killed with SIGKILL mid-round, a
+//! worker that crashes on one genome, clients with a wrong token or
+//! protocol version, a rogue worker sending malformed results, and the
+//! standard gRPC health check.
+
+use pulvinus_common::proto::v1 as wire;
+use pulvinus_proto::v1::master_client::MasterClient;
+use pulvinus_tests::{binary, master, run_ok};
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+use tokio_stream::wrappers::ReceiverStream;
+
+fn rows(dir: &Path) -> Vec<String> {
+    // evaluation … panels, and cache_hit: every column but worker, seconds, reason.
+    std::fs::read_to_string(dir.join("evaluations.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').take(16).collect::<Vec<_>>().join(","))
+        .collect()
+}
+
+const RUN: [&str; 9] = [
+    "run",
+    "--env",
+    "moving",
+    "--evaluations",
+    "240",
+    "--population",
+    "24",
+    "--seed",
+    "3",
+];
+
+#[test]
+fn one_worker_or_three_give_the_same_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, t) = (
+        dir.path().join("one"),
+        dir.path().join("three"),
+        dir.path().join("threads"),
+    );
+    run_ok(master().args(RUN).args(["--workers", "1", "--out"]).arg(&a));
+    run_ok(master().args(RUN).args(["--workers", "3", "--out"]).arg(&b));
+    run_ok(master().args(RUN).args(["--threads", "2", "--out"]).arg(&t));
+    assert_eq!(rows(&a).len(), 241);
+    assert_eq!(rows(&a), rows(&b));
+    assert_eq!(rows(&a), rows(&t));
+    let workers: std::collections::BTreeSet<String> =
+        std::fs::read_to_string(b.join("evaluations.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(16).unwrap().to_owned())
+            .filter(|w| w.starts_with("local-"))
+            .collect();
+    assert!(
+        workers.len() >= 2,
+        "the three workers shared the work: {workers:?}"
+    );
+}
+
+type Log = std::sync::Arc<std::sync::Mutex<Vec<String>>>;
+
+/// Starts a master serving on a random loopback port; returns it, the port
+/// and its stderr lines as they come.
+fn start_master(args: &[&str], envs: &[(&str, &str)]) -> (Child, u16, Log) {
+    let mut cmd = master();
+    cmd.args(args).stderr(Stdio::piped()).stdout(Stdio::null());
+    for (k, v) in envs {
+        cmd.env(k, v);
+    }
+    let mut child = cmd.spawn().unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let log: Log = Default::default();
+    let lines = log.clone();
+    std::thread::spawn(move || {
+        let mut sent = false;
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            lines.lock().unwrap().push(line.clone());
+            if !sent && let Some(rest) = line.split("serving workers at ").nth(1) {
+                let port = rest
+                    .split_whitespace()
+                    .next()
+                    .unwrap()
+                    .rsplit(':')
+                    .next()
+                    .unwrap()
+                    .parse::<u16>()
+                    .unwrap();
+                tx.send(port).unwrap();
+                sent = true;
+            }
+        }
+    });
+    let port = rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the master announced its port");
+    (child, port, log)
+}
+
+fn wait_for(child: &mut Child, within: Duration) -> std::process::ExitStatus {
+    let deadline = Instant::now() + within;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the master did not finish in time"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn killing_a_worker_mid_round_loses_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, hurt) = (dir.path().join("whole"), dir.path().join("hurt"));
+    run_ok(
+        master()
+            .args(RUN)
+            .args(["--threads", "1", "--out"])
+            .arg(&whole),
+    );
+    // A master with one local worker, serving a second, external worker that we kill.
+    let out = hurt.to_str().unwrap().to_owned();
+    let mut args: Vec<&str> = RUN.to_vec();
+    args.extend([
+        "--workers",
+        "1",
+        "--listen",
+        "127.0.0.1:0",
+        "--token",
+        "sesame",
+        "--out",
+        &out,
+    ]);
+    let (mut m, port, log) = start_master(&args, &[]);
+    let mut external = std::process::Command::new(binary("worker"))
+        .args([
+            "--master",
+            &format!("http://127.0.0.1:{port}"),
+            "--token",
+            "sesame",
+            "--name",
+            "victim",
+        ])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Let it take work, then SIGKILL it mid-run.
+    std::thread::sleep(Duration::from_millis(700));
+    external.kill().unwrap();
+    external.wait().unwrap();
+    assert!(wait_for(&mut m, Duration::from_secs(120)).success());
+    let lost: Vec<String> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|l| l.contains("worker lost") && l.contains("victim"))
+        .cloned()
+        .collect();
+    assert_eq!(lost.len(), 1, "{lost:?}");
+    assert!(
+        lost[0].contains("1 tasks requeued"),
+        "the victim held a lease when it died: {lost:?}"
+    );
+    assert_eq!(rows(&hurt), rows(&whole));
+}
+
+#[test]
+fn a_genome_that_crashes_its_workers_is_recorded_as_failed() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("crashy");
+    // Every local worker aborts on task 30; the master restarts them each time.
+    let status = master()
+        .args(RUN)
+        .args(["--workers", "2", "--no-cache", "--out"])
+        .arg(&out)
+        .env("PULVINUS_FAULT_ABORT_ON_TASK", "30")
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let text = std::fs::read_to_string(out.join("evaluations.csv")).unwrap();
+    let row: Vec<&str> = text
+        .lines()
+        .find(|l| l.starts_with("30,"))
+        .unwrap()
+        .split(',')
+        .collect();
+    assert_eq!(row[7], "failed");
+    assert_eq!(row[8], "0");
+    assert!(row[18].contains("took down 3 workers"), "{row:?}");
+    assert_eq!(text.lines().count(), 241, "the run completed");
+}
+
+fn hello(token: &str, version: u32) -> wire::WorkerMessage {
+    wire::WorkerMessage {
+        message: Some(wire::worker_message::Message::Hello(wire::Hello {
+            kind: wire::WorkerKind::Simulation as i32,
+            slots: 1,
+            protocol_version: version,
+            token: token.into(),
+            name: "test-client".into(),
+        })),
+    }
+}
+
+async fn try_join(port: u16, token: &str, version: u32) -> Result<(), tonic::Status> {
+    let mut client = MasterClient::connect(format!("http://127.0.0.1:{port}"))
+        .await
+        .unwrap();
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    tx.send(hello(token, version)).await.unwrap();
+    let mut inbound = client.work(ReceiverStream::new(rx)).await?.into_inner();
+    inbound.message().await.map(|_| ())
+}
+
+#[test]
+fn wrong_token_or_version_is_refused_and_health_is_served() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("guarded");
+    let out = out.to_str().unwrap().to_owned();
+    let mut args: Vec<&str> = RUN.to_vec();
+    args.extend([
+        "--workers",
+        "1",
+        "--listen",
+        "127.0.0.1:0",
+        "--token",
+        "sesame",
+        "--out",
+        &out,
+    ]);
+    let (mut m, port, _) = start_master(&args, &[]);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let e = try_join(port, "wrong", pulvinus_proto::PROTOCOL_VERSION)
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
+        let e = try_join(port, "sesame", 99).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::FailedPrecondition);
+        assert!(
+            e.message().contains("protocol version 99"),
+            "{}",
+            e.message()
+        );
+        let channel = tonic::transport::Endpoint::from_shared(format!("http://127.0.0.1:{port}"))
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+        let reply = health
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: "pulvinus.v1.Master".into(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(
+            reply.status,
+            tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+        );
+    });
+    assert!(wait_for(&mut m, Duration::from_secs(120)).success());
+}
+
+#[test]
+fn a_worker_without_the_token_is_refused_with_a_clear_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("guarded");
+    let out = out.to_str().unwrap().to_owned();
+    let mut args: Vec<&str> = RUN.to_vec();
+    args.extend([
+        "--workers",
+        "1",
+        "--listen",
+        "127.0.0.1:0",
+        "--token",
+        "sesame",
+        "--out",
+        &out,
+    ]);
+    let (mut m, port, _) = start_master(&args, &[]);
+    let output = std::process::Command::new(binary("worker"))
+        .args([
+            "--master",
+            &format!("http://127.0.0.1:{port}"),
+            "--token",
+            "nope",
+        ])
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        err.contains("refused") && err.contains("wrong token"),
+        "{err}"
+    );
+    assert!(wait_for(&mut m, Duration::from_secs(120)).success());
+}
+
+#[test]
+fn listening_beyond_loopback_needs_a_token() {
+    let out = master()
+        .args([
+            "run",
+            "--listen",
+            "0.0.0.0:0",
+            "--evaluations",
+            "10",
+            "--out",
+            "/tmp/never",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("without a token"));
+}
+
+#[test]
+fn malformed_results_do_no_harm() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, rogue) = (dir.path().join("whole"), dir.path().join("rogue"));
+    run_ok(
+        master()
+            .args(RUN)
+            .args(["--threads", "1", "--out"])
+            .arg(&whole),
+    );
+    let out = rogue.to_str().unwrap().to_owned();
+    let mut args: Vec<&str> = RUN.to_vec();
+    args.extend([
+        "--workers",
+        "1",
+        "--listen",
+        "127.0.0.1:0",
+        "--token",
+        "sesame",
+        "--out",
+        &out,
+    ]);
+    let (mut m, port, _) = start_master(&args, &[]);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        // Three rogue sessions, each answering its first task with a different kind of garbage.
+        for garbage in 0..3 {
+            let Ok(mut client) = MasterClient::connect(format!("http://127.0.0.1:{port}")).await
+            else {
+                return;
+            };
+            let (tx, rx) = tokio::sync::mpsc::channel(16);
+            tx.send(hello("sesame", pulvinus_proto::PROTOCOL_VERSION))
+                .await
+                .unwrap();
+            let Ok(response) = client.work(ReceiverStream::new(rx)).await else {
+                return;
+            };
+            let mut inbound = response.into_inner();
+            let _welcome = inbound.message().await;
+            let request = wire::WorkerMessage {
+                message: Some(wire::worker_message::Message::Request(wire::WorkRequest {
+                    free_slots: 1,
+                })),
+            };
+            tx.send(request).await.unwrap();
+            let Ok(Some(wire::MasterMessage {
+                message: Some(wire::master_message::Message::Task(task)),
+            })) = tokio::time::timeout(Duration::from_secs(10), inbound.message())
+                .await
+                .unwrap_or(Ok(None))
+            else {
+                return;
+            };
+            let good = wire::Evaluation {
+                status: wire::Status::Ok as i32,
+                fitness: 123.0,
+                ..Default::default()
+            };
+            let result = match garbage {
+                0 => wire::TaskResult {
+                    task_id: task.task_id + 1_000_000,
+                    evaluation: Some(good),
+                    seconds: 0.0,
+                },
+                1 => wire::TaskResult {
+                    task_id: task.task_id,
+                    evaluation: Some(wire::Evaluation {
+                        fitness: f64::NAN,
+                        ..good
+                    }),
+                    seconds: 0.0,
+                },
+                _ => wire::TaskResult {
+                    task_id: task.task_id,
+                    evaluation: None,
+                    seconds: 0.0,
+                },
+            };
+            let _ = tx
+                .send(wire::WorkerMessage {
+                    message: Some(wire::worker_message::Message::Result(result)),
+                })
+                .await;
+            // Hold the stream a moment, then drop it (as a crashed worker would).
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    });
+    assert!(wait_for(&mut m, Duration::from_secs(120)).success());
+    assert_eq!(rows(&rogue), rows(&whole), "garbage never reached the run");
+}

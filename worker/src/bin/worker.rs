@@ -1,0 +1,77 @@
+//! `worker`: a simulation worker. It dials the master, takes tasks, runs
+//! them in the rapier3d simulator and returns the evaluations.
+
+use anyhow::Result;
+use clap::Parser;
+use pulvinus_worker::client::{Simulator, WorkerOptions, serve};
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "worker",
+    version,
+    about = "pulvinus simulation worker: evaluates robots for a master",
+    long_about = "Dials the master, holds one stream, simulates the tasks it is sent and returns \
+                  their evaluations. Started by `master --workers N` on one machine, or by hand, \
+                  SLURM or systemd on others. Set RUST_LOG for more log output."
+)]
+struct Args {
+    /// The master's URL, e.g. http://10.0.0.5:50051.
+    #[arg(long)]
+    master: String,
+    /// The master's shared token.
+    #[arg(
+        long,
+        env = "PULVINUS_TOKEN",
+        default_value = "",
+        hide_env_values = true
+    )]
+    token: String,
+    /// Tasks to run at once (one per core is the usual choice).
+    #[arg(long, default_value_t = 1)]
+    slots: u32,
+    /// A name for the master's logs and store (default: host and process id).
+    #[arg(long)]
+    name: Option<String>,
+    /// Keep trying to reach the master for this many seconds before giving up.
+    #[arg(long, default_value_t = 60)]
+    retry_seconds: u64,
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let args = Args::parse();
+    match run(args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> Result<()> {
+    anyhow::ensure!(args.slots >= 1, "--slots must be at least 1");
+    let host = std::env::var("HOSTNAME").unwrap_or_else(|_| "localhost".into());
+    let options = WorkerOptions {
+        master: args.master,
+        token: args.token,
+        slots: args.slots,
+        name: args
+            .name
+            .unwrap_or_else(|| format!("{host}:{}", std::process::id())),
+        retry_for: Duration::from_secs(args.retry_seconds),
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .max_blocking_threads(args.slots as usize + 1)
+        .enable_all()
+        .build()?;
+    runtime.block_on(serve(options, Arc::new(Simulator)))
+}

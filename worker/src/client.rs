@@ -1,0 +1,296 @@
+//! The worker's connection loop: dial the master, hold one bidirectional
+//! stream, evaluate the tasks it sends, return results, send heartbeats.
+//!
+//! The loop is generic over an [`Evaluator`], so the simulation worker and
+//! the hardware worker share it. A lost connection is retried (with
+//! backoff, for a bounded time), so workers started before their master,
+//! or kept across a master restart, find it; a master's `Shutdown` ends the
+//! worker cleanly.
+
+use crate::settings::PhysicsSettings;
+use anyhow::{Context, Result, anyhow, bail};
+use pulvinus_common::Genome;
+use pulvinus_common::proto::v1 as wire;
+use pulvinus_common::scenario::{Evaluation, Scenario, Status};
+use pulvinus_proto::v1::master_client::MasterClient;
+use pulvinus_proto::{MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+
+/// One task as the worker sees it, decoded and checked.
+#[derive(Clone, Debug)]
+pub struct TaskSpec {
+    pub id: u64,
+    pub genome: Genome,
+    pub scenario: Scenario,
+    pub physics: PhysicsSettings,
+}
+
+/// Something that turns a task into an evaluation: the simulator, or the
+/// servo bus. It runs on a blocking thread.
+pub trait Evaluator: Send + Sync + 'static {
+    fn kind(&self) -> wire::WorkerKind;
+    fn evaluate(&self, task: &TaskSpec) -> Evaluation;
+}
+
+/// The rapier3d simulator as an evaluator.
+pub struct Simulator;
+
+impl Evaluator for Simulator {
+    fn kind(&self) -> wire::WorkerKind {
+        wire::WorkerKind::Simulation
+    }
+
+    fn evaluate(&self, task: &TaskSpec) -> Evaluation {
+        fault_injection(task.id);
+        match pulvinus_common::develop(&task.genome, task.scenario.environment, &task.scenario.caps)
+        {
+            Ok(plan) => crate::sim::evaluate(&plan, &task.scenario, &task.physics),
+            Err(e) => Evaluation::failed(Status::Failed(format!("genome does not develop: {e}"))),
+        }
+    }
+}
+
+/// Fault injection for the cross-process tests: a worker whose environment
+/// names a task in `PULVINUS_FAULT_ABORT_ON_TASK` aborts (as a crash
+/// would) when it is handed that task.
+fn fault_injection(task: u64) {
+    if let Ok(spec) = std::env::var("PULVINUS_FAULT_ABORT_ON_TASK")
+        && spec.split(',').any(|t| t.trim().parse() == Ok(task))
+    {
+        eprintln!("fault injection: aborting on task {task}");
+        std::process::abort();
+    }
+}
+
+impl From<&PhysicsSettings> for wire::PhysicsSettings {
+    fn from(s: &PhysicsSettings) -> Self {
+        wire::PhysicsSettings {
+            physics_dt: s.physics_dt,
+            solver_iterations: s.solver_iterations as u32,
+            length_unit: s.length_unit,
+            contact_frequency: s.contact_frequency,
+            friction: s.friction,
+            contacts: s.contacts,
+            stiffness: s.stiffness,
+            damping: s.damping,
+            max_linear_speed: s.max_linear_speed,
+            max_angular_speed: s.max_angular_speed,
+            step_budget: s.step_budget,
+        }
+    }
+}
+
+impl TryFrom<&wire::PhysicsSettings> for PhysicsSettings {
+    type Error = anyhow::Error;
+    fn try_from(w: &wire::PhysicsSettings) -> Result<Self> {
+        let s = PhysicsSettings {
+            physics_dt: w.physics_dt,
+            solver_iterations: w.solver_iterations as usize,
+            length_unit: w.length_unit,
+            contact_frequency: w.contact_frequency,
+            friction: w.friction,
+            contacts: w.contacts,
+            stiffness: w.stiffness,
+            damping: w.damping,
+            max_linear_speed: w.max_linear_speed,
+            max_angular_speed: w.max_angular_speed,
+            step_budget: w.step_budget,
+        };
+        let positive = [
+            ("physics_dt", s.physics_dt),
+            ("length_unit", s.length_unit as f64),
+            ("contact_frequency", s.contact_frequency as f64),
+            ("max_linear_speed", s.max_linear_speed as f64),
+            ("max_angular_speed", s.max_angular_speed as f64),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("physics.{name} is {v}; it must be a positive number");
+            }
+        }
+        for (name, v) in [
+            ("friction", s.friction),
+            ("stiffness", s.stiffness),
+            ("damping", s.damping),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("physics.{name} is {v}; it must be a number ≥ 0");
+            }
+        }
+        if !(1..=64).contains(&s.solver_iterations) {
+            bail!(
+                "physics.solver_iterations is {}; expected 1-64",
+                s.solver_iterations
+            );
+        }
+        Ok(s)
+    }
+}
+
+/// Decodes a task message, naming what is wrong.
+pub fn decode_task(task: &wire::Task) -> Result<TaskSpec> {
+    let genome = task
+        .genome
+        .as_ref()
+        .ok_or_else(|| anyhow!("task {} has no genome", task.task_id))?;
+    let scenario = task
+        .scenario
+        .as_ref()
+        .ok_or_else(|| anyhow!("task {} has no scenario", task.task_id))?;
+    let physics = task
+        .physics
+        .as_ref()
+        .ok_or_else(|| anyhow!("task {} has no physics settings", task.task_id))?;
+    Ok(TaskSpec {
+        id: task.task_id,
+        genome: Genome::try_from(genome)
+            .with_context(|| format!("task {}: genome", task.task_id))?,
+        scenario: Scenario::try_from(scenario)
+            .with_context(|| format!("task {}: scenario", task.task_id))?,
+        physics: PhysicsSettings::try_from(physics)
+            .with_context(|| format!("task {}", task.task_id))?,
+    })
+}
+
+/// How a worker connects.
+#[derive(Clone, Debug)]
+pub struct WorkerOptions {
+    /// The master's URL, e.g. `http://127.0.0.1:50051`.
+    pub master: String,
+    pub token: String,
+    pub slots: u32,
+    pub name: String,
+    /// Keep trying to (re)connect for this long before giving up.
+    pub retry_for: Duration,
+}
+
+/// Why a session ended.
+enum SessionEnd {
+    /// The master said goodbye.
+    Shutdown(String),
+}
+
+/// Serves the master until it shuts down, reconnecting after failures.
+pub async fn serve(options: WorkerOptions, evaluator: Arc<dyn Evaluator>) -> Result<()> {
+    let mut backoff = Duration::from_millis(100);
+    let mut failing_since: Option<Instant> = None;
+    loop {
+        match session(&options, evaluator.clone()).await {
+            Ok(SessionEnd::Shutdown(reason)) => {
+                tracing::info!(reason, "master shut down; worker exiting");
+                return Ok(());
+            }
+            Err(e) => {
+                if let Some(status) = e.downcast_ref::<tonic::Status>()
+                    && matches!(
+                        status.code(),
+                        tonic::Code::Unauthenticated | tonic::Code::FailedPrecondition
+                    )
+                {
+                    // Refusals are final: retrying cannot fix a token or a version.
+                    return Err(anyhow!(
+                        "the master refused this worker: {}",
+                        status.message()
+                    ));
+                }
+                let since = *failing_since.get_or_insert_with(Instant::now);
+                if since.elapsed() > options.retry_for {
+                    return Err(e.context(format!(
+                        "no master at {} for {:?}",
+                        options.master, options.retry_for
+                    )));
+                }
+                tracing::warn!(
+                    "connection to {} lost: {e:#}; retrying in {backoff:?}",
+                    options.master
+                );
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+            }
+        }
+    }
+}
+
+async fn session(options: &WorkerOptions, evaluator: Arc<dyn Evaluator>) -> Result<SessionEnd> {
+    let channel = tonic::transport::Endpoint::from_shared(options.master.clone())
+        .with_context(|| {
+            format!(
+                "{:?} is not a master URL (expected http://host:port)",
+                options.master
+            )
+        })?
+        .connect_timeout(Duration::from_secs(5))
+        .connect()
+        .await
+        .with_context(|| format!("connecting to {}", options.master))?;
+    let mut client = MasterClient::new(channel)
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let (tx, rx) = mpsc::channel::<wire::WorkerMessage>(256);
+    let send = |m: wire::worker_message::Message| wire::WorkerMessage { message: Some(m) };
+    tx.send(send(wire::worker_message::Message::Hello(wire::Hello {
+        kind: evaluator.kind() as i32,
+        slots: options.slots,
+        protocol_version: PROTOCOL_VERSION,
+        token: options.token.clone(),
+        name: options.name.clone(),
+    })))
+    .await?;
+    let mut inbound = client
+        .work(ReceiverStream::new(rx))
+        .await
+        .map_err(anyhow::Error::new)?
+        .into_inner();
+    let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
+    let (done_tx, mut done_rx) = mpsc::channel::<wire::TaskResult>(64);
+    let mut welcomed = false;
+    loop {
+        tokio::select! {
+            message = inbound.message() => {
+                let message = message.map_err(anyhow::Error::new)?;
+                let Some(message) = message.and_then(|m| m.message) else {
+                    bail!("the master closed the stream");
+                };
+                match message {
+                    wire::master_message::Message::Welcome(w) => {
+                        if !welcomed {
+                            welcomed = true;
+                            let every = Duration::from_millis(w.heartbeat_millis.clamp(100, 60_000) as u64);
+                            heartbeat = tokio::time::interval(every);
+                            tx.send(send(wire::worker_message::Message::Request(wire::WorkRequest { free_slots: options.slots }))).await?;
+                        }
+                    }
+                    wire::master_message::Message::Task(task) => {
+                        let id = task.task_id;
+                        let evaluator = evaluator.clone();
+                        let done = done_tx.clone();
+                        tokio::task::spawn_blocking(move || {
+                            let start = Instant::now();
+                            let evaluation = match decode_task(&task) {
+                                Ok(spec) => evaluator.evaluate(&spec),
+                                Err(e) => Evaluation::failed(Status::Failed(format!("{e:#}"))),
+                            };
+                            let result = wire::TaskResult {
+                                task_id: id,
+                                evaluation: Some(wire::Evaluation::from(&evaluation)),
+                                seconds: start.elapsed().as_secs_f64(),
+                            };
+                            let _ = done.blocking_send(result);
+                        });
+                    }
+                    wire::master_message::Message::Shutdown(s) => return Ok(SessionEnd::Shutdown(s.reason)),
+                }
+            }
+            Some(result) = done_rx.recv() => {
+                tx.send(send(wire::worker_message::Message::Result(result))).await?;
+                tx.send(send(wire::worker_message::Message::Request(wire::WorkRequest { free_slots: 1 }))).await?;
+            }
+            _ = heartbeat.tick() => {
+                tx.send(send(wire::worker_message::Message::Heartbeat(wire::Heartbeat {}))).await?;
+            }
+        }
+    }
+}
