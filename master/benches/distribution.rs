@@ -1,0 +1,89 @@
+//! What the distribution costs: the same GA run (no phenotype cache, so
+//! every evaluation is simulated) with evaluations on 2 worker processes
+//! over gRPC, and on 2 threads of the master; their evaluations/s ratio is
+//! the distribution overhead (target ≥ 0.95). With `--paper`, also one
+//! paper-length run (46 000 evaluations, cache on) on 2 local workers: its
+//! wall time and cache hit rate.
+//!
+//! `cargo bench -p pulvinus-master --bench distribution -- [--evaluations N] [--reps R] [--paper]`
+
+use std::path::Path;
+use std::process::Command;
+
+fn arg(name: &str, default: u64) -> u64 {
+    let raw: Vec<String> = std::env::args().collect();
+    raw.iter()
+        .position(|a| a == name)
+        .and_then(|i| raw.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn run(dir: &Path, evaluations: u64, extra: &[&str]) -> serde_json::Value {
+    let _ = std::fs::remove_dir_all(dir);
+    let status = Command::new(env!("CARGO_BIN_EXE_master"))
+        .args([
+            "run",
+            "--seed",
+            "1",
+            "--evaluations",
+            &evaluations.to_string(),
+            "--out",
+        ])
+        .arg(dir)
+        .args(extra)
+        .env("RUST_LOG", "warn")
+        .status()
+        .expect("running master");
+    assert!(status.success(), "master run failed");
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary"))
+        .expect("json")
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
+}
+
+fn main() {
+    let evaluations = arg("--evaluations", 2760);
+    let reps = arg("--reps", 3) as usize;
+    let paper = std::env::args().any(|a| a == "--paper");
+    let base = std::env::temp_dir().join(format!("pulvinus-distribution-{}", std::process::id()));
+    let (mut workers, mut threads) = (vec![], vec![]);
+    for _ in 0..reps {
+        let w = run(
+            &base.join("workers"),
+            evaluations,
+            &["--workers", "2", "--no-cache"],
+        );
+        let t = run(
+            &base.join("threads"),
+            evaluations,
+            &["--threads", "2", "--no-cache"],
+        );
+        workers.push(w["evaluations_per_second"].as_f64().unwrap());
+        threads.push(t["evaluations_per_second"].as_f64().unwrap());
+    }
+    let (w, t) = (median(workers.clone()), median(threads.clone()));
+    println!("{evaluations}-evaluation run, cache off, median of {reps}:");
+    println!("  2 worker processes over gRPC: {w:.1} evaluations/s  {workers:.1?}");
+    println!("  2 threads in the master:      {t:.1} evaluations/s  {threads:.1?}");
+    println!(
+        "  distribution overhead ratio (workers ÷ threads): {:.3}",
+        w / t
+    );
+    if paper {
+        let p = run(&base.join("paper"), 46_000, &["--workers", "2"]);
+        let seconds = p["wall_seconds"].as_f64().unwrap();
+        let hits = p["cache_hits"].as_u64().unwrap();
+        println!(
+            "paper-length run (46 000 evaluations, moving light, 2 local workers): {:.0} s wall ({:.1} min), best fitness {:.4}, {hits} cache hits ({:.1} %)",
+            seconds,
+            seconds / 60.0,
+            p["best_fitness"].as_f64().unwrap(),
+            100.0 * hits as f64 / 46_000.0
+        );
+    }
+    let _ = std::fs::remove_dir_all(&base);
+}
