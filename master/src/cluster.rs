@@ -12,8 +12,8 @@
 //! with the reason) and the run goes on. A result for a task already
 //! answered, or unknown, is dropped: the first answer wins. When the queue
 //! is empty, an idle worker is given a copy of the longest-running leased
-//! task (at most two leases per task), so one slow worker cannot stall a
-//! round. A result that does not decode (NaN fitness, missing fields)
+//! task once it has run for [`STRAGGLER_AFTER`] (at most two leases per
+//! task), so one slow worker cannot stall a round. A result that does not decode (NaN fitness, missing fields)
 //! is refused and its sender disconnected, as if it had crashed.
 
 use anyhow::{Context, Result};
@@ -40,6 +40,10 @@ pub const HEARTBEAT_INTERVAL: Duration = Duration::from_millis(1000);
 pub const ALLOWED_FAILURES: u32 = 3;
 /// Most simultaneous leases of one task (the original and one re-issue).
 const MAX_LEASES: usize = 2;
+/// A task leased this long ago may be re-issued to an idle worker. Tasks
+/// take milliseconds; re-issuing every round's last task at once would only
+/// duplicate work on a healthy cluster.
+pub const STRAGGLER_AFTER: Duration = Duration::from_secs(2);
 
 /// An answered task.
 #[derive(Clone, Debug)]
@@ -82,6 +86,8 @@ pub struct Scheduler {
     /// Bumped whenever answers arrive.
     answered: Arc<watch::Sender<u64>>,
     token: Arc<String>,
+    /// Set once the run is over: workers leaving then is expected.
+    closing: Arc<std::sync::atomic::AtomicBool>,
 }
 
 fn task_message(m: wire::master_message::Message) -> wire::MasterMessage {
@@ -95,6 +101,7 @@ impl Scheduler {
             state: Arc::new(Mutex::new(State::default())),
             answered: Arc::new(answered),
             token: Arc::new(token),
+            closing: Arc::new(std::sync::atomic::AtomicBool::new(false)),
         }
     }
 
@@ -191,13 +198,24 @@ impl Scheduler {
                         .iter()
                         .filter(|(id, e)| {
                             e.leases.len() < MAX_LEASES
-                                && !e.leases.is_empty()
+                                && e.leases
+                                    .first()
+                                    .is_some_and(|(_, since)| since.elapsed() >= STRAGGLER_AFTER)
                                 && !worker.leased.contains(id)
                         })
                         .min_by_key(|(id, e)| (e.leases[0].1, **id))
                         .map(|(id, _)| *id),
                 };
                 let Some(task_id) = next else { break };
+                if let Some(entry) = state.tasks.get(&task_id)
+                    && !entry.leases.is_empty()
+                {
+                    tracing::info!(
+                        task_id,
+                        "re-issued to a second worker: running for {:?}",
+                        entry.leases[0].1.elapsed()
+                    );
+                }
                 let Some(entry) = state.tasks.get_mut(&task_id) else {
                     continue;
                 };
@@ -223,11 +241,15 @@ impl Scheduler {
         let Some(worker) = state.workers.remove(&w) else {
             return;
         };
-        tracing::warn!(
-            worker = worker.name,
-            "worker lost: {why}; {} tasks requeued",
-            worker.leased.len()
-        );
+        if self.closing.load(std::sync::atomic::Ordering::SeqCst) {
+            tracing::debug!(worker = worker.name, "worker left: {why}");
+        } else {
+            tracing::warn!(
+                worker = worker.name,
+                "worker lost: {why}; {} tasks requeued",
+                worker.leased.len()
+            );
+        }
         let mut failed = vec![];
         for task_id in worker.leased {
             if let Some(entry) = state.tasks.get_mut(&task_id) {
@@ -273,10 +295,14 @@ impl Scheduler {
         for w in silent {
             self.lose_worker(w, "missed its heartbeats");
         }
+        // Stragglers become eligible for re-issue with time alone.
+        Self::dispatch(&mut self.lock());
     }
 
     /// Tells every worker to leave.
     pub fn shutdown(&self, reason: &str) {
+        self.closing
+            .store(true, std::sync::atomic::Ordering::SeqCst);
         let state = self.lock();
         for w in state.workers.values() {
             let _ = w

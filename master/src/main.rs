@@ -4,6 +4,7 @@
 //! service and the run store build on the same commands.
 
 mod cluster;
+mod experiment;
 mod ga;
 mod run;
 mod store;
@@ -50,6 +51,25 @@ enum Command {
     /// SIGTERM stops after the current round; `master resume DIR` continues
     /// exactly where it stopped.
     Run(RunArgs),
+    /// Run (or continue) a grid of conditions × seeds from an experiment file.
+    ///
+    /// Each cell is a normal run directory under OUT
+    /// (<environment>-solar<K>-cost<c>/seed-<s>); running the same file again
+    /// skips finished cells and resumes a half-finished one. The repository
+    /// ships deploy/experiments/paper.toml (the paper's 288 runs) and
+    /// quick.toml (the same shape, small enough for a laptop).
+    Experiment {
+        /// The experiment file (TOML).
+        file: PathBuf,
+        /// Where the grid's run directories go.
+        #[arg(long)]
+        out: PathBuf,
+        /// List the cells and exit.
+        #[arg(long)]
+        dry_run: bool,
+        #[command(flatten)]
+        exec: ExecArgs,
+    },
     /// Continue a stopped or killed run from its last committed round.
     ///
     /// The continued run is bit for bit the run that would have happened
@@ -361,6 +381,45 @@ fn run(cli: Cli) -> Result<()> {
             let result = run::start(&args.out, config, &evaluators.execution);
             evaluators.stop();
             report(&result?, &args.out);
+        }
+        Command::Experiment {
+            file,
+            out,
+            dry_run,
+            exec,
+        } => {
+            let experiment = experiment::Experiment::load(&file)?;
+            let cells = experiment.cells(&out);
+            if dry_run {
+                for c in &cells {
+                    println!("{}", c.dir.display());
+                }
+                eprintln!(
+                    "{}: {} conditions × {} seeds = {} runs of {} evaluations",
+                    experiment.name,
+                    experiment.conditions().len(),
+                    experiment.seeds().len(),
+                    cells.len(),
+                    experiment.evaluations
+                );
+                return Ok(());
+            }
+            let evaluators = Evaluators::start(&exec)?;
+            let result = experiment::run_grid(&experiment, &out, &evaluators.execution);
+            evaluators.stop();
+            let finished = result?;
+            eprintln!(
+                "{finished} of {} runs complete in {}",
+                cells.len(),
+                out.display()
+            );
+            if finished < cells.len() {
+                eprintln!(
+                    "continue with: master experiment {} --out {}",
+                    file.display(),
+                    out.display()
+                );
+            }
         }
         Command::Resume { dir, exec } => {
             let evaluators = Evaluators::start(&exec)?;

@@ -72,6 +72,9 @@ pub struct Execution {
     pub stop: Arc<AtomicBool>,
     /// Stop after this many rounds in this process (tests of resume).
     pub max_rounds: Option<u64>,
+    /// A bar shared by several runs (an experiment grid): each run adds its
+    /// evaluations to it instead of drawing its own.
+    pub progress: Option<indicatif::ProgressBar>,
 }
 
 impl Default for Execution {
@@ -81,6 +84,7 @@ impl Default for Execution {
             progress_bar: std::io::stderr().is_terminal(),
             stop: Arc::new(AtomicBool::new(false)),
             max_rounds: None,
+            progress: None,
         }
     }
 }
@@ -318,6 +322,8 @@ pub fn resume(dir: &Path, execution: &Execution) -> Result<Summary> {
 
 struct Progress {
     bar: Option<indicatif::ProgressBar>,
+    shared: Option<indicatif::ProgressBar>,
+    shown: u64,
     last_log: Instant,
 }
 
@@ -335,14 +341,25 @@ impl Progress {
             bar.set_position(done);
             bar
         });
+        let shared = execution.progress.clone();
+        if let Some(shared) = &shared {
+            shared.inc(done);
+        }
         Progress {
             bar,
+            shared,
+            shown: done,
             last_log: Instant::now(),
         }
     }
 
     fn update(&mut self, done: u64, budget: u64, best: f64, rate: f64, evaluators: &str) {
         let message = format!("best fitness {best:.4}, {evaluators}");
+        if let Some(shared) = &self.shared {
+            shared.inc(done.saturating_sub(self.shown));
+            self.shown = done;
+            return;
+        }
         match &self.bar {
             Some(bar) => {
                 bar.set_position(done);

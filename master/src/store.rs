@@ -146,12 +146,15 @@ impl RunStore {
                 dir.display()
             );
         }
+        // Built under a temporary name and renamed into place once complete,
+        // so a crash during creation never leaves a half-made run.db behind.
+        let fresh = dir.join(format!("{DATABASE}.creating"));
+        let _ = std::fs::remove_file(&fresh);
         let conn =
-            Connection::open(&path).with_context(|| format!("creating {}", path.display()))?;
+            Connection::open(&fresh).with_context(|| format!("creating {}", fresh.display()))?;
         conn.execute_batch(&format!(
             "PRAGMA application_id = {APPLICATION_ID};
              PRAGMA user_version = {SCHEMA_VERSION};
-             PRAGMA journal_mode = WAL;
              PRAGMA synchronous = FULL;
              CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
              CREATE TABLE evaluations (
@@ -187,13 +190,18 @@ impl RunStore {
             "INSERT INTO meta (key, value) VALUES ('config', ?1)",
             params![config_json],
         )?;
-        let store = RunStore {
-            conn,
-            dir: dir.to_owned(),
-        };
+        drop(conn);
         std::fs::write(dir.join(EVALUATIONS_CSV), CSV_HEADER)
             .with_context(|| format!("writing {}", dir.join(EVALUATIONS_CSV).display()))?;
-        Ok(store)
+        std::fs::File::open(&fresh)?.sync_all()?;
+        std::fs::rename(&fresh, &path).with_context(|| format!("creating {}", path.display()))?;
+        let conn =
+            Connection::open(&path).with_context(|| format!("opening {}", path.display()))?;
+        conn.execute_batch("PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL;")?;
+        Ok(RunStore {
+            conn,
+            dir: dir.to_owned(),
+        })
     }
 
     /// Opens an existing run store, checking that it is one.

@@ -416,3 +416,69 @@ fn malformed_results_do_no_harm() {
     assert!(wait_for(&mut m, Duration::from_secs(120)).success());
     assert_eq!(rows(&rogue), rows(&whole), "garbage never reached the run");
 }
+
+#[test]
+fn a_stalled_worker_does_not_stall_the_round() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, slow) = (dir.path().join("whole"), dir.path().join("slow"));
+    run_ok(
+        master()
+            .args(RUN)
+            .args(["--threads", "1", "--out"])
+            .arg(&whole),
+    );
+    let out = slow.to_str().unwrap().to_owned();
+    let mut args: Vec<&str> = RUN.to_vec();
+    args.extend([
+        "--workers",
+        "1",
+        "--listen",
+        "127.0.0.1:0",
+        "--token",
+        "sesame",
+        "--out",
+        &out,
+    ]);
+    let (mut m, port, log) = start_master(&args, &[]);
+    let mut stalled = std::process::Command::new(binary("worker"))
+        .args([
+            "--master",
+            &format!("http://127.0.0.1:{port}"),
+            "--token",
+            "sesame",
+            "--name",
+            "sloth",
+        ])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Freeze it (SIGSTOP) once it has joined and taken a task: it holds its lease
+    // but never answers.
+    std::thread::sleep(Duration::from_millis(700));
+    let pid = stalled.id().to_string();
+    assert!(
+        std::process::Command::new("kill")
+            .args(["-STOP", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let status = wait_for(&mut m, Duration::from_secs(120));
+    let _ = std::process::Command::new("kill")
+        .args(["-CONT", &pid])
+        .status();
+    let _ = stalled.kill();
+    let _ = stalled.wait();
+    assert!(status.success());
+    let lines = log.lock().unwrap().clone();
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("re-issued to a second worker"))
+            || lines
+                .iter()
+                .any(|l| l.contains("sloth") && l.contains("missed its heartbeats")),
+        "the frozen worker's task was taken over"
+    );
+    assert_eq!(rows(&slow), rows(&whole));
+}

@@ -1,0 +1,337 @@
+//! Experiment grids: groups of conditions (environment × panel cap ×
+//! energy cost) × seeds, as in MODEL.md §8. Every cell is a normal run
+//! directory (`OUT/<environment>-solar<K>-cost<c>/seed-<s>`), so the store,
+//! `resume` and the CSV exports work as for any run. Running a grid again
+//! resumes it: finished cells are left alone, a half-finished cell
+//! continues from its last committed round, missing cells start. A cell
+//! that two groups share (the moving light at cost 0 is in both of the
+//! paper's) is run once.
+
+use crate::ga::GaConfig;
+use crate::run::{self, Execution, RunConfig};
+use anyhow::{Context, Result, bail};
+use pulvinus_common::scenario::Scenario;
+use pulvinus_common::{Caps, Environment};
+use pulvinus_worker::PhysicsSettings;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+
+/// Seeds: a count (0..n) or an explicit list.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(untagged)]
+pub enum Seeds {
+    Count(u64),
+    List(Vec<u64>),
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Group {
+    pub name: String,
+    pub environments: Vec<Environment>,
+    pub max_solar: Vec<u32>,
+    #[serde(default = "zero_cost")]
+    pub energy_cost: Vec<f64>,
+}
+
+fn zero_cost() -> Vec<f64> {
+    vec![0.0]
+}
+
+/// An experiment file (TOML).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Experiment {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Evaluations per run.
+    pub evaluations: u64,
+    #[serde(default = "paper_population")]
+    pub population: usize,
+    pub seeds: Seeds,
+    #[serde(rename = "group")]
+    pub groups: Vec<Group>,
+}
+
+fn paper_population() -> usize {
+    92
+}
+
+/// One condition of the grid.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Condition {
+    pub environment: Environment,
+    pub max_solar: u32,
+    pub energy_cost: f64,
+}
+
+impl Condition {
+    pub fn label(&self) -> String {
+        format!(
+            "{}-solar{}-cost{}",
+            self.environment, self.max_solar, self.energy_cost
+        )
+    }
+}
+
+/// One run of the grid.
+#[derive(Clone, Debug, Serialize)]
+pub struct Cell {
+    pub condition: Condition,
+    /// The groups this cell belongs to.
+    pub groups: Vec<String>,
+    pub seed: u64,
+    pub dir: PathBuf,
+}
+
+impl Experiment {
+    pub fn load(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let experiment: Experiment = toml::from_str(&text)
+            .with_context(|| format!("{} is not a valid experiment", path.display()))?;
+        experiment
+            .check()
+            .with_context(|| format!("in {}", path.display()))?;
+        Ok(experiment)
+    }
+
+    fn check(&self) -> Result<()> {
+        if self.groups.is_empty() {
+            bail!("no [[group]] of conditions");
+        }
+        if self.evaluations == 0 || self.population == 0 {
+            bail!("evaluations and population must be at least 1");
+        }
+        for g in &self.groups {
+            if g.environments.is_empty() || g.max_solar.is_empty() || g.energy_cost.is_empty() {
+                bail!(
+                    "group {:?} has an empty list of environments, max_solar or energy_cost",
+                    g.name
+                );
+            }
+            for &k in &g.max_solar {
+                Caps::with_max_solar(k)
+                    .with_context(|| format!("group {:?}: max_solar {k}", g.name))?;
+            }
+            if let Some(c) = g
+                .energy_cost
+                .iter()
+                .find(|c| !(c.is_finite() && **c >= 0.0))
+            {
+                bail!(
+                    "group {:?}: energy_cost {c} must be a finite number ≥ 0",
+                    g.name
+                );
+            }
+        }
+        if self.seeds().is_empty() {
+            bail!("no seeds");
+        }
+        Ok(())
+    }
+
+    pub fn seeds(&self) -> Vec<u64> {
+        match &self.seeds {
+            Seeds::Count(n) => (0..*n).collect(),
+            Seeds::List(l) => l.clone(),
+        }
+    }
+
+    /// The distinct conditions, in file order, with the groups holding each.
+    pub fn conditions(&self) -> Vec<(Condition, Vec<String>)> {
+        let mut out: Vec<(Condition, Vec<String>)> = Vec::new();
+        for g in &self.groups {
+            for &environment in &g.environments {
+                for &max_solar in &g.max_solar {
+                    for &energy_cost in &g.energy_cost {
+                        let c = Condition {
+                            environment,
+                            max_solar,
+                            energy_cost,
+                        };
+                        match out.iter_mut().find(|(o, _)| *o == c) {
+                            Some((_, groups)) => groups.push(g.name.clone()),
+                            None => out.push((c, vec![g.name.clone()])),
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Every cell, with its run directory under `out`.
+    pub fn cells(&self, out: &Path) -> Vec<Cell> {
+        let seeds = self.seeds();
+        self.conditions()
+            .into_iter()
+            .flat_map(|(condition, groups)| {
+                let seeds = seeds.clone();
+                seeds.into_iter().map(move |seed| Cell {
+                    condition,
+                    groups: groups.clone(),
+                    seed,
+                    dir: out.join(condition.label()).join(format!("seed-{seed}")),
+                })
+            })
+            .collect()
+    }
+
+    fn config(&self, cell: &Cell) -> Result<RunConfig> {
+        Ok(RunConfig {
+            scenario: Scenario {
+                environment: cell.condition.environment,
+                energy_cost: cell.condition.energy_cost,
+                caps: Caps::with_max_solar(cell.condition.max_solar)?,
+                ..Scenario::default()
+            },
+            ga: GaConfig {
+                population: self.population,
+                round_size: self.population,
+                budget: self.evaluations,
+                ..GaConfig::default()
+            },
+            seed: cell.seed,
+            physics: PhysicsSettings::default(),
+            cache: true,
+        })
+    }
+}
+
+/// `experiment.json`: what the grid is, for reports.
+#[derive(Serialize)]
+struct Manifest<'a> {
+    name: &'a str,
+    description: &'a str,
+    evaluations: u64,
+    population: usize,
+    cells: &'a [Cell],
+}
+
+/// Runs (or resumes) every cell of the grid in order.
+pub fn run_grid(experiment: &Experiment, out: &Path, execution: &Execution) -> Result<usize> {
+    let cells = experiment.cells(out);
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let manifest = Manifest {
+        name: &experiment.name,
+        description: &experiment.description,
+        evaluations: experiment.evaluations,
+        population: experiment.population,
+        cells: &cells,
+    };
+    pulvinus_common::write_atomically(
+        &out.join("experiment.json"),
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    let total = cells.len() as u64 * experiment.evaluations;
+    let bar = execution.progress_bar.then(|| {
+        let bar = indicatif::ProgressBar::new(total);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} evaluations of the grid ({per_sec}, ETA {eta}) {msg}",
+            )
+            .expect("template")
+            .progress_chars("=> "),
+        );
+        bar
+    });
+    let mut finished = 0;
+    for (i, cell) in cells.iter().enumerate() {
+        if execution.stop.load(Ordering::SeqCst) {
+            break;
+        }
+        let label = format!(
+            "cell {}/{} {} seed {}",
+            i + 1,
+            cells.len(),
+            cell.condition.label(),
+            cell.seed
+        );
+        let inner = Execution {
+            progress_bar: false,
+            progress: bar.clone(),
+            ..execution.clone()
+        };
+        if let Some(bar) = &bar {
+            bar.set_message(label.clone());
+        }
+        let summary = if cell.dir.join(crate::store::DATABASE).exists() {
+            run::resume(&cell.dir, &inner).with_context(|| format!("resuming {label}"))?
+        } else {
+            run::start(&cell.dir, experiment.config(cell)?, &inner)
+                .with_context(|| format!("starting {label}"))?
+        };
+        if summary.status == "complete" {
+            finished += 1;
+        }
+        tracing::info!(
+            "{label}: {} ({} evaluations, best fitness {:.4})",
+            summary.status,
+            summary.evaluations,
+            summary.best_fitness
+        );
+    }
+    if let Some(bar) = &bar {
+        bar.finish();
+    }
+    Ok(finished)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped(name: &str) -> Experiment {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../deploy/experiments")
+            .join(name);
+        Experiment::load(&path).unwrap()
+    }
+
+    #[test]
+    fn the_paper_grid_has_the_papers_shape() {
+        let e = shipped("paper.toml");
+        // 4 environments × 3 caps, and moving × 5 costs × 3 caps, sharing moving × cost 0.
+        assert_eq!(e.conditions().len(), 4 * 3 + 5 * 3 - 3);
+        assert_eq!(e.cells(Path::new("x")).len(), 24 * 12);
+        assert_eq!(e.evaluations, 46_000);
+        assert_eq!(e.population, 92);
+        let shared = e
+            .conditions()
+            .into_iter()
+            .filter(|(_, g)| g.len() == 2)
+            .count();
+        assert_eq!(shared, 3);
+    }
+
+    #[test]
+    fn the_quick_grid_keeps_the_shape() {
+        let (q, p) = (shipped("quick.toml"), shipped("paper.toml"));
+        let conditions = |e: &Experiment| {
+            e.conditions()
+                .into_iter()
+                .map(|(c, _)| c)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(conditions(&q), conditions(&p));
+        assert!(q.evaluations < p.evaluations && q.seeds().len() < p.seeds().len());
+    }
+
+    #[test]
+    fn bad_experiments_are_named() {
+        let bad = |text: &str| {
+            toml::from_str::<Experiment>(text)
+                .map_err(|e| e.to_string())
+                .and_then(|e| e.check().map_err(|e| e.to_string()))
+        };
+        let e = bad("name='x'\nevaluations=10\nseeds=1\n[[group]]\nname='g'\nenvironments=['moving']\nmax_solar=[9]\n").unwrap_err();
+        assert!(e.contains("max_solar 9"), "{e}");
+        let e = bad("name='x'\nevaluations=10\nseeds=1\n[[group]]\nname='g'\nenvironments=['sunny']\nmax_solar=[1]\n").unwrap_err();
+        assert!(e.contains("sunny"), "{e}");
+        let e = bad("name='x'\nevaluations=10\nseeds=1\n").unwrap_err();
+        assert!(e.contains("group"), "{e}");
+    }
+}
