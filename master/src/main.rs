@@ -188,6 +188,12 @@ struct ExecArgs {
     /// master: a random one given to the local workers).
     #[arg(long, env = "PULVINUS_TOKEN", hide_env_values = true)]
     token: Option<String>,
+    /// Serve remote workers over TLS with this certificate (PEM); needs --tls-key.
+    #[arg(long, requires = "tls_key", requires = "listen")]
+    tls_cert: Option<PathBuf>,
+    /// The private key (PEM) of --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
     /// Evaluate on this many threads of the master instead of worker processes.
     #[arg(long, conflicts_with_all = ["workers", "listen"])]
     threads: Option<usize>,
@@ -274,10 +280,10 @@ impl Evaluators {
         }
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         let local = args.workers.unwrap_or(cores);
-        let listen = args
-            .listen
-            .unwrap_or_else(|| std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
-        if !listen.ip().is_loopback() && args.token.as_deref().unwrap_or("").is_empty() {
+        if let Some(listen) = args.listen
+            && !listen.ip().is_loopback()
+            && args.token.as_deref().unwrap_or("").is_empty()
+        {
             anyhow::bail!(
                 "refusing to serve {listen} without a token: anyone who can reach it could join the run. \
                  Give --token (or PULVINUS_TOKEN) and pass the same to the workers"
@@ -296,19 +302,33 @@ impl Evaluators {
             .worker_threads(2)
             .enable_all()
             .build()?;
+        let listen = cluster::Listen {
+            public: args.listen,
+            tls: args
+                .tls_cert
+                .clone()
+                .zip(args.tls_key.clone())
+                .map(|(cert, key)| cluster::TlsFiles { cert, key }),
+        };
         let service = runtime.block_on(cluster::serve(listen, token.clone()))?;
-        let url = format!("http://127.0.0.1:{}", service.address.port());
+        let url = format!("http://{}", service.local_address);
         let locals = if local > 0 {
             let _guard = runtime.enter();
             Some(cluster::LocalWorkers::start(local, &url, &token)?)
         } else {
             None
         };
-        if args.listen.is_some() {
+        if let Some(address) = service.public_address {
+            let tls = args.tls_cert.is_some();
             eprintln!(
-                "serving workers at {} (worker --master http://<this host>:{} --token …)",
-                service.address,
-                service.address.port()
+                "serving workers at {address} (worker --master {}://<this host>:{} --token …{})",
+                if tls { "https" } else { "http" },
+                address.port(),
+                if tls {
+                    " --tls-ca <the certificate's CA>"
+                } else {
+                    ""
+                }
             );
         }
         execution.backend = run::Backend::Workers {

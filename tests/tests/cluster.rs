@@ -482,3 +482,131 @@ fn a_stalled_worker_does_not_stall_the_round() {
     );
     assert_eq!(rows(&slow), rows(&whole));
 }
+
+#[test]
+fn remote_workers_can_use_tls() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = rcgen::generate_simple_self_signed(vec!["localhost".to_string()]).unwrap();
+    let (cert, private) = (dir.path().join("cert.pem"), dir.path().join("key.pem"));
+    std::fs::write(&cert, key.cert.pem()).unwrap();
+    std::fs::write(&private, key.signing_key.serialize_pem()).unwrap();
+    let (whole, secure) = (dir.path().join("whole"), dir.path().join("secure"));
+    run_ok(
+        master()
+            .args(RUN)
+            .args(["--threads", "1", "--out"])
+            .arg(&whole),
+    );
+    let out = secure.to_str().unwrap().to_owned();
+    let (cert_s, key_s) = (
+        cert.to_str().unwrap().to_owned(),
+        private.to_str().unwrap().to_owned(),
+    );
+    let mut args: Vec<&str> = RUN.to_vec();
+    // No local workers: only the TLS worker evaluates.
+    args.extend([
+        "--workers",
+        "0",
+        "--listen",
+        "127.0.0.1:0",
+        "--token",
+        "sesame",
+        "--tls-cert",
+        &cert_s,
+    ]);
+    args.extend(["--tls-key", &key_s, "--out", &out]);
+    let (mut m, port, _) = start_master(&args, &[]);
+    // A plain-text client cannot talk to the TLS port.
+    let plain = std::process::Command::new(binary("worker"))
+        .args([
+            "--master",
+            &format!("http://127.0.0.1:{port}"),
+            "--token",
+            "sesame",
+            "--retry-seconds",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(!plain.status.success());
+    let mut worker = std::process::Command::new(binary("worker"))
+        .args([
+            "--master",
+            &format!("https://localhost:{port}"),
+            "--token",
+            "sesame",
+            "--tls-ca",
+        ])
+        .arg(&cert)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    assert!(wait_for(&mut m, Duration::from_secs(120)).success());
+    assert!(
+        wait_for(&mut worker, Duration::from_secs(30)).success(),
+        "the worker left when the master shut down"
+    );
+    assert_eq!(rows(&secure), rows(&whole));
+}
+
+#[test]
+fn sigterm_makes_a_worker_leave_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, left) = (dir.path().join("whole"), dir.path().join("left"));
+    run_ok(
+        master()
+            .args(RUN)
+            .args(["--threads", "1", "--out"])
+            .arg(&whole),
+    );
+    let out = left.to_str().unwrap().to_owned();
+    let mut args: Vec<&str> = RUN.to_vec();
+    args.extend([
+        "--workers",
+        "1",
+        "--listen",
+        "127.0.0.1:0",
+        "--token",
+        "sesame",
+        "--out",
+        &out,
+    ]);
+    let (mut m, port, log) = start_master(&args, &[]);
+    let mut leaver = std::process::Command::new(binary("worker"))
+        .args([
+            "--master",
+            &format!("http://127.0.0.1:{port}"),
+            "--token",
+            "sesame",
+            "--name",
+            "leaver",
+        ])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    let pid = leaver.id().to_string();
+    assert!(
+        std::process::Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    assert!(
+        wait_for(&mut leaver, Duration::from_secs(10)).success(),
+        "SIGTERM ends the worker cleanly"
+    );
+    assert!(wait_for(&mut m, Duration::from_secs(120)).success());
+    let lines = log.lock().unwrap().clone();
+    let gone: Vec<&String> = lines
+        .iter()
+        .filter(|l| l.contains("leaver") && l.contains("worker lost"))
+        .collect();
+    assert_eq!(gone.len(), 1, "{gone:?}");
+    assert!(
+        !gone[0].contains("heartbeats"),
+        "noticed at once, not by a missed heartbeat: {gone:?}"
+    );
+    assert_eq!(rows(&left), rows(&whole));
+}

@@ -37,6 +37,12 @@ struct Args {
     /// Keep trying to reach the master for this many seconds before giving up.
     #[arg(long, default_value_t = 60)]
     retry_seconds: u64,
+    /// Verify a TLS master with this CA certificate (PEM); use an https:// URL.
+    #[arg(long)]
+    tls_ca: Option<std::path::PathBuf>,
+    /// The name on the master's certificate, if not the URL's host.
+    #[arg(long)]
+    tls_domain: Option<String>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -58,6 +64,10 @@ fn main() -> std::process::ExitCode {
 
 fn run(args: Args) -> Result<()> {
     anyhow::ensure!(args.slots >= 1, "--slots must be at least 1");
+    anyhow::ensure!(
+        !args.master.starts_with("https://") || args.tls_ca.is_some(),
+        "an https:// master needs --tls-ca: the CA certificate that signed the master's"
+    );
     let host = std::env::var("HOSTNAME").unwrap_or_else(|_| "localhost".into());
     let options = WorkerOptions {
         master: args.master,
@@ -67,6 +77,12 @@ fn run(args: Args) -> Result<()> {
             .name
             .unwrap_or_else(|| format!("{host}:{}", std::process::id())),
         retry_for: Duration::from_secs(args.retry_seconds),
+        tls_ca: args
+            .tls_ca
+            .as_ref()
+            .map(|p| std::fs::read(p).map_err(|e| anyhow::anyhow!("reading {}: {e}", p.display())))
+            .transpose()?,
+        tls_domain: args.tls_domain,
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
