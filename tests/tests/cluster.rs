@@ -64,14 +64,29 @@ fn one_worker_or_three_give_the_same_run() {
 
 type Log = std::sync::Arc<std::sync::Mutex<Vec<String>>>;
 
+/// The RUN with one local worker, serving remote workers with token
+/// "sesame" on a random loopback port, writing to `out`.
+fn serving_master(out: &Path) -> (Child, u16, Log) {
+    let out = out.to_str().unwrap();
+    let mut args: Vec<&str> = RUN.to_vec();
+    args.extend([
+        "--workers",
+        "1",
+        "--listen",
+        "127.0.0.1:0",
+        "--token",
+        "sesame",
+        "--out",
+        out,
+    ]);
+    start_master(&args)
+}
+
 /// Starts a master serving on a random loopback port; returns it, the port
 /// and its stderr lines as they come.
-fn start_master(args: &[&str], envs: &[(&str, &str)]) -> (Child, u16, Log) {
+fn start_master(args: &[&str]) -> (Child, u16, Log) {
     let mut cmd = master();
     cmd.args(args).stderr(Stdio::piped()).stdout(Stdio::null());
-    for (k, v) in envs {
-        cmd.env(k, v);
-    }
     let mut child = cmd.spawn().unwrap();
     let stderr = child.stderr.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
@@ -127,19 +142,7 @@ fn killing_a_worker_mid_round_loses_nothing() {
             .arg(&whole),
     );
     // A master with one local worker, serving a second, external worker that we kill.
-    let out = hurt.to_str().unwrap().to_owned();
-    let mut args: Vec<&str> = RUN.to_vec();
-    args.extend([
-        "--workers",
-        "1",
-        "--listen",
-        "127.0.0.1:0",
-        "--token",
-        "sesame",
-        "--out",
-        &out,
-    ]);
-    let (mut m, port, log) = start_master(&args, &[]);
+    let (mut m, port, log) = serving_master(&hurt);
     let mut external = std::process::Command::new(binary("worker"))
         .args([
             "--master",
@@ -225,19 +228,7 @@ async fn try_join(port: u16, token: &str, version: u32) -> Result<(), tonic::Sta
 fn wrong_token_or_version_is_refused_and_health_is_served() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("guarded");
-    let out = out.to_str().unwrap().to_owned();
-    let mut args: Vec<&str> = RUN.to_vec();
-    args.extend([
-        "--workers",
-        "1",
-        "--listen",
-        "127.0.0.1:0",
-        "--token",
-        "sesame",
-        "--out",
-        &out,
-    ]);
-    let (mut m, port, _) = start_master(&args, &[]);
+    let (mut m, port, _) = serving_master(&out);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         let e = try_join(port, "wrong", pulvinus_proto::PROTOCOL_VERSION)
@@ -276,19 +267,7 @@ fn wrong_token_or_version_is_refused_and_health_is_served() {
 fn a_worker_without_the_token_is_refused_with_a_clear_message() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("guarded");
-    let out = out.to_str().unwrap().to_owned();
-    let mut args: Vec<&str> = RUN.to_vec();
-    args.extend([
-        "--workers",
-        "1",
-        "--listen",
-        "127.0.0.1:0",
-        "--token",
-        "sesame",
-        "--out",
-        &out,
-    ]);
-    let (mut m, port, _) = start_master(&args, &[]);
+    let (mut m, port, _) = serving_master(&out);
     let output = std::process::Command::new(binary("worker"))
         .args([
             "--master",
@@ -335,19 +314,7 @@ fn malformed_results_do_no_harm() {
             .args(["--threads", "1", "--out"])
             .arg(&whole),
     );
-    let out = rogue.to_str().unwrap().to_owned();
-    let mut args: Vec<&str> = RUN.to_vec();
-    args.extend([
-        "--workers",
-        "1",
-        "--listen",
-        "127.0.0.1:0",
-        "--token",
-        "sesame",
-        "--out",
-        &out,
-    ]);
-    let (mut m, port, _) = start_master(&args, &[]);
+    let (mut m, port, _) = serving_master(&rogue);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         // Three rogue sessions, each answering its first task with a different kind of garbage.
@@ -427,19 +394,7 @@ fn a_stalled_worker_does_not_stall_the_round() {
             .args(["--threads", "1", "--out"])
             .arg(&whole),
     );
-    let out = slow.to_str().unwrap().to_owned();
-    let mut args: Vec<&str> = RUN.to_vec();
-    args.extend([
-        "--workers",
-        "1",
-        "--listen",
-        "127.0.0.1:0",
-        "--token",
-        "sesame",
-        "--out",
-        &out,
-    ]);
-    let (mut m, port, log) = start_master(&args, &[]);
+    let (mut m, port, log) = serving_master(&slow);
     let mut stalled = std::process::Command::new(binary("worker"))
         .args([
             "--master",
@@ -515,7 +470,7 @@ fn remote_workers_can_use_tls() {
         &cert_s,
     ]);
     args.extend(["--tls-key", &key_s, "--out", &out]);
-    let (mut m, port, _) = start_master(&args, &[]);
+    let (mut m, port, _) = start_master(&args);
     // A plain-text client cannot talk to the TLS port.
     let plain = std::process::Command::new(binary("worker"))
         .args([
@@ -559,19 +514,7 @@ fn sigterm_makes_a_worker_leave_at_once() {
             .args(["--threads", "1", "--out"])
             .arg(&whole),
     );
-    let out = left.to_str().unwrap().to_owned();
-    let mut args: Vec<&str> = RUN.to_vec();
-    args.extend([
-        "--workers",
-        "1",
-        "--listen",
-        "127.0.0.1:0",
-        "--token",
-        "sesame",
-        "--out",
-        &out,
-    ]);
-    let (mut m, port, log) = start_master(&args, &[]);
+    let (mut m, port, log) = serving_master(&left);
     let mut leaver = std::process::Command::new(binary("worker"))
         .args([
             "--master",
