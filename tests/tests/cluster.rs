@@ -64,6 +64,42 @@ fn one_worker_or_three_give_the_same_run() {
 
 type Log = std::sync::Arc<std::sync::Mutex<Vec<String>>>;
 
+/// The RUN with threads only: the reference an undisturbed run gives.
+fn reference(dir: &Path) -> Vec<String> {
+    run_ok(
+        master()
+            .args(RUN)
+            .args(["--threads", "1", "--out"])
+            .arg(dir),
+    );
+    rows(dir)
+}
+
+/// A `worker` process named `name` joining the master on `port` with the token "sesame".
+fn external_worker(port: u16, name: &str) -> Child {
+    std::process::Command::new(binary("worker"))
+        .args([
+            "--master",
+            &format!("http://127.0.0.1:{port}"),
+            "--token",
+            "sesame",
+            "--name",
+            name,
+        ])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// Sends a signal (e.g. "-STOP") to a process.
+fn signal(child: &Child, which: &str) {
+    let status = std::process::Command::new("kill")
+        .args([which, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success(), "kill {which}");
+}
+
 /// The RUN with one local worker, serving remote workers with token
 /// "sesame" on a random loopback port, writing to `out`.
 fn serving_master(out: &Path) -> (Child, u16, Log) {
@@ -135,26 +171,10 @@ fn wait_for(child: &mut Child, within: Duration) -> std::process::ExitStatus {
 fn killing_a_worker_mid_round_loses_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, hurt) = (dir.path().join("whole"), dir.path().join("hurt"));
-    run_ok(
-        master()
-            .args(RUN)
-            .args(["--threads", "1", "--out"])
-            .arg(&whole),
-    );
+    let whole_rows = reference(&whole);
     // A master with one local worker, serving a second, external worker that we kill.
     let (mut m, port, log) = serving_master(&hurt);
-    let mut external = std::process::Command::new(binary("worker"))
-        .args([
-            "--master",
-            &format!("http://127.0.0.1:{port}"),
-            "--token",
-            "sesame",
-            "--name",
-            "victim",
-        ])
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut external = external_worker(port, "victim");
     // Let it take work, then SIGKILL it mid-run.
     std::thread::sleep(Duration::from_millis(700));
     external.kill().unwrap();
@@ -172,7 +192,7 @@ fn killing_a_worker_mid_round_loses_nothing() {
         lost[0].contains("1 tasks requeued"),
         "the victim held a lease when it died: {lost:?}"
     );
-    assert_eq!(rows(&hurt), rows(&whole));
+    assert_eq!(rows(&hurt), whole_rows);
 }
 
 #[test]
@@ -308,12 +328,7 @@ fn listening_beyond_loopback_needs_a_token() {
 fn malformed_results_do_no_harm() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, rogue) = (dir.path().join("whole"), dir.path().join("rogue"));
-    run_ok(
-        master()
-            .args(RUN)
-            .args(["--threads", "1", "--out"])
-            .arg(&whole),
-    );
+    let whole_rows = reference(&whole);
     let (mut m, port, _) = serving_master(&rogue);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
@@ -381,47 +396,22 @@ fn malformed_results_do_no_harm() {
         }
     });
     assert!(wait_for(&mut m, Duration::from_secs(120)).success());
-    assert_eq!(rows(&rogue), rows(&whole), "garbage never reached the run");
+    assert_eq!(rows(&rogue), whole_rows, "garbage never reached the run");
 }
 
 #[test]
 fn a_stalled_worker_does_not_stall_the_round() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, slow) = (dir.path().join("whole"), dir.path().join("slow"));
-    run_ok(
-        master()
-            .args(RUN)
-            .args(["--threads", "1", "--out"])
-            .arg(&whole),
-    );
+    let whole_rows = reference(&whole);
     let (mut m, port, log) = serving_master(&slow);
-    let mut stalled = std::process::Command::new(binary("worker"))
-        .args([
-            "--master",
-            &format!("http://127.0.0.1:{port}"),
-            "--token",
-            "sesame",
-            "--name",
-            "sloth",
-        ])
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut stalled = external_worker(port, "sloth");
     // Freeze it (SIGSTOP) once it has joined and taken a task: it holds its lease
     // but never answers.
     std::thread::sleep(Duration::from_millis(700));
-    let pid = stalled.id().to_string();
-    assert!(
-        std::process::Command::new("kill")
-            .args(["-STOP", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    signal(&stalled, "-STOP");
     let status = wait_for(&mut m, Duration::from_secs(120));
-    let _ = std::process::Command::new("kill")
-        .args(["-CONT", &pid])
-        .status();
+    signal(&stalled, "-CONT");
     let _ = stalled.kill();
     let _ = stalled.wait();
     assert!(status.success());
@@ -435,7 +425,7 @@ fn a_stalled_worker_does_not_stall_the_round() {
                 .any(|l| l.contains("sloth") && l.contains("missed its heartbeats")),
         "the frozen worker's task was taken over"
     );
-    assert_eq!(rows(&slow), rows(&whole));
+    assert_eq!(rows(&slow), whole_rows);
 }
 
 #[test]
@@ -446,12 +436,7 @@ fn remote_workers_can_use_tls() {
     std::fs::write(&cert, key.cert.pem()).unwrap();
     std::fs::write(&private, key.signing_key.serialize_pem()).unwrap();
     let (whole, secure) = (dir.path().join("whole"), dir.path().join("secure"));
-    run_ok(
-        master()
-            .args(RUN)
-            .args(["--threads", "1", "--out"])
-            .arg(&whole),
-    );
+    let whole_rows = reference(&whole);
     let out = secure.to_str().unwrap().to_owned();
     let (cert_s, key_s) = (
         cert.to_str().unwrap().to_owned(),
@@ -501,41 +486,18 @@ fn remote_workers_can_use_tls() {
         wait_for(&mut worker, Duration::from_secs(30)).success(),
         "the worker left when the master shut down"
     );
-    assert_eq!(rows(&secure), rows(&whole));
+    assert_eq!(rows(&secure), whole_rows);
 }
 
 #[test]
 fn sigterm_makes_a_worker_leave_at_once() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, left) = (dir.path().join("whole"), dir.path().join("left"));
-    run_ok(
-        master()
-            .args(RUN)
-            .args(["--threads", "1", "--out"])
-            .arg(&whole),
-    );
+    let whole_rows = reference(&whole);
     let (mut m, port, log) = serving_master(&left);
-    let mut leaver = std::process::Command::new(binary("worker"))
-        .args([
-            "--master",
-            &format!("http://127.0.0.1:{port}"),
-            "--token",
-            "sesame",
-            "--name",
-            "leaver",
-        ])
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut leaver = external_worker(port, "leaver");
     std::thread::sleep(Duration::from_millis(700));
-    let pid = leaver.id().to_string();
-    assert!(
-        std::process::Command::new("kill")
-            .args(["-TERM", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    signal(&leaver, "-TERM");
     assert!(
         wait_for(&mut leaver, Duration::from_secs(10)).success(),
         "SIGTERM ends the worker cleanly"
@@ -551,5 +513,5 @@ fn sigterm_makes_a_worker_leave_at_once() {
         !gone[0].contains("heartbeats"),
         "noticed at once, not by a missed heartbeat: {gone:?}"
     );
-    assert_eq!(rows(&left), rows(&whole));
+    assert_eq!(rows(&left), whole_rows);
 }
