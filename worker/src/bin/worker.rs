@@ -84,9 +84,8 @@ fn run(args: Args) -> Result<()> {
             .transpose()?,
         tls_domain: args.tls_domain,
     };
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .max_blocking_threads(args.slots as usize + 1)
+    // The network side is one thread; evaluations run on their own threads.
+    let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
     runtime.block_on(serve(options, Arc::new(Simulator)))
