@@ -25,8 +25,9 @@ use std::path::PathBuf;
     version,
     about = "pulvinus: evolve plant-like modular robots that harvest light",
     long_about = "pulvinus evolves sessile, plant-like modular robots (a fixed base, a cube, \
-                  servos and solar panels) grown from an L-system genome, scores them by the \
-                  light their panels absorb in simulation, and drives the result on real servos.\n\n\
+                  servos and solar panels) grown from an L-system genome, and scores them by the \
+                  light their panels absorb in a rapier3d simulation, minus the energy their \
+                  servos spend.\n\n\
                   Set RUST_LOG (e.g. RUST_LOG=debug) for more log output on stderr."
 )]
 #[command(args_conflicts_with_subcommands = true)]
