@@ -70,8 +70,6 @@ pub struct Execution {
     pub progress_bar: bool,
     /// Set to stop after the current round (Ctrl-C, SIGTERM).
     pub stop: Arc<AtomicBool>,
-    /// Stop after this many rounds in this process (tests of resume).
-    pub max_rounds: Option<u64>,
     /// A bar shared by several runs (an experiment grid): each run adds its
     /// evaluations to it instead of drawing its own.
     pub progress: Option<indicatif::ProgressBar>,
@@ -83,7 +81,6 @@ impl Default for Execution {
             backend: Backend::Threads(std::thread::available_parallelism().map_or(1, |n| n.get())),
             progress_bar: std::io::stderr().is_terminal(),
             stop: Arc::new(AtomicBool::new(false)),
-            max_rounds: None,
             progress: None,
         }
     }
@@ -401,13 +398,10 @@ fn drive(
     let mut cache_hits = stored_hits;
     let done_at_start = ga.state().evaluations;
     let mut progress = Progress::new(execution, done_at_start, config.ga.budget);
-    let mut rounds_here = 0u64;
     let mut best: Option<(u64, f64)> = store.best()?;
     let mut status = "complete";
     while !ga.is_done() {
-        if execution.stop.load(Ordering::SeqCst)
-            || execution.max_rounds.is_some_and(|m| rounds_here >= m)
-        {
+        if execution.stop.load(Ordering::SeqCst) {
             status = "stopped";
             break;
         }
@@ -472,7 +466,6 @@ fn drive(
                 },
             )?;
         }
-        rounds_here += 1;
         let elapsed = started.elapsed().as_secs_f64();
         let rate = (ga.state().evaluations - done_at_start) as f64 / elapsed.max(1e-9);
         progress.update(
