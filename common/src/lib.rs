@@ -14,7 +14,8 @@
 //! - [`variation`]: random genomes, mutation and crossover, RNG passed in.
 //! - [`environment`]: the four environments (light path, obstacles);
 //!   [`scenario`]: what an evaluation is asked and answers, and its trace.
-//! - [`geometry`]: poses and exact box tests.
+//! - [`geometry`]: poses and exact box tests; [`light`]: light and
+//!   fitness from joint angles alone (for motion measured on hardware).
 
 pub mod body;
 mod bounded;
@@ -24,6 +25,7 @@ pub mod develop;
 pub mod environment;
 pub mod genome;
 pub mod geometry;
+pub mod light;
 pub mod proto;
 pub mod scenario;
 pub mod variation;

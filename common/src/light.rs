@@ -1,0 +1,250 @@
+//! Light and fitness from joint angles alone: forward kinematics of the
+//! body plan, the five rays of each panel tested against the robot's own
+//! boxes and the environment's obstacles, scored by MODEL.md §6.
+//!
+//! The simulator measures the same quantities on its rapier world; this is
+//! for motion that was not simulated: the angles a real robot's servos
+//! report, so a hardware run gets a light-equivalent score beside the
+//! simulated one, computed the same way.
+
+use crate::body::BodyPlan;
+use crate::geometry::Obb;
+use crate::scenario::{Evaluation, LIGHT_FROM_SECONDS, Scenario, Status, Trace, TraceStep};
+use nalgebra::Point3;
+
+/// What the panels see at one pose of the robot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Exposure {
+    pub normals: Vec<[f64; 3]>,
+    pub visible_rays: Vec<u8>,
+    /// Per panel, the mean over its rays of visible · max(0, cos).
+    pub harvest: Vec<f64>,
+}
+
+/// Tests rays of one body plan at given angles.
+pub struct LightProbe<'a> {
+    plan: &'a BodyPlan,
+    obstacles: Vec<Obb>,
+}
+
+impl<'a> LightProbe<'a> {
+    pub fn new(plan: &'a BodyPlan) -> Self {
+        LightProbe {
+            plan,
+            obstacles: plan.environment.obstacles(),
+        }
+    }
+
+    /// The panels' normals and visible rays with the joints at `angles`
+    /// and the light at `light`.
+    pub fn expose(&self, angles: &[f64], light: &Point3<f64>) -> Exposure {
+        let plan = self.plan;
+        let poses = plan.segment_poses(angles);
+        let shapes = plan.shapes_at(angles);
+        let mut exposure = Exposure {
+            normals: Vec::with_capacity(plan.panels.len()),
+            visible_rays: Vec::with_capacity(plan.panels.len()),
+            harvest: Vec::with_capacity(plan.panels.len()),
+        };
+        for panel in &plan.panels {
+            let moved = plan.displacement(&poses, panel.segment);
+            let normal = moved * panel.normal;
+            let (mut visible, mut sum) = (0u8, 0.0);
+            for origin in &panel.ray_origins {
+                let from = moved * origin;
+                let to_light = light - from;
+                let distance = to_light.norm();
+                if distance <= 0.0 {
+                    continue;
+                }
+                let direction = to_light / distance;
+                let cos = normal.dot(&direction);
+                if cos <= 0.0 {
+                    continue;
+                }
+                let blocked = shapes
+                    .iter()
+                    .chain(&self.obstacles)
+                    .any(|b| b.ray_hit(&from, &direction, distance).is_some());
+                if !blocked {
+                    visible += 1;
+                    sum += cos;
+                }
+            }
+            exposure.normals.push([normal.x, normal.y, normal.z]);
+            exposure.visible_rays.push(visible);
+            exposure.harvest.push(sum / panel.ray_origins.len() as f64);
+        }
+        exposure
+    }
+}
+
+/// Scores a motion given as joint targets and measured angles per control
+/// step (step k at t = k·dt), exactly as the simulator scores its own:
+/// light from t = 0.2 s, energy as Σ|Δθ| of the measured angles, angular
+/// movement of the panel normals. Returns the evaluation and the trace.
+pub fn score_motion(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    steps: &[(Vec<f64>, Vec<f64>)],
+) -> (Evaluation, Trace) {
+    let probe = LightProbe::new(plan);
+    let dt = scenario.control_period;
+    let episode = scenario.episode_seconds;
+    let panels = plan.panels.len();
+    let (mut light, mut energy) = (0.0, 0.0);
+    let mut movement_per_panel = vec![0.0; panels];
+    let mut movement_trace = Vec::with_capacity(steps.len());
+    let mut trace = Trace::default();
+    let mut previous: Option<(&Vec<f64>, Vec<[f64; 3]>)> = None;
+    for (k, (targets, angles)) in steps.iter().enumerate() {
+        let t = k as f64 * dt;
+        let lamp = scenario.environment.light_position(t, episode);
+        let exposure = probe.expose(angles, &lamp);
+        if t >= LIGHT_FROM_SECONDS - 1e-9 {
+            light += (dt / episode) * exposure.harvest.iter().sum::<f64>();
+        }
+        let mut step_movement = 0.0;
+        if let Some((previous_angles, previous_normals)) = &previous {
+            energy += angles
+                .iter()
+                .zip(previous_angles.iter())
+                .map(|(a, b)| (a - b).abs())
+                .sum::<f64>();
+            for (p, (n, m)) in exposure.normals.iter().zip(previous_normals).enumerate() {
+                let dot = n[0] * m[0] + n[1] * m[1] + n[2] * m[2];
+                let turned = dot.clamp(-1.0, 1.0).acos();
+                movement_per_panel[p] += turned;
+                step_movement += turned;
+            }
+        }
+        movement_trace.push(if panels > 0 {
+            step_movement / panels as f64
+        } else {
+            0.0
+        });
+        trace.steps.push(TraceStep {
+            step: k,
+            time: t,
+            light_position: [lamp.x, lamp.y, lamp.z],
+            targets: targets.clone(),
+            angles: angles.clone(),
+            panel_normals: exposure.normals.clone(),
+            visible_rays: exposure.visible_rays,
+        });
+        previous = Some((angles, exposure.normals));
+    }
+    let angular_movement = if panels > 0 {
+        movement_per_panel.iter().sum::<f64>() / panels as f64
+    } else {
+        0.0
+    };
+    let evaluation = Evaluation {
+        status: Status::Ok,
+        fitness: light - scenario.energy_cost * energy / episode,
+        light,
+        energy,
+        angular_movement,
+        movement_trace,
+    };
+    (evaluation, trace)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::catalogue::Caps;
+    use crate::catalogue::ModuleKind;
+    use crate::controller::{Network, NeuronKind};
+    use crate::environment::Environment;
+    use crate::genome::{Genome, Rule, State};
+
+    /// The base, a servo on its flat site swinging a solar panel.
+    fn plan_of(environment: Environment) -> BodyPlan {
+        let rule = |face, child| Rule {
+            face,
+            child,
+            orientation: 0,
+        };
+        let sine = Network::starting(NeuronKind::Sine {
+            amplitude: 0.8,
+            frequency: 0.4,
+            phase: 0.0,
+        });
+        let genome = Genome {
+            states: vec![
+                State {
+                    module: ModuleKind::Base,
+                    rules: vec![rule(1, 1)],
+                    controller: None,
+                },
+                State {
+                    module: ModuleKind::Servo,
+                    rules: vec![rule(0, 2)],
+                    controller: Some(sine),
+                },
+                State {
+                    module: ModuleKind::Solar,
+                    rules: vec![],
+                    controller: None,
+                },
+            ],
+        };
+        let plan = crate::develop(&genome, environment, &Caps::inventory()).unwrap();
+        assert_eq!((plan.servo_count(), plan.panels.len()), (1, 1));
+        plan
+    }
+
+    #[test]
+    fn still_robot_scores_its_rest_pose_every_counted_step() {
+        let plan = plan_of(Environment::Stationary);
+        let n = plan.servo_count();
+        let scenario = Scenario {
+            environment: Environment::Stationary,
+            ..Scenario::default()
+        };
+        let steps: Vec<_> = (0..scenario.steps())
+            .map(|_| (vec![0.0; n], vec![0.0; n]))
+            .collect();
+        let (evaluation, trace) = score_motion(&plan, &scenario, &steps);
+        let probe = LightProbe::new(&plan);
+        let rest = probe.expose(&vec![0.0; n], &Point3::new(0.0, 0.0, 1.0));
+        let per_step: f64 = rest.harvest.iter().sum();
+        let expected = per_step * 0.05 / 5.0 * 96.0;
+        assert!((evaluation.light - expected).abs() < 1e-9);
+        assert_eq!(evaluation.energy, 0.0);
+        assert_eq!(evaluation.angular_movement, 0.0);
+        assert_eq!(trace.steps.len(), 100);
+        assert_eq!(trace.steps[50].visible_rays, rest.visible_rays);
+    }
+
+    #[test]
+    fn energy_and_normals_follow_the_angles() {
+        let plan = plan_of(Environment::Moving);
+        let n = plan.servo_count();
+        assert!(n > 0, "the default layout has servos");
+        let scenario = Scenario {
+            energy_cost: 0.5,
+            ..Scenario::default()
+        };
+        let steps: Vec<_> = (0..scenario.steps())
+            .map(|k| {
+                let a = vec![0.3 * (k as f64 * 0.2).sin(); n];
+                (a.clone(), a)
+            })
+            .collect();
+        let (evaluation, trace) = score_motion(&plan, &scenario, &steps);
+        let energy: f64 = steps
+            .windows(2)
+            .map(|w| (w[1].1[0] - w[0].1[0]).abs() * n as f64)
+            .sum();
+        assert!((evaluation.energy - energy).abs() < 1e-9);
+        assert!((evaluation.fitness - (evaluation.light - 0.5 * energy / 5.0)).abs() < 1e-12);
+        for step in &trace.steps {
+            let fk = plan.panel_normals(&step.angles);
+            for (a, b) in fk.iter().zip(&step.panel_normals) {
+                assert!((a - nalgebra::Vector3::from(*b)).norm() < 1e-12);
+            }
+        }
+    }
+}

@@ -1,0 +1,329 @@
+//! `hardware-worker`: the evolved robot on its real AX-18A bus. Scans the
+//! bus, replays a genome's controller and records what the servos did,
+//! serves a virtual bus for tests and demos, and (with `--master`) joins a
+//! master as its hardware worker.
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand};
+use pulvinus_common::catalogue::Caps;
+use pulvinus_common::scenario::Scenario;
+use pulvinus_common::{Environment, Genome};
+use pulvinus_hardware::bus::{Bus, BusOptions};
+use pulvinus_hardware::protocol::{AX18A_MODEL, MAX_ID};
+use pulvinus_hardware::replay::{ReplayOptions, load_map, replay};
+use pulvinus_hardware::virtual_bus::{Faults, RunningBus, VirtualBus};
+use pulvinus_worker::{PhysicsSettings, RunOptions};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "hardware-worker",
+    version,
+    about = "pulvinus on the real robot: AX-18A servos on a Dynamixel protocol 1.0 bus",
+    long_about = "Drives the evolved robot's servos through a USB2AX (or any half-duplex \
+                  Dynamixel adapter).\n\n\
+                  Safety: no servo is ever commanded past ±90° or faster than --max-speed; \
+                  torque is turned on only for the servos the body plan needs, and off again \
+                  at the end, on Ctrl-C and on any error. A bus that does not hold the servos \
+                  the body plan needs is refused before anything moves.\n\n\
+                  Set RUST_LOG for more log output."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// List the servos that answer on a bus: ID, model, position.
+    Scan {
+        #[command(flatten)]
+        bus: BusArgs,
+        /// Lowest ID to try.
+        #[arg(long, default_value_t = 1)]
+        first: u8,
+        /// Highest ID to try (up to 253; each absent ID costs one timeout per attempt).
+        #[arg(long, default_value_t = 32)]
+        last: u8,
+    },
+    /// Run a genome's evolved controller on the bus for one episode and record the trace.
+    Replay(ReplayArgs),
+    /// Serve N virtual AX-18A servos on a pseudo-terminal until Ctrl-C.
+    VirtualBus(VirtualBusArgs),
+}
+
+#[derive(Args, Debug)]
+struct BusArgs {
+    /// The serial port, e.g. /dev/ttyACM0 (a USB2AX) or a virtual bus's path.
+    #[arg(long)]
+    port: String,
+    /// Baud rate: the AX-18A's factory setting is 1000000; the paper's servos ran at 57600.
+    #[arg(long, default_value_t = 1_000_000)]
+    baud: u32,
+    /// How long to wait for each reply, ms.
+    #[arg(long, default_value_t = 20)]
+    timeout_ms: u64,
+    /// Attempts per request before a servo counts as not answering.
+    #[arg(long, default_value_t = 3)]
+    attempts: u32,
+    /// The fastest any servo is told to move, °/s (the simulated servo's top speed is 300).
+    #[arg(long, default_value_t = 300.0)]
+    max_speed: f64,
+}
+
+impl BusArgs {
+    fn open(&self) -> Result<Bus> {
+        if !(self.max_speed.is_finite() && self.max_speed > 0.0) {
+            bail!(
+                "--max-speed is {}; it must be a positive number of °/s",
+                self.max_speed
+            );
+        }
+        let options = BusOptions {
+            baud: self.baud,
+            timeout: Duration::from_millis(self.timeout_ms),
+            attempts: self.attempts,
+            max_speed: self.max_speed.to_radians(),
+        };
+        Ok(Bus::open(&self.port, options)?)
+    }
+}
+
+#[derive(Args, Debug)]
+struct ReplayArgs {
+    /// The genome (JSON), e.g. a run's best.json or `master genome random`'s output.
+    genome: PathBuf,
+    #[command(flatten)]
+    bus: BusArgs,
+    /// The environment whose light the motion is scored under.
+    #[arg(long, default_value = "moving")]
+    environment: Environment,
+    /// Episode length, s.
+    #[arg(long, default_value_t = 5.0)]
+    episode_seconds: f64,
+    /// Control period, s.
+    #[arg(long, default_value_t = 0.05)]
+    control_period: f64,
+    /// Energy cost c of the score.
+    #[arg(long, default_value_t = 0.0)]
+    energy_cost: f64,
+    /// At most this many solar panels (as the run that evolved the genome).
+    #[arg(long)]
+    max_solar: Option<u32>,
+    /// Wall seconds per model second: 2 runs the controller at half speed.
+    #[arg(long, default_value_t = 1.0)]
+    time_scale: f64,
+    /// Which bus ID plays which servo, when not IDs 1..N in development order (TOML).
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Write the measured trace here (CSV, one row per control step).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Also write the simulated trace here, for comparison.
+    #[arg(long)]
+    sim_out: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct VirtualBusArgs {
+    /// Servos on the bus, IDs 1..N.
+    #[arg(long, default_value_t = 3)]
+    servos: u8,
+    /// Make a symlink here to the bus's pseudo-terminal (removed on exit).
+    #[arg(long)]
+    link: Option<PathBuf>,
+    /// Fault: corrupt every reply's checksum after this many packets.
+    #[arg(long)]
+    corrupt_after: Option<u64>,
+    /// Fault: servo ID stops answering after K packets, given as ID:K.
+    #[arg(long, value_parser = parse_silent)]
+    silent_after: Option<(u8, u64)>,
+    /// Fault: close the port after this many packets.
+    #[arg(long)]
+    close_after: Option<u64>,
+}
+
+fn parse_silent(text: &str) -> Result<(u8, u64), String> {
+    let (id, k) = text
+        .split_once(':')
+        .ok_or_else(|| format!("'{text}' is not ID:PACKETS"))?;
+    Ok((
+        id.parse().map_err(|e| format!("ID '{id}': {e}"))?,
+        k.parse().map_err(|e| format!("packets '{k}': {e}"))?,
+    ))
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)) {
+        eprintln!("error: cannot handle Ctrl-C: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
+    let result = match cli.command {
+        Command::Scan { bus, first, last } => scan(&bus, first, last),
+        Command::Replay(args) => run_replay(&args, stop),
+        Command::VirtualBus(args) => virtual_bus(&args, &stop),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn scan(args: &BusArgs, first: u8, last: u8) -> Result<()> {
+    if first == 0 || last > MAX_ID || first > last {
+        bail!("IDs {first}..={last}: servo IDs run from 1 to {MAX_ID}");
+    }
+    let mut bus = args.open()?;
+    let found = bus.scan(first..=last)?;
+    println!("id,model,name,position,angle_deg");
+    for s in &found {
+        let name = if s.model == AX18A_MODEL {
+            "AX-18A"
+        } else {
+            "other"
+        };
+        println!(
+            "{},{},{name},{},{:.1}",
+            s.id,
+            s.model,
+            s.position,
+            s.angle().to_degrees()
+        );
+    }
+    eprintln!(
+        "{} servo(s) answered on {} at {} baud (IDs {first}..={last} tried)",
+        found.len(),
+        args.port,
+        args.baud
+    );
+    Ok(())
+}
+
+fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
+    let genome = Genome::load(&args.genome)?;
+    let caps = match args.max_solar {
+        Some(k) => Caps::with_max_solar(k)?,
+        None => Caps::inventory(),
+    };
+    let scenario = Scenario {
+        environment: args.environment,
+        episode_seconds: args.episode_seconds,
+        control_period: args.control_period,
+        energy_cost: args.energy_cost,
+        caps,
+    };
+    scenario.validate()?;
+    let plan = pulvinus_common::develop(&genome, scenario.environment, &scenario.caps)
+        .with_context(|| format!("developing {}", args.genome.display()))?;
+    if plan.servo_count() == 0 {
+        bail!("the genome's robot has no servos: there is nothing to drive");
+    }
+    let map = load_map(args.map.as_deref(), &plan)?;
+    let mut bus = args.bus.open()?;
+    eprintln!(
+        "replaying {} ({} servos, {} panels) on {} for {} s × {}",
+        args.genome.display(),
+        plan.servo_count(),
+        plan.panels.len(),
+        args.bus.port,
+        scenario.episode_seconds,
+        args.time_scale
+    );
+    let options = ReplayOptions {
+        time_scale: args.time_scale,
+        stop,
+        ..ReplayOptions::default()
+    };
+    let measured = replay(&mut bus, &plan, &scenario, &map, &options)?;
+    if let Some(out) = &args.out {
+        pulvinus_common::write_atomically(out, measured.trace.to_csv().as_bytes())
+            .with_context(|| format!("writing {}", out.display()))?;
+    }
+    let simulated = pulvinus_worker::run(
+        &plan,
+        &scenario,
+        &PhysicsSettings::default(),
+        RunOptions { trace: true },
+    );
+    if let (Some(out), Some(trace)) = (&args.sim_out, &simulated.trace) {
+        pulvinus_common::write_atomically(out, trace.to_csv().as_bytes())
+            .with_context(|| format!("writing {}", out.display()))?;
+    }
+    let (m, s) = (&measured.evaluation, &simulated.evaluation);
+    println!("quantity,measured,simulated");
+    println!("fitness,{:.4},{:.4}", m.fitness, s.fitness);
+    println!("light,{:.4},{:.4}", m.light, s.light);
+    println!("energy_rad,{:.4},{:.4}", m.energy, s.energy);
+    println!(
+        "angular_movement_rad,{:.4},{:.4}",
+        m.angular_movement, s.angular_movement
+    );
+    if let Some(trace) = &simulated.trace {
+        for (j, rms) in pulvinus_hardware::replay::rms_by_servo(trace, &measured.trace)
+            .iter()
+            .enumerate()
+        {
+            println!("rms_angle_deg_servo_{},{:.2},", j + 1, rms.to_degrees());
+        }
+    }
+    eprintln!(
+        "control loop took {:.2} s; simulated status {}",
+        measured.seconds,
+        s.status.name()
+    );
+    Ok(())
+}
+
+fn virtual_bus(args: &VirtualBusArgs, stop: &AtomicBool) -> Result<()> {
+    if args.servos == 0 || args.servos > MAX_ID {
+        bail!("--servos {}: a bus holds 1 to {MAX_ID} servos", args.servos);
+    }
+    let faults = Faults {
+        corrupt_after: args.corrupt_after,
+        silent_after: args.silent_after,
+        close_after: args.close_after,
+    };
+    let bus = RunningBus::start(VirtualBus::new(args.servos, faults))
+        .context("opening a pseudo-terminal")?;
+    if let Some(link) = &args.link {
+        if link.symlink_metadata().is_ok() {
+            std::fs::remove_file(link).with_context(|| format!("replacing {}", link.display()))?;
+        }
+        std::os::unix::fs::symlink(bus.path(), link)
+            .with_context(|| format!("linking {}", link.display()))?;
+    }
+    println!("{}", bus.path().display());
+    eprintln!(
+        "virtual bus: {} AX-18A servo(s), IDs 1..={}, on {}{}; Ctrl-C to stop",
+        args.servos,
+        args.servos,
+        bus.path().display(),
+        args.link
+            .as_ref()
+            .map(|l| format!(" (linked at {})", l.display()))
+            .unwrap_or_default()
+    );
+    while !stop.load(Ordering::Relaxed) && bus.is_running() {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    if let Some(link) = &args.link {
+        let _ = std::fs::remove_file(link);
+    }
+    bus.stop()?;
+    Ok(())
+}
