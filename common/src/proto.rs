@@ -457,7 +457,18 @@ mod evaluation {
                         visible_rays: s.visible_rays.iter().map(|&v| v as u8).collect(),
                     })
                 })
-                .collect::<Result<_, _>>()?;
+                .collect::<Result<Vec<TraceStep>, _>>()?;
+            if let Some(first) = steps.first()
+                && let Some(i) = steps.iter().position(|s| {
+                    s.angles.len() != first.angles.len()
+                        || s.visible_rays.len() != first.visible_rays.len()
+                })
+            {
+                return Err(invalid(
+                    &format!("steps[{i}]"),
+                    "every step needs as many servos and panels as the first",
+                ));
+            }
             Ok(Trace { steps })
         }
     }
@@ -534,6 +545,13 @@ mod evaluation {
                 }],
             };
             assert_eq!(Trace::try_from(&v1::Trace::from(&t)).unwrap(), t);
+            let mut ragged = t.clone();
+            let mut narrow = t.steps[0].clone();
+            narrow.targets.clear();
+            narrow.angles.clear();
+            ragged.steps.push(narrow);
+            let err = Trace::try_from(&v1::Trace::from(&ragged)).unwrap_err();
+            assert!(err.to_string().contains("steps[1]"), "{err}");
         }
     }
 }

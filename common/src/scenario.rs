@@ -191,6 +191,31 @@ pub struct Trace {
 }
 
 impl Trace {
+    /// Per servo, the RMS difference (rad) between this trace's measured
+    /// angles and another's of the same robot, over the steps both have:
+    /// sim against real.
+    pub fn angle_rms(&self, other: &Trace) -> Vec<f64> {
+        let width = |t: &Trace| t.steps.first().map_or(0, |s| s.angles.len());
+        let servos = width(self).min(width(other));
+        let steps = self.steps.len().min(other.steps.len());
+        (0..servos)
+            .map(|j| {
+                let sum: f64 = (0..steps)
+                    .map(|k| {
+                        let a = self.steps[k].angles.get(j).copied().unwrap_or(f64::NAN);
+                        let b = other.steps[k].angles.get(j).copied().unwrap_or(f64::NAN);
+                        (a - b).powi(2)
+                    })
+                    .sum();
+                if steps == 0 {
+                    0.0
+                } else {
+                    (sum / steps as f64).sqrt()
+                }
+            })
+            .collect()
+    }
+
     /// The trace as CSV, one row per step, for pandas or R: `step, time,
     /// light_x..z`, then `target_<id>`, `angle_<id>` per servo and
     /// `normal_<p>_x..z`, `visible_<p>` per panel.
@@ -255,6 +280,32 @@ mod tests {
                 .to_string()
                 .contains("energy_cost")
         );
+    }
+
+    #[test]
+    fn angle_rms_is_per_servo_over_common_steps() {
+        let step = |k: usize, angles: Vec<f64>| TraceStep {
+            step: k,
+            time: k as f64 * 0.05,
+            light_position: [0.0, 0.0, 1.0],
+            targets: angles.clone(),
+            angles,
+            panel_normals: vec![],
+            visible_rays: vec![],
+        };
+        let a = Trace {
+            steps: vec![step(0, vec![0.0, 1.0]), step(1, vec![0.0, 1.0])],
+        };
+        let b = Trace {
+            steps: vec![
+                step(0, vec![0.3, 1.0]),
+                step(1, vec![-0.4, 1.0]),
+                step(2, vec![9.0, 9.0]),
+            ],
+        };
+        let rms = a.angle_rms(&b);
+        assert!((rms[0] - (0.125f64).sqrt()).abs() < 1e-12);
+        assert_eq!(rms[1], 0.0);
     }
 
     #[test]

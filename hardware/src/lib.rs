@@ -19,6 +19,7 @@ pub mod bus;
 pub mod protocol;
 pub mod replay;
 pub mod virtual_bus;
+pub mod worker;
 
 pub use bus::{Bus, BusError, BusOptions};
 pub use virtual_bus::{Faults, RunningBus, VirtualBus};

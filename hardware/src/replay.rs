@@ -279,29 +279,6 @@ fn drive(
     Ok((steps, start.elapsed().as_secs_f64()))
 }
 
-/// Per servo, the RMS difference (rad) between the angles of two traces
-/// of the same robot, over the steps both have: sim against real.
-pub fn rms_by_servo(a: &Trace, b: &Trace) -> Vec<f64> {
-    let servos = a
-        .steps
-        .first()
-        .map_or(0, |s| s.angles.len())
-        .min(b.steps.first().map_or(0, |s| s.angles.len()));
-    let steps = a.steps.len().min(b.steps.len());
-    (0..servos)
-        .map(|j| {
-            let sum: f64 = (0..steps)
-                .map(|k| (a.steps[k].angles[j] - b.steps[k].angles[j]).powi(2))
-                .sum();
-            if steps == 0 {
-                0.0
-            } else {
-                (sum / steps as f64).sqrt()
-            }
-        })
-        .collect()
-}
-
 /// Loads and checks a replay's inputs from files: genome and map.
 pub fn load_map(path: Option<&Path>, plan: &BodyPlan) -> Result<ServoMap, MapError> {
     match path {

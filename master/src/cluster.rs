@@ -18,7 +18,7 @@
 
 use anyhow::{Context, Result};
 use pulvinus_common::proto::v1 as wire;
-use pulvinus_common::scenario::{Evaluation, Status};
+use pulvinus_common::scenario::{Evaluation, Status, Trace};
 use pulvinus_proto::v1::master_server::{Master, MasterServer};
 use pulvinus_proto::{MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
 use std::collections::{HashMap, HashSet, VecDeque};
@@ -50,12 +50,16 @@ pub const STRAGGLER_AFTER: Duration = Duration::from_secs(2);
 pub struct Answer {
     pub task_id: u64,
     pub evaluation: Evaluation,
+    /// The measured trace a hardware worker returns.
+    pub trace: Option<Trace>,
     pub worker: String,
     pub seconds: f64,
 }
 
 struct TaskEntry {
     message: wire::Task,
+    /// The kind of worker that may run it.
+    kind: wire::WorkerKind,
     /// Workers currently holding it, and since when.
     leases: Vec<(u64, Instant)>,
     failures: u32,
@@ -63,6 +67,7 @@ struct TaskEntry {
 
 struct WorkerEntry {
     name: String,
+    kind: wire::WorkerKind,
     sender: mpsc::Sender<Result<wire::MasterMessage, RpcStatus>>,
     free: u32,
     leased: HashSet<u64>,
@@ -111,13 +116,28 @@ impl Scheduler {
             .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
-    /// Number of connected workers.
+    /// Number of connected simulation workers.
     pub fn workers(&self) -> usize {
-        self.lock().workers.len()
+        self.workers_of(wire::WorkerKind::Simulation)
     }
 
-    /// Queues tasks for evaluation.
+    /// Number of connected workers of one kind.
+    pub fn workers_of(&self, kind: wire::WorkerKind) -> usize {
+        self.lock()
+            .workers
+            .values()
+            .filter(|w| w.kind == kind)
+            .count()
+    }
+
+    /// Queues tasks for simulation workers.
     pub fn submit(&self, tasks: Vec<wire::Task>) {
+        self.submit_for(wire::WorkerKind::Simulation, tasks);
+    }
+
+    /// Queues tasks for workers of one kind: a hardware task goes only to
+    /// a hardware worker, and is never run twice at once.
+    pub fn submit_for(&self, kind: wire::WorkerKind, tasks: Vec<wire::Task>) {
         let mut state = self.lock();
         for t in tasks {
             state.queue.push_back(t.task_id);
@@ -125,6 +145,7 @@ impl Scheduler {
                 t.task_id,
                 TaskEntry {
                     message: t,
+                    kind,
                     leases: vec![],
                     failures: 0,
                 },
@@ -159,6 +180,7 @@ impl Scheduler {
         state: &mut State,
         task_id: u64,
         evaluation: Evaluation,
+        trace: Option<Trace>,
         worker: String,
         seconds: f64,
     ) -> bool {
@@ -174,6 +196,7 @@ impl Scheduler {
         state.answers.push(Answer {
             task_id,
             evaluation,
+            trace,
             worker,
             seconds,
         });
@@ -191,13 +214,20 @@ impl Scheduler {
                 if worker.free == 0 {
                     break;
                 }
-                let next = match state.queue.pop_front() {
+                let kind = worker.kind;
+                let queued = state
+                    .queue
+                    .iter()
+                    .position(|t| state.tasks.get(t).is_some_and(|e| e.kind == kind));
+                let next = match queued.and_then(|i| state.queue.remove(i)) {
                     Some(t) => Some(t),
                     None => state
                         .tasks
                         .iter()
                         .filter(|(id, e)| {
-                            e.leases.len() < MAX_LEASES
+                            e.kind == wire::WorkerKind::Simulation
+                                && kind == wire::WorkerKind::Simulation
+                                && e.leases.len() < MAX_LEASES
                                 && e.leases
                                     .first()
                                     .is_some_and(|(_, since)| since.elapsed() >= STRAGGLER_AFTER)
@@ -270,6 +300,7 @@ impl Scheduler {
                 &mut state,
                 task_id,
                 Evaluation::failed(Status::Failed(reason)),
+                None,
                 "none".into(),
                 0.0,
             );
@@ -360,6 +391,17 @@ impl Scheduler {
                             ))
                         })
                     })?;
+                let trace = r
+                    .trace
+                    .as_ref()
+                    .map(Trace::try_from)
+                    .transpose()
+                    .map_err(|e| {
+                        RpcStatus::invalid_argument(format!(
+                            "result for task {}: trace: {e}",
+                            r.task_id
+                        ))
+                    })?;
                 let seconds = if r.seconds.is_finite() {
                     r.seconds.max(0.0)
                 } else {
@@ -370,7 +412,7 @@ impl Scheduler {
                     .get(&w)
                     .map(|x| x.name.clone())
                     .unwrap_or_default();
-                Self::answer(&mut state, r.task_id, evaluation, name, seconds);
+                Self::answer(&mut state, r.task_id, evaluation, trace, name, seconds);
                 drop(state);
                 self.answered.send_modify(|n| *n += 1);
             }
@@ -410,11 +452,15 @@ impl Master for Scheduler {
                 "wrong token: give the master's with --token or PULVINUS_TOKEN",
             ));
         }
-        if hello.kind != wire::WorkerKind::Simulation as i32 {
-            return Err(RpcStatus::failed_precondition(
-                "this master has only simulation tasks",
-            ));
-        }
+        let kind = match wire::WorkerKind::try_from(hello.kind) {
+            Ok(k @ (wire::WorkerKind::Simulation | wire::WorkerKind::Hardware)) => k,
+            _ => {
+                return Err(RpcStatus::failed_precondition(format!(
+                    "unknown worker kind {}: expected simulation or hardware",
+                    hello.kind
+                )));
+            }
+        };
         let (tx, rx) = mpsc::channel(1024);
         let w = {
             let mut state = self.lock();
@@ -425,11 +471,17 @@ impl Master for Scheduler {
             } else {
                 hello.name.chars().take(200).collect()
             };
-            tracing::info!(worker = name, slots = hello.slots, "worker joined");
+            tracing::info!(
+                worker = name,
+                slots = hello.slots,
+                kind = kind.as_str_name(),
+                "worker joined"
+            );
             state.workers.insert(
                 w,
                 WorkerEntry {
                     name,
+                    kind,
                     sender: tx.clone(),
                     free: 0,
                     leased: HashSet::new(),

@@ -8,6 +8,7 @@ mod experiment;
 mod ga;
 mod run;
 mod store;
+mod validate;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -80,6 +81,28 @@ enum Command {
         dir: PathBuf,
         #[command(flatten)]
         exec: ExecArgs,
+    },
+    /// Run a finished run's best robot on the real robot and compare it
+    /// with the simulation.
+    ///
+    /// Serves one hardware task at --listen and waits for a hardware worker
+    /// (`hardware-worker --master URL --port /dev/ttyACM0 --token …`) to
+    /// join and run it. The measured trace, the simulated one and
+    /// validation.json (both results and, per servo, the RMS difference
+    /// between simulated and measured angle) go to DIR/validation/<n>/.
+    Validate {
+        /// The run directory.
+        dir: PathBuf,
+        /// Serve the hardware worker here, e.g. 0.0.0.0:50052.
+        #[arg(long)]
+        listen: std::net::SocketAddr,
+        /// Shared secret the hardware worker must present (needed unless
+        /// --listen is a loopback address).
+        #[arg(long, env = "PULVINUS_TOKEN", hide_env_values = true)]
+        token: Option<String>,
+        /// Give up when no hardware worker has finished within this many seconds.
+        #[arg(long, default_value_t = 3600)]
+        wait_seconds: u64,
     },
     /// Create genomes.
     #[command(subcommand)]
@@ -441,6 +464,44 @@ fn run(cli: Cli) -> Result<()> {
                     out.display()
                 );
             }
+        }
+        Command::Validate {
+            dir,
+            listen,
+            token,
+            wait_seconds,
+        } => {
+            let token = token.unwrap_or_default();
+            if token.is_empty() && !listen.ip().is_loopback() {
+                anyhow::bail!(
+                    "refusing to serve {listen} without a token: give --token (or PULVINUS_TOKEN)                      and pass the same to the hardware worker"
+                );
+            }
+            let (slot, v) = validate::validate(
+                &dir,
+                listen,
+                token,
+                std::time::Duration::from_secs(wait_seconds),
+            )?;
+            println!("quantity,measured,simulated");
+            println!(
+                "fitness,{:.4},{:.4}",
+                v.measured.fitness, v.simulated.fitness
+            );
+            println!("light,{:.4},{:.4}", v.measured.light, v.simulated.light);
+            println!(
+                "energy_rad,{:.4},{:.4}",
+                v.measured.energy, v.simulated.energy
+            );
+            for (j, rms) in v.rms_angle_deg.iter().enumerate() {
+                println!("rms_angle_deg_servo_{},{rms:.2},", j + 1);
+            }
+            eprintln!(
+                "validated on {} in {:.1} s; traces and validation.json in {}",
+                v.worker,
+                v.seconds,
+                slot.display()
+            );
         }
         Command::Resume { dir, exec } => {
             let evaluators = Evaluators::start(&exec)?;

@@ -332,8 +332,8 @@ fn malformed_results_do_no_harm() {
     let (mut m, port, _) = serving_master(&rogue);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
-        // Three rogue sessions, each answering its first task with a different kind of garbage.
-        for garbage in 0..3 {
+        // Four rogue sessions, each answering its first task with a different kind of garbage.
+        for garbage in 0..4 {
             let Ok(mut client) = MasterClient::connect(format!("http://127.0.0.1:{port}")).await
             else {
                 return;
@@ -371,6 +371,7 @@ fn malformed_results_do_no_harm() {
                     task_id: task.task_id + 1_000_000,
                     evaluation: Some(good),
                     seconds: 0.0,
+                    trace: None,
                 },
                 1 => wire::TaskResult {
                     task_id: task.task_id,
@@ -379,11 +380,33 @@ fn malformed_results_do_no_harm() {
                         ..good
                     }),
                     seconds: 0.0,
+                    trace: None,
                 },
-                _ => wire::TaskResult {
+                2 => wire::TaskResult {
                     task_id: task.task_id,
                     evaluation: None,
                     seconds: 0.0,
+                    trace: None,
+                },
+                _ => wire::TaskResult {
+                    task_id: task.task_id,
+                    evaluation: Some(good),
+                    seconds: 0.0,
+                    // Steps of different widths: a hostile trace.
+                    trace: Some(wire::Trace {
+                        steps: vec![
+                            wire::TraceStep {
+                                light_position: vec![0.0, 0.0, 1.0],
+                                targets: vec![0.0, 0.0],
+                                angles: vec![0.0, 0.0],
+                                ..Default::default()
+                            },
+                            wire::TraceStep {
+                                light_position: vec![0.0, 0.0, 1.0],
+                                ..Default::default()
+                            },
+                        ],
+                    }),
                 },
             };
             let _ = tx

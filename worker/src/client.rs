@@ -11,7 +11,7 @@ use crate::settings::PhysicsSettings;
 use anyhow::{Context, Result, anyhow, bail};
 use pulvinus_common::Genome;
 use pulvinus_common::proto::v1 as wire;
-use pulvinus_common::scenario::{Evaluation, Scenario, Status};
+use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace};
 use pulvinus_proto::v1::master_client::MasterClient;
 use pulvinus_proto::{MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
 use std::sync::Arc;
@@ -28,11 +28,26 @@ pub struct TaskSpec {
     pub physics: PhysicsSettings,
 }
 
+/// What an evaluator returns for a task.
+#[derive(Clone, Debug)]
+pub struct TaskOutcome {
+    pub evaluation: Evaluation,
+    /// A full trace, sent back with the result (the hardware worker's
+    /// measured motion).
+    pub trace: Option<Trace>,
+}
+
+/// An evaluator that cannot go on (a servo bus that failed): the worker
+/// leaves, so the master gives the task to another worker.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct EvaluatorFailed(pub String);
+
 /// Something that turns a task into an evaluation: the simulator, or the
-/// servo bus. It runs on a blocking thread.
+/// servo bus. It runs on a blocking thread. An `Err` ends the worker.
 pub trait Evaluator: Send + Sync + 'static {
     fn kind(&self) -> wire::WorkerKind;
-    fn evaluate(&self, task: &TaskSpec) -> Evaluation;
+    fn evaluate(&self, task: &TaskSpec) -> Result<TaskOutcome, EvaluatorFailed>;
 }
 
 /// The rapier3d simulator as an evaluator.
@@ -43,13 +58,20 @@ impl Evaluator for Simulator {
         wire::WorkerKind::Simulation
     }
 
-    fn evaluate(&self, task: &TaskSpec) -> Evaluation {
+    fn evaluate(&self, task: &TaskSpec) -> Result<TaskOutcome, EvaluatorFailed> {
         fault_injection(task.id);
-        match pulvinus_common::develop(&task.genome, task.scenario.environment, &task.scenario.caps)
-        {
+        let evaluation = match pulvinus_common::develop(
+            &task.genome,
+            task.scenario.environment,
+            &task.scenario.caps,
+        ) {
             Ok(plan) => crate::sim::evaluate(&plan, &task.scenario, &task.physics),
             Err(e) => Evaluation::failed(Status::Failed(format!("genome does not develop: {e}"))),
-        }
+        };
+        Ok(TaskOutcome {
+            evaluation,
+            trace: None,
+        })
     }
 }
 
@@ -224,6 +246,9 @@ async fn serve_until_shutdown(
                 return Ok(());
             }
             Err(e) => {
+                if e.downcast_ref::<EvaluatorFailed>().is_some() {
+                    return Err(e.context("the worker cannot evaluate any more"));
+                }
                 if let Some(status) = e.downcast_ref::<tonic::Status>()
                     && matches!(
                         status.code(),
@@ -254,7 +279,10 @@ async fn serve_until_shutdown(
     }
 }
 
-type Job = (wire::Task, mpsc::Sender<wire::TaskResult>);
+type Job = (
+    wire::Task,
+    mpsc::Sender<Result<wire::TaskResult, EvaluatorFailed>>,
+);
 
 /// One long-lived thread per slot, fed through a channel: evaluations run
 /// on warm threads (a fresh thread per task measured 25 % slower, from cold
@@ -271,15 +299,19 @@ fn evaluation_threads(slots: u32, evaluator: Arc<dyn Evaluator>) -> std::sync::m
                     let job = rx.lock().map(|r| r.recv());
                     let Ok(Ok((task, done))) = job else { return };
                     let start = Instant::now();
-                    let evaluation = match decode_task(&task) {
+                    let outcome = match decode_task(&task) {
                         Ok(spec) => evaluator.evaluate(&spec),
-                        Err(e) => Evaluation::failed(Status::Failed(format!("{e:#}"))),
+                        Err(e) => Ok(TaskOutcome {
+                            evaluation: Evaluation::failed(Status::Failed(format!("{e:#}"))),
+                            trace: None,
+                        }),
                     };
-                    let result = wire::TaskResult {
+                    let result = outcome.map(|o| wire::TaskResult {
                         task_id: task.task_id,
-                        evaluation: Some(wire::Evaluation::from(&evaluation)),
+                        evaluation: Some(wire::Evaluation::from(&o.evaluation)),
                         seconds: start.elapsed().as_secs_f64(),
-                    };
+                        trace: o.trace.as_ref().map(wire::Trace::from),
+                    });
                     let _ = done.blocking_send(result);
                 }
             });
@@ -333,7 +365,7 @@ async fn session(options: &WorkerOptions, evaluator: Arc<dyn Evaluator>) -> Resu
         .map_err(anyhow::Error::new)?
         .into_inner();
     let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
-    let (done_tx, mut done_rx) = mpsc::channel::<wire::TaskResult>(64);
+    let (done_tx, mut done_rx) = mpsc::channel::<Result<wire::TaskResult, EvaluatorFailed>>(64);
     let jobs = evaluation_threads(options.slots, evaluator.clone());
     let mut welcomed = false;
     loop {
@@ -361,6 +393,9 @@ async fn session(options: &WorkerOptions, evaluator: Arc<dyn Evaluator>) -> Resu
                 }
             }
             Some(result) = done_rx.recv() => {
+                // A failed evaluator ends the session without answering:
+                // the master hands the task to another worker.
+                let result = result?;
                 tx.send(send(wire::worker_message::Message::Result(result))).await?;
                 tx.send(send(wire::worker_message::Message::Request(wire::WorkRequest { free_slots: 1 }))).await?;
             }

@@ -12,6 +12,8 @@ use pulvinus_hardware::bus::{Bus, BusOptions};
 use pulvinus_hardware::protocol::{AX18A_MODEL, MAX_ID};
 use pulvinus_hardware::replay::{ReplayOptions, load_map, replay};
 use pulvinus_hardware::virtual_bus::{Faults, RunningBus, VirtualBus};
+use pulvinus_hardware::worker::HardwareEvaluator;
+use pulvinus_worker::client::{WorkerOptions, serve};
 use pulvinus_worker::{PhysicsSettings, RunOptions};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -29,11 +31,48 @@ use std::time::Duration;
                   torque is turned on only for the servos the body plan needs, and off again \
                   at the end, on Ctrl-C and on any error. A bus that does not hold the servos \
                   the body plan needs is refused before anything moves.\n\n\
-                  Set RUST_LOG for more log output."
+                  With no subcommand, `hardware-worker --master URL --port PATH` joins that \
+                  master as its hardware worker (one slot) and runs the hardware tasks it is \
+                  sent (`master validate DIR`). Set RUST_LOG for more log output."
 )]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    #[command(flatten)]
+    worker: WorkerArgs,
+}
+
+/// Worker mode: serve a master's hardware tasks.
+#[derive(Args, Debug)]
+struct WorkerArgs {
+    /// The master's URL, e.g. http://10.0.0.5:50051 (worker mode).
+    #[arg(long)]
+    master: Option<String>,
+    /// The serial port of the robot's bus, e.g. /dev/ttyACM0 (worker mode).
+    #[arg(long)]
+    port: Option<String>,
+    #[command(flatten)]
+    bus: BusSettings,
+    /// The master's shared token.
+    #[arg(
+        long,
+        env = "PULVINUS_TOKEN",
+        default_value = "",
+        hide_env_values = true
+    )]
+    token: String,
+    /// A name for the master's logs and store (default: host and process id).
+    #[arg(long)]
+    name: Option<String>,
+    /// Keep trying to reach the master for this many seconds before giving up.
+    #[arg(long, default_value_t = 60)]
+    retry_seconds: u64,
+    /// Which bus ID plays which servo, when not IDs 1..N in development order (TOML).
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Wall seconds per model second for every task.
+    #[arg(long, default_value_t = 1.0)]
+    time_scale: f64,
 }
 
 #[derive(Subcommand, Debug)]
@@ -60,6 +99,12 @@ struct BusArgs {
     /// The serial port, e.g. /dev/ttyACM0 (a USB2AX) or a virtual bus's path.
     #[arg(long)]
     port: String,
+    #[command(flatten)]
+    settings: BusSettings,
+}
+
+#[derive(Args, Debug)]
+struct BusSettings {
     /// Baud rate: the AX-18A's factory setting is 1000000; the paper's servos ran at 57600.
     #[arg(long, default_value_t = 1_000_000)]
     baud: u32,
@@ -74,21 +119,26 @@ struct BusArgs {
     max_speed: f64,
 }
 
-impl BusArgs {
-    fn open(&self) -> Result<Bus> {
+impl BusSettings {
+    fn options(&self) -> Result<BusOptions> {
         if !(self.max_speed.is_finite() && self.max_speed > 0.0) {
             bail!(
                 "--max-speed is {}; it must be a positive number of °/s",
                 self.max_speed
             );
         }
-        let options = BusOptions {
+        Ok(BusOptions {
             baud: self.baud,
             timeout: Duration::from_millis(self.timeout_ms),
             attempts: self.attempts,
             max_speed: self.max_speed.to_radians(),
-        };
-        Ok(Bus::open(&self.port, options)?)
+        })
+    }
+}
+
+impl BusArgs {
+    fn open(&self) -> Result<Bus> {
+        Ok(Bus::open(&self.port, self.settings.options()?)?)
     }
 }
 
@@ -171,9 +221,10 @@ fn main() -> std::process::ExitCode {
         return std::process::ExitCode::FAILURE;
     }
     let result = match cli.command {
-        Command::Scan { bus, first, last } => scan(&bus, first, last),
-        Command::Replay(args) => run_replay(&args, stop),
-        Command::VirtualBus(args) => virtual_bus(&args, &stop),
+        Some(Command::Scan { bus, first, last }) => scan(&bus, first, last),
+        Some(Command::Replay(args)) => run_replay(&args, stop),
+        Some(Command::VirtualBus(args)) => virtual_bus(&args, &stop),
+        None => serve_master(cli.worker, stop),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -182,6 +233,54 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+fn serve_master(args: WorkerArgs, stop: Arc<AtomicBool>) -> Result<()> {
+    if !(args.time_scale.is_finite() && args.time_scale > 0.0) {
+        bail!(
+            "--time-scale is {}; it must be a positive number",
+            args.time_scale
+        );
+    }
+    let (Some(master), Some(port)) = (args.master, args.port) else {
+        bail!(
+            "give a subcommand (scan, replay, virtual-bus), or --master URL --port PATH to serve \
+             a master as its hardware worker; see --help"
+        );
+    };
+    let bus_options = args.bus.options()?;
+    // Fail now, not at the first task, when the port cannot be opened.
+    drop(Bus::open(&port, bus_options)?);
+    let host = std::env::var("HOSTNAME").unwrap_or_else(|_| "localhost".into());
+    let options = WorkerOptions {
+        master,
+        token: args.token,
+        slots: 1,
+        name: args
+            .name
+            .unwrap_or_else(|| format!("{host}:{}:hardware", std::process::id())),
+        retry_for: Duration::from_secs(args.retry_seconds),
+        tls_ca: None,
+        tls_domain: None,
+    };
+    let evaluator = HardwareEvaluator {
+        port,
+        bus: bus_options,
+        map: args.map,
+        time_scale: args.time_scale,
+        stop: stop.clone(),
+        busy: Default::default(),
+    };
+    let busy = evaluator.busy.clone();
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let result = runtime.block_on(serve(options, Arc::new(evaluator)));
+    // Whatever ended the session, a replay in flight stops at its next
+    // step and turns torque off before the process exits.
+    stop.store(true, Ordering::Relaxed);
+    HardwareEvaluator::wait_idle(&busy);
+    result
 }
 
 fn scan(args: &BusArgs, first: u8, last: u8) -> Result<()> {
@@ -209,7 +308,7 @@ fn scan(args: &BusArgs, first: u8, last: u8) -> Result<()> {
         "{} servo(s) answered on {} at {} baud (IDs {first}..={last} tried)",
         found.len(),
         args.port,
-        args.baud
+        args.settings.baud
     );
     Ok(())
 }
@@ -274,10 +373,7 @@ fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
         m.angular_movement, s.angular_movement
     );
     if let Some(trace) = &simulated.trace {
-        for (j, rms) in pulvinus_hardware::replay::rms_by_servo(trace, &measured.trace)
-            .iter()
-            .enumerate()
-        {
+        for (j, rms) in trace.angle_rms(&measured.trace).iter().enumerate() {
             println!("rms_angle_deg_servo_{},{:.2},", j + 1, rms.to_degrees());
         }
     }

@@ -1,0 +1,164 @@
+//! `master validate DIR`: the run's best robot on the real robot.
+//!
+//! The master serves one hardware task (the best genome under the run's
+//! scenario) to the first hardware worker that joins, simulates the same
+//! genome with a full trace, and stores both traces and the comparison in
+//! `DIR/validation/<n>/` (n counts up, so validations never overwrite each
+//! other): `measured.csv`, `simulated.csv` and `validation.json` with the
+//! fitness parts of both and, per servo, the RMS difference between the
+//! simulated and the measured angle. A hardware worker that fails mid-run
+//! leaves; the task waits for the next one.
+
+use crate::cluster;
+use crate::run::RunConfig;
+use crate::store::RunStore;
+use anyhow::{Context, Result, bail};
+use pulvinus_common::Genome;
+use pulvinus_common::proto::v1 as wire;
+use pulvinus_common::scenario::Evaluation;
+use pulvinus_worker::RunOptions;
+use serde::Serialize;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// What `validation.json` holds.
+#[derive(Serialize)]
+pub struct Validation {
+    /// The evaluation (in run.db) whose genome was validated.
+    pub evaluation: u64,
+    pub worker: String,
+    pub measured: Evaluation,
+    pub simulated: Evaluation,
+    /// Per servo (bus ID order), RMS of simulated − measured angle, degrees.
+    pub rms_angle_deg: Vec<f64>,
+    /// Wall time the hardware worker spent, s.
+    pub seconds: f64,
+}
+
+/// The best genome of a run, from its best.json.
+fn best_genome(dir: &Path) -> Result<(u64, Genome)> {
+    let path = dir.join("best.json");
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "reading {}: is {} a run directory with at least one round?",
+            path.display(),
+            dir.display()
+        )
+    })?;
+    let best: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let evaluation = best["evaluation"]
+        .as_u64()
+        .with_context(|| format!("{}: no evaluation number", path.display()))?;
+    let genome = Genome::from_json(&best["genome"].to_string())
+        .with_context(|| format!("{}: genome", path.display()))?;
+    Ok((evaluation, genome))
+}
+
+/// The next free `DIR/validation/<n>`.
+fn next_slot(dir: &Path) -> PathBuf {
+    let root = dir.join("validation");
+    (1..)
+        .map(|n| root.join(n.to_string()))
+        .find(|p| !p.exists())
+        .expect("an unused number")
+}
+
+pub fn validate(
+    dir: &Path,
+    listen: SocketAddr,
+    token: String,
+    wait: Duration,
+) -> Result<(PathBuf, Validation)> {
+    let config: RunConfig = {
+        let store = RunStore::open(dir)?;
+        serde_json::from_str(&store.config_json()?).context("the run's configuration")?
+    };
+    let (evaluation, genome) = best_genome(dir)?;
+    let plan =
+        pulvinus_common::develop(&genome, config.scenario.environment, &config.scenario.caps)?;
+    if plan.servo_count() == 0 {
+        bail!(
+            "the best robot of {} has no servos: there is nothing to validate on hardware",
+            dir.display()
+        );
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let service = runtime.block_on(cluster::serve(
+        cluster::Listen {
+            public: Some(listen),
+            tls: None,
+        },
+        token,
+    ))?;
+    let address = service.public_address.unwrap_or(listen);
+    eprintln!(
+        "validating evaluation {evaluation} ({} servos, {} panels): waiting for a hardware worker \
+         (hardware-worker --master http://<this host>:{} --port <the bus> --token …)",
+        plan.servo_count(),
+        plan.panels.len(),
+        address.port()
+    );
+    let task = wire::Task {
+        task_id: 1,
+        genome: Some(wire::Genome::from(&genome)),
+        scenario: Some(wire::Scenario::from(&config.scenario)),
+        physics: Some(wire::PhysicsSettings::from(&config.physics)),
+    };
+    let scheduler = service.scheduler.clone();
+    scheduler.submit_for(wire::WorkerKind::Hardware, vec![task]);
+    let answer =
+        runtime.block_on(async { tokio::time::timeout(wait, scheduler.collect(&[1])).await });
+    runtime.block_on(service.stop());
+    let Ok(mut answers) = answer else {
+        bail!(
+            "no hardware worker finished the run within {} s",
+            wait.as_secs()
+        );
+    };
+    let answer = answers.remove(&1).context("the hardware task's answer")?;
+    if !answer.evaluation.status.is_ok() {
+        bail!(
+            "the hardware run was not scored: {}",
+            answer.evaluation.status.reason().unwrap_or("unknown")
+        );
+    }
+    let measured_trace = answer.trace.context("the hardware worker sent no trace")?;
+    let simulated = pulvinus_worker::run(
+        &plan,
+        &config.scenario,
+        &config.physics,
+        RunOptions { trace: true },
+    );
+    let simulated_trace = simulated.trace.context("the simulator made no trace")?;
+    let validation = Validation {
+        evaluation,
+        worker: answer.worker,
+        measured: answer.evaluation,
+        simulated: simulated.evaluation,
+        rms_angle_deg: simulated_trace
+            .angle_rms(&measured_trace)
+            .iter()
+            .map(|r| r.to_degrees())
+            .collect(),
+        seconds: answer.seconds,
+    };
+    let slot = next_slot(dir);
+    std::fs::create_dir_all(&slot).with_context(|| format!("creating {}", slot.display()))?;
+    let write = |name: &str, bytes: &[u8]| {
+        let path = slot.join(name);
+        pulvinus_common::write_atomically(&path, bytes)
+            .with_context(|| format!("writing {}", path.display()))
+    };
+    write("measured.csv", measured_trace.to_csv().as_bytes())?;
+    write("simulated.csv", simulated_trace.to_csv().as_bytes())?;
+    write(
+        "validation.json",
+        serde_json::to_string_pretty(&validation)?.as_bytes(),
+    )?;
+    Ok((slot, validation))
+}
