@@ -194,6 +194,11 @@ struct RunArgs {
     /// (results are identical; only slower).
     #[arg(long)]
     no_cache: bool,
+    /// When the run is complete, send its best robot to a hardware worker
+    /// (which joins at --listen) and store the comparison, as `master
+    /// validate` does; wait at most this many seconds for one.
+    #[arg(long, value_name = "SECONDS")]
+    validate_on_hardware: Option<u64>,
 }
 
 /// Where evaluations run.
@@ -400,6 +405,28 @@ fn report(summary: &run::Summary, dir: &std::path::Path) {
     }
 }
 
+fn print_validation((slot, v): &(PathBuf, validate::Validation)) {
+    println!("quantity,measured,simulated");
+    println!(
+        "fitness,{:.4},{:.4}",
+        v.measured.fitness, v.simulated.fitness
+    );
+    println!("light,{:.4},{:.4}", v.measured.light, v.simulated.light);
+    println!(
+        "energy_rad,{:.4},{:.4}",
+        v.measured.energy, v.simulated.energy
+    );
+    for (j, rms) in v.rms_angle_deg.iter().enumerate() {
+        println!("rms_angle_deg_servo_{},{rms:.2},", j + 1);
+    }
+    eprintln!(
+        "validated on {} in {:.1} s; traces and validation.json in {}",
+        v.worker,
+        v.seconds,
+        slot.display()
+    );
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command.unwrap_or(Command::Run(cli.run)) {
         Command::Run(args) => {
@@ -421,10 +448,34 @@ fn run(cli: Cli) -> Result<()> {
                 physics: PhysicsSettings::default(),
                 cache: !args.no_cache,
             };
+            anyhow::ensure!(
+                args.validate_on_hardware.is_none() || args.exec.listen.is_some(),
+                "--validate-on-hardware needs --listen: the hardware worker joins there"
+            );
             let evaluators = Evaluators::start(&args.exec)?;
             let result = run::start(&args.out, config, &evaluators.execution);
+            let validation = match (
+                &result,
+                args.validate_on_hardware,
+                &evaluators.execution.backend,
+            ) {
+                (Ok(summary), Some(wait), run::Backend::Workers { runtime, scheduler })
+                    if summary.status == "complete" =>
+                {
+                    Some(validate::validate_with(
+                        runtime,
+                        scheduler,
+                        &args.out,
+                        std::time::Duration::from_secs(wait),
+                    ))
+                }
+                _ => None,
+            };
             evaluators.stop();
             report(&result?, &args.out);
+            if let Some(validation) = validation {
+                print_validation(&validation?);
+            }
         }
         Command::Experiment {
             file,
@@ -474,34 +525,16 @@ fn run(cli: Cli) -> Result<()> {
             let token = token.unwrap_or_default();
             if token.is_empty() && !listen.ip().is_loopback() {
                 anyhow::bail!(
-                    "refusing to serve {listen} without a token: give --token (or PULVINUS_TOKEN)                      and pass the same to the hardware worker"
+                    "refusing to serve {listen} without a token: give --token (or PULVINUS_TOKEN) \
+                     and pass the same to the hardware worker"
                 );
             }
-            let (slot, v) = validate::validate(
+            print_validation(&validate::validate(
                 &dir,
                 listen,
                 token,
                 std::time::Duration::from_secs(wait_seconds),
-            )?;
-            println!("quantity,measured,simulated");
-            println!(
-                "fitness,{:.4},{:.4}",
-                v.measured.fitness, v.simulated.fitness
-            );
-            println!("light,{:.4},{:.4}", v.measured.light, v.simulated.light);
-            println!(
-                "energy_rad,{:.4},{:.4}",
-                v.measured.energy, v.simulated.energy
-            );
-            for (j, rms) in v.rms_angle_deg.iter().enumerate() {
-                println!("rms_angle_deg_servo_{},{rms:.2},", j + 1);
-            }
-            eprintln!(
-                "validated on {} in {:.1} s; traces and validation.json in {}",
-                v.worker,
-                v.seconds,
-                slot.display()
-            );
+            )?);
         }
         Command::Resume { dir, exec } => {
             let evaluators = Evaluators::start(&exec)?;

@@ -71,19 +71,6 @@ pub fn validate(
     token: String,
     wait: Duration,
 ) -> Result<(PathBuf, Validation)> {
-    let config: RunConfig = {
-        let store = RunStore::open(dir)?;
-        serde_json::from_str(&store.config_json()?).context("the run's configuration")?
-    };
-    let (evaluation, genome) = best_genome(dir)?;
-    let plan =
-        pulvinus_common::develop(&genome, config.scenario.environment, &config.scenario.caps)?;
-    if plan.servo_count() == 0 {
-        bail!(
-            "the best robot of {} has no servos: there is nothing to validate on hardware",
-            dir.display()
-        );
-    }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -97,30 +84,61 @@ pub fn validate(
     ))?;
     let address = service.public_address.unwrap_or(listen);
     eprintln!(
-        "validating evaluation {evaluation} ({} servos, {} panels): waiting for a hardware worker \
-         (hardware-worker --master http://<this host>:{} --port <the bus> --token …)",
-        plan.servo_count(),
-        plan.panels.len(),
+        "serving the hardware task at {address} (hardware-worker --master http://<this host>:{} \
+         --port <the bus> --token …)",
         address.port()
     );
+    let result = validate_with(runtime.handle(), &service.scheduler, dir, wait);
+    runtime.block_on(service.stop());
+    result
+}
+
+/// Validates through a scheduler that is already serving (a run's own,
+/// at its end).
+pub fn validate_with(
+    runtime: &tokio::runtime::Handle,
+    scheduler: &cluster::Scheduler,
+    dir: &Path,
+    wait: Duration,
+) -> Result<(PathBuf, Validation)> {
+    let config: RunConfig = {
+        let store = RunStore::open(dir)?;
+        serde_json::from_str(&store.config_json()?).context("the run's configuration")?
+    };
+    let (evaluation, genome) = best_genome(dir)?;
+    let plan =
+        pulvinus_common::develop(&genome, config.scenario.environment, &config.scenario.caps)?;
+    if plan.servo_count() == 0 {
+        bail!(
+            "the best robot of {} has no servos: there is nothing to validate on hardware",
+            dir.display()
+        );
+    }
+    eprintln!(
+        "validating evaluation {evaluation} ({} servos, {} panels): waiting for a hardware worker",
+        plan.servo_count(),
+        plan.panels.len(),
+    );
+    // Task IDs of a run count up from 0; this one cannot collide with them.
+    let task_id = u64::MAX;
     let task = wire::Task {
-        task_id: 1,
+        task_id,
         genome: Some(wire::Genome::from(&genome)),
         scenario: Some(wire::Scenario::from(&config.scenario)),
         physics: Some(wire::PhysicsSettings::from(&config.physics)),
     };
-    let scheduler = service.scheduler.clone();
     scheduler.submit_for(wire::WorkerKind::Hardware, vec![task]);
     let answer =
-        runtime.block_on(async { tokio::time::timeout(wait, scheduler.collect(&[1])).await });
-    runtime.block_on(service.stop());
+        runtime.block_on(async { tokio::time::timeout(wait, scheduler.collect(&[task_id])).await });
     let Ok(mut answers) = answer else {
         bail!(
             "no hardware worker finished the run within {} s",
             wait.as_secs()
         );
     };
-    let answer = answers.remove(&1).context("the hardware task's answer")?;
+    let answer = answers
+        .remove(&task_id)
+        .context("the hardware task's answer")?;
     if !answer.evaluation.status.is_ok() {
         bail!(
             "the hardware run was not scored: {}",

@@ -90,10 +90,8 @@ fn replay_prints_measured_beside_simulated_and_writes_traces() {
     let dir = tempfile::tempdir().unwrap();
     let (run, servos) = finished_run(dir.path());
     let bus = VirtualBusProcess::start(servos as u32, &dir.path().join("bus"), &[]);
-    let best: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("best.json")).unwrap()).unwrap();
-    let genome = dir.path().join("genome.json");
-    std::fs::write(&genome, best["genome"].to_string()).unwrap();
+    // A run's best.json is accepted as it is.
+    let genome = run.join("best.json");
     let (measured, simulated) = (dir.path().join("m.csv"), dir.path().join("s.csv"));
     let out = run_ok(
         hardware_worker()
@@ -191,7 +189,7 @@ fn finish(mut child: Child, within: Duration) -> String {
         std::thread::sleep(Duration::from_millis(50));
     }
     let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "validate failed");
+    assert!(out.status.success(), "the master failed");
     String::from_utf8(out.stdout).unwrap()
 }
 
@@ -247,4 +245,81 @@ fn a_hardware_worker_whose_bus_dies_gives_the_task_back() {
     );
     finish(validate, Duration::from_secs(60));
     assert!(run.join("validation/1/validation.json").exists());
+}
+
+#[test]
+fn robotis_sdk_cannot_tell_the_virtual_bus_from_servos() {
+    let sdk = Command::new("python3")
+        .args(["-c", "import dynamixel_sdk"])
+        .output();
+    assert!(
+        sdk.is_ok_and(|o| o.status.success()),
+        "ROBOTIS's DynamixelSDK for Python is not installed: run deploy/ci/install-test-deps.sh \
+         (it does `pip install dynamixel-sdk==4.1.0`)"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let bus = VirtualBusProcess::start(4, &dir.path().join("bus"), &[]);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("sdk/robotis_sdk_check.py");
+    let out = run_ok(Command::new("python3").arg(script).args([bus.port(), "4"]));
+    assert_eq!(out.trim(), "ok");
+}
+
+#[test]
+fn a_run_can_end_with_its_best_robot_on_hardware() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut child = master()
+        .args([
+            "run",
+            "--evaluations",
+            "184",
+            "--workers",
+            "1",
+            "--listen",
+            "127.0.0.1:0",
+            "--token",
+            "sesame",
+            "--validate-on-hardware",
+            "120",
+            "--out",
+        ])
+        .arg(&run)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut lines = BufReader::new(stderr).lines().map_while(Result::ok);
+        let port = lines
+            .find_map(|l| {
+                l.split("serving workers at ")
+                    .nth(1)
+                    .map(|r| r.split_whitespace().next().unwrap().to_string())
+            })
+            .and_then(|a| a.rsplit(':').next().map(|p| p.parse::<u16>().unwrap()));
+        tx.send(port).unwrap();
+        for _ in lines {}
+    });
+    let port = rx
+        .recv_timeout(Duration::from_secs(60))
+        .unwrap()
+        .expect("the master announced its port");
+    // The hardware worker may join at once: it gets no simulation tasks,
+    // and waits for the run's end.
+    // The same run as finished_run (seed 0, 184 evaluations): its best
+    // robot has 5 servos, whatever executes it.
+    let best_servos = 5;
+    let bus = VirtualBusProcess::start(best_servos, &dir.path().join("bus"), &[]);
+    let worker = join(port, bus.port()).output().unwrap();
+    assert!(
+        worker.status.success(),
+        "{}",
+        String::from_utf8_lossy(&worker.stderr)
+    );
+    let out = finish(child, Duration::from_secs(120));
+    assert!(out.contains("rms_angle_deg_servo_5"), "{out}");
+    assert!(run.join("validation/1/validation.json").exists());
+    assert!(run.join("summary.json").exists());
 }

@@ -144,7 +144,7 @@ impl BusArgs {
 
 #[derive(Args, Debug)]
 struct ReplayArgs {
-    /// The genome (JSON), e.g. a run's best.json or `master genome random`'s output.
+    /// The genome (JSON): a genome file, or a run's best.json.
     genome: PathBuf,
     #[command(flatten)]
     bus: BusArgs,
@@ -314,7 +314,7 @@ fn scan(args: &BusArgs, first: u8, last: u8) -> Result<()> {
 }
 
 fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
-    let genome = Genome::load(&args.genome)?;
+    let genome = load_genome(&args.genome)?;
     let caps = match args.max_solar {
         Some(k) => Caps::with_max_solar(k)?,
         None => Caps::inventory(),
@@ -383,6 +383,19 @@ fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
         s.status.name()
     );
     Ok(())
+}
+
+/// A genome file, or a run's best.json (whose `genome` field is used).
+fn load_genome(path: &std::path::Path) -> Result<Genome> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let genome = match value.get("genome") {
+        Some(inner) => Genome::from_json(&inner.to_string()),
+        None => Genome::from_json(&text),
+    };
+    genome.with_context(|| format!("the genome in {}", path.display()))
 }
 
 fn virtual_bus(args: &VirtualBusArgs, stop: &AtomicBool) -> Result<()> {
