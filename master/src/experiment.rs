@@ -212,8 +212,22 @@ struct Manifest<'a> {
 }
 
 /// Runs (or resumes) every cell of the grid in order.
-pub fn run_grid(experiment: &Experiment, out: &Path, execution: &Execution) -> Result<usize> {
+/// Runs (or continues) the grid's cells, or only those at `only` (indices
+/// in `--dry-run` order: one SLURM array task per cell, say). Returns how
+/// many of the cells run are complete.
+pub fn run_grid(
+    experiment: &Experiment,
+    out: &Path,
+    execution: &Execution,
+    only: &[usize],
+) -> Result<usize> {
     let cells = experiment.cells(out);
+    if let Some(&bad) = only.iter().find(|&&i| i >= cells.len()) {
+        anyhow::bail!(
+            "--cell {bad}: the grid has cells 0..={} (see --dry-run)",
+            cells.len().saturating_sub(1)
+        );
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let manifest = Manifest {
         name: &experiment.name,
@@ -226,7 +240,12 @@ pub fn run_grid(experiment: &Experiment, out: &Path, execution: &Execution) -> R
         &out.join("experiment.json"),
         serde_json::to_string_pretty(&manifest)?.as_bytes(),
     )?;
-    let total = cells.len() as u64 * experiment.evaluations;
+    let chosen: Vec<(usize, &Cell)> = cells
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| only.is_empty() || only.contains(i))
+        .collect();
+    let total = chosen.len() as u64 * experiment.evaluations;
     let bar = execution.progress_bar.then(|| {
         let bar = indicatif::ProgressBar::new(total);
         bar.set_style(
@@ -239,7 +258,7 @@ pub fn run_grid(experiment: &Experiment, out: &Path, execution: &Execution) -> R
         bar
     });
     let mut finished = 0;
-    for (i, cell) in cells.iter().enumerate() {
+    for (i, cell) in chosen {
         if execution.stop.load(Ordering::SeqCst) {
             break;
         }

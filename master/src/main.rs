@@ -66,9 +66,13 @@ enum Command {
         /// Where the grid's run directories go.
         #[arg(long)]
         out: PathBuf,
-        /// List the cells and exit.
+        /// List the cells (one per line; the first is cell 0) and exit.
         #[arg(long)]
         dry_run: bool,
+        /// Run only this cell (0-based, in --dry-run order); repeatable.
+        /// One SLURM array task per cell uses this.
+        #[arg(long)]
+        cell: Vec<usize>,
         #[command(flatten)]
         exec: ExecArgs,
     },
@@ -481,8 +485,11 @@ fn run(cli: Cli) -> Result<()> {
             file,
             out,
             dry_run,
+            mut cell,
             exec,
         } => {
+            cell.sort_unstable();
+            cell.dedup();
             let experiment = experiment::Experiment::load(&file)?;
             let cells = experiment.cells(&out);
             if dry_run {
@@ -500,15 +507,16 @@ fn run(cli: Cli) -> Result<()> {
                 return Ok(());
             }
             let evaluators = Evaluators::start(&exec)?;
-            let result = experiment::run_grid(&experiment, &out, &evaluators.execution);
+            let result = experiment::run_grid(&experiment, &out, &evaluators.execution, &cell);
             evaluators.stop();
             let finished = result?;
-            eprintln!(
-                "{finished} of {} runs complete in {}",
-                cells.len(),
-                out.display()
-            );
-            if finished < cells.len() {
+            let wanted = if cell.is_empty() {
+                cells.len()
+            } else {
+                cell.len()
+            };
+            eprintln!("{finished} of {wanted} runs complete in {}", out.display());
+            if finished < wanted {
                 eprintln!(
                     "continue with: master experiment {} --out {}",
                     file.display(),

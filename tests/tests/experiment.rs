@@ -101,6 +101,33 @@ fn a_grid_runs_every_cell_once_and_resumes() {
         before
     );
 
+    // One cell alone (as a SLURM array task runs it), by its --dry-run index.
+    let single = dir.path().join("single");
+    run_ok(
+        master()
+            .arg("experiment")
+            .arg(&file)
+            .args(["--threads", "2", "--cell", "4", "--out"])
+            .arg(&single),
+    );
+    let only = cells(&single);
+    assert_eq!(only.len(), 1);
+    let listed_4 = listed.lines().nth(4).unwrap();
+    assert!(listed_4.ends_with(only[0].strip_prefix(&single).unwrap().to_str().unwrap()));
+    let twin = done
+        .iter()
+        .find(|c| c.ends_with(only[0].strip_prefix(&single).unwrap()));
+    assert_eq!(cell_rows(&only[0]), cell_rows(twin.unwrap()));
+    let beyond = master()
+        .arg("experiment")
+        .arg(&file)
+        .args(["--threads", "1", "--cell", "6", "--out"])
+        .arg(&single)
+        .output()
+        .unwrap();
+    assert!(!beyond.status.success());
+    assert!(String::from_utf8_lossy(&beyond.stderr).contains("cells 0..=5"));
+
     // Kill a second grid once its third cell has started, then run it again.
     let killed = dir.path().join("killed");
     let mut child = master()
