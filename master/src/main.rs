@@ -108,6 +108,16 @@ enum Command {
         #[arg(long, default_value_t = 3600)]
         wait_seconds: u64,
     },
+    /// Ask a master whether it is serving (the gRPC health check); exit 0
+    /// if it is. For container health checks and scripts.
+    Health {
+        /// The master's URL.
+        #[arg(long, default_value = "http://127.0.0.1:50051")]
+        url: String,
+        /// Give up after this many seconds.
+        #[arg(long, default_value_t = 5)]
+        timeout_seconds: u64,
+    },
     /// Create genomes.
     #[command(subcommand)]
     Genome(GenomeCommand),
@@ -198,6 +208,10 @@ struct RunArgs {
     /// (results are identical; only slower).
     #[arg(long)]
     no_cache: bool,
+    /// If --out already holds a run, continue it (as `master resume`)
+    /// instead of refusing: for services and job scripts that restart.
+    #[arg(long)]
+    resume_existing: bool,
     /// When the run is complete, send its best robot to a hardware worker
     /// (which joins at --listen) and store the comparison, as `master
     /// validate` does; wait at most this many seconds for one.
@@ -294,9 +308,17 @@ impl Evaluators {
     fn start(args: &ExecArgs) -> Result<Self> {
         let mut execution = run::Execution::default();
         let stop = execution.stop.clone();
+        // A second signal quits at once, unless it comes within 2 s of the
+        // first: schedulers (SLURM's scancel, systemd) signal the master
+        // and its job script together, and the script passes it on.
+        let first = std::sync::OnceLock::<std::time::Instant>::new();
         ctrlc::set_handler(move || {
+            let since = *first.get_or_init(std::time::Instant::now);
             if stop.swap(true, std::sync::atomic::Ordering::SeqCst) {
-                std::process::exit(130);
+                if since.elapsed() > std::time::Duration::from_secs(2) {
+                    std::process::exit(130);
+                }
+                return;
             }
             eprintln!("\nstopping after this round (press again to quit at once)");
         })
@@ -457,7 +479,13 @@ fn run(cli: Cli) -> Result<()> {
                 "--validate-on-hardware needs --listen: the hardware worker joins there"
             );
             let evaluators = Evaluators::start(&args.exec)?;
-            let result = run::start(&args.out, config, &evaluators.execution);
+            let existing = args.out.join(store::DATABASE).exists();
+            let result = if args.resume_existing && existing {
+                eprintln!("{} holds a run; resuming it", args.out.display());
+                run::resume(&args.out, &evaluators.execution)
+            } else {
+                run::start(&args.out, config, &evaluators.execution)
+            };
             let validation = match (
                 &result,
                 args.validate_on_hardware,
@@ -543,6 +571,34 @@ fn run(cli: Cli) -> Result<()> {
                 token,
                 std::time::Duration::from_secs(wait_seconds),
             )?);
+        }
+        Command::Health {
+            url,
+            timeout_seconds,
+        } => {
+            let runtime = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
+            let status = runtime.block_on(async {
+                let check = async {
+                    let channel = tonic::transport::Endpoint::from_shared(url.clone())?
+                        .connect()
+                        .await?;
+                    let mut client = tonic_health::pb::health_client::HealthClient::new(channel);
+                    let reply = client
+                        .check(tonic_health::pb::HealthCheckRequest {
+                            service: "pulvinus.v1.Master".into(),
+                        })
+                        .await?;
+                    anyhow::Ok(reply.into_inner().status)
+                };
+                tokio::time::timeout(std::time::Duration::from_secs(timeout_seconds), check)
+                    .await
+                    .map_err(|_| anyhow::anyhow!("no answer from {url} in {timeout_seconds} s"))?
+            })?;
+            let serving = tonic_health::pb::health_check_response::ServingStatus::Serving as i32;
+            anyhow::ensure!(status == serving, "{url} is not serving (status {status})");
+            println!("serving");
         }
         Command::Resume { dir, exec } => {
             let evaluators = Evaluators::start(&exec)?;

@@ -114,3 +114,17 @@ fn help_explains_every_command() {
         assert!(help.contains(flag), "{flag} missing from:\n{help}");
     }
 }
+
+#[test]
+fn health_of_no_master_fails_naming_the_url() {
+    let out = run(master().args([
+        "health",
+        "--url",
+        "http://127.0.0.1:1",
+        "--timeout-seconds",
+        "3",
+    ]));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("error:"), "{err}");
+}

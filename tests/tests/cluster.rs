@@ -280,6 +280,10 @@ fn wrong_token_or_version_is_refused_and_health_is_served() {
             tonic_health::pb::health_check_response::ServingStatus::Serving as i32
         );
     });
+    // The same check from the command line, as a container health check runs it.
+    let url = format!("http://127.0.0.1:{port}");
+    let out = run_ok(master().args(["health", "--url", &url]));
+    assert_eq!(out.trim(), "serving");
     assert!(wait_for(&mut m, Duration::from_secs(120)).success());
 }
 

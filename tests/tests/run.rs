@@ -159,9 +159,12 @@ fn a_run_directory_is_never_overwritten() {
     );
     assert_eq!(std::fs::read(a.join("run.db")).unwrap(), before);
 
-    // Resuming a finished run changes nothing.
+    // Resuming a finished run changes nothing, and neither does `run
+    // --resume-existing` (what services and job scripts use on restart).
     let rows = deterministic(&a, true);
     run_ok(master().arg("resume").arg(&a));
+    assert_eq!(deterministic(&a, true), rows);
+    small_run(&a, &["--resume-existing"]);
     assert_eq!(deterministic(&a, true), rows);
 }
 
