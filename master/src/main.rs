@@ -579,23 +579,28 @@ fn run(cli: Cli) -> Result<()> {
             let runtime = tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .build()?;
-            let status = runtime.block_on(async {
-                let check = async {
-                    let channel = tonic::transport::Endpoint::from_shared(url.clone())?
-                        .connect()
-                        .await?;
-                    let mut client = tonic_health::pb::health_client::HealthClient::new(channel);
-                    let reply = client
-                        .check(tonic_health::pb::HealthCheckRequest {
-                            service: "pulvinus.v1.Master".into(),
-                        })
-                        .await?;
-                    anyhow::Ok(reply.into_inner().status)
-                };
-                tokio::time::timeout(std::time::Duration::from_secs(timeout_seconds), check)
-                    .await
-                    .map_err(|_| anyhow::anyhow!("no answer from {url} in {timeout_seconds} s"))?
-            })?;
+            let status = runtime
+                .block_on(async {
+                    let check = async {
+                        let channel = tonic::transport::Endpoint::from_shared(url.clone())?
+                            .connect()
+                            .await?;
+                        let mut client =
+                            tonic_health::pb::health_client::HealthClient::new(channel);
+                        let reply = client
+                            .check(tonic_health::pb::HealthCheckRequest {
+                                service: "pulvinus.v1.Master".into(),
+                            })
+                            .await?;
+                        anyhow::Ok(reply.into_inner().status)
+                    };
+                    tokio::time::timeout(std::time::Duration::from_secs(timeout_seconds), check)
+                        .await
+                        .map_err(|_| {
+                            anyhow::anyhow!("no answer from {url} in {timeout_seconds} s")
+                        })?
+                })
+                .with_context(|| format!("no master answering at {url}"))?;
             let serving = tonic_health::pb::health_check_response::ServingStatus::Serving as i32;
             anyhow::ensure!(status == serving, "{url} is not serving (status {status})");
             println!("serving");

@@ -126,5 +126,8 @@ fn health_of_no_master_fails_naming_the_url() {
     ]));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("error:"), "{err}");
+    assert!(
+        err.contains("no master answering at http://127.0.0.1:1"),
+        "{err}"
+    );
 }
