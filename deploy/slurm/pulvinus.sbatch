@@ -23,6 +23,8 @@
 #   PULVINUS_BIN   directory with the master and worker binaries
 #                  (default: $SLURM_SUBMIT_DIR/target/release)
 #   PULVINUS_PORT  the master's port (default: 20000 + job ID mod 20000)
+#   PULVINUS_HOST  the name or address workers dial (default: this node's
+#                  hostname; set it when that is not the cluster network's)
 #
 #SBATCH --job-name=pulvinus
 #SBATCH --requeue
@@ -39,7 +41,7 @@ for b in master worker; do
 done
 
 # The master runs here, on the first node; workers dial it by name.
-host=$(hostname)
+host=${PULVINUS_HOST:-$(hostname)}
 port=${PULVINUS_PORT:-$((20000 + ${SLURM_JOB_ID:-0} % 20000))}
 listen=(--workers 0 --listen "0.0.0.0:$port")
 # A token made for this job, handed to the master and the workers in the

@@ -3,11 +3,16 @@
 //! Today it creates, develops and evaluates genomes; the GA, the worker
 //! service and the run store build on the same commands.
 
+mod build_sheet;
 mod cluster;
 mod experiment;
 mod ga;
+mod render;
+mod report;
 mod run;
+mod stats;
 mod store;
+mod urdf;
 mod validate;
 
 use anyhow::{Context, Result};
@@ -117,6 +122,66 @@ enum Command {
         /// Give up after this many seconds.
         #[arg(long, default_value_t = 5)]
         timeout_seconds: u64,
+    },
+    /// Write a report of experiments or runs: index.html (self-contained),
+    /// figures as SVG and PNG, tables as CSV.
+    ///
+    /// Reads every run directory under the given directories (an
+    /// experiment's output, or single runs), groups them by condition over
+    /// seeds and draws best-fitness curves (mean and min–max band), box
+    /// plots of the final best robots' angular movement per energy cost and
+    /// panel cap, the paper's Mann–Whitney U tests beside its p-values, and
+    /// a picture of each condition's final best robot.
+    Report {
+        /// Experiment or run directories.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Where the report goes.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Draw a robot in 3D: SVG or PNG, by the output's extension.
+    ///
+    /// A fixed camera from the front right and above; modules in their genome
+    /// state's colour, solar panels dark blue with cells, the environment's
+    /// obstacles translucent grey, the light as a yellow sun (at the frame's
+    /// edge, in its direction, when it is outside the picture).
+    Render {
+        /// The genome (JSON): a genome file, or a run's best.json.
+        genome: PathBuf,
+        /// The picture to write: robot.svg or robot.png.
+        #[arg(long, short)]
+        out: PathBuf,
+        #[command(flatten)]
+        conditions: Conditions,
+        /// Show the light where it is at this time of the 5 s episode, s
+        /// (the moving light crosses the sky; the others stay put).
+        #[arg(long, default_value_t = 2.5)]
+        light_time: f64,
+    },
+    /// Write a robot as URDF (links with masses and inertias, box visuals and
+    /// collisions, revolute joints with the servo limits, the base fixed to
+    /// the world), for ROS tools, PyBullet or MuJoCo.
+    ExportUrdf {
+        /// The genome (JSON): a genome file, or a run's best.json.
+        genome: PathBuf,
+        /// The URDF file to write.
+        #[arg(long, short)]
+        out: PathBuf,
+        #[command(flatten)]
+        conditions: Conditions,
+    },
+    /// Write a build sheet (Markdown): the bill of modules against the lab
+    /// inventory, servo IDs, and assembly steps in order; with --out, a
+    /// picture of the robot (SVG) is written beside it and shown.
+    BuildSheet {
+        /// The genome (JSON): a genome file, or a run's best.json.
+        genome: PathBuf,
+        /// The sheet to write (default: stdout, without the picture).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        conditions: Conditions,
     },
     /// Create genomes.
     #[command(subcommand)]
@@ -431,6 +496,28 @@ fn report(summary: &run::Summary, dir: &std::path::Path) {
     }
 }
 
+/// Writes an output file atomically, making its directory if needed.
+fn write_output(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    pulvinus_common::write_atomically(path, bytes)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// A genome file, or a run's best.json (whose `genome` field is used).
+fn load_genome(path: &std::path::Path) -> Result<Genome> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let genome = match value.get("genome") {
+        Some(inner) => Genome::from_json(&inner.to_string()),
+        None => Genome::from_json(&text),
+    };
+    genome.with_context(|| format!("the genome in {}", path.display()))
+}
+
 fn print_validation((slot, v): &(PathBuf, validate::Validation)) {
     println!("quantity,measured,simulated");
     println!(
@@ -571,6 +658,65 @@ fn run(cli: Cli) -> Result<()> {
                 token,
                 std::time::Duration::from_secs(wait_seconds),
             )?);
+        }
+        Command::Report { dirs, out } => {
+            let r = report::report(&dirs, &out)?;
+            eprintln!(
+                "{} runs in {} conditions, {} tests: open {}",
+                r.runs,
+                r.conditions,
+                r.comparisons,
+                r.index.display()
+            );
+        }
+        Command::Render {
+            genome,
+            out,
+            conditions,
+            light_time,
+        } => {
+            let plan = develop(&load_genome(&genome)?, conditions.env, &conditions.caps()?)?;
+            let picture = render::render(&plan, &[], light_time, 5.0);
+            let bytes = match out.extension().and_then(|e| e.to_str()) {
+                Some("svg") => picture.svg.into_bytes(),
+                Some("png") => render::png(&picture)?,
+                _ => anyhow::bail!("{}: give a .svg or .png file", out.display()),
+            };
+            write_output(&out, &bytes)?;
+            eprintln!("{}: {}", out.display(), summary(&plan));
+        }
+        Command::ExportUrdf {
+            genome,
+            out,
+            conditions,
+        } => {
+            let plan = develop(&load_genome(&genome)?, conditions.env, &conditions.caps()?)?;
+            let name = genome
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("robot");
+            write_output(&out, urdf::urdf(&plan, name).as_bytes())?;
+            eprintln!("{}: {}", out.display(), summary(&plan));
+        }
+        Command::BuildSheet {
+            genome,
+            out,
+            conditions,
+        } => {
+            let plan = develop(&load_genome(&genome)?, conditions.env, &conditions.caps()?)?;
+            let title = genome.display().to_string();
+            match out {
+                Some(out) => {
+                    let picture = out.with_extension("svg");
+                    let svg = render::render(&plan, &[], 2.5, 5.0).svg;
+                    write_output(&picture, svg.as_bytes())?;
+                    let name = picture.file_name().and_then(|n| n.to_str());
+                    let sheet = build_sheet::build_sheet(&plan, &title, name);
+                    write_output(&out, sheet.as_bytes())?;
+                    eprintln!("{} and {}", out.display(), picture.display());
+                }
+                None => print!("{}", build_sheet::build_sheet(&plan, &title, None)),
+            }
         }
         Command::Health {
             url,

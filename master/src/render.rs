@@ -1,0 +1,448 @@
+//! Pictures of robots: a body plan drawn in 3D as SVG (vector, for papers)
+//! and rasterised to PNG with resvg.
+//!
+//! A fixed orthographic camera looks down on the robot from the front
+//! right (azimuth about −30° from −y, 30° above the horizon). Every box of
+//! the robot, and the environment's obstacles (translucent grey), is drawn
+//! face by face: faces turned away from the camera are dropped and the
+//! rest painted far to near, flat-shaded by a fixed key light. Modules
+//! take their genome state's colour, as in the paper's figures; solar
+//! panels are dark blue with a cell grid, so they stand out whatever their
+//! module's colour. A light-grey floor patch sits under the base, and the
+//! environment's light is a yellow sun, drawn where it is when it fits the
+//! frame, else at the frame's edge in its direction with a dashed line
+//! from the robot toward it.
+//!
+//! Boxes of a developed robot do not overlap, so ordering faces by depth
+//! paints them correctly but in rare cyclic arrangements; the renderer
+//! reports the pixel positions of what it drew so tests can look there.
+
+use nalgebra::{Point3, Vector3};
+use pulvinus_common::BodyPlan;
+use pulvinus_common::geometry::Obb;
+use std::fmt::Write;
+
+/// Colour of a solar panel's surface.
+pub const PANEL_COLOUR: [u8; 3] = [28, 44, 86];
+/// Colour of the sun.
+pub const SUN_COLOUR: [u8; 3] = [255, 196, 0];
+/// Colour of the background.
+pub const BACKGROUND: [u8; 3] = [255, 255, 255];
+
+/// Where things landed in the picture, in pixels.
+#[derive(Clone, Debug, Default)]
+pub struct Landmarks {
+    /// Centre of each panel's top face, when that face is drawn.
+    pub panels: Vec<Option<(f64, f64)>>,
+    /// Centre of the sun.
+    pub sun: (f64, f64),
+    /// Whether the sun is at its true place (else at the frame's edge).
+    pub sun_in_frame: bool,
+}
+
+/// A finished picture.
+pub struct Picture {
+    pub svg: String,
+    pub width: u32,
+    pub height: u32,
+    /// Where things landed: what tests look at.
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub landmarks: Landmarks,
+}
+
+struct Camera {
+    right: Vector3<f64>,
+    up: Vector3<f64>,
+    forward: Vector3<f64>,
+}
+
+impl Camera {
+    fn fixed() -> Self {
+        // From the front right, above: the camera sits along `towards`.
+        let towards = Vector3::new(0.55, -0.95, 0.64).normalize();
+        let forward = -towards;
+        let right = forward.cross(&Vector3::z()).normalize();
+        let up = right.cross(&forward);
+        Camera { right, up, forward }
+    }
+
+    /// Screen coordinates (x right, y up, in metres) and depth.
+    fn project(&self, p: &Point3<f64>) -> (f64, f64, f64) {
+        let v = p.coords;
+        (v.dot(&self.right), v.dot(&self.up), v.dot(&self.forward))
+    }
+}
+
+/// One polygon to paint.
+struct Face {
+    depth: f64,
+    corners: [Point3<f64>; 4],
+    fill: [u8; 3],
+    opacity: f64,
+    panel_grid: bool,
+}
+
+/// The faces of a box: corners in order around each face, outward normals.
+fn faces(obb: &Obb) -> Vec<([Point3<f64>; 4], Vector3<f64>)> {
+    let h = obb.half_extents;
+    let corner = |sx: f64, sy: f64, sz: f64| obb.pose * Point3::new(sx * h.x, sy * h.y, sz * h.z);
+    let axes = obb.axes();
+    let mut out = vec![];
+    for (axis, normal) in axes.iter().enumerate() {
+        for sign in [-1.0, 1.0] {
+            // Two other axes, in an order that walks around the face.
+            let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
+            let at = |u: f64, v: f64| {
+                let mut s = [0.0; 3];
+                s[axis] = sign;
+                s[a] = u;
+                s[b] = v;
+                corner(s[0], s[1], s[2])
+            };
+            out.push((
+                [at(-1.0, -1.0), at(1.0, -1.0), at(1.0, 1.0), at(-1.0, 1.0)],
+                normal * sign,
+            ));
+        }
+    }
+    out
+}
+
+fn shade(colour: [u8; 3], normal: &Vector3<f64>) -> [u8; 3] {
+    let key = Vector3::new(0.3, -0.5, 0.8).normalize();
+    let k = 0.55 + 0.45 * normal.dot(&key).max(0.0);
+    colour.map(|c| (c as f64 * k).round().clamp(0.0, 255.0) as u8)
+}
+
+fn rgb(c: [u8; 3]) -> String {
+    format!("#{:02x}{:02x}{:02x}", c[0], c[1], c[2])
+}
+
+/// Draws `plan` with its joints at `angles`, the light where it is at
+/// `light_time` of an episode of `episode` s.
+pub fn render(plan: &BodyPlan, angles: &[f64], light_time: f64, episode: f64) -> Picture {
+    let camera = Camera::fixed();
+    let (width, height) = (800u32, 800u32);
+    let margin = 50.0;
+    let shapes = plan.shapes_at(angles);
+    let obstacles = plan.environment.obstacles();
+
+    // The floor patch: a square around the robot's footprint.
+    let mut reach: f64 = 0.15;
+    for s in &shapes {
+        for c in s.corners() {
+            reach = reach.max(c.x.abs()).max(c.y.abs());
+        }
+    }
+    for o in &obstacles {
+        for c in o.corners() {
+            reach = reach.max(c.x.abs()).max(c.y.abs());
+        }
+    }
+    let floor = Obb::aligned([0.0, 0.0, -0.001], [reach + 0.05, reach + 0.05, 0.001]);
+
+    let mut polygons: Vec<Face> = vec![];
+    let mut add = |obb: &Obb, fill: [u8; 3], opacity: f64, panel: bool| {
+        for (corners, normal) in faces(obb) {
+            if normal.dot(&camera.forward) >= -1e-9 {
+                continue; // turned away
+            }
+            let depth = corners.iter().map(|c| camera.project(c).2).sum::<f64>() / 4.0;
+            let top = normal.dot(&(obb.pose.rotation * Vector3::z())) > 0.99;
+            polygons.push(Face {
+                depth,
+                corners,
+                fill: shade(fill, &normal),
+                opacity,
+                panel_grid: panel && top,
+            });
+        }
+    };
+    add(&floor, [225, 225, 225], 1.0, false);
+    for (shape, obb) in plan.shapes.iter().zip(&shapes) {
+        let colour = if shape.is_panel {
+            PANEL_COLOUR
+        } else {
+            plan.modules[shape.module].colour
+        };
+        add(obb, colour, 1.0, shape.is_panel);
+    }
+    for o in &obstacles {
+        add(o, [150, 150, 150], 0.45, false);
+    }
+    // The floor is always painted first.
+    let floor_faces = 1;
+    polygons[floor_faces..].sort_by(|a, b| b.depth.total_cmp(&a.depth));
+
+    // Fit the robot, obstacles and floor into the frame.
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for f in &polygons {
+        for c in &f.corners {
+            let (x, y, _) = camera.project(c);
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    let scale =
+        ((width as f64 - 2.0 * margin) / (x1 - x0)).min((height as f64 - 2.0 * margin) / (y1 - y0));
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let to_px = |p: &Point3<f64>| {
+        let (x, y, _) = camera.project(p);
+        (
+            width as f64 / 2.0 + (x - cx) * scale,
+            height as f64 / 2.0 - (y - cy) * scale,
+        )
+    };
+
+    let mut svg = String::new();
+    let _ = writeln!(
+        svg,
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width}\" height=\"{height}\" viewBox=\"0 0 {width} {height}\">"
+    );
+    let _ = writeln!(
+        svg,
+        "<rect width=\"{width}\" height=\"{height}\" fill=\"{}\"/>",
+        rgb(BACKGROUND)
+    );
+    for f in &polygons {
+        let points: Vec<String> = f
+            .corners
+            .iter()
+            .map(|c| {
+                let (x, y) = to_px(c);
+                format!("{x:.2},{y:.2}")
+            })
+            .collect();
+        let _ = writeln!(
+            svg,
+            "<polygon points=\"{}\" fill=\"{}\" fill-opacity=\"{}\" stroke=\"#2b2b2b\" stroke-width=\"0.8\" stroke-linejoin=\"round\"/>",
+            points.join(" "),
+            rgb(f.fill),
+            f.opacity
+        );
+        if f.panel_grid {
+            // Cell lines at thirds and quarters: a solar panel at a glance.
+            let [a, b, c, d] = f.corners;
+            let lerp = |p: &Point3<f64>, q: &Point3<f64>, t: f64| p + (q - p) * t;
+            for t in [0.25, 0.5, 0.75] {
+                let (p, q) = (to_px(&lerp(&a, &b, t)), to_px(&lerp(&d, &c, t)));
+                let _ = writeln!(
+                    svg,
+                    "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"#8fa6c9\" stroke-width=\"0.7\"/>",
+                    p.0, p.1, q.0, q.1
+                );
+            }
+            for t in [1.0 / 3.0, 2.0 / 3.0] {
+                let (p, q) = (to_px(&lerp(&a, &d, t)), to_px(&lerp(&b, &c, t)));
+                let _ = writeln!(
+                    svg,
+                    "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"#8fa6c9\" stroke-width=\"0.7\"/>",
+                    p.0, p.1, q.0, q.1
+                );
+            }
+        }
+    }
+
+    // Panel landmarks: the centre of each panel box's top face, if drawn.
+    let mut landmarks = Landmarks::default();
+    for (shape, obb) in plan.shapes.iter().zip(&shapes) {
+        if !shape.is_panel {
+            continue;
+        }
+        let up = obb.pose.rotation * Vector3::z();
+        let top = obb.pose * Point3::new(0.0, 0.0, obb.half_extents.z);
+        let visible = up.dot(&camera.forward) < -1e-9;
+        landmarks.panels.push(visible.then(|| to_px(&top)));
+    }
+
+    // The sun.
+    let light = plan.environment.light_position(light_time, episode);
+    let (sx, sy) = to_px(&light);
+    let inside = |x: f64, y: f64| {
+        x >= margin / 2.0
+            && x <= width as f64 - margin / 2.0
+            && y >= margin / 2.0
+            && y <= height as f64 - margin / 2.0
+    };
+    let top_of_robot = shapes
+        .iter()
+        .flat_map(|s| s.corners())
+        .max_by(|a, b| a.z.total_cmp(&b.z))
+        .unwrap_or(Point3::origin());
+    let from = to_px(&top_of_robot);
+    let (sun, in_frame) = if inside(sx, sy) {
+        ((sx, sy), true)
+    } else {
+        // Walk from the robot toward the light until the frame's edge.
+        let (dx, dy) = (sx - from.0, sy - from.1);
+        let length = (dx * dx + dy * dy).sqrt().max(1e-9);
+        let (ux, uy) = (dx / length, dy / length);
+        let edge = 28.0;
+        let mut t: f64 = f64::MAX;
+        for (u, p, lo, hi) in [
+            (ux, from.0, edge, width as f64 - edge),
+            (uy, from.1, edge, height as f64 - edge),
+        ] {
+            if u > 1e-12 {
+                t = t.min((hi - p) / u);
+            } else if u < -1e-12 {
+                t = t.min((lo - p) / u);
+            }
+        }
+        let t = if t.is_finite() { t.max(0.0) } else { 0.0 };
+        ((from.0 + ux * t, from.1 + uy * t), false)
+    };
+    let _ = writeln!(
+        svg,
+        "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"{}\" stroke-width=\"2\" stroke-dasharray=\"6 5\"/>",
+        from.0,
+        from.1,
+        sun.0,
+        sun.1,
+        rgb(SUN_COLOUR)
+    );
+    for k in 0..8 {
+        let a = k as f64 * std::f64::consts::FRAC_PI_4;
+        let _ = writeln!(
+            svg,
+            "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"{}\" stroke-width=\"3\"/>",
+            sun.0 + 17.0 * a.cos(),
+            sun.1 + 17.0 * a.sin(),
+            sun.0 + 25.0 * a.cos(),
+            sun.1 + 25.0 * a.sin(),
+            rgb(SUN_COLOUR)
+        );
+    }
+    let _ = writeln!(
+        svg,
+        "<circle cx=\"{:.2}\" cy=\"{:.2}\" r=\"13\" fill=\"{}\"/>",
+        sun.0,
+        sun.1,
+        rgb(SUN_COLOUR)
+    );
+    let _ = writeln!(svg, "</svg>");
+    landmarks.sun = sun;
+    landmarks.sun_in_frame = in_frame;
+    Picture {
+        svg,
+        width,
+        height,
+        landmarks,
+    }
+}
+
+/// Rasterises a picture.
+pub fn raster(picture: &Picture) -> anyhow::Result<resvg::tiny_skia::Pixmap> {
+    let tree = resvg::usvg::Tree::from_str(&picture.svg, &resvg::usvg::Options::default())?;
+    let mut pixmap =
+        resvg::tiny_skia::Pixmap::new(picture.width, picture.height).ok_or_else(|| {
+            anyhow::anyhow!(
+                "cannot allocate a {}×{} image",
+                picture.width,
+                picture.height
+            )
+        })?;
+    resvg::render(
+        &tree,
+        resvg::tiny_skia::Transform::default(),
+        &mut pixmap.as_mut(),
+    );
+    Ok(pixmap)
+}
+
+/// Rasterises a picture to PNG bytes.
+pub fn png(picture: &Picture) -> anyhow::Result<Vec<u8>> {
+    Ok(raster(picture)?.encode_png()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pulvinus_common::catalogue::{Caps, ModuleKind};
+    use pulvinus_common::genome::{Genome, Rule, State};
+    use pulvinus_common::{Environment, develop};
+
+    fn plan(states: &[(ModuleKind, Vec<(u32, u32)>)], env: Environment) -> BodyPlan {
+        let genome = Genome {
+            states: states
+                .iter()
+                .map(|(module, rules)| State {
+                    module: *module,
+                    rules: rules
+                        .iter()
+                        .map(|&(face, child)| Rule {
+                            face,
+                            child,
+                            orientation: 0,
+                        })
+                        .collect(),
+                    controller: None,
+                })
+                .collect(),
+        };
+        develop(&genome, env, &Caps::inventory()).unwrap()
+    }
+
+    fn pixel(p: &resvg::tiny_skia::Pixmap, (x, y): (f64, f64)) -> [u8; 3] {
+        let c = p.pixel(x.round() as u32, y.round() as u32).unwrap();
+        [c.red(), c.green(), c.blue()]
+    }
+
+    #[test]
+    fn the_picture_shows_the_panel_the_sun_and_nothing_else_at_the_corners() {
+        let robot = plan(
+            &[
+                (ModuleKind::Base, vec![(1, 1)]),
+                (ModuleKind::Solar, vec![]),
+            ],
+            Environment::Stationary,
+        );
+        let picture = render(&robot, &[], 2.5, 5.0);
+        let image = raster(&picture).unwrap();
+        // The panel's top face, seen from above: its dark blue.
+        let at = picture.landmarks.panels[0].expect("the panel faces the camera");
+        let [r, g, b] = pixel(&image, at);
+        assert!(
+            b > r + 30 && b > g + 20 && r < 90,
+            "panel pixel {:?}",
+            [r, g, b]
+        );
+        // The sun, 1 m above the base, is yellow wherever it was drawn.
+        assert_eq!(pixel(&image, picture.landmarks.sun), SUN_COLOUR);
+        // Corners are background.
+        assert_eq!(pixel(&image, (3.0, 3.0)), BACKGROUND);
+        assert_eq!(pixel(&image, (796.0, 796.0)), BACKGROUND);
+        // The PNG decodes to the same picture.
+        let bytes = png(&picture).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        let decoded = resvg::tiny_skia::Pixmap::decode_png(&bytes).unwrap();
+        assert_eq!(decoded.data(), image.data());
+    }
+
+    #[test]
+    fn modules_take_their_state_colour_and_obstacles_are_drawn() {
+        // A cube (state 1) on the base in the blocked environment: the
+        // plate above is translucent grey over the cube's colour.
+        let robot = plan(
+            &[(ModuleKind::Base, vec![(1, 1)]), (ModuleKind::Cube, vec![])],
+            Environment::Blocked,
+        );
+        let picture = render(&robot, &[], 2.5, 5.0);
+        assert!(picture.svg.contains("fill-opacity=\"0.45\""), "the plate");
+        let colour = robot.modules[1].colour;
+        // Some drawn face of the cube carries its colour, shaded.
+        let shaded_faces: Vec<[u8; 3]> =
+            faces(&robot.shapes_at(&[])[robot.shapes.iter().position(|s| s.module == 1).unwrap()])
+                .iter()
+                .map(|(_, n)| shade(colour, n))
+                .collect();
+        assert!(
+            shaded_faces
+                .iter()
+                .any(|c| picture.svg.contains(&format!("fill=\"{}\"", rgb(*c)))),
+            "cube colour {colour:?} drawn"
+        );
+    }
+}

@@ -1,0 +1,165 @@
+//! What people look at, as they make it: a grid's report (HTML, SVG, PNG,
+//! CSV), robot pictures, URDF and build sheets from the command line.
+
+use pulvinus_tests::{master, run, run_ok};
+use std::path::Path;
+
+const GRID: &str = r#"
+name = "tiny"
+evaluations = 48
+population = 12
+seeds = 3
+
+[[group]]
+name = "environments"
+environments = ["stationary", "blocked"]
+max_solar = [1]
+
+[[group]]
+name = "energy"
+environments = ["moving"]
+max_solar = [1, 5]
+energy_cost = [0.0, 8.0]
+"#;
+
+/// Rows of a CSV file (header skipped), honouring quoted fields.
+fn csv_rows(path: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|line| {
+            let (mut fields, mut field, mut quoted) = (vec![], String::new(), false);
+            for c in line.chars() {
+                match c {
+                    '"' => quoted = !quoted,
+                    ',' if !quoted => fields.push(std::mem::take(&mut field)),
+                    c => field.push(c),
+                }
+            }
+            fields.push(field);
+            fields
+        })
+        .collect()
+}
+
+#[test]
+fn a_grid_report_is_self_contained_with_figures_tables_and_robots() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("tiny.toml");
+    std::fs::write(&file, GRID).unwrap();
+    let grid = dir.path().join("grid");
+    run_ok(
+        master()
+            .arg("experiment")
+            .arg(&file)
+            .args(["--threads", "2", "--out"])
+            .arg(&grid),
+    );
+    let out = dir.path().join("report");
+    run_ok(master().arg("report").arg(&grid).arg("--out").arg(&out));
+
+    // 6 conditions × 3 seeds.
+    let finals = csv_rows(&out.join("final.csv"));
+    assert_eq!(finals.len(), 18);
+    assert!(finals.iter().all(|r| r[4] == "true"), "every run complete");
+    // The paper's comparisons that this grid allows: cost 0 vs 8 for 1 and
+    // 5 panels, 1 vs 5 panels at cost 0 and 8, stationary vs blocked.
+    let tests = csv_rows(&out.join("mann_whitney.csv"));
+    let names: Vec<&str> = tests.iter().map(|r| r[0].as_str()).collect();
+    for wanted in [
+        "cost 0 vs cost 8, ≤1 panel(s)",
+        "cost 0 vs cost 8, ≤5 panel(s)",
+        "≤1 vs ≤5 panels, cost 0",
+        "≤1 vs ≤5 panels, cost 8",
+        "stationary vs blocked, ≤1 panel(s), cost 0",
+    ] {
+        assert!(names.contains(&wanted), "{wanted} in {names:?}");
+    }
+    for r in &tests {
+        let p: f64 = r[9].parse().unwrap();
+        assert!((0.0..=1.0).contains(&p));
+    }
+    let paper = tests
+        .iter()
+        .find(|r| r[0].contains("cost 0 vs cost 8, ≤1"))
+        .unwrap();
+    assert_eq!(paper.last().unwrap(), "0.0000779");
+
+    // The page: inline figures, robots, the table; nothing fetched from outside.
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(
+        html.matches("<svg").count() >= 6,
+        "figures and robots inline"
+    );
+    assert!(html.contains("Mann–Whitney"));
+    let external = html
+        .match_indices("http")
+        .filter(|(i, _)| !html[*i..].starts_with("http://www.w3.org/2000/svg"))
+        .count();
+    assert_eq!(external, 0, "self-contained");
+    for stem in [
+        "fitness-costs-solar1",
+        "fitness-environments-solar1",
+        "movement-by-cost",
+        "robot-moving-solar5-cost0",
+    ] {
+        let png = std::fs::read(out.join(format!("{stem}.png"))).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{stem}.png");
+        let svg = std::fs::read_to_string(out.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg"), "{stem}.svg");
+    }
+
+    // No runs: a clear error.
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let failed = run(master().arg("report").arg(&empty).arg("--out").arg(&out));
+    assert!(!failed.status.success());
+    assert!(String::from_utf8_lossy(&failed.stderr).contains("no run directories"));
+}
+
+#[test]
+fn render_urdf_and_build_sheet_from_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let genome = dir.path().join("g.json");
+    std::fs::write(
+        &genome,
+        run_ok(master().args(["genome", "random", "--seed", "4"])),
+    )
+    .unwrap();
+    for name in ["robot.svg", "robot.png"] {
+        let path = dir.path().join("pictures").join(name);
+        run_ok(master().arg("render").arg(&genome).arg("-o").arg(&path));
+        let bytes = std::fs::read(&path).unwrap();
+        assert!(bytes.starts_with(b"<svg") || &bytes[1..4] == b"PNG");
+    }
+    let bad = run(master()
+        .arg("render")
+        .arg(&genome)
+        .arg("-o")
+        .arg(dir.path().join("robot.gif")));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("give a .svg or .png file"));
+
+    let urdf = dir.path().join("robot.urdf");
+    run_ok(
+        master()
+            .arg("export-urdf")
+            .arg(&genome)
+            .arg("-o")
+            .arg(&urdf),
+    );
+    let text = std::fs::read_to_string(&urdf).unwrap();
+    assert!(text.contains("<robot name=\"g\">") && text.contains("type=\"revolute\""));
+
+    let sheet = dir.path().join("sheet/robot.md");
+    run_ok(
+        master()
+            .arg("build-sheet")
+            .arg(&genome)
+            .arg("-o")
+            .arg(&sheet),
+    );
+    let md = std::fs::read_to_string(&sheet).unwrap();
+    assert!(md.contains("## Bill of modules") && md.contains("![The finished robot](robot.svg)"));
+    assert!(dir.path().join("sheet/robot.svg").exists());
+}
