@@ -1,15 +1,17 @@
 #!/usr/bin/env bash
 # Installs what the test suite needs beyond the Rust toolchain, on a fresh
-# Debian machine: ROBOTIS's DynamixelSDK for Python (the virtual bus is
-# checked against it), and for the deployment checks SLURM with munge
+# Debian machine: Python packages (ROBOTIS's DynamixelSDK, MuJoCo), and
+# for the deployment checks SLURM with munge
 # (a real one-node cluster runs the job script), systemd-analyze and
 # docker-compose (to validate the unit and compose files offline).
 # Idempotent; safe to run again.
 set -euo pipefail
 
-if ! python3 -c "import dynamixel_sdk" 2>/dev/null; then
+# ROBOTIS's DynamixelSDK (the virtual bus is checked against it) and
+# MuJoCo (exported URDF is loaded and stepped in it).
+if ! python3 -c "import dynamixel_sdk, mujoco" 2>/dev/null; then
     python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore \
-        dynamixel-sdk==4.1.0
+        dynamixel-sdk==4.1.0 mujoco==4.0.1
 fi
 
 missing=()

@@ -259,7 +259,7 @@ fn robotis_sdk_cannot_tell_the_virtual_bus_from_servos() {
     );
     let dir = tempfile::tempdir().unwrap();
     let bus = VirtualBusProcess::start(4, &dir.path().join("bus"), &[]);
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("sdk/robotis_sdk_check.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/robotis_sdk_check.py");
     let out = run_ok(Command::new("python3").arg(script).args([bus.port(), "4"]));
     assert_eq!(out.trim(), "ok");
 }

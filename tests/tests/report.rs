@@ -163,3 +163,57 @@ fn render_urdf_and_build_sheet_from_the_command_line() {
     assert!(md.contains("## Bill of modules") && md.contains("![The finished robot](robot.svg)"));
     assert!(dir.path().join("sheet/robot.svg").exists());
 }
+
+#[test]
+fn an_exported_urdf_loads_and_steps_in_mujoco() {
+    let mujoco = std::process::Command::new("python3")
+        .args(["-c", "import mujoco"])
+        .output();
+    assert!(
+        mujoco.is_ok_and(|o| o.status.success()),
+        "MuJoCo's Python package is not installed: run deploy/ci/install-test-deps.sh"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let genome = dir.path().join("g.json");
+    std::fs::write(
+        &genome,
+        run_ok(master().args(["genome", "random", "--seed", "4"])),
+    )
+    .unwrap();
+    let plan: serde_json::Value =
+        serde_json::from_str(&run_ok(master().arg("develop").arg(&genome))).unwrap();
+    let urdf = dir.path().join("robot.urdf");
+    run_ok(
+        master()
+            .arg("export-urdf")
+            .arg(&genome)
+            .arg("-o")
+            .arg(&urdf),
+    );
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/mujoco_urdf_check.py");
+    let seen: serde_json::Value = serde_json::from_str(&run_ok(
+        std::process::Command::new("python3").arg(script).arg(&urdf),
+    ))
+    .unwrap();
+    let joints = plan["joints"].as_array().unwrap();
+    assert_eq!(seen["joints"].as_array().unwrap().len(), joints.len());
+    for r in seen["ranges"].as_array().unwrap() {
+        let (lo, hi) = (r[0].as_f64().unwrap(), r[1].as_f64().unwrap());
+        assert!(
+            (lo + std::f64::consts::FRAC_PI_2).abs() < 1e-9
+                && (hi - lo - std::f64::consts::PI).abs() < 1e-9
+        );
+    }
+    let shapes = plan["shapes"].as_array().unwrap();
+    assert_eq!(
+        seen["geoms"].as_u64().unwrap() as usize,
+        shapes.len(),
+        "one collision box per box"
+    );
+    let moving: f64 = shapes
+        .iter()
+        .filter(|s| s["segment"].as_u64() != Some(0))
+        .map(|s| s["mass"].as_f64().unwrap())
+        .sum();
+    assert!((seen["moving_mass"].as_f64().unwrap() - moving).abs() < 1e-9);
+}
