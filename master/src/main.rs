@@ -1,7 +1,7 @@
-//! `master`: the pulvinus command line.
-//!
-//! Today it creates, develops and evaluates genomes; the GA, the worker
-//! service and the run store build on the same commands.
+//! `master`: the pulvinus command line. It runs evolution (the GA, the
+//! run store, the worker service and local workers), experiment grids and
+//! their reports, sends robots to the hardware worker, and turns genomes
+//! into body plans, single evaluations, pictures, URDF and build sheets.
 
 mod build_sheet;
 mod cluster;
