@@ -4,8 +4,8 @@
 //! A fixed orthographic camera looks down on the robot from the front
 //! right (azimuth about −30° from −y, 30° above the horizon). Every box of
 //! the robot, and the environment's obstacles (translucent grey), is drawn
-//! face by face: faces turned away from the camera are dropped and the
-//! rest painted far to near, flat-shaded by a fixed key light. Modules
+//! by its faces that turn toward the camera, boxes painted far to near,
+//! flat-shaded by a fixed key light. Modules
 //! take their genome state's colour, as in the paper's figures; solar
 //! panels are dark blue with a cell grid, so they stand out whatever their
 //! module's colour. A light-grey floor patch sits under the base, and the
@@ -13,7 +13,7 @@
 //! frame, else at the frame's edge in its direction with a dashed line
 //! from the robot toward it.
 //!
-//! Boxes of a developed robot do not overlap, so ordering faces by depth
+//! Boxes of a developed robot do not overlap, so ordering boxes by depth
 //! paints them correctly but in rare cyclic arrangements; the renderer
 //! reports the pixel positions of what it drew so tests can look there.
 
@@ -143,11 +143,15 @@ pub fn render(plan: &BodyPlan, angles: &[f64], light_time: f64, episode: f64) ->
 
     let mut polygons: Vec<Face> = vec![];
     let mut add = |obb: &Obb, fill: [u8; 3], opacity: f64, panel: bool| {
+        let before = polygons.len();
         for (corners, normal) in faces(obb) {
             if normal.dot(&camera.forward) >= -1e-9 {
                 continue; // turned away
             }
-            let depth = corners.iter().map(|c| camera.project(c).2).sum::<f64>() / 4.0;
+            // Whole boxes are ordered, by their centres: faces of one
+            // convex box never overlap, and thin stacked boxes (a panel on
+            // its plate) sort right, which face centroids do not.
+            let depth = camera.project(&obb.centre()).2;
             let top = normal.dot(&(obb.pose.rotation * Vector3::z())) > 0.99;
             polygons.push(Face {
                 depth,
@@ -157,8 +161,9 @@ pub fn render(plan: &BodyPlan, angles: &[f64], light_time: f64, episode: f64) ->
                 panel_grid: panel && top,
             });
         }
+        polygons.len() - before
     };
-    add(&floor, [225, 225, 225], 1.0, false);
+    let floor_faces = add(&floor, [225, 225, 225], 1.0, false);
     for (shape, obb) in plan.shapes.iter().zip(&shapes) {
         let colour = if shape.is_panel {
             PANEL_COLOUR
@@ -170,8 +175,8 @@ pub fn render(plan: &BodyPlan, angles: &[f64], light_time: f64, episode: f64) ->
     for o in &obstacles {
         add(o, [150, 150, 150], 0.45, false);
     }
-    // The floor is always painted first.
-    let floor_faces = 1;
+    // The floor is always painted first; then far to near (a stable sort
+    // keeps each box's faces together).
     polygons[floor_faces..].sort_by(|a, b| b.depth.total_cmp(&a.depth));
 
     // Fit the robot, obstacles and floor into the frame.
