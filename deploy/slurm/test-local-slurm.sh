@@ -6,7 +6,8 @@
 #   2. the same run as a second job, scancel'ed mid-run and submitted
 #      again: it must resume and finish with exactly the first run's rows;
 #   3. the same run as a third job, requeued mid-run (as preemption does):
-#      SLURM restarts it, and it must finish with the first run's rows.
+#      SLURM restarts it, and it must finish with the first run's rows;
+#   4. a two-cell experiment grid as a job array, through submit-grid.sh.
 # Every daemon it started is stopped by PID on exit.
 #
 #   deploy/slurm/test-local-slurm.sh        (needs root, slurm-wlm, munge,
@@ -156,5 +157,25 @@ grep -q "resuming $c (job $job, restart 1)" "$work/c.out" || { echo "the requeue
 complete "$c" || { echo "run c did not complete after requeue" >&2; exit 1; }
 diff <(rows "$a") <(rows "$c") > /dev/null || { echo "the requeued run differs from the undisturbed one" >&2; exit 1; }
 echo "test-local-slurm: [$(( $(date +%s) - started )) s] job requeued mid-run, restarted by SLURM, resumed: same rows"
+
+# 4. A grid as a job array, one task per cell, through submit-grid.sh.
+cat > "$work/grid.toml" <<GRID
+name = "slurm-test"
+evaluations = 92
+population = 46
+seeds = 1
+
+[[group]]
+name = "environments"
+environments = ["stationary", "blocked"]
+max_solar = [1]
+GRID
+job=$(PULVINUS_BIN=$bin "$root/deploy/slurm/submit-grid.sh" "$work/grid.toml" "$work/grid" \
+    --parsable --ntasks="$(nproc)" --output="$work/grid-%a.out")
+wait_gone "$job" 300
+for cell in stationary-solar1-cost0 blocked-solar1-cost0; do
+    complete "$work/grid/$cell/seed-0" || { echo "grid cell $cell did not complete" >&2; exit 1; }
+done
+echo "test-local-slurm: [$(( $(date +%s) - started )) s] grid of 2 cells ran as array job $job"
 
 echo "test-local-slurm: passed in $(( $(date +%s) - started )) s"
