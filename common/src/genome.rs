@@ -97,34 +97,59 @@ fn invalid(path: impl Into<String>, problem: impl Into<String>) -> GenomeError {
     }
 }
 
+/// Deserialises JSON text (at most [`MAX_GENOME_BYTES`]), naming the path,
+/// line and column of what is wrong.
+fn parse_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, GenomeError> {
+    if text.len() as u64 > MAX_GENOME_BYTES {
+        return Err(GenomeError::TooLarge {
+            size: text.len() as u64,
+            limit: MAX_GENOME_BYTES,
+        });
+    }
+    let mut de = serde_json::Deserializer::from_str(text);
+    let value: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        GenomeError::Json {
+            path,
+            line: inner.line(),
+            column: inner.column(),
+            message: inner.to_string(),
+        }
+    })?;
+    de.end().map_err(|e| GenomeError::Json {
+        path: ".".into(),
+        line: e.line(),
+        column: e.column(),
+        message: e.to_string(),
+    })?;
+    Ok(value)
+}
+
 impl Genome {
     /// Parses and validates a genome from JSON text.
     pub fn from_json(text: &str) -> Result<Genome, GenomeError> {
-        if text.len() as u64 > MAX_GENOME_BYTES {
-            return Err(GenomeError::TooLarge {
-                size: text.len() as u64,
-                limit: MAX_GENOME_BYTES,
-            });
-        }
-        let mut de = serde_json::Deserializer::from_str(text);
-        let genome: Genome = serde_path_to_error::deserialize(&mut de).map_err(|e| {
-            let path = e.path().to_string();
-            let inner = e.into_inner();
-            GenomeError::Json {
-                path,
-                line: inner.line(),
-                column: inner.column(),
-                message: inner.to_string(),
-            }
-        })?;
-        de.end().map_err(|e| GenomeError::Json {
-            path: ".".into(),
-            line: e.line(),
-            column: e.column(),
-            message: e.to_string(),
-        })?;
+        let genome: Genome = parse_json(text)?;
         genome.validate()?;
         Ok(genome)
+    }
+
+    /// Parses a genome file, or a run's `best.json` (an object whose
+    /// `genome` field is the genome; error paths then start at `genome`).
+    pub fn from_json_or_best(text: &str) -> Result<Genome, GenomeError> {
+        #[derive(Deserialize)]
+        struct Best {
+            genome: Genome,
+        }
+        let wrapped = serde_json::from_str::<serde_json::Value>(text).is_ok_and(|v| {
+            v.get("genome").is_some_and(|g| g.is_object()) && v.get("states").is_none()
+        });
+        if !wrapped {
+            return Genome::from_json(text);
+        }
+        let best: Best = parse_json(text)?;
+        best.genome.validate()?;
+        Ok(best.genome)
     }
 
     /// Pretty JSON, the file format.
@@ -132,7 +157,8 @@ impl Genome {
         serde_json::to_string_pretty(self).expect("a genome always serialises")
     }
 
-    /// Reads a genome file, refusing oversized files before reading them.
+    /// Reads a genome file, or a run's `best.json`, refusing oversized files
+    /// before reading them.
     pub fn load(path: &Path) -> Result<Genome, GenomeError> {
         let io_err = |source| GenomeError::Io {
             path: path.to_owned(),
@@ -146,7 +172,7 @@ impl Genome {
             });
         }
         let text = std::fs::read_to_string(path).map_err(io_err)?;
-        Genome::from_json(&text)
+        Genome::from_json_or_best(&text)
     }
 
     /// Writes the genome as JSON, atomically: a crash leaves either the old
@@ -393,6 +419,25 @@ mod tests {
     fn json_round_trip() {
         let g = small();
         assert_eq!(Genome::from_json(&g.to_json()).unwrap(), g);
+    }
+
+    #[test]
+    fn a_runs_best_json_gives_its_genome_and_errors_name_the_path() {
+        let g = small();
+        let best = format!(
+            "{{\"evaluation\": 7, \"fitness\": 1.5, \"genome\": {}, \"result\": {{}}}}",
+            g.to_json()
+        );
+        assert_eq!(Genome::from_json_or_best(&best).unwrap(), g);
+        assert_eq!(Genome::from_json_or_best(&g.to_json()).unwrap(), g);
+        let broken = best.replace("\"solar\"", "\"sun\"");
+        let e = Genome::from_json_or_best(&broken).unwrap_err().to_string();
+        assert!(e.contains("genome.states[") && e.contains("line"), "{e}");
+        let mut bad = g.clone();
+        bad.states[1].rules[0].child = 9;
+        let best = format!("{{\"genome\": {}}}", bad.to_json());
+        let e = Genome::from_json_or_best(&best).unwrap_err().to_string();
+        assert!(e.contains("state 9 does not exist"), "{e}");
     }
 
     #[test]

@@ -279,7 +279,7 @@ fn drive(
     Ok((steps, start.elapsed().as_secs_f64()))
 }
 
-/// Loads and checks a replay's inputs from files: genome and map.
+/// The servo map of a replay: from a TOML file, or IDs 1..N.
 pub fn load_map(path: Option<&Path>, plan: &BodyPlan) -> Result<ServoMap, MapError> {
     match path {
         Some(p) => ServoMap::load(p, plan.servo_count()),

@@ -272,10 +272,11 @@ fn fast_targets_are_limited_to_the_speed_cap_and_safe_range() {
     }
 }
 
-#[test]
-fn a_bus_missing_a_servo_is_refused_before_anything_moves() {
+/// Replays the slow two-servo robot on a bus of `servos` servos that
+/// plays `faults`; the run must fail. Returns the bus and the error.
+fn failed_replay(servos: u8, faults: Faults) -> (RunningBus, ReplayError) {
     let (_, plan) = two_servo_robot(0.4, 0.5);
-    let virtual_bus = start(1, Faults::default());
+    let virtual_bus = start(servos, faults);
     let mut bus = open(&virtual_bus);
     let err = replay(
         &mut bus,
@@ -285,6 +286,12 @@ fn a_bus_missing_a_servo_is_refused_before_anything_moves() {
         &ReplayOptions::default(),
     )
     .unwrap_err();
+    (virtual_bus, err)
+}
+
+#[test]
+fn a_bus_missing_a_servo_is_refused_before_anything_moves() {
+    let (virtual_bus, err) = failed_replay(1, Faults::default());
     let text = err.to_string();
     assert!(text.contains("[2] did not answer"), "{text}");
     let servo = virtual_bus.servo(1).unwrap();
@@ -294,24 +301,14 @@ fn a_bus_missing_a_servo_is_refused_before_anything_moves() {
 
 #[test]
 fn corrupt_replies_fail_with_a_named_error_and_torque_off() {
-    let (_, plan) = two_servo_robot(0.4, 0.5);
     // Replies turn corrupt once the run is under way.
-    let virtual_bus = start(
+    let (virtual_bus, err) = failed_replay(
         2,
         Faults {
             corrupt_after: Some(40),
             ..Faults::default()
         },
     );
-    let mut bus = open(&virtual_bus);
-    let err = replay(
-        &mut bus,
-        &plan,
-        &short_scenario(),
-        &ServoMap::identity(2),
-        &ReplayOptions::default(),
-    )
-    .unwrap_err();
     assert!(
         matches!(err, ReplayError::Bus(BusError::Corrupt { .. })),
         "{err}"
@@ -322,23 +319,13 @@ fn corrupt_replies_fail_with_a_named_error_and_torque_off() {
 
 #[test]
 fn a_servo_that_stops_answering_fails_the_run_with_torque_off() {
-    let (_, plan) = two_servo_robot(0.4, 0.5);
-    let virtual_bus = start(
+    let (virtual_bus, err) = failed_replay(
         2,
         Faults {
             silent_after: Some((2, 40)),
             ..Faults::default()
         },
     );
-    let mut bus = open(&virtual_bus);
-    let err = replay(
-        &mut bus,
-        &plan,
-        &short_scenario(),
-        &ServoMap::identity(2),
-        &ReplayOptions::default(),
-    )
-    .unwrap_err();
     match &err {
         ReplayError::Bus(BusError::NoReply { id, attempts, .. }) => {
             assert_eq!((*id, *attempts), (2, 3));
@@ -350,23 +337,13 @@ fn a_servo_that_stops_answering_fails_the_run_with_torque_off() {
 
 #[test]
 fn the_port_closing_mid_run_is_named() {
-    let (_, plan) = two_servo_robot(0.4, 0.5);
-    let virtual_bus = start(
+    let (virtual_bus, err) = failed_replay(
         2,
         Faults {
             close_after: Some(40),
             ..Faults::default()
         },
     );
-    let mut bus = open(&virtual_bus);
-    let err = replay(
-        &mut bus,
-        &plan,
-        &short_scenario(),
-        &ServoMap::identity(2),
-        &ReplayOptions::default(),
-    )
-    .unwrap_err();
     assert!(
         matches!(err, ReplayError::Bus(BusError::PortGone { .. })),
         "{err}"

@@ -505,17 +505,9 @@ fn write_output(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
         .with_context(|| format!("writing {}", path.display()))
 }
 
-/// A genome file, or a run's best.json (whose `genome` field is used).
+/// A genome file, or a run's best.json, with the file named on error.
 fn load_genome(path: &std::path::Path) -> Result<Genome> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
-    let genome = match value.get("genome") {
-        Some(inner) => Genome::from_json(&inner.to_string()),
-        None => Genome::from_json(&text),
-    };
-    genome.with_context(|| format!("the genome in {}", path.display()))
+    Genome::load(path).with_context(|| format!("loading {}", path.display()))
 }
 
 fn print_validation((slot, v): &(PathBuf, validate::Validation)) {
@@ -782,8 +774,7 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let caps = conditions.caps()?;
             let path = genome;
-            let genome =
-                Genome::load(&path).with_context(|| format!("loading {}", path.display()))?;
+            let genome = load_genome(&path)?;
             let scenario = Scenario {
                 environment: conditions.env,
                 episode_seconds: episode,
@@ -827,8 +818,7 @@ fn run(cli: Cli) -> Result<()> {
             summary: short,
         } => {
             let caps = conditions.caps()?;
-            let genome =
-                Genome::load(&genome).with_context(|| format!("loading {}", genome.display()))?;
+            let genome = load_genome(&genome)?;
             let plan = develop(&genome, conditions.env, &caps)?;
             if short {
                 writeln!(std::io::stdout(), "{}", summary(&plan))?;

@@ -135,7 +135,7 @@ fn load_run(dir: &Path) -> Result<RunData> {
         .with_context(|| format!("reading {}", best_json.display()))?;
     let value: serde_json::Value = serde_json::from_str(&best_text)
         .with_context(|| format!("{} is not JSON", best_json.display()))?;
-    let genome = Genome::from_json(&value["genome"].to_string())
+    let genome = Genome::from_json_or_best(&best_text)
         .with_context(|| format!("{}: genome", best_json.display()))?;
     let summary: serde_json::Value = std::fs::read_to_string(dir.join("summary.json"))
         .ok()

@@ -51,8 +51,8 @@ fn best_genome(dir: &Path) -> Result<(u64, Genome)> {
     let evaluation = best["evaluation"]
         .as_u64()
         .with_context(|| format!("{}: no evaluation number", path.display()))?;
-    let genome = Genome::from_json(&best["genome"].to_string())
-        .with_context(|| format!("{}: genome", path.display()))?;
+    let genome =
+        Genome::from_json_or_best(&text).with_context(|| format!("{}: genome", path.display()))?;
     Ok((evaluation, genome))
 }
 

@@ -67,3 +67,45 @@ pub fn run_ok(cmd: &mut Command) -> String {
 pub fn master() -> Command {
     Command::new(binary("master"))
 }
+
+/// Lines a spawned process has written to stderr so far.
+pub type Log = std::sync::Arc<std::sync::Mutex<Vec<String>>>;
+
+/// Spawns `cmd` (stdout piped, stderr read here) and waits until it
+/// writes `marker` followed by an address (`…:PORT`) on stderr; returns
+/// the child, that port, and its stderr lines as they come.
+pub fn spawn_announcing(cmd: &mut Command, marker: &str) -> (std::process::Child, u16, Log) {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawning {cmd:?}: {e}"));
+    let stderr = child.stderr.take().expect("piped stderr");
+    let (tx, rx) = std::sync::mpsc::channel();
+    let log: Log = Default::default();
+    let lines = log.clone();
+    let wanted = marker.to_string();
+    std::thread::spawn(move || {
+        let mut sent = false;
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            lines.lock().unwrap().push(line.clone());
+            if !sent && let Some(rest) = line.split(wanted.as_str()).nth(1) {
+                let address = rest.split_whitespace().next().unwrap_or_default();
+                let port = address
+                    .rsplit(':')
+                    .next()
+                    .and_then(|p| p.parse::<u16>().ok());
+                tx.send(port).unwrap();
+                sent = true;
+            }
+        }
+    });
+    let port = rx
+        .recv_timeout(std::time::Duration::from_secs(60))
+        .ok()
+        .flatten()
+        .unwrap_or_else(|| panic!("{cmd:?} did not announce '{marker}ADDRESS:PORT'"));
+    (child, port, log)
+}

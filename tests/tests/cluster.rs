@@ -6,8 +6,7 @@
 
 use pulvinus_common::proto::v1 as wire;
 use pulvinus_proto::v1::master_client::MasterClient;
-use pulvinus_tests::{binary, master, run_ok};
-use std::io::{BufRead, BufReader};
+use pulvinus_tests::{Log, binary, master, run_ok, spawn_announcing};
 use std::path::Path;
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
@@ -61,8 +60,6 @@ fn one_worker_or_three_give_the_same_run() {
         "the three workers shared the work: {workers:?}"
     );
 }
-
-type Log = std::sync::Arc<std::sync::Mutex<Vec<String>>>;
 
 /// The RUN with threads only: the reference an undisturbed run gives.
 fn reference(dir: &Path) -> Vec<String> {
@@ -121,36 +118,7 @@ fn serving_master(out: &Path) -> (Child, u16, Log) {
 /// Starts a master serving on a random loopback port; returns it, the port
 /// and its stderr lines as they come.
 fn start_master(args: &[&str]) -> (Child, u16, Log) {
-    let mut cmd = master();
-    cmd.args(args).stderr(Stdio::piped()).stdout(Stdio::null());
-    let mut child = cmd.spawn().unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let log: Log = Default::default();
-    let lines = log.clone();
-    std::thread::spawn(move || {
-        let mut sent = false;
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            lines.lock().unwrap().push(line.clone());
-            if !sent && let Some(rest) = line.split("serving workers at ").nth(1) {
-                let port = rest
-                    .split_whitespace()
-                    .next()
-                    .unwrap()
-                    .rsplit(':')
-                    .next()
-                    .unwrap()
-                    .parse::<u16>()
-                    .unwrap();
-                tx.send(port).unwrap();
-                sent = true;
-            }
-        }
-    });
-    let port = rx
-        .recv_timeout(Duration::from_secs(60))
-        .expect("the master announced its port");
-    (child, port, log)
+    spawn_announcing(master().args(args), "serving workers at ")
 }
 
 fn wait_for(child: &mut Child, within: Duration) -> std::process::ExitStatus {

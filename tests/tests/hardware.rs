@@ -2,7 +2,7 @@
 //! buses: `virtual-bus`, `scan`, `replay`, and `master validate` with a
 //! hardware worker, including one whose bus dies mid-run.
 
-use pulvinus_tests::{binary, master, run_ok};
+use pulvinus_tests::{binary, master, run_ok, spawn_announcing};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -136,36 +136,17 @@ fn replay_prints_measured_beside_simulated_and_writes_traces() {
 
 /// Starts `master validate` on a random loopback port; returns it and the port.
 fn start_validate(run: &Path) -> (Child, u16) {
-    let mut child = master()
-        .arg("validate")
-        .arg(run)
-        .args([
+    let (child, port, _) = spawn_announcing(
+        master().arg("validate").arg(run).args([
             "--listen",
             "127.0.0.1:0",
             "--token",
             "sesame",
             "--wait-seconds",
             "120",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut sent = false;
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if !sent && let Some(rest) = line.split("<this host>:").nth(1) {
-                let port: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
-                tx.send(port.parse::<u16>().unwrap()).unwrap();
-                sent = true;
-            }
-        }
-    });
-    let port = rx
-        .recv_timeout(Duration::from_secs(60))
-        .expect("validate announced its port");
+        ]),
+        "serving the hardware task at ",
+    );
     (child, port)
 }
 
@@ -268,44 +249,25 @@ fn robotis_sdk_cannot_tell_the_virtual_bus_from_servos() {
 fn a_run_can_end_with_its_best_robot_on_hardware() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    let mut child = master()
-        .args([
-            "run",
-            "--evaluations",
-            "184",
-            "--workers",
-            "1",
-            "--listen",
-            "127.0.0.1:0",
-            "--token",
-            "sesame",
-            "--validate-on-hardware",
-            "120",
-            "--out",
-        ])
-        .arg(&run)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut lines = BufReader::new(stderr).lines().map_while(Result::ok);
-        let port = lines
-            .find_map(|l| {
-                l.split("serving workers at ")
-                    .nth(1)
-                    .map(|r| r.split_whitespace().next().unwrap().to_string())
-            })
-            .and_then(|a| a.rsplit(':').next().map(|p| p.parse::<u16>().unwrap()));
-        tx.send(port).unwrap();
-        for _ in lines {}
-    });
-    let port = rx
-        .recv_timeout(Duration::from_secs(60))
-        .unwrap()
-        .expect("the master announced its port");
+    let (child, port, _) = spawn_announcing(
+        master()
+            .args([
+                "run",
+                "--evaluations",
+                "184",
+                "--workers",
+                "1",
+                "--listen",
+                "127.0.0.1:0",
+                "--token",
+                "sesame",
+                "--validate-on-hardware",
+                "120",
+                "--out",
+            ])
+            .arg(&run),
+        "serving workers at ",
+    );
     // The hardware worker may join at once: it gets no simulation tasks,
     // and waits for the run's end.
     // The same run as finished_run (seed 0, 184 evaluations): its best

@@ -118,15 +118,18 @@ fn a_grid_report_is_self_contained_with_figures_tables_and_robots() {
     assert!(String::from_utf8_lossy(&failed.stderr).contains("no run directories"));
 }
 
+/// A random genome (seed 4: servos and panels) written to DIR/g.json.
+fn random_genome(dir: &Path) -> std::path::PathBuf {
+    let path = dir.join("g.json");
+    let text = run_ok(master().args(["genome", "random", "--seed", "4"]));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 #[test]
 fn render_urdf_and_build_sheet_from_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
-    let genome = dir.path().join("g.json");
-    std::fs::write(
-        &genome,
-        run_ok(master().args(["genome", "random", "--seed", "4"])),
-    )
-    .unwrap();
+    let genome = random_genome(dir.path());
     for name in ["robot.svg", "robot.png"] {
         let path = dir.path().join("pictures").join(name);
         run_ok(master().arg("render").arg(&genome).arg("-o").arg(&path));
@@ -174,12 +177,7 @@ fn an_exported_urdf_loads_and_steps_in_mujoco() {
         "MuJoCo's Python package is not installed: run deploy/ci/install-test-deps.sh"
     );
     let dir = tempfile::tempdir().unwrap();
-    let genome = dir.path().join("g.json");
-    std::fs::write(
-        &genome,
-        run_ok(master().args(["genome", "random", "--seed", "4"])),
-    )
-    .unwrap();
+    let genome = random_genome(dir.path());
     let plan: serde_json::Value =
         serde_json::from_str(&run_ok(master().arg("develop").arg(&genome))).unwrap();
     let urdf = dir.path().join("robot.urdf");

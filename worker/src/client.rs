@@ -194,6 +194,58 @@ pub struct WorkerOptions {
     pub tls_domain: Option<String>,
 }
 
+/// The command-line flags of how a worker reaches its master, shared by
+/// `worker` and `hardware-worker` (each adds `--master` its own way).
+#[derive(clap::Args, Clone, Debug)]
+pub struct ConnectArgs {
+    /// The master's shared token.
+    #[arg(
+        long,
+        env = "PULVINUS_TOKEN",
+        default_value = "",
+        hide_env_values = true
+    )]
+    pub token: String,
+    /// A name for the master's logs and store (default: host and process id).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Keep trying to reach the master for this many seconds before giving up.
+    #[arg(long, default_value_t = 60)]
+    pub retry_seconds: u64,
+    /// Verify a TLS master with this CA certificate (PEM); use an https:// URL.
+    #[arg(long)]
+    pub tls_ca: Option<std::path::PathBuf>,
+    /// The name on the master's certificate, if not the URL's host.
+    #[arg(long)]
+    pub tls_domain: Option<String>,
+}
+
+impl ConnectArgs {
+    /// The options for a worker with `slots` slots dialling `master`; the
+    /// default name is `<host>:<pid>` followed by `name_suffix`.
+    pub fn options(self, master: String, slots: u32, name_suffix: &str) -> Result<WorkerOptions> {
+        if master.starts_with("https://") && self.tls_ca.is_none() {
+            bail!("an https:// master needs --tls-ca: the CA certificate that signed the master's");
+        }
+        let host = std::env::var("HOSTNAME").unwrap_or_else(|_| "localhost".into());
+        Ok(WorkerOptions {
+            master,
+            token: self.token,
+            slots,
+            name: self
+                .name
+                .unwrap_or_else(|| format!("{host}:{}{name_suffix}", std::process::id())),
+            retry_for: Duration::from_secs(self.retry_seconds),
+            tls_ca: self
+                .tls_ca
+                .as_ref()
+                .map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display())))
+                .transpose()?,
+            tls_domain: self.tls_domain,
+        })
+    }
+}
+
 /// Why a session ended.
 enum SessionEnd {
     /// The master said goodbye.

@@ -13,7 +13,7 @@ use pulvinus_hardware::protocol::{AX18A_MODEL, MAX_ID};
 use pulvinus_hardware::replay::{ReplayOptions, load_map, replay};
 use pulvinus_hardware::virtual_bus::{Faults, RunningBus, VirtualBus};
 use pulvinus_hardware::worker::HardwareEvaluator;
-use pulvinus_worker::client::{WorkerOptions, serve};
+use pulvinus_worker::client::{ConnectArgs, serve};
 use pulvinus_worker::{PhysicsSettings, RunOptions};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -53,20 +53,8 @@ struct WorkerArgs {
     port: Option<String>,
     #[command(flatten)]
     bus: BusSettings,
-    /// The master's shared token.
-    #[arg(
-        long,
-        env = "PULVINUS_TOKEN",
-        default_value = "",
-        hide_env_values = true
-    )]
-    token: String,
-    /// A name for the master's logs and store (default: host and process id).
-    #[arg(long)]
-    name: Option<String>,
-    /// Keep trying to reach the master for this many seconds before giving up.
-    #[arg(long, default_value_t = 60)]
-    retry_seconds: u64,
+    #[command(flatten)]
+    connect: ConnectArgs,
     /// Which bus ID plays which servo, when not IDs 1..N in development order (TOML).
     #[arg(long)]
     map: Option<PathBuf>,
@@ -251,18 +239,7 @@ fn serve_master(args: WorkerArgs, stop: Arc<AtomicBool>) -> Result<()> {
     let bus_options = args.bus.options()?;
     // Fail now, not at the first task, when the port cannot be opened.
     drop(Bus::open(&port, bus_options)?);
-    let host = std::env::var("HOSTNAME").unwrap_or_else(|_| "localhost".into());
-    let options = WorkerOptions {
-        master,
-        token: args.token,
-        slots: 1,
-        name: args
-            .name
-            .unwrap_or_else(|| format!("{host}:{}:hardware", std::process::id())),
-        retry_for: Duration::from_secs(args.retry_seconds),
-        tls_ca: None,
-        tls_domain: None,
-    };
+    let options = args.connect.options(master, 1, ":hardware")?;
     let evaluator = HardwareEvaluator {
         port,
         bus: bus_options,
@@ -314,7 +291,8 @@ fn scan(args: &BusArgs, first: u8, last: u8) -> Result<()> {
 }
 
 fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
-    let genome = load_genome(&args.genome)?;
+    let genome =
+        Genome::load(&args.genome).with_context(|| format!("loading {}", args.genome.display()))?;
     let caps = match args.max_solar {
         Some(k) => Caps::with_max_solar(k)?,
         None => Caps::inventory(),
@@ -383,19 +361,6 @@ fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
         s.status.name()
     );
     Ok(())
-}
-
-/// A genome file, or a run's best.json (whose `genome` field is used).
-fn load_genome(path: &std::path::Path) -> Result<Genome> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
-    let genome = match value.get("genome") {
-        Some(inner) => Genome::from_json(&inner.to_string()),
-        None => Genome::from_json(&text),
-    };
-    genome.with_context(|| format!("the genome in {}", path.display()))
 }
 
 fn virtual_bus(args: &VirtualBusArgs, stop: &AtomicBool) -> Result<()> {
