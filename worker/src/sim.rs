@@ -334,6 +334,7 @@ impl<'a> Episode<'a> {
                     self.robot.set_motor(j, next, velocity, self.settings);
                 }
                 self.robot.world.step();
+                self.robot.resync_multibody_poses();
                 self.timing.physics_steps += 1;
                 if !self.robot.world.quarantine().is_empty() {
                     status = Status::Unstable(format!("a body went non-finite at t = {t:.2} s"));

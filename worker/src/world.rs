@@ -285,6 +285,40 @@ impl RobotWorld {
         *self.world.bodies[self.bodies[segment]].position()
     }
 
+    /// Puts every robot body back on its multibody link's pose where the two
+    /// differ, and says how many did.
+    ///
+    /// A multibody link's rigid body should always sit where forward
+    /// kinematics puts it, but rapier 0.36 now and then (2 of 300 random
+    /// robots, for one physics step, early in the episode) leaves one link's
+    /// body integrated on its own, millimetres off its hinge, until the next
+    /// step's kinematics overwrites it. Rays and the next contacts would see
+    /// that stray pose, so it is corrected after every step. Normally the
+    /// poses are equal bit for bit and nothing changes.
+    pub fn resync_multibody_poses(&mut self) -> usize {
+        let mut moved = 0;
+        for &handle in &self.bodies {
+            let Some(link) = self.world.multibody_joints.rigid_body_link(handle).copied() else {
+                continue;
+            };
+            let Some(pose) = self
+                .world
+                .multibody_joints
+                .get_multibody(link.multibody)
+                .and_then(|mb| mb.link(link.id))
+                .map(|l| *l.local_to_world())
+            else {
+                continue;
+            };
+            let body = &mut self.world.bodies[handle];
+            if *body.position() != pose {
+                body.set_position(pose, false);
+                moved += 1;
+            }
+        }
+        moved
+    }
+
     /// Distance between the hinge point as carried by the parent body and
     /// by the child body: 0 for a perfect joint.
     pub fn joint_gap(&self, j: usize) -> f32 {

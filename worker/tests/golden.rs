@@ -357,3 +357,50 @@ fn bad_scenario_is_a_failed_evaluation() {
         e.status
     );
 }
+
+/// A robot (found by the accuracy bench: seed 1, robot 52, blocked light)
+/// on which rapier 0.36 left one link's body 2.9 mm off its hinge for one
+/// physics step; the simulator puts it back, so no hinge ever opens.
+#[test]
+fn hinges_stay_closed_on_the_stray_link_robot() {
+    let genome = Genome::from_json_or_best(include_str!("data/stray-link-robot.json")).unwrap();
+    let plan = develop(&genome, Environment::Blocked, &Caps::inventory()).unwrap();
+    assert_eq!(plan.joints.len(), 8);
+    let out = run(
+        &plan,
+        &scenario(Environment::Blocked),
+        &PhysicsSettings::default(),
+        RunOptions::default(),
+    );
+    assert!(out.evaluation.status.is_ok(), "{:?}", out.evaluation.status);
+    assert!(
+        out.max_joint_gap < 1e-4,
+        "hinge gap {} mm",
+        out.max_joint_gap * 1e3
+    );
+}
+
+/// Over random robots at the paper's caps, no hinge opens past 1 mm.
+#[test]
+fn hinges_stay_closed_on_random_robots() {
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(52);
+    let mut worst = 0.0f32;
+    let mut robots = 0;
+    while robots < 30 {
+        let g = v.random_genome(&pulvinus_common::genome::DEFAULT_LAYOUT, &mut rng);
+        let plan = develop(&g, Environment::Moving, &Caps::inventory()).unwrap();
+        if plan.joints.is_empty() {
+            continue;
+        }
+        robots += 1;
+        let out = run(
+            &plan,
+            &scenario(Environment::Moving),
+            &PhysicsSettings::default(),
+            RunOptions::default(),
+        );
+        worst = worst.max(out.max_joint_gap);
+    }
+    assert!(worst < 1e-3, "worst hinge gap {} mm", worst * 1e3);
+}
