@@ -219,8 +219,9 @@ fn base() -> ModuleSpec {
     // on the tilted sites clear it.
     let pedestal_bottom = 0.0275 / 2.0;
     let pedestal_top = 0.055;
-    let tilt = |sign: f64| Vector3::new(sign * FRAC_PI_4.sin(), 0.0, FRAC_PI_4.cos());
-    let tilted_tangent = |sign: f64| Vector3::new(FRAC_PI_4.cos(), 0.0, -sign * FRAC_PI_4.sin());
+    let (sin45, cos45) = (libm::sin(FRAC_PI_4), libm::cos(FRAC_PI_4));
+    let tilt = |sign: f64| Vector3::new(sign * sin45, 0.0, cos45);
+    let tilted_tangent = |sign: f64| Vector3::new(cos45, 0.0, -sign * sin45);
     ModuleSpec {
         kind: ModuleKind::Base,
         shapes: vec![
@@ -428,9 +429,10 @@ fn flower() -> ModuleSpec {
     for i in 0..5 {
         let around = 2.0 * PI * i as f64 / 5.0;
         // Petal frame: x radially outward, tilted up by `opening`; z its normal.
-        let radial = Vector3::new(around.cos(), around.sin(), 0.0);
-        let outward = radial * opening.cos() + z() * opening.sin();
-        let normal = -radial * opening.sin() + z() * opening.cos();
+        let radial = Vector3::new(libm::cos(around), libm::sin(around), 0.0);
+        let (sin_open, cos_open) = (libm::sin(opening), libm::cos(opening));
+        let outward = radial * cos_open + z() * sin_open;
+        let normal = -radial * sin_open + z() * cos_open;
         let root = Point3::new(0.0, 0.0, hub_height) + radial * HALF_FACE;
         let centre = root + outward * (petal[0] / 2.0) + normal * (petal[2] / 2.0);
         let petal_frame = frame(centre, normal, outward);

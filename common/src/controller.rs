@@ -206,7 +206,9 @@ impl Controller {
                     phase,
                 } => Some(
                     (amplitude
-                        * (FREQUENCY_SCALE * frequency * t + phase * std::f64::consts::PI).sin())
+                        * libm::sin(
+                            FREQUENCY_SCALE * frequency * t + phase * std::f64::consts::PI,
+                        ))
                     .clamp(-1.0, 1.0),
                 ),
                 NeuronKind::Step { threshold, weight } => (sum > threshold).then_some(weight),
@@ -246,9 +248,9 @@ mod tests {
         let mut c = Controller::new(&Network::starting(sine(0.8, 0.4, 0.5)), 0.05);
         let expected = [
             0.8,
-            0.8 * 0.05f64.cos(),
-            0.8 * 0.10f64.cos(),
-            0.8 * 0.15f64.cos(),
+            0.8 * libm::cos(0.05),
+            0.8 * libm::cos(0.10),
+            0.8 * libm::cos(0.15),
         ];
         for want in expected {
             assert!((c.step() - want).abs() < 1e-12);
@@ -257,7 +259,7 @@ mod tests {
         for _ in 4..40 {
             c.step();
         }
-        assert!((c.step() - 0.8 * 2.0f64.cos()).abs() < 1e-12);
+        assert!((c.step() - 0.8 * libm::cos(2.0)).abs() < 1e-12);
     }
 
     #[test]
@@ -309,7 +311,7 @@ mod tests {
         };
         let mut c = Controller::new(&net, 0.05);
         for k in 0..60 {
-            let s = (0.05 * k as f64).sin();
+            let s = libm::sin(0.05 * k as f64);
             let want = (s + if s > 0.1 { 0.6 } else { 0.0 }).clamp(-1.0, 1.0);
             assert!((c.step() - want).abs() < 1e-12, "step {k}");
         }

@@ -701,7 +701,7 @@ mod tests {
         let a = 0.3f64;
         assert!(close(
             plan.panel_normals(&[a])[0],
-            Vector3::new(0.0, -a.sin(), a.cos())
+            Vector3::new(0.0, -libm::sin(a), libm::cos(a))
         ));
         // The panel centre rides around the hinge.
         let poses = plan.segment_poses(&[std::f64::consts::FRAC_PI_2]);

@@ -68,7 +68,7 @@ impl Environment {
                 } else {
                     0.0
                 };
-                Point3::new(1.22 * tau - 1.98, 2.0 * tau.sin(), tau.sin())
+                Point3::new(1.22 * tau - 1.98, 2.0 * libm::sin(tau), libm::sin(tau))
             }
             _ => Point3::new(0.0, 0.0, 1.0),
         }

@@ -113,7 +113,7 @@ pub fn score_motion(
                 .sum::<f64>();
             for (p, (n, m)) in exposure.normals.iter().zip(previous_normals).enumerate() {
                 let dot = n[0] * m[0] + n[1] * m[1] + n[2] * m[2];
-                let turned = dot.clamp(-1.0, 1.0).acos();
+                let turned = libm::acos(dot.clamp(-1.0, 1.0));
                 movement_per_panel[p] += turned;
                 step_movement += turned;
             }
@@ -229,7 +229,7 @@ mod tests {
         };
         let steps: Vec<_> = (0..scenario.steps())
             .map(|k| {
-                let a = vec![0.3 * (k as f64 * 0.2).sin(); n];
+                let a = vec![0.3 * libm::sin(k as f64 * 0.2); n];
                 (a.clone(), a)
             })
             .collect();

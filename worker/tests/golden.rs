@@ -210,7 +210,7 @@ fn a_sweeping_servo_pays_for_its_path() {
     // 0.25π·(1 + 2 + (1 − |sin 4.95|)) rad; the servo tracks it with lag.
     let p = sweeping_servo(0.5);
     let amplitude = 0.25 * std::f64::consts::PI;
-    let path = amplitude * (1.0 + 2.0 + (1.0 - 4.95f64.sin().abs()));
+    let path = amplitude * (1.0 + 2.0 + (1.0 - libm::sin(4.95).abs()));
     let s = Scenario {
         energy_cost: 2.0,
         ..scenario(Environment::Stationary)
