@@ -69,6 +69,8 @@ struct WorkerEntry {
     name: String,
     kind: wire::WorkerKind,
     sender: mpsc::Sender<Result<wire::MasterMessage, RpcStatus>>,
+    /// Tasks it runs at once; credits beyond them are for tasks held ready.
+    slots: usize,
     free: u32,
     leased: HashSet<u64>,
     last_seen: Instant,
@@ -215,12 +217,27 @@ impl Scheduler {
                     break;
                 }
                 let kind = worker.kind;
-                let queued = state
-                    .queue
-                    .iter()
-                    .position(|t| state.tasks.get(t).is_some_and(|e| e.kind == kind));
+                let of_kind = |t: &u64| state.tasks.get(t).is_some_and(|e| e.kind == kind);
+                let queued = state.queue.iter().position(of_kind);
+                // A task held ready behind a busy slot waits for that slot;
+                // near the end of a round an idle worker could have run it.
+                // So ready-tasks are handed out only while the queue still
+                // holds a task for every slot of this kind.
+                let ready_task = worker.leased.len() >= worker.slots;
+                if ready_task {
+                    let slots: usize = state
+                        .workers
+                        .values()
+                        .filter(|x| x.kind == kind)
+                        .map(|x| x.slots)
+                        .sum();
+                    if state.queue.iter().filter(|t| of_kind(t)).count() <= slots {
+                        break;
+                    }
+                }
                 let next = match queued.and_then(|i| state.queue.remove(i)) {
                     Some(t) => Some(t),
+                    None if ready_task => None,
                     None => state
                         .tasks
                         .iter()
@@ -483,6 +500,7 @@ impl Master for Scheduler {
                     name,
                     kind,
                     sender: tx.clone(),
+                    slots: hello.slots.max(1) as usize,
                     free: 0,
                     leased: HashSet::new(),
                     last_seen: Instant::now(),
@@ -744,5 +762,79 @@ impl LocalWorkers {
         for t in self.tasks {
             let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn worker(
+        state: &mut State,
+        id: u64,
+        credits: u32,
+    ) -> mpsc::Receiver<Result<wire::MasterMessage, RpcStatus>> {
+        let (sender, receiver) = mpsc::channel(64);
+        state.workers.insert(
+            id,
+            WorkerEntry {
+                name: format!("w{id}"),
+                kind: wire::WorkerKind::Simulation,
+                sender,
+                slots: 1,
+                free: credits,
+                leased: HashSet::new(),
+                last_seen: Instant::now(),
+            },
+        );
+        receiver
+    }
+
+    fn queue(state: &mut State, ids: std::ops::Range<u64>) {
+        for task_id in ids {
+            state.queue.push_back(task_id);
+            state.tasks.insert(
+                task_id,
+                TaskEntry {
+                    message: wire::Task {
+                        task_id,
+                        ..Default::default()
+                    },
+                    kind: wire::WorkerKind::Simulation,
+                    leases: vec![],
+                    failures: 0,
+                },
+            );
+        }
+    }
+
+    /// Each one-slot worker asks for two tasks (one to run, one held ready).
+    #[test]
+    fn ready_tasks_go_out_while_the_queue_is_long() {
+        let mut state = State::default();
+        let _a = worker(&mut state, 1, 2);
+        let _b = worker(&mut state, 2, 2);
+        queue(&mut state, 0..10);
+        Scheduler::dispatch(&mut state);
+        assert_eq!(state.workers[&1].leased.len(), 2);
+        assert_eq!(state.workers[&2].leased.len(), 2);
+        assert_eq!(state.queue.len(), 6);
+    }
+
+    /// Near the end of a round a ready task could wait behind a long
+    /// evaluation while another worker sits idle: only free slots are fed.
+    #[test]
+    fn the_last_tasks_of_a_round_go_only_to_free_slots() {
+        let mut state = State::default();
+        let _a = worker(&mut state, 1, 2);
+        let _b = worker(&mut state, 2, 2);
+        queue(&mut state, 0..3);
+        Scheduler::dispatch(&mut state);
+        // Worker 1 takes one to run and, with 2 left for 2 slots, no more;
+        // worker 2 takes one to run; the last waits for whoever frees first.
+        assert_eq!(state.workers[&1].leased.len(), 1);
+        assert_eq!(state.workers[&2].leased.len(), 1);
+        assert_eq!(state.queue.len(), 1);
+        assert_eq!(state.workers[&1].free, 1, "the credit is kept for later");
     }
 }

@@ -156,8 +156,15 @@ fn killing_a_worker_mid_round_loses_nothing() {
         .cloned()
         .collect();
     assert_eq!(lost.len(), 1, "{lost:?}");
+    // It holds the task it runs and the one it keeps ready (`--prefetch 1`).
+    let requeued: usize = lost[0]
+        .split(" tasks requeued")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .expect("a requeued count");
     assert!(
-        lost[0].contains("1 tasks requeued"),
+        (1..=2).contains(&requeued),
         "the victim held a lease when it died: {lost:?}"
     );
     assert_eq!(rows(&hurt), whole_rows);

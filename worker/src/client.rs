@@ -184,6 +184,8 @@ pub struct WorkerOptions {
     pub master: String,
     pub token: String,
     pub slots: u32,
+    /// Tasks to ask for beyond `slots`, held ready in a queue.
+    pub prefetch: u32,
     pub name: String,
     /// Keep trying to (re)connect for this long before giving up.
     pub retry_for: Duration,
@@ -232,6 +234,7 @@ impl ConnectArgs {
             master,
             token: self.token,
             slots,
+            prefetch: 0,
             name: self
                 .name
                 .unwrap_or_else(|| format!("{host}:{}{name_suffix}", std::process::id())),
@@ -433,7 +436,7 @@ async fn session(options: &WorkerOptions, evaluator: Arc<dyn Evaluator>) -> Resu
                             welcomed = true;
                             let every = Duration::from_millis(w.heartbeat_millis.clamp(100, 60_000) as u64);
                             heartbeat = tokio::time::interval(every);
-                            tx.send(send(wire::worker_message::Message::Request(wire::WorkRequest { free_slots: options.slots }))).await?;
+                            tx.send(send(wire::worker_message::Message::Request(wire::WorkRequest { free_slots: options.slots + options.prefetch }))).await?;
                         }
                     }
                     wire::master_message::Message::Task(task) => {

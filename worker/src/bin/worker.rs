@@ -22,6 +22,11 @@ struct Args {
     /// Tasks to run at once (one per core is the usual choice).
     #[arg(long, default_value_t = 1)]
     slots: u32,
+    /// Tasks to hold ready beyond the slots, so an evaluation thread never
+    /// waits on the network between tasks (the master stops handing these
+    /// out near the end of a round, where they could hold up the round).
+    #[arg(long, default_value_t = 1)]
+    prefetch: u32,
     #[command(flatten)]
     connect: ConnectArgs,
 }
@@ -45,7 +50,9 @@ fn main() -> std::process::ExitCode {
 
 fn run(args: Args) -> Result<()> {
     anyhow::ensure!(args.slots >= 1, "--slots must be at least 1");
-    let options = args.connect.options(args.master, args.slots, "")?;
+    anyhow::ensure!(args.prefetch <= 64, "--prefetch must be at most 64");
+    let mut options = args.connect.options(args.master, args.slots, "")?;
+    options.prefetch = args.prefetch;
     // The network side is one thread; evaluations run on their own threads.
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
