@@ -36,8 +36,19 @@ fn run(dir: &Path, evaluations: u64, extra: &[&str]) -> serde_json::Value {
         .status()
         .expect("running master");
     assert!(status.success(), "master run failed");
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary"))
-        .expect("json")
+    let mut summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary"))
+            .expect("json");
+    // How busy the two evaluation slots were: the evaluation seconds each
+    // task reported, over 2 × the wall time.
+    let db = rusqlite::Connection::open(dir.join("run.db")).expect("run.db");
+    let busy: f64 = db
+        .query_row("SELECT total(seconds) FROM evaluations", [], |r| r.get(0))
+        .expect("evaluation seconds");
+    let wall = summary["wall_seconds"].as_f64().unwrap();
+    summary["busy_share"] = (busy / (2.0 * wall)).into();
+    summary["evaluation_seconds"] = busy.into();
+    summary
 }
 
 fn median(mut xs: Vec<f64>) -> f64 {
@@ -50,7 +61,8 @@ fn main() {
     let reps = arg("--reps", 3) as usize;
     let paper = std::env::args().any(|a| a == "--paper");
     let base = std::env::temp_dir().join(format!("pulvinus-distribution-{}", std::process::id()));
-    let (mut workers, mut threads) = (vec![], vec![]);
+    let (mut workers, mut threads, mut ratios) = (vec![], vec![], vec![]);
+    let (mut busy_w, mut busy_t, mut cost) = (vec![], vec![], vec![]);
     for _ in 0..reps {
         let w = run(
             &base.join("workers"),
@@ -62,16 +74,33 @@ fn main() {
             evaluations,
             &["--threads", "2", "--no-cache"],
         );
-        workers.push(w["evaluations_per_second"].as_f64().unwrap());
-        threads.push(t["evaluations_per_second"].as_f64().unwrap());
+        let (rw, rt) = (
+            w["evaluations_per_second"].as_f64().unwrap(),
+            t["evaluations_per_second"].as_f64().unwrap(),
+        );
+        workers.push(rw);
+        threads.push(rt);
+        ratios.push(rw / rt);
+        busy_w.push(w["busy_share"].as_f64().unwrap());
+        busy_t.push(t["busy_share"].as_f64().unwrap());
+        cost.push(
+            w["evaluation_seconds"].as_f64().unwrap() / t["evaluation_seconds"].as_f64().unwrap(),
+        );
     }
     let (w, t) = (median(workers.clone()), median(threads.clone()));
     println!("{evaluations}-evaluation run, cache off, median of {reps}:");
     println!("  2 worker processes over gRPC: {w:.1} evaluations/s  {workers:.1?}");
     println!("  2 threads in the master:      {t:.1} evaluations/s  {threads:.1?}");
     println!(
-        "  distribution overhead ratio (workers ÷ threads): {:.3}",
-        w / t
+        "  distribution overhead ratio (workers ÷ threads): {:.3} (ratio of medians); {:.3} (median of the {reps} back-to-back pairs {ratios:.3?})",
+        w / t,
+        median(ratios.clone())
+    );
+    println!(
+        "  where it goes: slots busy {:.1} % (workers) vs {:.1} % (threads); evaluation seconds per task, workers ÷ threads: {:.3}",
+        100.0 * median(busy_w),
+        100.0 * median(busy_t),
+        median(cost)
     );
     if paper {
         let p = run(&base.join("paper"), 46_000, &["--workers", "2"]);
