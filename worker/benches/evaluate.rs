@@ -153,4 +153,12 @@ fn main() {
         bare_s * 1000.0,
         eval_s / bare_s
     );
+    // What the 100× target asks of the engine: the accuracy study fixes the
+    // step, so the step count is fixed too.
+    let steps = scenario.steps() as f64 * settings.substeps(scenario.control_period) as f64;
+    println!(
+        "  {steps:.0} physics steps per evaluation: {:.1} µs per bare rapier step(); 100× Revolve2 (5.4 ms) needs ≤ {:.1} µs per step, whole evaluation included",
+        bare_s * 1e6 / steps,
+        5.4e-3 * 1e6 / steps
+    );
 }
