@@ -6,6 +6,7 @@
 //! wall time and cache hit rate.
 //!
 //! `cargo bench -p pulvinus-master --bench distribution -- [--evaluations N] [--reps R] [--paper]`
+//! (defaults: 7 pairs of 1 380-evaluation runs).
 
 use std::path::Path;
 use std::process::Command;
@@ -57,23 +58,36 @@ fn median(mut xs: Vec<f64>) -> f64 {
 }
 
 fn main() {
-    let evaluations = arg("--evaluations", 2760);
-    let reps = arg("--reps", 3) as usize;
+    let evaluations = arg("--evaluations", 1380);
+    let reps = arg("--reps", 7) as usize;
     let paper = std::env::args().any(|a| a == "--paper");
     let base = std::env::temp_dir().join(format!("pulvinus-distribution-{}", std::process::id()));
     let (mut workers, mut threads, mut ratios) = (vec![], vec![], vec![]);
     let (mut busy_w, mut busy_t, mut cost) = (vec![], vec![], vec![]);
-    for _ in 0..reps {
-        let w = run(
-            &base.join("workers"),
-            evaluations,
-            &["--workers", "2", "--no-cache"],
-        );
-        let t = run(
-            &base.join("threads"),
-            evaluations,
-            &["--threads", "2", "--no-cache"],
-        );
+    for rep in 0..reps {
+        // Back to back, in alternating order, so a slow spell of the shared
+        // machine falls on both sides of the pairs alike.
+        let workers_run = || {
+            run(
+                &base.join("workers"),
+                evaluations,
+                &["--workers", "2", "--no-cache"],
+            )
+        };
+        let threads_run = || {
+            run(
+                &base.join("threads"),
+                evaluations,
+                &["--threads", "2", "--no-cache"],
+            )
+        };
+        let (w, t) = if rep % 2 == 0 {
+            let w = workers_run();
+            (w, threads_run())
+        } else {
+            let t = threads_run();
+            (workers_run(), t)
+        };
         let (rw, rt) = (
             w["evaluations_per_second"].as_f64().unwrap(),
             t["evaluations_per_second"].as_f64().unwrap(),
