@@ -81,6 +81,11 @@ struct Tally {
     energy_rel: Vec<f64>,
     seconds: f64,
     runs: usize,
+    /// Servos within 1° of the reference or within the references' own
+    /// spread (how far the 16-iteration check is from it), and servos
+    /// counted for that.
+    within_spread: usize,
+    spread_counted: usize,
 }
 
 fn main() {
@@ -138,9 +143,14 @@ fn main() {
             (sq / a.steps.len().max(1) as f64).sqrt().to_degrees()
         };
         let second = run(&plan, &scenario, &check, RunOptions { trace: true });
-        let well_posed = second.evaluation.status.is_ok()
-            && (0..plan.joints.len())
-                .all(|j| servo_rms(second.trace.as_ref().expect("trace"), truth_trace, j) < 0.1);
+        // How far apart the two references are on each servo: the best any
+        // setting can be judged to, where it exceeds 1°.
+        let spreads: Option<Vec<f64>> = second.evaluation.status.is_ok().then(|| {
+            (0..plan.joints.len())
+                .map(|j| servo_rms(second.trace.as_ref().expect("trace"), truth_trace, j))
+                .collect()
+        });
+        let well_posed = spreads.as_ref().is_some_and(|s| s.iter().all(|&x| x < 0.1));
         if well_posed {
             well_posed_robots += 1;
             well_posed_servos += plan.joints.len();
@@ -159,6 +169,12 @@ fn main() {
             for j in 0..plan.joints.len() {
                 let rms = servo_rms(trace, truth_trace, j);
                 tally.servo_rms_deg.push(rms);
+                if let Some(spreads) = &spreads {
+                    tally.spread_counted += 1;
+                    if rms <= spreads[j].max(1.0) {
+                        tally.within_spread += 1;
+                    }
+                }
                 if well_posed {
                     tally.well_posed_rms_deg.push(rms);
                 }
@@ -188,7 +204,7 @@ fn main() {
         args.reference, args.check
     );
     println!(
-        "{:<24} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9} {:>10} {:>11} {:>9} {:>11} {:>11} {:>8}",
+        "{:<24} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9} {:>10} {:>11} {:>11} {:>9} {:>11} {:>11} {:>8}",
         "setting",
         "wp p95°",
         "wp max°",
@@ -197,6 +213,7 @@ fn main() {
         "rms p95°",
         "rms max°",
         "≤1° share",
+        "≤1°|spread",
         "gap max mm",
         "unstable",
         "light p95",
@@ -213,7 +230,7 @@ fn main() {
         let within = t.servo_rms_deg.iter().filter(|&&x| x <= 1.0).count() as f64
             / t.servo_rms_deg.len().max(1) as f64;
         println!(
-            "{:<24} {:>9.3} {:>9.3} {:>9.1}% {:>9.3} {:>9.3} {:>9.3} {:>9.1}% {:>11.4} {:>9} {:>10.2}% {:>10.2}% {:>8.2}",
+            "{:<24} {:>9.3} {:>9.3} {:>9.1}% {:>9.3} {:>9.3} {:>9.3} {:>9.1}% {:>10.1}% {:>11.4} {:>9} {:>10.2}% {:>10.2}% {:>8.2}",
             name,
             percentile(&t.well_posed_rms_deg, 0.95),
             t.well_posed_rms_deg.last().copied().unwrap_or(f64::NAN),
@@ -222,6 +239,7 @@ fn main() {
             percentile(&t.servo_rms_deg, 0.95),
             t.servo_rms_deg.last().copied().unwrap_or(f64::NAN),
             100.0 * within,
+            100.0 * t.within_spread as f64 / t.spread_counted.max(1) as f64,
             t.max_gap_mm,
             t.unstable,
             100.0 * percentile(&t.light_rel, 0.95),
