@@ -72,7 +72,10 @@ struct WorkerEntry {
     /// Tasks it runs at once; credits beyond them are for tasks held ready.
     slots: usize,
     free: u32,
-    leased: HashSet<u64>,
+    /// Tasks it was sent and has not answered, each with its place in the
+    /// order of sending. A copy another worker answered first stays here
+    /// until its own late result comes back: it still occupies a slot.
+    leased: HashMap<u64, u64>,
     last_seen: Instant,
 }
 
@@ -83,6 +86,8 @@ struct State {
     tasks: HashMap<u64, TaskEntry>,
     workers: HashMap<u64, WorkerEntry>,
     next_worker: u64,
+    /// Tasks sent so far, to number each lease.
+    sent: u64,
     answers: Vec<Answer>,
 }
 
@@ -186,15 +191,10 @@ impl Scheduler {
         worker: String,
         seconds: f64,
     ) -> bool {
-        let Some(entry) = state.tasks.remove(&task_id) else {
+        if state.tasks.remove(&task_id).is_none() {
             return false;
-        };
-        state.queue.retain(|&t| t != task_id);
-        for (w, _) in entry.leases {
-            if let Some(worker) = state.workers.get_mut(&w) {
-                worker.leased.remove(&task_id);
-            }
         }
+        state.queue.retain(|&t| t != task_id);
         state.answers.push(Answer {
             task_id,
             evaluation,
@@ -248,7 +248,7 @@ impl Scheduler {
                                 && e.leases
                                     .first()
                                     .is_some_and(|(_, since)| since.elapsed() >= STRAGGLER_AFTER)
-                                && !worker.leased.contains(id)
+                                && !worker.leased.contains_key(id)
                         })
                         .min_by_key(|(id, e)| (e.leases[0].1, **id))
                         .map(|(id, _)| *id),
@@ -271,12 +271,16 @@ impl Scheduler {
                 let worker = state.workers.get_mut(&w).expect("present");
                 if worker.sender.try_send(Ok(message)).is_err() {
                     // The stream is gone or full; the sweep will clean it up.
-                    state.queue.push_front(task_id);
+                    // (A straggler copy is still running elsewhere.)
+                    if entry.leases.is_empty() {
+                        state.queue.push_front(task_id);
+                    }
                     break;
                 }
                 entry.leases.push((w, Instant::now()));
                 worker.free -= 1;
-                worker.leased.insert(task_id);
+                state.sent += 1;
+                worker.leased.insert(task_id, state.sent);
             }
         }
     }
@@ -288,26 +292,37 @@ impl Scheduler {
         let Some(worker) = state.workers.remove(&w) else {
             return;
         };
+        // It ran its tasks in the order it was sent them, `slots` at a time:
+        // the oldest were running, the rest only held ready, and only a task
+        // that was running can have taken the worker down.
+        let mut held: Vec<(u64, u64)> = worker.leased.iter().map(|(&t, &n)| (n, t)).collect();
+        held.sort_unstable();
+        let mut failed = vec![];
+        let mut requeue = vec![];
+        for (i, (_, task_id)) in held.into_iter().enumerate() {
+            if let Some(entry) = state.tasks.get_mut(&task_id) {
+                entry.leases.retain(|(holder, _)| *holder != w);
+                if i < worker.slots {
+                    entry.failures += 1;
+                }
+                if entry.failures >= ALLOWED_FAILURES {
+                    failed.push((task_id, entry.failures));
+                } else if entry.leases.is_empty() {
+                    requeue.push(task_id);
+                }
+            }
+        }
         if self.closing.load(std::sync::atomic::Ordering::SeqCst) {
             tracing::debug!(worker = worker.name, "worker left: {why}");
         } else {
             tracing::warn!(
                 worker = worker.name,
                 "worker lost: {why}; {} tasks requeued",
-                worker.leased.len()
+                requeue.len()
             );
         }
-        let mut failed = vec![];
-        for task_id in worker.leased {
-            if let Some(entry) = state.tasks.get_mut(&task_id) {
-                entry.leases.retain(|(holder, _)| *holder != w);
-                entry.failures += 1;
-                if entry.failures >= ALLOWED_FAILURES {
-                    failed.push((task_id, entry.failures));
-                } else if entry.leases.is_empty() {
-                    state.queue.push_front(task_id);
-                }
-            }
+        for task_id in requeue.into_iter().rev() {
+            state.queue.push_front(task_id);
         }
         let any_failed = !failed.is_empty();
         for (task_id, n) in failed {
@@ -383,7 +398,11 @@ impl Scheduler {
                 let holds = state
                     .workers
                     .get(&w)
-                    .is_some_and(|worker| worker.leased.contains(&r.task_id));
+                    .is_some_and(|worker| worker.leased.contains_key(&r.task_id));
+                if holds && let Some(worker) = state.workers.get_mut(&w) {
+                    // Answered or not, the slot it took is free again.
+                    worker.leased.remove(&r.task_id);
+                }
                 if !state.tasks.contains_key(&r.task_id) || !holds {
                     tracing::debug!(
                         task_id = r.task_id,
@@ -502,7 +521,7 @@ impl Master for Scheduler {
                     sender: tx.clone(),
                     slots: hello.slots.max(1) as usize,
                     free: 0,
-                    leased: HashSet::new(),
+                    leased: HashMap::new(),
                     last_seen: Instant::now(),
                 },
             );
@@ -783,7 +802,7 @@ mod tests {
                 sender,
                 slots: 1,
                 free: credits,
-                leased: HashSet::new(),
+                leased: HashMap::new(),
                 last_seen: Instant::now(),
             },
         );
@@ -836,5 +855,73 @@ mod tests {
         assert_eq!(state.workers[&2].leased.len(), 1);
         assert_eq!(state.queue.len(), 1);
         assert_eq!(state.workers[&1].free, 1, "the credit is kept for later");
+    }
+
+    fn result(task_id: u64) -> wire::worker_message::Message {
+        wire::worker_message::Message::Result(wire::TaskResult {
+            task_id,
+            evaluation: Some(wire::Evaluation::from(&Evaluation::failed(Status::Failed(
+                "test".into(),
+            )))),
+            seconds: 0.01,
+            trace: None,
+        })
+    }
+
+    /// A worker that dies was running its oldest task; the one it held
+    /// ready did not take it down and is not charged for it.
+    #[test]
+    fn only_the_running_task_is_charged_for_a_lost_worker() {
+        let scheduler = Scheduler::new(String::new());
+        let _a = worker(&mut scheduler.lock(), 1, 2);
+        queue(&mut scheduler.lock(), 0..10);
+        Scheduler::dispatch(&mut scheduler.lock());
+        scheduler.lose_worker(1, "killed");
+        let state = scheduler.lock();
+        assert_eq!(state.tasks[&0].failures, 1);
+        assert_eq!(state.tasks[&1].failures, 0);
+        assert_eq!(
+            state.queue.iter().take(3).copied().collect::<Vec<_>>(),
+            [0, 1, 2]
+        );
+    }
+
+    /// When a straggler's copy is answered elsewhere, the straggler is still
+    /// busy with it: its slot stays taken until its own late result.
+    #[test]
+    fn a_late_copy_keeps_its_slot_until_it_answers() {
+        let scheduler = Scheduler::new(String::new());
+        let _a = worker(&mut scheduler.lock(), 1, 1);
+        let _b = worker(&mut scheduler.lock(), 2, 0);
+        queue(&mut scheduler.lock(), 0..1);
+        Scheduler::dispatch(&mut scheduler.lock());
+        {
+            // Worker 2 got a copy of task 0 (as a straggler re-issue would).
+            let mut state = scheduler.lock();
+            state
+                .tasks
+                .get_mut(&0)
+                .unwrap()
+                .leases
+                .push((2, Instant::now()));
+            state.workers.get_mut(&2).unwrap().leased.insert(0, 99);
+        }
+        scheduler.on_message(2, result(0)).unwrap();
+        assert!(scheduler.lock().workers[&1].leased.contains_key(&0));
+        assert!(!scheduler.lock().workers[&2].leased.contains_key(&0));
+        // Worker 1 asks for a ready task; with the queue short it gets none,
+        // because its slot is still taken by the late copy.
+        queue(&mut scheduler.lock(), 1..2);
+        scheduler
+            .on_message(
+                1,
+                wire::worker_message::Message::Request(wire::WorkRequest { free_slots: 1 }),
+            )
+            .unwrap();
+        assert_eq!(scheduler.lock().workers[&1].leased.len(), 1);
+        // Its late result frees the slot (and is otherwise dropped).
+        scheduler.on_message(1, result(0)).unwrap();
+        assert!(scheduler.lock().workers[&1].leased.is_empty());
+        assert_eq!(scheduler.lock().answers.len(), 1, "the first answer wins");
     }
 }

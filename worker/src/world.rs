@@ -294,7 +294,11 @@ impl RobotWorld {
     /// body integrated on its own, millimetres off its hinge, until the next
     /// step's kinematics overwrites it. Rays and the next contacts would see
     /// that stray pose, so it is corrected after every step. Normally the
-    /// poses are equal bit for bit and nothing changes.
+    /// poses are equal bit for bit and nothing is touched. (The joint angles
+    /// are the multibody's own coordinates, never affected; the stray body's
+    /// velocity is left as rapier has it, for that one step; the hinge gap
+    /// the accuracy bench reports is measured on the corrected poses, i.e.
+    /// on what rays and contacts use.)
     pub fn resync_multibody_poses(&mut self) -> usize {
         let mut moved = 0;
         for &handle in &self.bodies {
@@ -310,11 +314,19 @@ impl RobotWorld {
             else {
                 continue;
             };
-            let body = &mut self.world.bodies[handle];
-            if *body.position() != pose {
-                body.set_position(pose, false);
+            // Look before touching: a mutable index marks the body modified,
+            // which makes rapier redo its bookkeeping (and changes bits).
+            if *self.world.bodies[handle].position() != pose {
+                self.world.bodies[handle].set_position(pose, false);
                 moved += 1;
             }
+        }
+        if moved > 0 {
+            // Rays are cast before the next step: give them colliders where
+            // the bodies now are (the broad phase's boxes follow at that step).
+            self.world
+                .bodies
+                .propagate_modified_body_positions_to_colliders(&mut self.world.colliders);
         }
         moved
     }
