@@ -14,9 +14,9 @@ use serde::{Deserialize, Serialize};
 /// | physics step / iterations | servo RMS p95 / max, well-posed robots | hinge gap max | ms per evaluation |
 /// |---|---|---|---|
 /// | 10 ms / 1 | 0.73° / 3.13° | 0 | 5.7 |
-/// | 6.25 ms / 1 | 0.46° / 0.86° | 0 | 8.3 |
-/// | **5 ms / 1** | **0.37° / 0.81°** | **0** | **10.2** |
-/// | 5 ms / 2 | 0.24° / 0.59° | 0 | 14.7 |
+/// | 6.25 ms / 1 | 0.46° / 0.86° | 0 | 8.2 |
+/// | **5 ms / 1** | **0.37° / 0.81°** | **0** | **10.0** |
+/// | 5 ms / 2 | 0.24° / 0.59° | 0 | 14.6 |
 ///
 /// (rapier's "iterations" are substeps of its soft-step solver; more of
 /// them inside one 10 or 25 ms step are cheaper than shorter steps but,
