@@ -7,22 +7,32 @@
 # Idempotent; safe to run again.
 set -euo pipefail
 
-# ROBOTIS's DynamixelSDK (the virtual bus is checked against it) and
-# MuJoCo (exported URDF is loaded and stepped in it).
-if ! python3 -c "import dynamixel_sdk, mujoco" 2>/dev/null; then
-    python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore \
-        dynamixel-sdk==4.1.0 mujoco==4.0.1
-fi
+sudo=""
+[[ $(id -u) -eq 0 ]] || sudo=sudo
+export DEBIAN_FRONTEND=noninteractive
+apt_install() {
+    $sudo apt-get install -y -q "$@" >/dev/null \
+        || { $sudo apt-get update -q >/dev/null && $sudo apt-get install -y -q "$@" >/dev/null; }
+}
 
 missing=()
+command -v python3 >/dev/null || missing+=(python3)
+python3 -m pip --version >/dev/null 2>&1 || missing+=(python3-pip)
 command -v slurmctld >/dev/null || missing+=(slurm-wlm)
 command -v munged >/dev/null || missing+=(munge)
 command -v docker-compose >/dev/null || missing+=(docker-compose)
 command -v systemd-analyze >/dev/null || missing+=(systemd)
 if [[ ${#missing[@]} -gt 0 ]]; then
-    sudo=""
-    [[ $(id -u) -eq 0 ]] || sudo=sudo
-    export DEBIAN_FRONTEND=noninteractive
-    $sudo apt-get install -y -q "${missing[@]}" >/dev/null \
-        || { $sudo apt-get update -q >/dev/null && $sudo apt-get install -y -q "${missing[@]}" >/dev/null; }
+    apt_install "${missing[@]}"
+fi
+
+# ROBOTIS's DynamixelSDK (the virtual bus is checked against it) and
+# MuJoCo (exported URDF is loaded and stepped in it). Debian's own python3
+# refuses pip installs outside a venv (PEP 668); the tests run `python3`,
+# so on such a system the packages go in with --break-system-packages.
+if ! python3 -c "import dynamixel_sdk, mujoco" 2>/dev/null; then
+    pip=(python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore --no-warn-script-location)
+    packages=(dynamixel-sdk==4.1.0 mujoco==4.0.1)
+    "${pip[@]}" "${packages[@]}" 2>/dev/null \
+        || "${pip[@]}" --break-system-packages "${packages[@]}"
 fi
