@@ -21,6 +21,11 @@ use pulvinus_worker::{PhysicsSettings, RunOptions, Timing, bare_physics, run};
 use rand::SeedableRng;
 use std::time::{Duration, Instant};
 
+/// Seconds Revolve2 took here for one 5 s evaluation of a 15-module robot.
+const REVOLVE2_SECONDS: f64 = 0.54;
+/// The speed-up over it that the simulation issue asks for.
+const TARGET_SPEEDUP: f64 = 100.0;
+
 fn arg(name: &str, default: usize) -> usize {
     let raw: Vec<String> = std::env::args().collect();
     raw.iter()
@@ -142,11 +147,11 @@ fn main() {
     }
     let (eval_s, bare_s) = (median(per_eval), median(bare));
     println!(
-        "fixed 15-module robot ({} servos, {} panels): {:.2} ms per evaluation (median), {:.0}× faster than Revolve2's 0.54 s",
+        "fixed 15-module robot ({} servos, {} panels): {:.2} ms per evaluation (median), {:.0}× faster than Revolve2's {REVOLVE2_SECONDS} s",
         robot.joints.len(),
         robot.panels.len(),
         eval_s * 1000.0,
-        0.54 / eval_s
+        REVOLVE2_SECONDS / eval_s
     );
     println!(
         "  bare step() calls on the same world: {:.2} ms; whole evaluation ÷ bare physics = {:.3}",
@@ -157,8 +162,9 @@ fn main() {
     // step, so the step count is fixed too.
     let steps = scenario.steps() as f64 * settings.substeps(scenario.control_period) as f64;
     println!(
-        "  {steps:.0} physics steps per evaluation: {:.1} µs per bare rapier step(); 100× Revolve2 (5.4 ms) needs ≤ {:.1} µs per step, whole evaluation included",
+        "  {steps:.0} physics steps per evaluation: {:.1} µs per bare rapier step(); {TARGET_SPEEDUP}× Revolve2 ({:.1} ms) needs ≤ {:.1} µs per step, whole evaluation included",
         bare_s * 1e6 / steps,
-        5.4e-3 * 1e6 / steps
+        REVOLVE2_SECONDS / TARGET_SPEEDUP * 1e3,
+        REVOLVE2_SECONDS / TARGET_SPEEDUP * 1e6 / steps
     );
 }

@@ -286,7 +286,7 @@ impl RobotWorld {
     }
 
     /// Puts every robot body back on its multibody link's pose where the two
-    /// differ, and says how many did.
+    /// differ.
     ///
     /// A multibody link's rigid body should always sit where forward
     /// kinematics puts it, but rapier 0.36 now and then (2 of 300 random
@@ -299,8 +299,8 @@ impl RobotWorld {
     /// velocity is left as rapier has it, for that one step; the hinge gap
     /// the accuracy bench reports is measured on the corrected poses, i.e.
     /// on what rays and contacts use.)
-    pub fn resync_multibody_poses(&mut self) -> usize {
-        let mut moved = 0;
+    pub fn resync_multibody_poses(&mut self) {
+        let mut moved = false;
         for &handle in &self.bodies {
             let Some(link) = self.world.multibody_joints.rigid_body_link(handle).copied() else {
                 continue;
@@ -318,17 +318,16 @@ impl RobotWorld {
             // which makes rapier redo its bookkeeping (and changes bits).
             if *self.world.bodies[handle].position() != pose {
                 self.world.bodies[handle].set_position(pose, false);
-                moved += 1;
+                moved = true;
             }
         }
-        if moved > 0 {
+        if moved {
             // Rays are cast before the next step: give them colliders where
             // the bodies now are (the broad phase's boxes follow at that step).
             self.world
                 .bodies
                 .propagate_modified_body_positions_to_colliders(&mut self.world.colliders);
         }
-        moved
     }
 
     /// Distance between the hinge point as carried by the parent body and
