@@ -15,7 +15,7 @@
 //! `broken`. Each scores 0.
 
 use crate::settings::PhysicsSettings;
-use crate::world::{RobotWorld, point3};
+use crate::world::{MultibodyLayout, RobotWorld, point3};
 use pulvinus_common::BodyPlan;
 use pulvinus_common::controller::Controller;
 use pulvinus_common::scenario::{
@@ -85,6 +85,22 @@ pub fn run(
     settings: &PhysicsSettings,
     options: RunOptions,
 ) -> Outcome {
+    run_with_layout(
+        plan,
+        scenario,
+        settings,
+        options,
+        MultibodyLayout::PerBaseBranch,
+    )
+}
+
+fn run_with_layout(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    options: RunOptions,
+    layout: MultibodyLayout,
+) -> Outcome {
     let failed = |status| Outcome {
         evaluation: Evaluation::failed(status),
         trace: None,
@@ -104,7 +120,7 @@ pub fn run(
         )));
     }
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        Episode::new(plan, scenario, settings, options).run()
+        Episode::new(plan, scenario, settings, options, layout).run()
     })) {
         Ok(outcome) => outcome,
         Err(panic) => {
@@ -125,7 +141,12 @@ pub fn run(
 /// `step()`, against which the benchmark sets a whole evaluation.
 pub fn bare_physics(plan: &BodyPlan, scenario: &Scenario, settings: &PhysicsSettings) -> Duration {
     let substeps = settings.substeps(scenario.control_period);
-    let mut robot = RobotWorld::build(plan, settings, scenario.control_period / substeps as f64);
+    let mut robot = RobotWorld::build(
+        plan,
+        settings,
+        scenario.control_period / substeps as f64,
+        MultibodyLayout::PerBaseBranch,
+    );
     let start = Instant::now();
     for _ in 0..scenario.steps() as u64 * substeps as u64 {
         robot.world.step();
@@ -153,11 +174,12 @@ impl<'a> Episode<'a> {
         scenario: &'a Scenario,
         settings: &'a PhysicsSettings,
         options: RunOptions,
+        layout: MultibodyLayout,
     ) -> Self {
         let start = Instant::now();
         let substeps = settings.substeps(scenario.control_period);
         let physics_dt = scenario.control_period / substeps as f64;
-        let robot = RobotWorld::build(plan, settings, physics_dt);
+        let robot = RobotWorld::build(plan, settings, physics_dt, layout);
         let controllers = plan
             .joints
             .iter()
@@ -478,4 +500,90 @@ fn subtrees(plan: &BodyPlan) -> Vec<Vec<usize>> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pulvinus_common::catalogue::Caps;
+    use pulvinus_common::genome::DEFAULT_LAYOUT;
+    use pulvinus_common::{Environment, SeededRng, Variation, develop};
+    use rand::SeedableRng;
+
+    /// One multibody per base branch moves the robot exactly as one
+    /// multibody for the whole tree does: the branches' mass matrix is
+    /// block-diagonal either way. Checked to round-off on robots with two
+    /// or more branches off the base, in every environment.
+    #[test]
+    fn base_branches_as_separate_multibodies_move_the_same() {
+        let v = Variation::default();
+        let mut rng = SeededRng::seed_from_u64(7);
+        let environments = [
+            Environment::Stationary,
+            Environment::Constrained,
+            Environment::Blocked,
+            Environment::Moving,
+        ];
+        let mut branched = 0;
+        let mut worst = 0.0f64;
+        let mut i = 0;
+        while branched < 12 {
+            let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+            let environment = environments[i % 4];
+            i += 1;
+            let plan = develop(&g, environment, &Caps::inventory()).unwrap();
+            let base_branches = plan.joints.iter().filter(|j| j.parent_segment == 0).count();
+            if base_branches < 2 {
+                continue;
+            }
+            branched += 1;
+            let scenario = Scenario {
+                environment,
+                energy_cost: 0.1,
+                ..Scenario::default()
+            };
+            let settings = PhysicsSettings::default();
+            let options = RunOptions { trace: true };
+            let split = run_with_layout(
+                &plan,
+                &scenario,
+                &settings,
+                options,
+                MultibodyLayout::PerBaseBranch,
+            );
+            let single = run_with_layout(
+                &plan,
+                &scenario,
+                &settings,
+                options,
+                MultibodyLayout::Single,
+            );
+            assert_eq!(split.evaluation.status, single.evaluation.status);
+            for (a, b) in split
+                .trace
+                .unwrap()
+                .steps
+                .iter()
+                .zip(&single.trace.unwrap().steps)
+            {
+                for (x, y) in a.angles.iter().zip(&b.angles) {
+                    worst = worst.max((x - y).abs());
+                }
+            }
+            let (a, b) = (&split.evaluation, &single.evaluation);
+            assert!(
+                (a.fitness - b.fitness).abs() < 1e-3
+                    && (a.energy - b.energy).abs() < 1e-2 * b.energy.max(1.0),
+                "robot {i}: fitness {} vs {}, energy {} vs {}",
+                a.fitness,
+                b.fitness,
+                a.energy,
+                b.energy
+            );
+        }
+        // Not always the same bits (the solver meets the constraints in
+        // another order): 1.3e-4 rad at most on these robots.
+        let bound = 0.05f64 * std::f64::consts::PI / 180.0;
+        assert!(worst < bound, "largest angle difference {worst} rad");
+    }
 }

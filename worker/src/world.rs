@@ -5,8 +5,9 @@
 //!   joined without a servo between them) is one dynamic body whose
 //!   colliders are the segment's boxes, each with its module's mass, so
 //!   rapier derives the compound mass, centre of mass and inertia.
-//! - Each servo is a revolute joint in one multibody (reduced coordinates:
-//!   no joint drift by construction), driven by a force-based position motor
+//! - Each servo is a revolute joint of a multibody (reduced coordinates:
+//!   no joint drift by construction; one multibody per branch off the base,
+//!   see [`MultibodyLayout`]), driven by a force-based position motor
 //!   capped at the servo torque, with ±90° limits.
 //! - Self-collision is filtered (see `../shared/PHYSICS.md`): a segment
 //!   does not touch its parent, children, siblings, grandparent or
@@ -68,6 +69,25 @@ pub(crate) struct RobotWorld {
     pub floor: ColliderHandle,
 }
 
+/// How the servo tree is cut into rapier multibodies.
+///
+/// Branches that leave the fixed base do not push on each other (the base
+/// takes every load), so their joint-space mass matrix is block-diagonal.
+/// rapier 0.36 builds and factors each multibody's mass matrix densely
+/// every step (cost ~ links · dofs² for the product, dofs³ for the LU), and
+/// its motor and limit constraints are as long as the multibody has dofs;
+/// one multibody per base branch, each hung on a fixed body of its own at
+/// the base, gives the same motion for less (measured: the same bits on
+/// the test robots, ~25 % less time for the benchmark's 15-module robot).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum MultibodyLayout {
+    /// One multibody for the whole robot; kept to test the split against.
+    #[cfg_attr(not(test), allow(dead_code))]
+    Single,
+    /// One multibody per branch that leaves the base segment.
+    PerBaseBranch,
+}
+
 /// Segments that one segment must not collide with.
 fn excluded_segments(plan: &BodyPlan, s: usize) -> Vec<usize> {
     let parent = |i: usize| plan.segments[i].parent;
@@ -104,7 +124,12 @@ fn segment_bit(s: usize) -> u32 {
 }
 
 impl RobotWorld {
-    pub fn build(plan: &BodyPlan, settings: &PhysicsSettings, physics_dt: f64) -> RobotWorld {
+    pub fn build(
+        plan: &BodyPlan,
+        settings: &PhysicsSettings,
+        physics_dt: f64,
+        layout: MultibodyLayout,
+    ) -> RobotWorld {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = physics_dt as f32;
@@ -213,12 +238,16 @@ impl RobotWorld {
                 .motor_max_force(JointAxis::AngX, joint.max_torque as f32)
                 .contacts_enabled(false)
                 .build();
+            let parent_body =
+                if layout == MultibodyLayout::PerBaseBranch && joint.parent_segment == 0 {
+                    // This branch's own fixed root, where the base is; the
+                    // base's colliders stay on the base body.
+                    world.insert_body(RigidBodyBuilder::fixed().pose(pose(&plan.segments[0].frame)))
+                } else {
+                    bodies[joint.parent_segment]
+                };
             let handle = world
-                .insert_multibody_joint(
-                    bodies[joint.parent_segment],
-                    bodies[joint.child_segment],
-                    data,
-                )
+                .insert_multibody_joint(parent_body, bodies[joint.child_segment], data)
                 .expect("a body plan is a tree, so every joint extends the multibody");
             joints.push(LocalJoint {
                 handle,
