@@ -17,6 +17,7 @@
 use crate::settings::PhysicsSettings;
 use nalgebra::{Isometry3, Point3, Vector3};
 use pulvinus_common::BodyPlan;
+use pulvinus_common::body::PlacedShape;
 use rapier3d::prelude::*;
 
 pub(crate) fn vec3(v: &Vector3<f64>) -> Vector {
@@ -151,39 +152,60 @@ impl RobotWorld {
             let builder = RigidBodyBuilder::fixed().can_sleep(false);
             bodies.push(world.insert_body(builder.pose(pose(&seg.frame))));
         }
-        for shape in &plan.shapes {
-            let seg = &plan.segments[shape.segment];
-            let local = seg.frame.inverse() * shape.obb.pose;
-            let h = &shape.obb.half_extents;
-            let groups = if !settings.contacts {
-                InteractionGroups::none()
-            } else if shape.is_panel {
-                InteractionGroups::new(
-                    Group::from_bits_retain(segment_bit(seg.id)),
-                    Group::from_bits_retain(ENVIRONMENT_BIT),
-                    InteractionTestMode::And,
-                )
-            } else {
-                let excluded: u32 = excluded_segments(plan, seg.id)
-                    .into_iter()
-                    .map(segment_bit)
-                    .fold(0, |a, b| a | b);
-                InteractionGroups::new(
-                    Group::from_bits_retain(segment_bit(seg.id)),
-                    Group::from_bits_retain((all_segments & !excluded) | ENVIRONMENT_BIT),
-                    InteractionTestMode::And,
-                )
-            };
-            let mut collider = ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
-                .position(pose(&local))
-                .collision_groups(groups)
-                .friction(settings.friction);
-            collider = if shape.mass > 0.0 {
-                collider.mass(shape.mass as f32)
-            } else {
-                collider.density(0.0)
-            };
-            world.insert_collider(collider, Some(bodies[shape.segment]));
+        // One compound collider per segment for its panels and one for the
+        // rest: what a body carries is the same boxes either way, but rapier
+        // recomputes the bounding box of every collider of a moving body at
+        // every step and keeps each in its broad phase, so ~60 colliders on
+        // 9 bodies cost it more than ~15 compounds (whose parts' boxes
+        // are fixed in the body's frame).
+        for seg in &plan.segments {
+            for panels in [false, true] {
+                let parts: Vec<&PlacedShape> = plan
+                    .shapes
+                    .iter()
+                    .filter(|sh| sh.segment == seg.id && sh.is_panel == panels)
+                    .collect();
+                if parts.is_empty() {
+                    continue;
+                }
+                let groups = if !settings.contacts {
+                    InteractionGroups::none()
+                } else if panels {
+                    InteractionGroups::new(
+                        Group::from_bits_retain(segment_bit(seg.id)),
+                        Group::from_bits_retain(ENVIRONMENT_BIT),
+                        InteractionTestMode::And,
+                    )
+                } else {
+                    let excluded: u32 = excluded_segments(plan, seg.id)
+                        .into_iter()
+                        .map(segment_bit)
+                        .fold(0, |a, b| a | b);
+                    InteractionGroups::new(
+                        Group::from_bits_retain(segment_bit(seg.id)),
+                        Group::from_bits_retain((all_segments & !excluded) | ENVIRONMENT_BIT),
+                        InteractionTestMode::And,
+                    )
+                };
+                let mut mass = MassProperties::default();
+                let mut boxes = Vec::with_capacity(parts.len());
+                for shape in parts {
+                    let local = pose(&(seg.frame.inverse() * shape.obb.pose));
+                    let h = &shape.obb.half_extents;
+                    let half = Vector::new(h.x as f32, h.y as f32, h.z as f32);
+                    if shape.mass > 0.0 {
+                        let volume = 8.0 * half.x * half.y * half.z;
+                        mass += MassProperties::from_cuboid(shape.mass as f32 / volume, half)
+                            .transform_by(&local);
+                    }
+                    boxes.push((local, SharedShape::cuboid(half.x, half.y, half.z)));
+                }
+                let collider = ColliderBuilder::compound(boxes)
+                    .collision_groups(groups)
+                    .friction(settings.friction)
+                    .mass_properties(mass);
+                world.insert_collider(collider, Some(bodies[seg.id]));
+            }
         }
 
         let environment_groups = InteractionGroups::new(
