@@ -147,8 +147,13 @@ fn main() {
     }
     let (eval_s, bare_s) = (median(per_eval), median(bare));
     println!(
-        "fixed 15-module robot ({} servos, {} panels): {:.2} ms per evaluation (median), {:.0}× faster than Revolve2's {REVOLVE2_SECONDS} s",
+        "fixed 15-module robot ({} servos in {} branches off the base, {} panels): {:.2} ms per evaluation (median), {:.0}× faster than Revolve2's {REVOLVE2_SECONDS} s",
         robot.joints.len(),
+        robot
+            .joints
+            .iter()
+            .filter(|j| j.parent_segment == 0)
+            .count(),
         robot.panels.len(),
         eval_s * 1000.0,
         REVOLVE2_SECONDS / eval_s

@@ -9,20 +9,22 @@ use serde::{Deserialize, Serialize};
 /// The defaults were chosen with `cargo bench -p pulvinus-worker --bench
 /// accuracy`, against the same scenarios at 1 ms and 4 solver iterations
 /// (random robots at the paper's caps, random environments, their own
-/// controllers; 300 robots, 1176 servos, on 2026-12-13):
+/// controllers; 300 robots, 1176 servos, 234 well-posed, on 2026-12-13,
+/// one multibody per base branch and compound colliders):
 ///
 /// | physics step / iterations | servo RMS p95 / max, well-posed robots | hinge gap max | ms per evaluation |
 /// |---|---|---|---|
-/// | 10 ms / 1 | 0.73° / 3.13° | 0 | 5.7 |
-/// | 6.25 ms / 1 | 0.46° / 0.86° | 0 | 8.2 |
-/// | **5 ms / 1** | **0.37° / 0.81°** | **0** | **10.0** |
-/// | 5 ms / 2 | 0.24° / 0.59° | 0 | 14.6 |
+/// | 10 ms / 1 | 0.75° / 4.70° | 0 | 4.8 |
+/// | 6.25 ms / 1 | 0.46° / 1.00° | 0 | 7.0 |
+/// | **5 ms / 1** | **0.38° / 0.81°** | **0** | **8.6** |
+/// | 5 ms / 2 | 0.24° / 0.59° | 0 | 12.9 |
 ///
 /// (rapier's "iterations" are substeps of its soft-step solver; more of
 /// them inside one 10 or 25 ms step are cheaper than shorter steps but,
 /// on 60 robots less accurate: 10 ms / 2 reaches 1.1° max, 25 ms / 5 1.3°.)
-/// 6.25 ms also meets the 1° bound, with a third more energy error; 5 ms is
-/// what V-REP ran in the paper.
+/// 6.25 ms sits on the 1° bound (one servo of 761 at 1.00°) with almost
+/// twice the energy error (p95 9.9 % against 5.6 %); 5 ms is what V-REP ran
+/// in the paper.
 ///
 /// So: multibody joints (no drift by construction), physics every 5 ms
 /// (10 substeps of the 50 ms control step, as V-REP ran the paper's), one

@@ -2,9 +2,9 @@
 //! meets rapier's glam types (f32).
 //!
 //! - The base segment is a fixed body; every other rigid segment (modules
-//!   joined without a servo between them) is one dynamic body whose
-//!   colliders are the segment's boxes, each with its module's mass, so
-//!   rapier derives the compound mass, centre of mass and inertia.
+//!   joined without a servo between them) is one dynamic body carrying
+//!   the segment's boxes as two compound colliders (its panels, the rest),
+//!   with mass properties summed from each box and its module's mass.
 //! - Each servo is a revolute joint of a multibody (reduced coordinates:
 //!   no joint drift by construction; one multibody per branch off the base,
 //!   see [`MultibodyLayout`]), driven by a force-based position motor
