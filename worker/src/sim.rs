@@ -85,21 +85,34 @@ pub fn run(
     settings: &PhysicsSettings,
     options: RunOptions,
 ) -> Outcome {
-    run_with_layout(
-        plan,
-        scenario,
-        settings,
-        options,
-        MultibodyLayout::PerBaseBranch,
-    )
+    run_built(plan, scenario, settings, options, Construction::default())
 }
 
-fn run_with_layout(
+/// How the world is built and stepped. Every choice gives the same motion;
+/// the defaults cost rapier less work, the others are kept to test that.
+#[derive(Clone, Copy, Debug)]
+struct Construction {
+    layout: MultibodyLayout,
+    /// Give rapier a servo's ±90° limit constraint only for the steps in
+    /// which it can act (see `RobotWorld::arm_limit`).
+    limits_only_near: bool,
+}
+
+impl Default for Construction {
+    fn default() -> Self {
+        Construction {
+            layout: MultibodyLayout::PerBaseBranch,
+            limits_only_near: true,
+        }
+    }
+}
+
+fn run_built(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
     options: RunOptions,
-    layout: MultibodyLayout,
+    construction: Construction,
 ) -> Outcome {
     let failed = |status| Outcome {
         evaluation: Evaluation::failed(status),
@@ -120,7 +133,7 @@ fn run_with_layout(
         )));
     }
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        Episode::new(plan, scenario, settings, options, layout).run()
+        Episode::new(plan, scenario, settings, options, construction).run()
     })) {
         Ok(outcome) => outcome,
         Err(panic) => {
@@ -159,6 +172,7 @@ struct Episode<'a> {
     scenario: &'a Scenario,
     settings: &'a PhysicsSettings,
     options: RunOptions,
+    limits_only_near: bool,
     robot: RobotWorld,
     controllers: Vec<Controller>,
     timing: Timing,
@@ -174,12 +188,12 @@ impl<'a> Episode<'a> {
         scenario: &'a Scenario,
         settings: &'a PhysicsSettings,
         options: RunOptions,
-        layout: MultibodyLayout,
+        construction: Construction,
     ) -> Self {
         let start = Instant::now();
         let substeps = settings.substeps(scenario.control_period);
         let physics_dt = scenario.control_period / substeps as f64;
-        let robot = RobotWorld::build(plan, settings, physics_dt, layout);
+        let robot = RobotWorld::build(plan, settings, physics_dt, construction.layout);
         let controllers = plan
             .joints
             .iter()
@@ -196,6 +210,7 @@ impl<'a> Episode<'a> {
             scenario,
             settings,
             options,
+            limits_only_near: construction.limits_only_near,
             robot,
             controllers,
             timing,
@@ -354,6 +369,9 @@ impl<'a> Episode<'a> {
                     let velocity = (next - setpoints[j]) / h;
                     setpoints[j] = next;
                     self.robot.set_motor(j, next, velocity, self.settings);
+                    if self.limits_only_near {
+                        self.robot.arm_limit(j, velocity, h);
+                    }
                 }
                 self.robot.world.step();
                 self.robot.resync_multibody_poses();
@@ -510,6 +528,71 @@ mod tests {
     use pulvinus_common::{Environment, SeededRng, Variation, develop};
     use rand::SeedableRng;
 
+    /// Limits handed to rapier only near them give the same bits as limits
+    /// always on, on robots that drive their servos into the limits.
+    #[test]
+    fn limits_only_near_them_change_no_bit() {
+        let v = Variation::default();
+        let mut rng = SeededRng::seed_from_u64(11);
+        let environments = [
+            Environment::Stationary,
+            Environment::Constrained,
+            Environment::Blocked,
+            Environment::Moving,
+        ];
+        let (mut robots, mut at_limit) = (0, 0);
+        let mut i = 0;
+        while at_limit < 6 {
+            assert!(
+                robots < 200,
+                "only {at_limit} of {robots} robots reached a limit"
+            );
+            let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+            let environment = environments[i % 4];
+            i += 1;
+            let plan = develop(&g, environment, &Caps::inventory()).unwrap();
+            if plan.joints.is_empty() {
+                continue;
+            }
+            robots += 1;
+            let scenario = Scenario {
+                environment,
+                energy_cost: 0.1,
+                ..Scenario::default()
+            };
+            let settings = PhysicsSettings::default();
+            let options = RunOptions { trace: true };
+            let near = run_built(
+                &plan,
+                &scenario,
+                &settings,
+                options,
+                Construction::default(),
+            );
+            let always = run_built(
+                &plan,
+                &scenario,
+                &settings,
+                options,
+                Construction {
+                    limits_only_near: false,
+                    ..Construction::default()
+                },
+            );
+            assert_eq!(near.evaluation, always.evaluation, "robot {i}");
+            assert_eq!(near.trace, always.trace, "robot {i}");
+            let limit = plan.joints[0].upper_limit;
+            if near.trace.unwrap().steps.iter().any(|step| {
+                step.angles
+                    .iter()
+                    .any(|a| a.abs() > limit - 0.5f64.to_radians())
+            }) {
+                at_limit += 1;
+            }
+        }
+        eprintln!("{at_limit} of {robots} robots reached a limit");
+    }
+
     /// One multibody per base branch moves the robot exactly as one
     /// multibody for the whole tree does: the branches' mass matrix is
     /// block-diagonal either way. Checked to round-off on robots with two
@@ -544,19 +627,22 @@ mod tests {
             };
             let settings = PhysicsSettings::default();
             let options = RunOptions { trace: true };
-            let split = run_with_layout(
+            let split = run_built(
                 &plan,
                 &scenario,
                 &settings,
                 options,
-                MultibodyLayout::PerBaseBranch,
+                Construction::default(),
             );
-            let single = run_with_layout(
+            let single = run_built(
                 &plan,
                 &scenario,
                 &settings,
                 options,
-                MultibodyLayout::Single,
+                Construction {
+                    layout: MultibodyLayout::Single,
+                    ..Construction::default()
+                },
             );
             assert_eq!(split.evaluation.status, single.evaluation.status);
             for (a, b) in split

@@ -332,6 +332,41 @@ impl RobotWorld {
         }
     }
 
+    /// Hands rapier servo `j`'s ±90° limit constraint only if it can act
+    /// in the coming step of length `h` (its motor just set to move at
+    /// `motor_velocity`).
+    ///
+    /// rapier 0.36 builds a limit constraint for every limited joint at every
+    /// step, and each costs a solve with the multibody's mass matrix; but
+    /// the constraint pushes only on a joint already past its limit at the
+    /// start of the step (its impulse is clamped to 0 otherwise), and it
+    /// clamps the motor's target velocity only where that would cross the
+    /// limit within the step. A joint farther from both limits than
+    /// h · (|joint velocity| + |motor velocity|) can do neither, so there
+    /// the limit is left out: the same bits, less work (`sim.rs` tests it
+    /// against limits that are always on).
+    pub fn arm_limit(&mut self, j: usize, motor_velocity: f32, h: f32) {
+        let Some((mb, id)) = self.world.multibody_joints.get_mut(self.joints[j].handle) else {
+            return;
+        };
+        let speed = mb
+            .link(id)
+            .map_or(f32::INFINITY, |l| mb.joint_velocity(l)[0].abs());
+        let Some(l) = mb.link_mut(id) else {
+            return;
+        };
+        let limits = &l.joint.data.limits[JointAxis::AngX as usize];
+        let (min, max) = (limits.min, limits.max);
+        let angle = l.joint.coords()[3];
+        // Half as much again as the step can cover, so round-off cannot matter.
+        let reach = h * (speed + motor_velocity.abs()) * 1.5 + 1e-3;
+        if angle > min + reach && angle < max - reach {
+            l.joint.data.limit_axes.remove(JointAxesMask::ANG_X);
+        } else {
+            l.joint.data.limit_axes.insert(JointAxesMask::ANG_X);
+        }
+    }
+
     pub fn body_pose(&self, segment: usize) -> Pose {
         *self.world.bodies[self.bodies[segment]].position()
     }
