@@ -139,9 +139,10 @@ impl RobotWorld {
         // No continuous collision detection. rapier 0.36 by default tests
         // every dynamic body each step for motion fast enough to tunnel
         // through fixed colliders, and sweeps it if so (a 6 mm panel would
-        // need 1.2 m/s to cross its own thickness in a 5 ms step); over the accuracy bench's 300 robots turning it off changed
-        // nothing at the default settings (one servo of 1176 at 5 ms / 2
-        // iterations), for ~5-10 % less time per evaluation.
+        // need 1.2 m/s to cross its own thickness in a 5 ms step). Over the
+        // accuracy bench's 300 robots, turning it off changed nothing at
+        // the default settings (one servo of 1176 at 5 ms / 2 iterations),
+        // for ~5-10 % less time per evaluation.
         world.integration_parameters.max_ccd_substeps = 0;
         world
             .integration_parameters
