@@ -9,15 +9,14 @@ use serde::{Deserialize, Serialize};
 /// The defaults were chosen with `cargo bench -p pulvinus-worker --bench
 /// accuracy`, against the same scenarios at 1 ms and 4 solver iterations
 /// (random robots at the paper's caps, random environments, their own
-/// controllers; 300 robots, 1176 servos, 234 well-posed, on 2026-12-13,
-/// one multibody per base branch and compound colliders):
+/// controllers; 300 robots, 1176 servos, 234 well-posed, on 2026-12-14):
 ///
 /// | physics step / iterations | servo RMS p95 / max, well-posed robots | hinge gap max | ms per evaluation |
 /// |---|---|---|---|
-/// | 10 ms / 1 | 0.75° / 4.70° | 0 | 4.8 |
-/// | 6.25 ms / 1 | 0.46° / 1.00° | 0 | 7.0 |
-/// | **5 ms / 1** | **0.38° / 0.81°** | **0** | **8.6** |
-/// | 5 ms / 2 | 0.24° / 0.59° | 0 | 12.9 |
+/// | 10 ms / 1 | 0.75° / 4.70° | 0 | 4.0 |
+/// | 6.25 ms / 1 | 0.46° / 1.00° | 0 | 5.8 |
+/// | **5 ms / 1** | **0.38° / 0.81°** | **0** | **7.2** |
+/// | 5 ms / 2 | 0.24° / 0.59° | 0 | 11.0 |
 ///
 /// (rapier's "iterations" are substeps of its soft-step solver; more of
 /// them inside one 10 or 25 ms step are cheaper than shorter steps but,
