@@ -528,59 +528,54 @@ mod tests {
     use pulvinus_common::{Environment, SeededRng, Variation, develop};
     use rand::SeedableRng;
 
-    /// Limits handed to rapier only near them give the same bits as limits
-    /// always on, on robots that drive their servos into the limits.
-    #[test]
-    fn limits_only_near_them_change_no_bit() {
+    /// Random robots with servos at the paper's caps, cycling through the
+    /// four environments, each in its scenario (energy cost 0.1).
+    fn random_robots(seed: u64) -> impl Iterator<Item = (BodyPlan, Scenario)> {
         let v = Variation::default();
-        let mut rng = SeededRng::seed_from_u64(11);
+        let mut rng = SeededRng::seed_from_u64(seed);
         let environments = [
             Environment::Stationary,
             Environment::Constrained,
             Environment::Blocked,
             Environment::Moving,
         ];
-        let (mut robots, mut at_limit) = (0, 0);
-        let mut i = 0;
-        while at_limit < 6 {
-            assert!(
-                robots < 200,
-                "only {at_limit} of {robots} robots reached a limit"
-            );
-            let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        (0..).filter_map(move |i| {
             let environment = environments[i % 4];
-            i += 1;
+            let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
             let plan = develop(&g, environment, &Caps::inventory()).unwrap();
-            if plan.joints.is_empty() {
-                continue;
-            }
-            robots += 1;
             let scenario = Scenario {
                 environment,
                 energy_cost: 0.1,
                 ..Scenario::default()
             };
-            let settings = PhysicsSettings::default();
-            let options = RunOptions { trace: true };
-            let near = run_built(
-                &plan,
-                &scenario,
-                &settings,
-                options,
-                Construction::default(),
-            );
-            let always = run_built(
-                &plan,
-                &scenario,
-                &settings,
-                options,
-                Construction {
-                    limits_only_near: false,
-                    ..Construction::default()
-                },
-            );
-            assert_eq!(near.evaluation, always.evaluation, "robot {i}");
-            assert_eq!(near.trace, always.trace, "robot {i}");
+            (!plan.joints.is_empty()).then_some((plan, scenario))
+        })
+    }
+
+    /// The same robot evaluated as built by default and by `other`, with traces.
+    fn both_ways(plan: &BodyPlan, scenario: &Scenario, other: Construction) -> (Outcome, Outcome) {
+        let settings = PhysicsSettings::default();
+        let options = RunOptions { trace: true };
+        (
+            run_built(plan, scenario, &settings, options, Construction::default()),
+            run_built(plan, scenario, &settings, options, other),
+        )
+    }
+
+    /// Limits handed to rapier only near them give the same bits as limits
+    /// always on, on robots that drive their servos into the limits.
+    #[test]
+    fn limits_only_near_them_change_no_bit() {
+        let always_on = Construction {
+            limits_only_near: false,
+            ..Construction::default()
+        };
+        let (mut robots, mut at_limit) = (0, 0);
+        for (plan, scenario) in random_robots(11) {
+            let (near, always) = both_ways(&plan, &scenario, always_on);
+            robots += 1;
+            assert_eq!(near.evaluation, always.evaluation, "robot {robots}");
+            assert_eq!(near.trace, always.trace, "robot {robots}");
             let limit = plan.joints[0].upper_limit;
             if near.trace.unwrap().steps.iter().any(|step| {
                 step.angles
@@ -589,8 +584,14 @@ mod tests {
             }) {
                 at_limit += 1;
             }
+            if at_limit == 6 {
+                return;
+            }
+            assert!(
+                robots < 200,
+                "only {at_limit} of {robots} robots reached a limit"
+            );
         }
-        eprintln!("{at_limit} of {robots} robots reached a limit");
     }
 
     /// One multibody per base branch moves the robot exactly as one
@@ -599,51 +600,16 @@ mod tests {
     /// or more branches off the base, in every environment.
     #[test]
     fn base_branches_as_separate_multibodies_move_the_same() {
-        let v = Variation::default();
-        let mut rng = SeededRng::seed_from_u64(7);
-        let environments = [
-            Environment::Stationary,
-            Environment::Constrained,
-            Environment::Blocked,
-            Environment::Moving,
-        ];
-        let mut branched = 0;
+        let single = Construction {
+            layout: MultibodyLayout::Single,
+            ..Construction::default()
+        };
         let mut worst = 0.0f64;
-        let mut i = 0;
-        while branched < 12 {
-            let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
-            let environment = environments[i % 4];
-            i += 1;
-            let plan = develop(&g, environment, &Caps::inventory()).unwrap();
-            let base_branches = plan.joints.iter().filter(|j| j.parent_segment == 0).count();
-            if base_branches < 2 {
-                continue;
-            }
-            branched += 1;
-            let scenario = Scenario {
-                environment,
-                energy_cost: 0.1,
-                ..Scenario::default()
-            };
-            let settings = PhysicsSettings::default();
-            let options = RunOptions { trace: true };
-            let split = run_built(
-                &plan,
-                &scenario,
-                &settings,
-                options,
-                Construction::default(),
-            );
-            let single = run_built(
-                &plan,
-                &scenario,
-                &settings,
-                options,
-                Construction {
-                    layout: MultibodyLayout::Single,
-                    ..Construction::default()
-                },
-            );
+        let branched = random_robots(7)
+            .filter(|(plan, _)| plan.joints.iter().filter(|j| j.parent_segment == 0).count() >= 2)
+            .take(12);
+        for (i, (plan, scenario)) in branched.enumerate() {
+            let (split, single) = both_ways(&plan, &scenario, single);
             assert_eq!(split.evaluation.status, single.evaluation.status);
             for (a, b) in split
                 .trace
