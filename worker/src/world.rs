@@ -78,8 +78,10 @@ pub(crate) struct RobotWorld {
 /// every step (cost ~ links · dofs² for the product, dofs³ for the LU), and
 /// its motor and limit constraints are as long as the multibody has dofs;
 /// one multibody per base branch, each hung on a fixed body of its own at
-/// the base, gives the same motion for less (measured: the same bits on
-/// the test robots, ~25 % less time for the benchmark's 15-module robot).
+/// the base, gives the same motion for less (~25 % less time for the
+/// benchmark's 15-module robot). Not always the same bits: the solver then
+/// meets the constraints in another order, and chaotic robots amplify the
+/// round-off (`sim.rs` tests how far apart the two layouts end up).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum MultibodyLayout {
     /// One multibody for the whole robot; kept to test the split against.
@@ -87,6 +89,24 @@ pub(crate) enum MultibodyLayout {
     Single,
     /// One multibody per branch that leaves the base segment.
     PerBaseBranch,
+}
+
+/// How a segment's boxes become colliders.
+///
+/// rapier recomputes the bounding box of every collider of a moving body
+/// at every step and keeps each in its broad phase, so ~60 box colliders
+/// on 9 bodies cost it more than ~15 compounds (whose parts' boxes are
+/// fixed in the body's frame). A compound meets the floor or another
+/// segment with one manifold per touching box, like separate boxes do,
+/// as long as rapier's contact clustering (which would merge those into
+/// at most 4 points per contact plane) is off; it is (see `build`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum ColliderLayout {
+    /// One cuboid collider per box; kept to test the compounds against.
+    #[cfg_attr(not(test), allow(dead_code))]
+    PerBox,
+    /// Per segment, one compound of its panels' boxes and one of the rest.
+    Compound,
 }
 
 /// Segments that one segment must not collide with.
@@ -130,20 +150,16 @@ impl RobotWorld {
         settings: &PhysicsSettings,
         physics_dt: f64,
         layout: MultibodyLayout,
+        colliders: ColliderLayout,
     ) -> RobotWorld {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = physics_dt as f32;
         world.integration_parameters.num_solver_iterations = settings.solver_iterations;
         world.integration_parameters.length_unit = settings.length_unit;
-        // No continuous collision detection. rapier 0.36 by default tests
-        // every dynamic body each step for motion fast enough to tunnel
-        // through fixed colliders, and sweeps it if so (a 6 mm panel would
-        // need 1.2 m/s to cross its own thickness in a 5 ms step). Over the
-        // accuracy bench's 300 robots, turning it off changed nothing at
-        // the default settings (one servo of 1176 at 5 ms / 2 iterations),
-        // for ~5-10 % less time per evaluation.
-        world.integration_parameters.max_ccd_substeps = 0;
+        // One manifold per touching box, as separate box colliders would
+        // have (see `ColliderLayout`).
+        world.integration_parameters.contact_clustering = false;
         world
             .integration_parameters
             .contact_softness
@@ -160,12 +176,6 @@ impl RobotWorld {
             let builder = RigidBodyBuilder::fixed().can_sleep(false);
             bodies.push(world.insert_body(builder.pose(pose(&seg.frame))));
         }
-        // One compound collider per segment for its panels and one for the
-        // rest: what a body carries is the same boxes either way, but rapier
-        // recomputes the bounding box of every collider of a moving body at
-        // every step and keeps each in its broad phase, so ~60 colliders on
-        // 9 bodies cost it more than ~15 compounds (whose parts' boxes
-        // are fixed in the body's frame).
         for seg in &plan.segments {
             for panels in [false, true] {
                 let parts: Vec<&PlacedShape> = plan
@@ -195,24 +205,50 @@ impl RobotWorld {
                         InteractionTestMode::And,
                     )
                 };
-                let mut mass = MassProperties::default();
-                let mut boxes = Vec::with_capacity(parts.len());
-                for shape in parts {
-                    let local = pose(&(seg.frame.inverse() * shape.obb.pose));
+                let boxes = parts.iter().map(|shape| {
                     let h = &shape.obb.half_extents;
-                    let half = Vector::new(h.x as f32, h.y as f32, h.z as f32);
-                    if shape.mass > 0.0 {
-                        let volume = 8.0 * half.x * half.y * half.z;
-                        mass += MassProperties::from_cuboid(shape.mass as f32 / volume, half)
-                            .transform_by(&local);
+                    (
+                        pose(&(seg.frame.inverse() * shape.obb.pose)),
+                        Vector::new(h.x as f32, h.y as f32, h.z as f32),
+                        shape.mass as f32,
+                    )
+                });
+                let colliders: Vec<ColliderBuilder> = match colliders {
+                    ColliderLayout::PerBox => boxes
+                        .map(|(local, half, mass)| {
+                            let collider =
+                                ColliderBuilder::cuboid(half.x, half.y, half.z).position(local);
+                            if mass > 0.0 {
+                                collider.mass(mass)
+                            } else {
+                                collider.density(0.0)
+                            }
+                        })
+                        .collect(),
+                    ColliderLayout::Compound => {
+                        let mut mass_properties = MassProperties::default();
+                        let mut shapes = Vec::with_capacity(parts.len());
+                        for (local, half, mass) in boxes {
+                            // As rapier's `ColliderBuilder::mass` does: the
+                            // shape's unit-density properties scaled to the mass.
+                            let mut unit = MassProperties::from_cuboid(1.0, half);
+                            if mass > 0.0 {
+                                unit.set_mass(mass, true);
+                                mass_properties += unit.transform_by(&local);
+                            }
+                            shapes.push((local, SharedShape::cuboid(half.x, half.y, half.z)));
+                        }
+                        vec![ColliderBuilder::compound(shapes).mass_properties(mass_properties)]
                     }
-                    boxes.push((local, SharedShape::cuboid(half.x, half.y, half.z)));
+                };
+                for collider in colliders {
+                    world.insert_collider(
+                        collider
+                            .collision_groups(groups)
+                            .friction(settings.friction),
+                        Some(bodies[seg.id]),
+                    );
                 }
-                let collider = ColliderBuilder::compound(boxes)
-                    .collision_groups(groups)
-                    .friction(settings.friction)
-                    .mass_properties(mass);
-                world.insert_collider(collider, Some(bodies[seg.id]));
             }
         }
 
@@ -351,8 +387,11 @@ impl RobotWorld {
     /// clamps the motor's target velocity only where that would cross the
     /// limit within the step. A joint farther from both limits than
     /// h · (|joint velocity| + |motor velocity|) can do neither, so there
-    /// the limit is left out: the same bits, less work (`sim.rs` tests it
-    /// against limits that are always on).
+    /// the limit is left out: the same bits (up to the sign of a zero),
+    /// less work; `sim.rs` tests it against limits that are always on.
+    /// This holds for one solver iteration per step, where the constraint
+    /// is built once, from the step's starting angle; with more, rapier
+    /// rebuilds it mid-step, and the caller keeps the limits on.
     pub fn arm_limit(&mut self, j: usize, motor_velocity: f32, h: f32) {
         let Some((mb, id)) = self.world.multibody_joints.get_mut(self.joints[j].handle) else {
             return;
