@@ -13,17 +13,16 @@ use serde::{Deserialize, Serialize};
 ///
 /// | physics step / iterations | servo RMS p95 / max, well-posed robots | hinge gap max | ms per evaluation |
 /// |---|---|---|---|
-/// | 10 ms / 1 | 0.75° / 4.70° | 0 | 4.0 |
-/// | 6.25 ms / 1 | 0.46° / 1.00° | 0 | 5.8 |
-/// | **5 ms / 1** | **0.38° / 0.81°** | **0** | **7.2** |
-/// | 5 ms / 2 | 0.24° / 0.59° | 0 | 11.0 |
+/// | 10 ms / 1 | 0.73° / 2.41° | 0 | 5.1 |
+/// | 6.25 ms / 1 | 0.47° / 0.86° | 0 | 7.4 |
+/// | **5 ms / 1** | **0.37° / 0.81°** | **0** | **9.0** |
+/// | 5 ms / 2 | 0.24° / 0.59° | 0 | 14.2 |
 ///
 /// (rapier's "iterations" are substeps of its soft-step solver; more of
 /// them inside one 10 or 25 ms step are cheaper than shorter steps but,
 /// on 60 robots less accurate: 10 ms / 2 reaches 1.1° max, 25 ms / 5 1.3°.)
-/// 6.25 ms sits on the 1° bound (one servo of 761 at 1.00°) with almost
-/// twice the energy error (p95 9.9 % against 5.6 %); 5 ms is what V-REP ran
-/// in the paper.
+/// 6.25 ms also meets the 1° bound, with a third more energy error (p95
+/// 9.6 % against 7.0 %); 5 ms is what V-REP ran in the paper.
 ///
 /// So: multibody joints (no drift by construction), physics every 5 ms
 /// (10 substeps of the 50 ms control step, as V-REP ran the paper's), one
