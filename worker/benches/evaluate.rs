@@ -7,10 +7,16 @@
 //! 2. A fixed 15-module robot (1 base, 1 cube, 8 servos, 5 solar panels,
 //!    found by a seeded search): seconds per 5 s evaluation, against the
 //!    0.54 s Revolve2 took here for a 15-module robot.
-//! 3. The ratio of a whole evaluation to bare `step()` calls on the same
-//!    world: the overhead outside physics.
+//! 3. The same for an evolved 15-module robot (a fixture genome), which,
+//!    unlike the fixed one, leans on the floor: contacts cost.
+//! 4. For each, the ratio of a whole evaluation to bare `step()` calls on
+//!    the same world: the overhead outside physics (and, for a robot in
+//!    contact, the contacts, which a world whose motors rest does not make).
+//! 5. With `--genome FILE` (a genome, or a run's best.json), the same for
+//!    that robot.
 //!
-//! `cargo bench -p pulvinus-worker --bench evaluate -- [--genomes N] [--reps R]`.
+//! `cargo bench -p pulvinus-worker --bench evaluate -- [--genomes N] [--reps R]
+//! [--genome FILE]`.
 //! Speeds are medians of R repetitions (these machines are shared).
 
 use pulvinus_common::catalogue::Caps;
@@ -19,10 +25,15 @@ use pulvinus_common::scenario::Scenario;
 use pulvinus_common::{BodyPlan, Environment, Genome, SeededRng, Variation, develop};
 use pulvinus_worker::{PhysicsSettings, RunOptions, Timing, bare_physics, run};
 use rand::SeedableRng;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// Seconds Revolve2 took here for one 5 s evaluation of a 15-module robot.
 const REVOLVE2_SECONDS: f64 = 0.54;
+/// The best robot of a 9 200-evaluation run (`master run --evaluations
+/// 9200`, seed 0, moving light, on 2026-12-14): 15 modules, 8 servos, 5
+/// panels, in contact with the floor for most of its episode.
+const EVOLVED_ROBOT: &str = "benches/data/evolved-robot.json";
 /// The speed-up over it that the simulation issue asks for.
 const TARGET_SPEEDUP: f64 = 100.0;
 
@@ -33,6 +44,14 @@ fn arg(name: &str, default: usize) -> usize {
         .and_then(|i| raw.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
+}
+
+fn arg_text(name: &str) -> Option<String> {
+    let raw: Vec<String> = std::env::args().collect();
+    raw.iter()
+        .position(|a| a == name)
+        .and_then(|i| raw.get(i + 1))
+        .cloned()
 }
 
 fn median(mut xs: Vec<f64>) -> f64 {
@@ -132,22 +151,60 @@ fn main() {
     );
 
     let (_genome, robot) = fifteen_module_robot();
+    time_robot("fixed 15-module robot", &robot, &scenario, &settings, reps);
+    // The fixed robot never touches anything; evolved ones lean on the
+    // floor, and contacts cost.
+    let evolved = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
+        .expect("the evolved robot's genome");
+    let plan = develop(&evolved, scenario.environment, &caps).expect("valid");
+    time_robot(
+        &format!("evolved {}-module robot", plan.modules.len()),
+        &plan,
+        &scenario,
+        &settings,
+        reps,
+    );
+
+    if let Some(path) = arg_text("--genome") {
+        let genome =
+            Genome::load(Path::new(&path)).unwrap_or_else(|e| panic!("--genome {path}: {e}"));
+        let plan = develop(&genome, scenario.environment, &caps)
+            .unwrap_or_else(|e| panic!("--genome {path}: {e}"));
+        time_robot(
+            &format!("{path} ({} modules)", plan.modules.len()),
+            &plan,
+            &scenario,
+            &settings,
+            reps,
+        );
+    }
+}
+
+/// Times one robot: whole evaluations and bare `step()` calls on its world,
+/// interleaved, medians; against Revolve2 and the 100× target.
+fn time_robot(
+    label: &str,
+    robot: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    reps: usize,
+) {
     let mut per_eval = Vec::new();
     let mut bare = Vec::new();
     for _ in 0..reps.max(3) * 2 {
         let start = Instant::now();
-        let outcome = run(&robot, &scenario, &settings, RunOptions::default());
+        let outcome = run(robot, scenario, settings, RunOptions::default());
         per_eval.push(start.elapsed().as_secs_f64());
         assert!(
             outcome.evaluation.status.is_ok(),
             "{:?}",
             outcome.evaluation.status
         );
-        bare.push(bare_physics(&robot, &scenario, &settings).as_secs_f64());
+        bare.push(bare_physics(robot, scenario, settings).as_secs_f64());
     }
     let (eval_s, bare_s) = (median(per_eval), median(bare));
     println!(
-        "fixed 15-module robot ({} servos in {} branches off the base, {} panels): {:.2} ms per evaluation (median), {:.0}× faster than Revolve2's {REVOLVE2_SECONDS} s",
+        "{label} ({} servos in {} branches off the base, {} panels): {:.2} ms per evaluation (median), {:.0}× faster than Revolve2's {REVOLVE2_SECONDS} s",
         robot.joints.len(),
         robot
             .joints
