@@ -30,22 +30,20 @@ use std::time::{Duration, Instant};
 
 /// Seconds Revolve2 took here for one 5 s evaluation of a 15-module robot.
 const REVOLVE2_SECONDS: f64 = 0.54;
+/// The speed-up over it that the simulation issue asks for.
+const TARGET_SPEEDUP: f64 = 100.0;
 /// The best robot of a 9 200-evaluation run (`master run --evaluations
 /// 9200`, seed 0, moving light, on 2026-12-14): 15 modules, 8 servos, 5
 /// panels, in contact with the floor for most of its episode.
 const EVOLVED_ROBOT: &str = "benches/data/evolved-robot.json";
-/// The speed-up over it that the simulation issue asks for.
-const TARGET_SPEEDUP: f64 = 100.0;
 
 fn arg(name: &str, default: usize) -> usize {
-    let raw: Vec<String> = std::env::args().collect();
-    raw.iter()
-        .position(|a| a == name)
-        .and_then(|i| raw.get(i + 1))
+    arg_text(name)
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
 }
 
+/// The value after `name` on the command line.
 fn arg_text(name: &str) -> Option<String> {
     let raw: Vec<String> = std::env::args().collect();
     raw.iter()

@@ -88,8 +88,9 @@ pub fn run(
     run_built(plan, scenario, settings, options, Construction::default())
 }
 
-/// How the world is built and stepped. Every choice gives the same motion;
-/// the defaults cost rapier less work, the others are kept to test that.
+/// How the world is built and stepped. Every choice gives the same motion
+/// (to round-off, which only chaotic robots amplify); the defaults cost
+/// rapier less work, the others are kept to test that.
 #[derive(Clone, Copy, Debug)]
 struct Construction {
     layout: MultibodyLayout,
@@ -651,7 +652,10 @@ mod tests {
     /// obstacles and the other segments as the same boxes as separate
     /// colliders do: the same motion to round-off, except on chaotic robots,
     /// where the order in which the solver meets the contacts shows, as any
-    /// other change would.
+    /// other change would. (On these robots only chaotic ones press two
+    /// boxes of a segment on the floor at once, so this does not see rapier's
+    /// contact clustering, which `build` turns off; the accuracy bench does:
+    /// 10 ms steps reach 4.70° with it, 2.41° without.)
     #[test]
     fn compound_colliders_touch_like_separate_boxes() {
         let per_box = Construction {
