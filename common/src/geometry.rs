@@ -20,6 +20,17 @@ pub type Pose = Isometry3<f64>;
 /// below any physical clearance in the catalogue (the tightest is 0.9 mm).
 pub const CONTACT_TOLERANCE: f64 = 1e-6;
 
+/// The angle between two directions, rad, in [0, π]: atan2(|a×b|, a·b).
+///
+/// This is the paper's angular-movement measure per step (MODEL.md §6 in
+/// the docs: the turn of a panel normal between two control steps). It is
+/// accurate for every angle, where `acos` of the dot product, or any f32
+/// formula, rounds turns below ~0.02° to 0; neither vector needs to be
+/// unit length.
+pub fn angle_between(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    libm::atan2(a.cross(b).norm(), a.dot(b))
+}
+
 /// Builds a pose from a translation and a rotation about an axis.
 pub fn pose(translation: [f64; 3], axis: Vector3<f64>, angle: f64) -> Pose {
     let rotation = if angle == 0.0 {
@@ -234,6 +245,21 @@ pub mod plain_pose {
 mod tests {
     use super::*;
     use std::f64::consts::FRAC_PI_4;
+
+    #[test]
+    fn angle_between_is_exact_for_tiny_and_large_turns() {
+        let x = Vector3::x();
+        for angle in [0.0, 1e-9, 1e-6, 3e-4, 0.1, 1.0, 3.0, std::f64::consts::PI] {
+            let turned = Vector3::new(libm::cos(angle), libm::sin(angle), 0.0);
+            let got = angle_between(&x, &turned);
+            assert!(
+                (got - angle).abs() <= 1e-15 * angle.max(1.0),
+                "{angle}: {got}"
+            );
+            // Lengths do not matter.
+            assert!((angle_between(&(x * 3.0), &(turned * 0.25)) - got).abs() <= 1e-15);
+        }
+    }
 
     #[test]
     fn flush_boxes_touch_but_do_not_overlap() {

@@ -112,8 +112,7 @@ pub fn score_motion(
                 .map(|(a, b)| (a - b).abs())
                 .sum::<f64>();
             for (p, (n, m)) in exposure.normals.iter().zip(previous_normals).enumerate() {
-                let dot = n[0] * m[0] + n[1] * m[1] + n[2] * m[2];
-                let turned = libm::acos(dot.clamp(-1.0, 1.0));
+                let turned = crate::geometry::angle_between(&(*n).into(), &(*m).into());
                 movement_per_panel[p] += turned;
                 step_movement += turned;
             }

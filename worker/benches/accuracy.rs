@@ -1,38 +1,52 @@
-//! Physics accuracy against a fine reference, the comparison that chose
-//! the default [`PhysicsSettings`].
+//! Physics accuracy against independent references, the comparison that
+//! chose the default [`PhysicsSettings`].
 //!
 //! For random genomes at the paper's caps (each grown in a random
-//! environment and driven by its own evolved controllers), every candidate
-//! setting is run beside the reference (1 ms steps, 4 solver iterations),
-//! and the servo angle traces are compared: RMS difference per servo, the
-//! largest hinge gap, unstable runs, and the relative difference of light
-//! and energy.
+//! environment and driven by its own controllers), every candidate setting
+//! is run, and its servo angles (RMS over the episode, per servo) are
+//! compared with:
+//! - **MuJoCo** at 0.1 ms running the robot exported as MJCF with the same
+//!   servo model (`tools/mujoco_reference.py`), on the same joint targets.
+//!   Robots that touch nothing in MuJoCo but their base are reported on
+//!   their own; over all robots, the *chaotic* ones (rapier's two fine
+//!   settings, 1 ms at 4 and at 16 solver iterations, disagree by more
+//!   than 0.1° RMS on a servo: no fine setting pins their motion) are
+//!   counted and reported separately;
+//! - the **Lagrangian model** of `tests/support/lagrangian.rs` (robots with
+//!   1–3 servos that touch nothing and stay inside ±90°), at 0.2 ms;
+//! - the **saturated two-servo arm** against the Lagrangian model: worst
+//!   servo difference through the first 0.6 s and at rest;
+//! - rapier itself at 1 ms / 4 iterations, on robots that are not chaotic
+//!   (the figure the defaults were once chosen by).
 //!
-//! With contacts (a panel pushed into the floor by a stalled servo, a heavy
-//! arm that can fall either way), rapier's answer depends on the solver
-//! iterations as much as on the step, and some robots are chaotic: no two
-//! fine settings agree on them. So the reference is run twice, at 4 and at
-//! 16 solver iterations; a robot whose two references agree within 0.1° RMS
-//! on every servo is *well-posed*, and candidates are judged on those
-//! (figures over all robots are printed too).
+//! Light and energy are compared with MuJoCo's motion scored by the same
+//! code (`pulvinus_common::light::score_motion`, the hardware's scorer), so
+//! only the physics differs; "ρ light" is the Spearman rank correlation of
+//! light over the robots.
 //!
 //! `cargo bench -p pulvinus-worker --bench accuracy -- [--genomes N] [--seed S]
-//!  [--reference SPEC] [--candidates SPEC;SPEC;...]`, a SPEC being the
-//! `key=value,...` form of [`PhysicsSettings::from_spec`] (e.g. `dt=10,it=1`).
+//!  [--candidates SPEC;SPEC;...]`, a SPEC being the `key=value,...` form of
+//! [`PhysicsSettings::from_spec`] (e.g. `dt=10,it=1`).
+
+#[path = "../tests/support/lagrangian.rs"]
+mod lagrangian;
+#[path = "../tests/support/mujoco.rs"]
+mod mujoco;
+#[path = "../tests/support/robots.rs"]
+mod robots;
 
 use pulvinus_common::catalogue::Caps;
 use pulvinus_common::genome::DEFAULT_LAYOUT;
-use pulvinus_common::scenario::Scenario;
-use pulvinus_common::{Environment, SeededRng, Variation, develop};
-use pulvinus_worker::{PhysicsSettings, RunOptions, run};
+use pulvinus_common::light::score_motion;
+use pulvinus_common::scenario::{Scenario, Trace};
+use pulvinus_common::{BodyPlan, Environment, SeededRng, Variation, develop};
+use pulvinus_worker::{Outcome, PhysicsSettings, RunOptions, run};
 use rand::{RngExt, SeedableRng};
 use std::time::Instant;
 
 struct Args {
     genomes: usize,
     seed: u64,
-    reference: String,
-    check: String,
     candidates: Vec<String>,
 }
 
@@ -40,9 +54,7 @@ fn args() -> Args {
     let mut out = Args {
         genomes: 300,
         seed: 1,
-        reference: "dt=1,it=4".into(),
-        check: "dt=1,it=16".into(),
-        candidates: vec!["dt=10,it=1".into(), "dt=5,it=1".into(), "dt=5,it=2".into()],
+        candidates: vec!["dt=5,it=1".into(), "dt=2.5,it=1".into(), "dt=1,it=1".into()],
     };
     let raw: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -51,8 +63,6 @@ fn args() -> Args {
         match raw[i].as_str() {
             "--genomes" => out.genomes = value.parse().expect("--genomes N"),
             "--seed" => out.seed = value.parse().expect("--seed S"),
-            "--reference" => out.reference = value,
-            "--check" => out.check = value,
             "--candidates" => out.candidates = value.split(';').map(String::from).collect(),
             _ => {
                 i += 1;
@@ -71,114 +81,213 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
+fn sorted(mut xs: Vec<f64>) -> Vec<f64> {
+    xs.sort_by(f64::total_cmp);
+    xs
+}
+
+/// Ranks with ties averaged, for Spearman's ρ.
+fn ranks(xs: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..xs.len()).collect();
+    order.sort_by(|&a, &b| xs[a].total_cmp(&xs[b]));
+    let mut out = vec![0.0; xs.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j + 1 < order.len() && xs[order[j + 1]] == xs[order[i]] {
+            j += 1;
+        }
+        for &k in &order[i..=j] {
+            out[k] = (i + j) as f64 / 2.0 + 1.0;
+        }
+        i = j + 1;
+    }
+    out
+}
+
+fn spearman(a: &[f64], b: &[f64]) -> f64 {
+    let (ra, rb) = (ranks(a), ranks(b));
+    let n = a.len() as f64;
+    let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
+    let cov: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = ra.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = rb.iter().map(|y| (y - mb).powi(2)).sum();
+    cov / (va * vb).sqrt()
+}
+
+fn angles(trace: &Trace) -> Vec<Vec<f64>> {
+    trace.steps.iter().map(|s| s.angles.clone()).collect()
+}
+
+fn rms_deg(a: &[Vec<f64>], b: &[Vec<f64>]) -> Vec<f64> {
+    mujoco::servo_rms(a, b)
+        .into_iter()
+        .map(f64::to_degrees)
+        .collect()
+}
+
+/// What one robot gives.
+struct Robot {
+    plan: BodyPlan,
+    scenario: Scenario,
+    chaotic: bool,
+    /// rapier 1 ms / 4 iterations.
+    fine: Outcome,
+    /// Each candidate's run.
+    candidates: Vec<Outcome>,
+    candidate_seconds: Vec<f64>,
+}
+
 #[derive(Default)]
 struct Tally {
-    servo_rms_deg: Vec<f64>,
-    well_posed_rms_deg: Vec<f64>,
-    max_gap_mm: f64,
-    unstable: usize,
+    contact_free: Vec<f64>,
+    well_posed: Vec<f64>,
+    chaotic: Vec<f64>,
+    lagrangian: Vec<f64>,
+    rapier_fine: Vec<f64>,
     light_rel: Vec<f64>,
     energy_rel: Vec<f64>,
-    seconds: f64,
-    runs: usize,
-    /// Servos within 1° of the reference or within the references' own
-    /// spread (how far the 16-iteration check is from it), and servos
-    /// counted for that.
-    within_spread: usize,
-    spread_counted: usize,
+    light: Vec<f64>,
+    unstable: usize,
 }
 
 fn main() {
     let args = args();
-    let v = Variation::default();
-    let mut rng = SeededRng::seed_from_u64(args.seed);
-    let reference = PhysicsSettings::from_spec(&args.reference).expect("--reference");
     let settings: Vec<PhysicsSettings> = args
         .candidates
         .iter()
         .map(|c| PhysicsSettings::from_spec(c).expect("--candidates"))
         .collect();
-    let mut tallies: Vec<Tally> = args.candidates.iter().map(|_| Tally::default()).collect();
-    let mut reference_seconds = 0.0;
-    let mut robots = 0;
-    let mut servos_total = 0;
+    let fine = PhysicsSettings::from_spec("dt=1,it=4").unwrap();
+    let check = PhysicsSettings::from_spec("dt=1,it=16").unwrap();
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(args.seed);
+    let mut robots = Vec::new();
     let mut reference_unstable = 0;
-    let check = PhysicsSettings::from_spec(&args.check).expect("--check");
-    let mut well_posed_robots = 0;
-    let mut well_posed_servos = 0;
-    while robots < args.genomes {
+    let start = Instant::now();
+    while robots.len() + reference_unstable < args.genomes {
         let mut g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
         for _ in 0..rng.random_range(0..6) {
             let other = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
             g = v.offspring(&g, &other, &mut rng);
         }
-        let env = Environment::ALL[rng.random_range(0..4)];
-        let plan = develop(&g, env, &Caps::inventory()).expect("valid genome");
+        let environment = Environment::ALL[rng.random_range(0..4)];
+        let plan = develop(&g, environment, &Caps::inventory()).expect("valid genome");
         if plan.joints.is_empty() {
             continue;
         }
-        robots += 1;
-        servos_total += plan.joints.len();
         let scenario = Scenario {
-            environment: env,
+            environment,
             ..Scenario::default()
         };
-        let start = Instant::now();
-        let truth = run(&plan, &scenario, &reference, RunOptions { trace: true });
-        reference_seconds += start.elapsed().as_secs_f64();
-        if !truth.evaluation.status.is_ok() {
+        let traced = |s: &PhysicsSettings| run(&plan, &scenario, s, RunOptions { trace: true });
+        let fine_run = traced(&fine);
+        let check_run = traced(&check);
+        if !(fine_run.evaluation.status.is_ok() && check_run.evaluation.status.is_ok()) {
             reference_unstable += 1;
             continue;
         }
-        let truth_trace = truth.trace.as_ref().expect("trace");
-        let servo_rms = |a: &pulvinus_common::scenario::Trace,
-                         b: &pulvinus_common::scenario::Trace,
-                         j: usize| {
-            let sq: f64 = a
-                .steps
-                .iter()
-                .zip(&b.steps)
-                .map(|(x, y)| (x.angles[j] - y.angles[j]).powi(2))
-                .sum();
-            (sq / a.steps.len().max(1) as f64).sqrt().to_degrees()
-        };
-        let second = run(&plan, &scenario, &check, RunOptions { trace: true });
-        // How far apart the two references are on each servo: the best any
-        // setting can be judged to, where it exceeds 1°.
-        let spreads: Option<Vec<f64>> = second.evaluation.status.is_ok().then(|| {
-            (0..plan.joints.len())
-                .map(|j| servo_rms(second.trace.as_ref().expect("trace"), truth_trace, j))
-                .collect()
-        });
-        let well_posed = spreads.as_ref().is_some_and(|s| s.iter().all(|&x| x < 0.1));
-        if well_posed {
-            well_posed_robots += 1;
-            well_posed_servos += plan.joints.len();
+        let spread = rms_deg(
+            &angles(fine_run.trace.as_ref().unwrap()),
+            &angles(check_run.trace.as_ref().unwrap()),
+        );
+        let mut candidates = Vec::new();
+        let mut candidate_seconds = Vec::new();
+        for s in &settings {
+            let t = Instant::now();
+            candidates.push(traced(s));
+            candidate_seconds.push(t.elapsed().as_secs_f64());
         }
-        for (tally, settings) in tallies.iter_mut().zip(&settings) {
-            let start = Instant::now();
-            let got = run(&plan, &scenario, settings, RunOptions { trace: true });
-            tally.seconds += start.elapsed().as_secs_f64();
-            tally.runs += 1;
-            tally.max_gap_mm = tally.max_gap_mm.max(got.max_joint_gap as f64 * 1000.0);
+        robots.push(Robot {
+            plan,
+            scenario,
+            chaotic: spread.iter().any(|&x| x > 0.1),
+            fine: fine_run,
+            candidates,
+            candidate_seconds,
+        });
+    }
+    eprintln!(
+        "rapier runs done in {:.0} s; MuJoCo next",
+        start.elapsed().as_secs_f64()
+    );
+    let jobs = robots
+        .iter()
+        .map(|r| {
+            mujoco::job(
+                &r.plan,
+                &PhysicsSettings::default(),
+                r.scenario.control_period,
+                r.fine.trace.as_ref().unwrap(),
+            )
+        })
+        .collect();
+    let mujoco_start = Instant::now();
+    let (version, references) = mujoco::run(jobs);
+    let mujoco_seconds = mujoco_start.elapsed().as_secs_f64();
+
+    let mut tallies: Vec<Tally> = settings.iter().map(|_| Tally::default()).collect();
+    let mut mujoco_light = Vec::new();
+    let (mut contact_free, mut chaotic, mut lagrangian_robots) = (0, 0, 0);
+    let servos: usize = robots.iter().map(|r| r.plan.joints.len()).sum();
+    for (robot, reference) in robots.iter().zip(&references) {
+        let touches = reference.contact_steps > 0;
+        contact_free += usize::from(!touches);
+        chaotic += usize::from(robot.chaotic);
+        let steps: Vec<(Vec<f64>, Vec<f64>)> = robot
+            .fine
+            .trace
+            .as_ref()
+            .unwrap()
+            .steps
+            .iter()
+            .zip(&reference.angles)
+            .map(|(s, a)| (s.targets.clone(), a.clone()))
+            .collect();
+        let (mujoco_scored, _) = score_motion(&robot.plan, &robot.scenario, &steps);
+        mujoco_light.push(mujoco_scored.light);
+        let lagrangian = (!touches && robot.plan.joints.len() <= 3).then(|| {
+            let servo = lagrangian::Servo {
+                stiffness: PhysicsSettings::default().stiffness as f64,
+                damping: PhysicsSettings::default().damping as f64,
+                max_torque: robot.plan.joints[0].max_torque,
+                max_speed: robot.plan.joints[0].max_speed,
+            };
+            lagrangian::simulate(&robot.plan, &robot.scenario, servo, 2e-4)
+        });
+        let lagrangian = lagrangian.filter(|l| l.within_limits(0.01));
+        lagrangian_robots += usize::from(lagrangian.is_some());
+        for (tally, got) in tallies.iter_mut().zip(&robot.candidates) {
             if !got.evaluation.status.is_ok() {
                 tally.unstable += 1;
+                tally.light.push(0.0);
                 continue;
             }
-            let trace = got.trace.as_ref().expect("trace");
-            for j in 0..plan.joints.len() {
-                let rms = servo_rms(trace, truth_trace, j);
-                tally.servo_rms_deg.push(rms);
-                if let Some(spreads) = &spreads {
-                    tally.spread_counted += 1;
-                    if rms <= spreads[j].max(1.0) {
-                        tally.within_spread += 1;
-                    }
-                }
-                if well_posed {
-                    tally.well_posed_rms_deg.push(rms);
-                }
+            let ours = angles(got.trace.as_ref().unwrap());
+            let rms = rms_deg(&ours, &reference.angles);
+            if !touches {
+                tally.contact_free.extend(&rms);
             }
+            if robot.chaotic {
+                tally.chaotic.extend(&rms);
+            } else {
+                tally.well_posed.extend(&rms);
+                tally
+                    .rapier_fine
+                    .extend(rms_deg(&ours, &angles(robot.fine.trace.as_ref().unwrap())));
+            }
+            if let Some(l) = &lagrangian {
+                tally.lagrangian.extend(rms_deg(&ours, &l.angles));
+            }
+            let steps: Vec<(Vec<f64>, Vec<f64>)> = got
+                .trace
+                .as_ref()
+                .unwrap()
+                .steps
+                .iter()
+                .map(|s| (s.targets.clone(), s.angles.clone()))
+                .collect();
+            let (scored, _) = score_motion(&robot.plan, &robot.scenario, &steps);
             let rel = |a: f64, b: f64| {
                 if b.abs() > 1e-9 {
                     (a - b).abs() / b.abs()
@@ -186,65 +295,111 @@ fn main() {
                     (a - b).abs()
                 }
             };
-            tally
-                .light_rel
-                .push(rel(got.evaluation.light, truth.evaluation.light));
+            tally.light_rel.push(rel(scored.light, mujoco_scored.light));
             tally
                 .energy_rel
-                .push(rel(got.evaluation.energy, truth.evaluation.energy));
+                .push(rel(scored.energy, mujoco_scored.energy));
+            tally.light.push(scored.light);
         }
     }
+
     println!(
-        "{robots} random robots with servos ({servos_total} servos), random environments; reference {}: {:.0} ms per evaluation, {reference_unstable} unstable",
-        args.reference,
-        1000.0 * reference_seconds / robots as f64
+        "{} random robots ({servos} servos) at the paper's caps, random environments, 5 s episodes; {reference_unstable} more were unstable in rapier's fine settings",
+        robots.len()
     );
     println!(
-        "well-posed (the {} and {} references agree within 0.1° RMS on every servo): {well_posed_robots} robots, {well_posed_servos} servos",
-        args.reference, args.check
+        "MuJoCo {version} at {} ms: {contact_free} robots touch nothing but their base; {:.2} s per robot",
+        mujoco::TIMESTEP * 1e3,
+        mujoco_seconds / robots.len().max(1) as f64
     );
     println!(
-        "{:<24} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9} {:>10} {:>11} {:>11} {:>9} {:>11} {:>11} {:>8}",
+        "chaotic (rapier at 1 ms, 4 and 16 iterations, > 0.1° RMS apart on a servo): {chaotic} robots; Lagrangian model (1–3 servos, contact-free, inside ±90°): {lagrangian_robots} robots"
+    );
+    println!(
+        "servo RMS in degrees; arm = the saturated two-servo arm against the Lagrangian model"
+    );
+    println!(
+        "{:<14} {:>14} {:>16} {:>16} {:>14} {:>13} {:>11} {:>11} {:>9} {:>9} {:>9} {:>8} {:>8}",
         "setting",
-        "wp p95°",
-        "wp max°",
-        "wp ≤1°",
-        "rms med°",
-        "rms p95°",
-        "rms max°",
-        "≤1° share",
-        "≤1°|spread",
-        "gap max mm",
-        "unstable",
+        "free p95/max",
+        "not chaotic med/p95",
+        "chaotic med/p95",
+        "Lagr p95/max",
+        "rapier1ms p95",
+        "arm 0.6 s",
+        "arm rest",
         "light p95",
         "energy p95",
+        "ρ light",
+        "unstable",
         "ms/eval"
     );
-    for (mut t, name) in tallies.into_iter().zip(&args.candidates) {
-        t.servo_rms_deg.sort_by(f64::total_cmp);
-        t.well_posed_rms_deg.sort_by(f64::total_cmp);
-        let wp_within = t.well_posed_rms_deg.iter().filter(|&&x| x <= 1.0).count() as f64
-            / t.well_posed_rms_deg.len().max(1) as f64;
-        t.light_rel.sort_by(f64::total_cmp);
-        t.energy_rel.sort_by(f64::total_cmp);
-        let within = t.servo_rms_deg.iter().filter(|&&x| x <= 1.0).count() as f64
-            / t.servo_rms_deg.len().max(1) as f64;
+    for (i, (tally, name)) in tallies.into_iter().zip(&args.candidates).enumerate() {
+        let free = sorted(tally.contact_free);
+        let well = sorted(tally.well_posed);
+        let wild = sorted(tally.chaotic);
+        let lagr = sorted(tally.lagrangian);
+        let fine = sorted(tally.rapier_fine);
+        let light_rel = sorted(tally.light_rel);
+        let energy_rel = sorted(tally.energy_rel);
+        let (arm_early, arm_rest) = arm_errors(&settings[i]);
+        let ms = 1000.0 * robots.iter().map(|r| r.candidate_seconds[i]).sum::<f64>()
+            / robots.len().max(1) as f64;
         println!(
-            "{:<24} {:>9.3} {:>9.3} {:>9.1}% {:>9.3} {:>9.3} {:>9.3} {:>9.1}% {:>10.1}% {:>11.4} {:>9} {:>10.2}% {:>10.2}% {:>8.2}",
+            "{:<14} {:>6.3}/{:<7.3} {:>7.3}/{:<8.3} {:>7.3}/{:<8.3} {:>6.3}/{:<7.3} {:>13.3} {:>10.2}° {:>10.3}° {:>8.2}% {:>8.2}% {:>9.4} {:>8} {:>8.2}",
             name,
-            percentile(&t.well_posed_rms_deg, 0.95),
-            t.well_posed_rms_deg.last().copied().unwrap_or(f64::NAN),
-            100.0 * wp_within,
-            percentile(&t.servo_rms_deg, 0.5),
-            percentile(&t.servo_rms_deg, 0.95),
-            t.servo_rms_deg.last().copied().unwrap_or(f64::NAN),
-            100.0 * within,
-            100.0 * t.within_spread as f64 / t.spread_counted.max(1) as f64,
-            t.max_gap_mm,
-            t.unstable,
-            100.0 * percentile(&t.light_rel, 0.95),
-            100.0 * percentile(&t.energy_rel, 0.95),
-            1000.0 * t.seconds / t.runs.max(1) as f64,
+            percentile(&free, 0.95),
+            free.last().copied().unwrap_or(f64::NAN),
+            percentile(&well, 0.5),
+            percentile(&well, 0.95),
+            percentile(&wild, 0.5),
+            percentile(&wild, 0.95),
+            percentile(&lagr, 0.95),
+            lagr.last().copied().unwrap_or(f64::NAN),
+            percentile(&fine, 0.95),
+            arm_early,
+            arm_rest,
+            100.0 * percentile(&light_rel, 0.95),
+            100.0 * percentile(&energy_rel, 0.95),
+            spearman(&tally.light, &mujoco_light),
+            tally.unstable,
+            ms
         );
     }
+}
+
+/// The saturated arm under `settings` against the Lagrangian model: worst
+/// servo difference through the first 0.6 s, and at the end of 2 s, degrees.
+fn arm_errors(settings: &PhysicsSettings) -> (f64, f64) {
+    let plan = robots::saturated_arm();
+    let scenario = Scenario {
+        environment: Environment::Stationary,
+        episode_seconds: 2.0,
+        ..Scenario::default()
+    };
+    let ours = run(&plan, &scenario, settings, RunOptions { trace: true });
+    let ours = angles(ours.trace.as_ref().unwrap());
+    let servo = lagrangian::Servo {
+        stiffness: settings.stiffness as f64,
+        damping: settings.damping as f64,
+        max_torque: plan.joints[0].max_torque,
+        max_speed: plan.joints[0].max_speed,
+    };
+    let reference = lagrangian::simulate(&plan, &scenario, servo, 1e-4);
+    let worst = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs().to_degrees())
+            .fold(0.0, f64::max)
+    };
+    let early = ours
+        .iter()
+        .zip(&reference.angles)
+        .take(13)
+        .map(|(a, b)| worst(a, b))
+        .fold(0.0, f64::max);
+    (
+        early,
+        worst(ours.last().unwrap(), reference.angles.last().unwrap()),
+    )
 }

@@ -5,8 +5,12 @@
 //!    second and where the time goes (world building, physics, rays,
 //!    controller).
 //! 2. A fixed 15-module robot (1 base, 1 cube, 8 servos, 5 solar panels,
-//!    found by a seeded search): seconds per 5 s evaluation, against the
-//!    0.54 s Revolve2 took here for a 15-module robot.
+//!    found by a seeded search): seconds per 5 s evaluation, against
+//!    Revolve2 1.2.4's time for its 15-module, 8-hinge robot (`park_v1`, a
+//!    5 s episode at its standard parameters), measured live in the same run
+//!    by `benches/revolve2/time_revolve2.sh` (which installs Revolve2 from
+//!    PyPI into a venv under `target/` the first time; `--no-revolve2`
+//!    skips it, and no ratio is printed).
 //! 3. The same for an evolved 15-module robot (a fixture genome), which,
 //!    unlike the fixed one, leans on the floor: contacts cost.
 //! 4. For each, the ratio of a whole evaluation to bare `step()` calls on
@@ -16,7 +20,7 @@
 //!    that robot.
 //!
 //! `cargo bench -p pulvinus-worker --bench evaluate -- [--genomes N] [--reps R]
-//! [--genome FILE]`.
+//! [--genome FILE] [--no-revolve2]`.
 //! Speeds are medians of R repetitions (these machines are shared).
 
 use pulvinus_common::catalogue::Caps;
@@ -28,10 +32,8 @@ use rand::SeedableRng;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// Seconds Revolve2 took here for one 5 s evaluation of a 15-module robot.
-const REVOLVE2_SECONDS: f64 = 0.54;
-/// The speed-up over it that the simulation issue asks for.
-const TARGET_SPEEDUP: f64 = 100.0;
+/// The speed-up over Revolve2 that the speed issue aims at.
+const TARGET_SPEEDUP: f64 = 135.0;
 /// The best robot of a 9 200-evaluation run (`master run --evaluations
 /// 9200`, seed 0, moving light, on 2026-12-14): 15 modules, 8 servos, 5
 /// panels, in contact with the floor for most of its episode.
@@ -50,6 +52,30 @@ fn arg_text(name: &str) -> Option<String> {
         .position(|a| a == name)
         .and_then(|i| raw.get(i + 1))
         .cloned()
+}
+
+/// Revolve2's median seconds per 5 s episode of its 15-module robot, timed
+/// now on this machine (`reps` episodes), or None with `--no-revolve2`.
+fn revolve2_seconds(reps: usize) -> Option<f64> {
+    if std::env::args().any(|a| a == "--no-revolve2") {
+        return None;
+    }
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/revolve2/time_revolve2.sh");
+    let output = std::process::Command::new("bash")
+        .arg(&script)
+        .args(["--reps", &reps.max(3).to_string()])
+        .stderr(std::process::Stdio::inherit())
+        .output()
+        .unwrap_or_else(|e| panic!("{}: {e}", script.display()));
+    assert!(output.status.success(), "{} failed", script.display());
+    let text = String::from_utf8_lossy(&output.stdout);
+    for line in text.lines() {
+        println!("  {line}");
+    }
+    text.lines()
+        .find_map(|l| l.strip_prefix("revolve2_seconds_per_episode_median="))
+        .and_then(|v| v.trim().parse().ok())
+        .or_else(|| panic!("{} printed no median", script.display()))
 }
 
 fn median(mut xs: Vec<f64>) -> f64 {
@@ -148,8 +174,17 @@ fn main() {
         timing.rays_cast / genomes as u64
     );
 
+    println!("Revolve2 1.2.4, timed now on this machine:");
+    let revolve2 = revolve2_seconds(reps);
     let (_genome, robot) = fifteen_module_robot();
-    time_robot("fixed 15-module robot", &robot, &scenario, &settings, reps);
+    time_robot(
+        "fixed 15-module robot",
+        &robot,
+        &scenario,
+        &settings,
+        reps,
+        revolve2,
+    );
     // The fixed robot never touches anything; evolved ones lean on the
     // floor, and contacts cost.
     let evolved = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
@@ -161,7 +196,16 @@ fn main() {
         &scenario,
         &settings,
         reps,
+        revolve2,
     );
+    if let Some(seconds) = revolve2 {
+        // Timed again after ours, so a change of the machine's load shows.
+        let after = revolve2_seconds(reps).unwrap_or(seconds);
+        println!(
+            "Revolve2 before and after: {:.3} s and {after:.3} s per episode",
+            seconds
+        );
+    }
 
     if let Some(path) = arg_text("--genome") {
         let genome =
@@ -174,18 +218,21 @@ fn main() {
             &scenario,
             &settings,
             reps,
+            revolve2,
         );
     }
 }
 
 /// Times one robot: whole evaluations and bare `step()` calls on its world,
-/// interleaved, medians; against Revolve2 and the 100× target.
+/// interleaved, medians; against Revolve2 (timed in this run) and the
+/// speed issue's aim.
 fn time_robot(
     label: &str,
     robot: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
     reps: usize,
+    revolve2: Option<f64>,
 ) {
     let mut per_eval = Vec::new();
     let mut bare = Vec::new();
@@ -201,8 +248,11 @@ fn time_robot(
         bare.push(bare_physics(robot, scenario, settings).as_secs_f64());
     }
     let (eval_s, bare_s) = (median(per_eval), median(bare));
+    let against = revolve2.map_or(String::new(), |r| {
+        format!(", {:.1}× faster than Revolve2's {r:.3} s", r / eval_s)
+    });
     println!(
-        "{label} ({} servos in {} branches off the base, {} panels): {:.2} ms per evaluation (median), {:.0}× faster than Revolve2's {REVOLVE2_SECONDS} s",
+        "{label} ({} servos in {} branches off the base, {} panels): {:.2} ms per evaluation (median){against}",
         robot.joints.len(),
         robot
             .joints
@@ -211,20 +261,23 @@ fn time_robot(
             .count(),
         robot.panels.len(),
         eval_s * 1000.0,
-        REVOLVE2_SECONDS / eval_s
     );
     println!(
         "  bare step() calls on the same world: {:.2} ms; whole evaluation ÷ bare physics = {:.3}",
         bare_s * 1000.0,
         eval_s / bare_s
     );
-    // What the 100× target asks of the engine: the accuracy study fixes the
-    // step, so the step count is fixed too.
     let steps = scenario.steps() as f64 * settings.substeps(scenario.control_period) as f64;
-    println!(
-        "  {steps:.0} physics steps per evaluation: {:.1} µs per bare rapier step(); {TARGET_SPEEDUP}× Revolve2 ({:.1} ms) needs ≤ {:.1} µs per step, whole evaluation included",
-        bare_s * 1e6 / steps,
-        REVOLVE2_SECONDS / TARGET_SPEEDUP * 1e3,
-        REVOLVE2_SECONDS / TARGET_SPEEDUP * 1e6 / steps
+    print!(
+        "  {steps:.0} physics steps per evaluation: {:.1} µs per bare rapier step()",
+        bare_s * 1e6 / steps
     );
+    match revolve2 {
+        Some(r) => println!(
+            "; {TARGET_SPEEDUP}× Revolve2 ({:.2} ms) needs ≤ {:.2} µs per step, whole evaluation included",
+            r / TARGET_SPEEDUP * 1e3,
+            r / TARGET_SPEEDUP * 1e6 / steps
+        ),
+        None => println!(),
+    }
 }

@@ -10,6 +10,7 @@
 //! `worker` binary runs it with the simulator.
 
 pub mod client;
+pub mod mjcf;
 pub mod settings;
 pub mod sim;
 mod world;

@@ -16,8 +16,10 @@
 
 use crate::settings::PhysicsSettings;
 use crate::world::{ColliderLayout, MultibodyLayout, RobotWorld, point3};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use pulvinus_common::BodyPlan;
 use pulvinus_common::controller::Controller;
+use pulvinus_common::geometry::angle_between;
 use pulvinus_common::scenario::{
     Evaluation, LIGHT_FROM_SECONDS, Scenario, Status, Trace, TraceStep,
 };
@@ -71,6 +73,11 @@ pub struct Outcome {
     /// Largest hinge gap seen at a control step, m (0 for multibody joints
     /// up to round-off); for the accuracy study.
     pub max_joint_gap: f32,
+    /// Physics steps after which some contact pair (robot and floor,
+    /// obstacle or itself) touched; counted only with a trace. A robot with
+    /// none touches nothing but its base, and contact-free references
+    /// (MuJoCo without contacts, the Lagrangian chain) then apply.
+    pub contact_steps: u64,
 }
 
 /// Evaluates a body plan in a scenario with the given physics.
@@ -123,6 +130,7 @@ fn run_built(
         trace: None,
         timing: Timing::default(),
         max_joint_gap: 0.0,
+        contact_steps: 0,
     };
     if let Err(e) = scenario.validate() {
         return failed(Status::Failed(format!("invalid scenario: {e}")));
@@ -257,7 +265,7 @@ impl<'a> Episode<'a> {
         let mut setpoints = vec![0.0f32; servos];
         let mut targets = vec![0.0f32; servos];
         let mut previous_angles = vec![0.0f32; servos];
-        let mut previous_normals: Vec<Vector> = vec![Vector::ZERO; panels];
+        let mut previous_normals: Vec<Vector3<f64>> = vec![Vector3::zeros(); panels];
         let mut light = 0.0f64;
         let mut energy = 0.0f64;
         let mut movement_per_panel = vec![0.0f64; panels];
@@ -266,6 +274,7 @@ impl<'a> Episode<'a> {
             steps: Vec::with_capacity(steps),
         });
         let mut max_gap = 0.0f32;
+        let mut contact_steps = 0u64;
         let mut overload = vec![0u32; servos + 1];
         let mut previous_velocities = Vec::new();
         self.velocities(&mut previous_velocities);
@@ -295,6 +304,13 @@ impl<'a> Episode<'a> {
                 .iter()
                 .map(|p| poses[p.segment].rotation * p.normal)
                 .collect();
+            // The same normals in f64, for the angular movement and the trace.
+            let normals_f64: Vec<Vector3<f64>> = self
+                .robot
+                .panels
+                .iter()
+                .map(|p| rotation_f64(&poses[p.segment]) * p.normal_f64)
+                .collect();
             if k > 0 {
                 energy += angles
                     .iter()
@@ -302,8 +318,8 @@ impl<'a> Episode<'a> {
                     .map(|(a, b)| (a - b).abs() as f64)
                     .sum::<f64>();
                 let mut step_movement = 0.0;
-                for (p, (n, m)) in normals.iter().zip(&previous_normals).enumerate() {
-                    let turned = n.angle_between(*m) as f64;
+                for (p, (n, m)) in normals_f64.iter().zip(&previous_normals).enumerate() {
+                    let turned = angle_between(n, m);
                     movement_per_panel[p] += turned;
                     step_movement += turned;
                 }
@@ -366,15 +382,12 @@ impl<'a> Episode<'a> {
                     light_position: [light_position.x, light_position.y, light_position.z],
                     targets: targets.iter().map(|&x| x as f64).collect(),
                     angles: angles.iter().map(|&x| x as f64).collect(),
-                    panel_normals: normals
-                        .iter()
-                        .map(|n| [n.x as f64, n.y as f64, n.z as f64])
-                        .collect(),
+                    panel_normals: normals_f64.iter().map(|n| [n.x, n.y, n.z]).collect(),
                     visible_rays: visible_rays.clone(),
                 });
             }
             previous_angles = angles;
-            previous_normals = normals;
+            previous_normals = normals_f64;
 
             // Physics.
             let physics_start = Instant::now();
@@ -383,8 +396,15 @@ impl<'a> Episode<'a> {
                     let next =
                         setpoints[j] + (targets[j] - setpoints[j]).clamp(-max_step[j], max_step[j]);
                     let velocity = (next - setpoints[j]) / h;
+                    // rapier's force-based motor is implicit: it pulls the
+                    // end-of-step angle toward position + h·velocity. So it
+                    // is handed the setpoint at the start of the step, and
+                    // aims at `next`, where the setpoint is at the step's end
+                    // (handed `next`, it ran one step, ~1.5° at full speed,
+                    // ahead of the servo model).
+                    self.robot
+                        .set_motor(j, setpoints[j], velocity, self.settings);
                     setpoints[j] = next;
-                    self.robot.set_motor(j, next, velocity, self.settings);
                     if self.limits_only_near {
                         self.robot.arm_limit(j, velocity, h);
                     }
@@ -392,6 +412,15 @@ impl<'a> Episode<'a> {
                 self.robot.world.step();
                 self.robot.resync_multibody_poses();
                 self.timing.physics_steps += 1;
+                if trace.is_some()
+                    && self
+                        .robot
+                        .world
+                        .contact_pairs()
+                        .any(|pair| pair.has_any_active_contact())
+                {
+                    contact_steps += 1;
+                }
                 if !self.robot.world.quarantine().is_empty() {
                     status = Status::Unstable(format!("a body went non-finite at t = {t:.2} s"));
                     break 'episode;
@@ -443,6 +472,7 @@ impl<'a> Episode<'a> {
             trace,
             timing: self.timing,
             max_joint_gap: max_gap,
+            contact_steps,
         }
     }
 
@@ -521,6 +551,14 @@ impl<'a> Episode<'a> {
         }
         None
     }
+}
+
+/// A body's rotation in f64 (each f32 component exactly), renormalised.
+fn rotation_f64(pose: &Pose) -> UnitQuaternion<f64> {
+    let q = pose.rotation;
+    UnitQuaternion::from_quaternion(Quaternion::new(
+        q.w as f64, q.x as f64, q.y as f64, q.z as f64,
+    ))
 }
 
 /// For each segment, the segments of its subtree (itself included).

@@ -47,6 +47,8 @@ const FLOOR_HALF_SIZE: f32 = 5.0;
 pub(crate) struct LocalPanel {
     pub segment: usize,
     pub normal: Vector,
+    /// The same normal in f64, for the angular movement.
+    pub normal_f64: Vector3<f64>,
     pub ray_origins: [Vector; 5],
 }
 
@@ -110,7 +112,7 @@ pub(crate) enum ColliderLayout {
 }
 
 /// Segments that one segment must not collide with.
-fn excluded_segments(plan: &BodyPlan, s: usize) -> Vec<usize> {
+pub(crate) fn excluded_segments(plan: &BodyPlan, s: usize) -> Vec<usize> {
     let parent = |i: usize| plan.segments[i].parent;
     let mut out = vec![s, 0];
     if let Some(p) = parent(s) {
@@ -324,6 +326,18 @@ impl RobotWorld {
             });
         }
 
+        // rapier gives every free angular dof of a multibody a damping of
+        // 0.1 N·m·s/rad when its link is added (`default_damping`); it acts
+        // outside the servo's torque cap and is no part of the servo model
+        // (MODEL.md §2), so it goes: the motor is all the torque a joint gets.
+        // (After every joint is in: adding a link to a multibody copies the
+        // damping of the ones it merges.)
+        for joint in &joints {
+            if let Some((multibody, _)) = world.multibody_joints.get_mut(joint.handle) {
+                multibody.damping_mut().fill(0.0);
+            }
+        }
+
         let panels = plan
             .panels
             .iter()
@@ -332,6 +346,7 @@ impl RobotWorld {
                 LocalPanel {
                     segment: p.segment,
                     normal: vec3(&(inv * p.normal)),
+                    normal_f64: inv * p.normal,
                     ray_origins: p.ray_origins.map(|o| point3(&(inv * o))),
                 }
             })

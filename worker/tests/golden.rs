@@ -246,6 +246,81 @@ fn a_sweeping_servo_pays_for_its_path() {
     );
 }
 
+/// The angular movement recomputed from the trace's panel normals, in f64
+/// by another exact formula (the angle between unit vectors n, m is
+/// 2·atan2(|n − m|, |n + m|)): Σ over steps per panel, mean over panels.
+fn movement_from_normals(trace: &pulvinus_common::scenario::Trace) -> f64 {
+    let panels = trace.steps[0].panel_normals.len();
+    let mut total = 0.0;
+    for w in trace.steps.windows(2) {
+        for p in 0..panels {
+            let n = Vector3::from(w[1].panel_normals[p]).normalize();
+            let m = Vector3::from(w[0].panel_normals[p]).normalize();
+            total += 2.0 * libm::atan2((n - m).norm(), (n + m).norm());
+        }
+    }
+    total / panels as f64
+}
+
+/// A panel on a servo that creeps (turns of ~0.005° a control step, which
+/// single precision rounds to 0) and random robots: the angular movement
+/// agrees with the trace's normals to 1e-9 relative.
+#[test]
+fn angular_movement_is_exact_for_creeping_and_random_robots() {
+    let creeping = Network::starting(NeuronKind::Sine {
+        amplitude: 0.001,
+        frequency: 0.4,
+        phase: 0.0,
+    });
+    let creeper = plan(
+        vec![
+            state(ModuleKind::Base, &[(1, 1, 0)], None),
+            state(ModuleKind::Servo, &[(0, 2, 0)], Some(creeping)),
+            state(ModuleKind::Solar, &[], None),
+        ],
+        Environment::Stationary,
+    );
+    let mut robots = vec![creeper];
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(21);
+    while robots.len() < 8 {
+        let g = v.random_genome(&pulvinus_common::genome::DEFAULT_LAYOUT, &mut rng);
+        let p = develop(&g, Environment::Moving, &Caps::inventory()).unwrap();
+        if !p.panels.is_empty() && !p.joints.is_empty() {
+            robots.push(p);
+        }
+    }
+    for (i, p) in robots.iter().enumerate() {
+        let outcome = run(
+            p,
+            &scenario(p.environment),
+            &PhysicsSettings::default(),
+            RunOptions { trace: true },
+        );
+        let e = &outcome.evaluation;
+        assert_eq!(e.status, Status::Ok);
+        let expected = movement_from_normals(outcome.trace.as_ref().unwrap());
+        assert!(
+            (e.angular_movement - expected).abs() <= 1e-9 * expected.abs().max(1e-300),
+            "robot {i}: {} against {expected}",
+            e.angular_movement
+        );
+        if i == 0 {
+            // The creeper turns ~0.005° a step: it moves, and every step
+            // counts (its target is sin(0) = 0 for the first control step).
+            let per_step = expected / (e.movement_trace.len() - 1) as f64;
+            assert!(per_step.to_degrees() > 1e-3 && per_step.to_degrees() < 0.02);
+            let zero_steps = e
+                .movement_trace
+                .iter()
+                .skip(2)
+                .filter(|&&x| x == 0.0)
+                .count();
+            assert_eq!(zero_steps, 0, "{:?}", e.movement_trace);
+        }
+    }
+}
+
 #[test]
 fn servo_never_passes_its_limits() {
     // A step neuron asking for full deflection: the target is ±90° and the servo

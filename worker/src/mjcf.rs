@@ -1,0 +1,185 @@
+//! MJCF (MuJoCo's model format) export of a body plan with the simulator's
+//! physics: the robot as the simulator builds it, for MuJoCo to run as an
+//! independent reference (and for anyone who works in MuJoCo).
+//!
+//! - One body per rigid segment, nested as the servo tree, each with a
+//!   hinge about its frame's x axis (±90°, no joint damping, friction or
+//!   armature: the servo model is all the torque a joint gets) and one box
+//!   geom per module box, with the box's mass (MuJoCo derives each body's
+//!   inertia from them, as the simulator does).
+//! - One actuator per servo that is exactly the servo model of
+//!   `settings.rs`: a general actuator with force
+//!   k·ctrl − k·q − d·q̇ capped at the servo torque; fed
+//!   ctrl = s + (d/k)·ṡ (setpoint s, its slew rate ṡ), it gives
+//!   τ = clamp(k·(s − q) + d·(ṡ − q̇), ±τmax).
+//! - Contacts as the simulator filters them: the floor (a plane at z = 0)
+//!   and obstacles touch every segment; panels touch only those
+//!   (`contype`/`conaffinity` bits); segment pairs the simulator never
+//!   lets touch (parent, grandparent, siblings, children, grandchildren,
+//!   the base) are `<exclude>`d; friction is the simulator's. The base
+//!   touches nothing (it is fixed, and the simulator filters it out).
+//!
+//! Written by hand: the schema needed is small and every name in it is ours.
+
+use crate::settings::PhysicsSettings;
+use crate::world::excluded_segments;
+use pulvinus_common::BodyPlan;
+use pulvinus_common::geometry::Pose;
+use std::fmt::Write;
+
+/// `pos="…" quat="…"` of a pose (MuJoCo's quaternions are w x y z).
+fn placement(pose: &Pose) -> String {
+    let t = pose.translation.vector;
+    let q = pose.rotation.quaternion();
+    format!(
+        "pos=\"{} {} {}\" quat=\"{} {} {} {}\"",
+        t.x, t.y, t.z, q.w, q.i, q.j, q.k
+    )
+}
+
+/// Body name of segment `s` (0 is the base, part of the world body).
+pub fn body_name(s: usize) -> String {
+    format!("segment_{s}")
+}
+
+/// Joint and actuator name of servo `servo_id`.
+pub fn joint_name(servo_id: u32) -> String {
+    format!("servo_{servo_id}")
+}
+
+// Contact bits: robot boxes collide with robot boxes and the environment;
+// panels only with the environment.
+const ROBOT_BIT: u32 = 1;
+const PANEL_BIT: u32 = 2;
+
+/// The robot, its environment and the servo actuators as MJCF, stepped
+/// every `timestep` seconds.
+pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> String {
+    let mut out = String::new();
+    let friction = settings.friction as f64;
+    let _ = writeln!(
+        out,
+        "<!-- A pulvinus robot: {} modules, {} servos, {} panels, in the {} environment. -->",
+        plan.modules.len(),
+        plan.joints.len(),
+        plan.panels.len(),
+        plan.environment
+    );
+    let _ = writeln!(out, "<mujoco model=\"pulvinus\">");
+    let _ = writeln!(out, "  <compiler angle=\"radian\" autolimits=\"true\"/>");
+    let _ = writeln!(
+        out,
+        "  <option timestep=\"{timestep}\" gravity=\"0 0 -9.81\" integrator=\"Euler\"/>"
+    );
+    // Stiff limits (their time constant at MuJoCo's floor of two steps),
+    // friction without torsion or rolling, as the simulator has it.
+    let _ = writeln!(
+        out,
+        "  <default>\n    <joint solreflimit=\"{} 1\"/>\n    <geom condim=\"3\" friction=\"{friction} 0 0\"/>\n  </default>",
+        2.0 * timestep
+    );
+    let _ = writeln!(out, "  <worldbody>");
+    let _ = writeln!(
+        out,
+        "    <geom name=\"floor\" type=\"plane\" size=\"5 5 0.1\" contype=\"{ROBOT_BIT}\" conaffinity=\"{}\"/>",
+        ROBOT_BIT | PANEL_BIT
+    );
+    for (i, obstacle) in plan.environment.obstacles().iter().enumerate() {
+        let h = obstacle.half_extents;
+        let _ = writeln!(
+            out,
+            "    <geom name=\"obstacle_{i}\" type=\"box\" size=\"{} {} {}\" {} contype=\"{ROBOT_BIT}\" conaffinity=\"{}\"/>",
+            h.x,
+            h.y,
+            h.z,
+            placement(&obstacle.pose),
+            ROBOT_BIT | PANEL_BIT
+        );
+    }
+    write_geoms(&mut out, plan, 0, "    ");
+    for child in plan.segments.iter().filter(|s| s.parent == Some(0)) {
+        write_body(&mut out, plan, child.id, 2);
+    }
+    let _ = writeln!(out, "  </worldbody>");
+    let _ = writeln!(out, "  <contact>");
+    for a in 1..plan.segments.len() {
+        let mut excluded = excluded_segments(plan, a);
+        excluded.sort_unstable();
+        excluded.dedup();
+        for b in excluded.into_iter().filter(|&b| b > a) {
+            let _ = writeln!(
+                out,
+                "    <exclude body1=\"{}\" body2=\"{}\"/>",
+                body_name(a),
+                body_name(b)
+            );
+        }
+    }
+    let _ = writeln!(out, "  </contact>");
+    let _ = writeln!(out, "  <actuator>");
+    let (k, d) = (settings.stiffness as f64, settings.damping as f64);
+    for joint in &plan.joints {
+        let name = joint_name(joint.servo_id);
+        let _ = writeln!(
+            out,
+            "    <general name=\"{name}\" joint=\"{name}\" gaintype=\"fixed\" biastype=\"affine\" gainprm=\"{k}\" biasprm=\"0 {} {}\" forcerange=\"{} {}\"/>",
+            -k, -d, -joint.max_torque, joint.max_torque
+        );
+    }
+    let _ = writeln!(out, "  </actuator>");
+    let _ = writeln!(out, "</mujoco>");
+    out
+}
+
+/// One box geom per shape of segment `s`, in the segment's frame.
+fn write_geoms(out: &mut String, plan: &BodyPlan, s: usize, indent: &str) {
+    let to_segment = plan.segments[s].frame.inverse();
+    for shape in plan.shapes.iter().filter(|x| x.segment == s) {
+        let h = shape.obb.half_extents;
+        let (contype, conaffinity) = if s == 0 {
+            (0, 0)
+        } else if shape.is_panel {
+            (PANEL_BIT, 0)
+        } else {
+            (ROBOT_BIT, ROBOT_BIT)
+        };
+        let _ = writeln!(
+            out,
+            "{indent}<geom name=\"m{}_{}\" type=\"box\" size=\"{} {} {}\" {} mass=\"{}\" contype=\"{contype}\" conaffinity=\"{conaffinity}\"/>",
+            shape.module,
+            shape.name,
+            h.x,
+            h.y,
+            h.z,
+            placement(&(to_segment * shape.obb.pose)),
+            shape.mass
+        );
+    }
+}
+
+fn write_body(out: &mut String, plan: &BodyPlan, s: usize, depth: usize) {
+    let indent = "  ".repeat(depth);
+    let segment = &plan.segments[s];
+    let parent = &plan.segments[segment.parent.unwrap_or(0)];
+    let joint = &plan.joints[segment
+        .joint
+        .expect("a segment off the base hangs on a servo")];
+    let _ = writeln!(
+        out,
+        "{indent}<body name=\"{}\" {}>",
+        body_name(s),
+        placement(&(parent.frame.inverse() * segment.frame))
+    );
+    let _ = writeln!(
+        out,
+        "{indent}  <joint name=\"{}\" type=\"hinge\" axis=\"1 0 0\" range=\"{} {}\" damping=\"0\" armature=\"0\" frictionloss=\"0\"/>",
+        joint_name(joint.servo_id),
+        joint.lower_limit,
+        joint.upper_limit
+    );
+    write_geoms(out, plan, s, &format!("{indent}  "));
+    for child in plan.segments.iter().filter(|c| c.parent == Some(s)) {
+        write_body(out, plan, child.id, depth + 1);
+    }
+    let _ = writeln!(out, "{indent}</body>");
+}

@@ -1,0 +1,229 @@
+//! The simulator against references that share nothing with rapier: the
+//! Lagrangian model of `support/lagrangian.rs` (fixed-base chains, no
+//! contacts), and MuJoCo at 0.1 ms running the robot exported as MJCF
+//! with the same servo model (`tools/mujoco_reference.py`; needs `python3`
+//! with `mujoco`, which the test script installs).
+
+#[path = "support/lagrangian.rs"]
+mod lagrangian;
+#[path = "support/mujoco.rs"]
+mod mujoco;
+#[path = "support/robots.rs"]
+mod robots;
+
+use robots::saturated_arm;
+
+use pulvinus_common::catalogue::Caps;
+use pulvinus_common::genome::DEFAULT_LAYOUT;
+use pulvinus_common::scenario::Scenario;
+use pulvinus_common::{BodyPlan, Environment, SeededRng, Variation, develop};
+use pulvinus_worker::{Outcome, PhysicsSettings, RunOptions, run};
+use rand::SeedableRng;
+
+fn servo_model(plan: &BodyPlan, settings: &PhysicsSettings) -> lagrangian::Servo {
+    lagrangian::Servo {
+        stiffness: settings.stiffness as f64,
+        damping: settings.damping as f64,
+        max_torque: plan.joints[0].max_torque,
+        max_speed: plan.joints[0].max_speed,
+    }
+}
+
+fn traced(plan: &BodyPlan, scenario: &Scenario, settings: &PhysicsSettings) -> Outcome {
+    run(plan, scenario, settings, RunOptions { trace: true })
+}
+
+fn angles(outcome: &Outcome) -> Vec<Vec<f64>> {
+    outcome
+        .trace
+        .as_ref()
+        .unwrap()
+        .steps
+        .iter()
+        .map(|s| s.angles.clone())
+        .collect()
+}
+
+/// The saturated arm against the Lagrangian reference under `settings`:
+/// the worst servo difference through the first 0.6 s, and at rest (the
+/// end of a 2 s episode), degrees.
+fn saturated_arm_errors(settings: &PhysicsSettings) -> (f64, f64) {
+    let plan = saturated_arm();
+    let scenario = Scenario {
+        environment: Environment::Stationary,
+        episode_seconds: 2.0,
+        ..Scenario::default()
+    };
+    let ours = traced(&plan, &scenario, settings);
+    assert!(
+        ours.evaluation.status.is_ok(),
+        "{:?}",
+        ours.evaluation.status
+    );
+    assert_eq!(ours.contact_steps, 0, "the arm must touch nothing");
+    let reference = lagrangian::simulate(&plan, &scenario, servo_model(&plan, settings), 1e-4);
+    assert!(reference.within_limits(0.01));
+    let peak = reference.angles.iter().map(|a| a[0]).fold(0.0, f64::max);
+    // The first servo is thrown well past its 27° target: it is saturated.
+    assert!(peak.to_degrees() > 35.0, "peak {:.1}°", peak.to_degrees());
+    let worst = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs().to_degrees())
+            .fold(0.0, f64::max)
+    };
+    let ours = angles(&ours);
+    let early_steps = (0.6 / scenario.control_period).round() as usize + 1;
+    let early = ours
+        .iter()
+        .zip(&reference.angles)
+        .take(early_steps)
+        .map(|(a, b)| worst(a, b))
+        .fold(0.0, f64::max);
+    let at_rest = worst(ours.last().unwrap(), reference.angles.last().unwrap());
+    (early, at_rest)
+}
+
+/// rapier, its hidden joint damping gone and its motor aimed at the
+/// setpoint, converges on the saturated arm to the Lagrangian reference:
+/// at 1 ms steps it is within 2° through the first 0.6 s and 0.5° at rest.
+/// (At the default 5 ms the first-order step errs by several degrees
+/// while the servo is saturated; the accuracy bench prints every setting.)
+#[test]
+fn saturated_arm_follows_the_lagrangian_reference_at_1_ms() {
+    let fine = PhysicsSettings::from_spec("dt=1,it=1").unwrap();
+    let (early, at_rest) = saturated_arm_errors(&fine);
+    let (default_early, default_at_rest) = saturated_arm_errors(&PhysicsSettings::default());
+    eprintln!(
+        "saturated arm, worst servo difference from the Lagrangian reference: 1 ms {early:.2}° in the first 0.6 s, {at_rest:.3}° at rest; default {default_early:.2}°, {default_at_rest:.3}°"
+    );
+    assert!(early <= 2.0, "{early:.3}° apart in the first 0.6 s");
+    assert!(at_rest <= 0.5, "{at_rest:.3}° apart at rest");
+    assert!(
+        default_at_rest <= 0.5,
+        "default: {default_at_rest:.3}° apart at rest"
+    );
+}
+
+/// The reference itself: halving its step changes the saturated arm's
+/// motion by far less than the bounds it is used for.
+#[test]
+fn lagrangian_reference_is_converged() {
+    let plan = saturated_arm();
+    let scenario = Scenario {
+        environment: Environment::Stationary,
+        episode_seconds: 1.0,
+        ..Scenario::default()
+    };
+    let servo = servo_model(&plan, &PhysicsSettings::default());
+    let coarse = lagrangian::simulate(&plan, &scenario, servo, 2e-4);
+    let fine = lagrangian::simulate(&plan, &scenario, servo, 1e-4);
+    let worst = coarse
+        .angles
+        .iter()
+        .flatten()
+        .zip(fine.angles.iter().flatten())
+        .map(|(a, b)| (a - b).abs().to_degrees())
+        .fold(0.0, f64::max);
+    assert!(worst < 0.01, "0.2 ms and 0.1 ms differ by {worst}°");
+}
+
+/// The two references agree with each other on the saturated arm: MuJoCo
+/// at 0.1 ms running the exported MJCF, and the Lagrangian model.
+#[test]
+fn mujoco_and_the_lagrangian_model_agree_on_the_saturated_arm() {
+    let plan = saturated_arm();
+    let scenario = Scenario {
+        environment: Environment::Stationary,
+        episode_seconds: 2.0,
+        ..Scenario::default()
+    };
+    let settings = PhysicsSettings::default();
+    let ours = traced(&plan, &scenario, &settings);
+    let job = mujoco::job(
+        &plan,
+        &settings,
+        scenario.control_period,
+        ours.trace.as_ref().unwrap(),
+    );
+    let (_, runs) = mujoco::run(vec![job]);
+    assert_eq!(runs[0].contact_steps, 0);
+    let lagrangian = lagrangian::simulate(&plan, &scenario, servo_model(&plan, &settings), 1e-4);
+    let worst = runs[0]
+        .angles
+        .iter()
+        .flatten()
+        .zip(lagrangian.angles.iter().flatten())
+        .map(|(a, b)| (a - b).abs().to_degrees())
+        .fold(0.0, f64::max);
+    eprintln!("saturated arm: MuJoCo and the Lagrangian model at most {worst:.3}° apart");
+    assert!(
+        worst < 0.2,
+        "MuJoCo and the Lagrangian model {worst:.3}° apart"
+    );
+}
+
+/// Random robots with 1–3 servos that touch nothing but their base: the
+/// simulator's servo angles against MuJoCo's (RMS over the episode), and
+/// MuJoCo against the Lagrangian model.
+#[test]
+fn contact_free_robots_follow_mujoco() {
+    let settings = PhysicsSettings::default();
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(5);
+    let scenario = Scenario {
+        environment: Environment::Stationary,
+        episode_seconds: 2.0,
+        ..Scenario::default()
+    };
+    let mut robots = Vec::new();
+    while robots.len() < 6 {
+        let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        let plan = develop(&g, scenario.environment, &Caps::inventory()).unwrap();
+        if !(1..=3).contains(&plan.joints.len()) {
+            continue;
+        }
+        let ours = traced(&plan, &scenario, &settings);
+        if ours.evaluation.status.is_ok() && ours.contact_steps == 0 {
+            robots.push((plan, ours));
+        }
+    }
+    let jobs = robots
+        .iter()
+        .map(|(plan, ours)| {
+            mujoco::job(
+                plan,
+                &settings,
+                scenario.control_period,
+                ours.trace.as_ref().unwrap(),
+            )
+        })
+        .collect();
+    let (_, runs) = mujoco::run(jobs);
+    let mut worst_rms = 0.0f64;
+    for ((plan, ours), reference) in robots.iter().zip(&runs) {
+        if reference.contact_steps > 0 {
+            continue;
+        }
+        let rms = mujoco::servo_rms(&angles(ours), &reference.angles);
+        worst_rms = rms.iter().copied().fold(worst_rms, f64::max);
+        let lagrangian = lagrangian::simulate(plan, &scenario, servo_model(plan, &settings), 1e-4);
+        if lagrangian.within_limits(0.01) {
+            let apart = mujoco::servo_rms(&lagrangian.angles, &reference.angles);
+            let apart = apart.iter().copied().fold(0.0, f64::max).to_degrees();
+            assert!(
+                apart < 0.05,
+                "MuJoCo and the Lagrangian model {apart:.3}° RMS apart"
+            );
+        }
+    }
+    eprintln!(
+        "contact-free robots: worst servo RMS against MuJoCo {:.3}°",
+        worst_rms.to_degrees()
+    );
+    assert!(
+        worst_rms.to_degrees() <= 0.5,
+        "a servo {:.3}° RMS from MuJoCo",
+        worst_rms.to_degrees()
+    );
+}
