@@ -246,4 +246,27 @@ mod tests {
             }
         }
     }
+
+    /// Measured motion that creeps (a panel turned by a single hinge 1e-5
+    /// rad, ~0.0006°, a step): every step's turn counts, exactly. The panel
+    /// turns with its servo's angle, so its movement is Σ|Δθ|.
+    #[test]
+    fn creeping_motion_moves_exactly_as_far_as_its_hinge() {
+        let plan = plan_of(Environment::Stationary);
+        let scenario = Scenario {
+            environment: Environment::Stationary,
+            ..Scenario::default()
+        };
+        let steps: Vec<_> = (0..scenario.steps())
+            .map(|k| (vec![0.0], vec![1e-5 * k as f64]))
+            .collect();
+        let (evaluation, _) = score_motion(&plan, &scenario, &steps);
+        let hinge: f64 = 1e-5 * (scenario.steps() - 1) as f64;
+        assert!(
+            (evaluation.angular_movement - hinge).abs() <= 1e-9 * hinge,
+            "{} against {hinge}",
+            evaluation.angular_movement
+        );
+        assert!(evaluation.movement_trace[1..].iter().all(|&x| x > 0.0));
+    }
 }

@@ -171,6 +171,25 @@ enum Command {
         #[command(flatten)]
         conditions: Conditions,
     },
+    /// Write a robot as MJCF for MuJoCo, with the simulator's physics: one
+    /// body per rigid segment with its boxes and masses, a hinge per servo
+    /// (±90°, no joint damping), the servo model as a general actuator
+    /// (force 20·ctrl − 20·q − 0.5·q̇ within ±1.5 N·m: feed it
+    /// ctrl = s + (d/k)·ṡ for a setpoint s), the floor, the environment's
+    /// obstacles and the simulator's contact filter. The project's MuJoCo
+    /// reference runs exactly this file (see docs/physics.md).
+    ExportMjcf {
+        /// The genome (JSON): a genome file, or a run's best.json.
+        genome: PathBuf,
+        /// The MJCF file to write.
+        #[arg(long, short)]
+        out: PathBuf,
+        #[command(flatten)]
+        conditions: Conditions,
+        /// MuJoCo's time step, s.
+        #[arg(long, default_value_t = 1e-4, allow_negative_numbers = true)]
+        timestep: f64,
+    },
     /// Write a build sheet (Markdown): the bill of modules against the lab
     /// inventory, servo IDs, and assembly steps in order; with --out, a
     /// picture of the robot (SVG) is written beside it and shown.
@@ -688,6 +707,21 @@ fn run(cli: Cli) -> Result<()> {
                 .and_then(|s| s.to_str())
                 .unwrap_or("robot");
             write_output(&out, urdf::urdf(&plan, name).as_bytes())?;
+            eprintln!("{}: {}", out.display(), summary(&plan));
+        }
+        Command::ExportMjcf {
+            genome,
+            out,
+            conditions,
+            timestep,
+        } => {
+            anyhow::ensure!(
+                timestep.is_finite() && timestep > 0.0 && timestep <= 0.05,
+                "--timestep {timestep}: expected 0 < s ≤ 0.05"
+            );
+            let plan = develop(&load_genome(&genome)?, conditions.env, &conditions.caps()?)?;
+            let mjcf = pulvinus_worker::mjcf::mjcf(&plan, &PhysicsSettings::default(), timestep);
+            write_output(&out, mjcf.as_bytes())?;
             eprintln!("{}: {}", out.display(), summary(&plan));
         }
         Command::BuildSheet {

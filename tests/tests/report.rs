@@ -215,3 +215,51 @@ fn an_exported_urdf_loads_and_steps_in_mujoco() {
         .sum();
     assert!((seen["moving_mass"].as_f64().unwrap() - moving).abs() < 1e-9);
 }
+
+#[test]
+fn an_exported_mjcf_loads_in_mujoco_with_one_actuator_per_servo() {
+    let dir = tempfile::tempdir().unwrap();
+    let genome = random_genome(dir.path());
+    let plan: serde_json::Value =
+        serde_json::from_str(&run_ok(master().arg("develop").arg(&genome))).unwrap();
+    let mjcf = dir.path().join("robot.xml");
+    run_ok(
+        master()
+            .arg("export-mjcf")
+            .arg(&genome)
+            .arg("-o")
+            .arg(&mjcf),
+    );
+    let check = "import json, sys, mujoco\n\
+                 m = mujoco.MjModel.from_xml_path(sys.argv[1]); d = mujoco.MjData(m)\n\
+                 for _ in range(100): mujoco.mj_step(m, d)\n\
+                 print(json.dumps({'joints': m.njnt, 'actuators': m.nu, 'timestep': m.opt.timestep,\n\
+                   'damping': m.dof_damping.tolist(), 'finite': bool((abs(d.qpos) < 10).all())}))";
+    let seen: serde_json::Value = serde_json::from_str(&run_ok(
+        std::process::Command::new("python3")
+            .args(["-c", check])
+            .arg(&mjcf),
+    ))
+    .unwrap();
+    let servos = plan["joints"].as_array().unwrap().len() as u64;
+    assert_eq!(seen["joints"].as_u64().unwrap(), servos);
+    assert_eq!(seen["actuators"].as_u64().unwrap(), servos);
+    assert_eq!(seen["timestep"].as_f64().unwrap(), 1e-4);
+    assert!(
+        seen["damping"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|d| d.as_f64() == Some(0.0))
+    );
+    assert_eq!(seen["finite"], true);
+    // Bad input is refused with a clear error.
+    let out = master()
+        .arg("export-mjcf")
+        .arg(&genome)
+        .args(["-o", "/dev/null", "--timestep", "-1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--timestep"));
+}

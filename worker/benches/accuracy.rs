@@ -228,6 +228,8 @@ fn main() {
 
     let mut tallies: Vec<Tally> = settings.iter().map(|_| Tally::default()).collect();
     let mut mujoco_light = Vec::new();
+    // The two independent references against each other.
+    let mut references_apart = Vec::new();
     let (mut contact_free, mut chaotic, mut lagrangian_robots) = (0, 0, 0);
     let servos: usize = robots.iter().map(|r| r.plan.joints.len()).sum();
     for (robot, reference) in robots.iter().zip(&references) {
@@ -257,6 +259,9 @@ fn main() {
         });
         let lagrangian = lagrangian.filter(|l| l.within_limits(0.01));
         lagrangian_robots += usize::from(lagrangian.is_some());
+        if let Some(l) = &lagrangian {
+            references_apart.extend(rms_deg(&l.angles, &reference.angles));
+        }
         for (tally, got) in tallies.iter_mut().zip(&robot.candidates) {
             if !got.evaluation.status.is_ok() {
                 tally.unstable += 1;
@@ -314,6 +319,12 @@ fn main() {
     );
     println!(
         "chaotic (rapier at 1 ms, 4 and 16 iterations, > 0.1° RMS apart on a servo): {chaotic} robots; Lagrangian model (1–3 servos, contact-free, inside ±90°): {lagrangian_robots} robots"
+    );
+    let references_apart = sorted(references_apart);
+    println!(
+        "MuJoCo against the Lagrangian model on those: servo RMS p95 {:.3}°, max {:.3}°",
+        percentile(&references_apart, 0.95),
+        references_apart.last().copied().unwrap_or(f64::NAN)
     );
     println!(
         "servo RMS in degrees; arm = the saturated two-servo arm against the Lagrangian model"

@@ -18,6 +18,9 @@
 //!    contact, the contacts, which a world whose motors rest does not make).
 //! 5. With `--genome FILE` (a genome, or a run's best.json), the same for
 //!    that robot.
+//! 6. The articulated core (`pulvinus_worker::articulated`, contact-free so
+//!    far) on the fixed robot, which touches nothing: its whole episode,
+//!    and the part of it spent scoring the motion (rays, normals).
 //!
 //! `cargo bench -p pulvinus-worker --bench evaluate -- [--genomes N] [--reps R]
 //! [--genome FILE] [--no-revolve2]`.
@@ -185,6 +188,7 @@ fn main() {
         reps,
         revolve2,
     );
+    time_articulated(&robot, &scenario, &settings, reps, revolve2);
     // The fixed robot never touches anything; evolved ones lean on the
     // floor, and contacts cost.
     let evolved = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
@@ -280,4 +284,45 @@ fn time_robot(
         ),
         None => println!(),
     }
+}
+
+/// Times the articulated core's contact-free episode of `robot` (5 ms
+/// steps, 1 ms servo substeps), and within it the scoring of the motion.
+fn time_articulated(
+    robot: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    reps: usize,
+    revolve2: Option<f64>,
+) {
+    let mut whole = Vec::new();
+    let mut scoring = Vec::new();
+    for _ in 0..reps.max(3) * 2 {
+        let start = Instant::now();
+        let (evaluation, trace) =
+            pulvinus_worker::articulated::contact_free_episode(robot, scenario, settings, 5)
+                .expect("at most 8 servos");
+        whole.push(start.elapsed().as_secs_f64());
+        assert!(evaluation.status.is_ok(), "{:?}", evaluation.status);
+        let steps: Vec<(Vec<f64>, Vec<f64>)> = trace
+            .steps
+            .iter()
+            .map(|s| (s.targets.clone(), s.angles.clone()))
+            .collect();
+        let start = Instant::now();
+        let _ = pulvinus_common::light::score_motion(robot, scenario, &steps);
+        scoring.push(start.elapsed().as_secs_f64());
+    }
+    let (whole, scoring) = (median(whole), median(scoring));
+    let steps = scenario.steps() as f64 * settings.substeps(scenario.control_period) as f64;
+    let against = revolve2.map_or(String::new(), |r| {
+        format!(", {:.1}× faster than Revolve2", r / whole)
+    });
+    println!(
+        "  articulated core, contact-free (5 ms steps, 5 servo substeps): {:.2} ms per evaluation{against}; dynamics {:.2} ms ({:.2} µs per 5 ms step), scoring the motion {:.2} ms",
+        whole * 1e3,
+        (whole - scoring) * 1e3,
+        (whole - scoring) * 1e6 / steps,
+        scoring * 1e3
+    );
 }

@@ -9,6 +9,7 @@
 //! connection loop to the master, generic over an `Evaluator`, and the
 //! `worker` binary runs it with the simulator.
 
+pub mod articulated;
 pub mod client;
 pub mod mjcf;
 pub mod settings;

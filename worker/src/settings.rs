@@ -1,41 +1,43 @@
 //! The physics tunables in one `Copy` struct, with the defaults chosen by
-//! measurement against a 1 ms reference (`cargo bench -p pulvinus-worker
-//! --bench accuracy`; figures in the README and the doc below).
+//! measurement against independent references (MuJoCo at 0.1 ms and a
+//! Lagrangian model; `cargo bench -p pulvinus-worker --bench accuracy`;
+//! figures in docs/physics.md and the doc below).
 
 use serde::{Deserialize, Serialize};
 
-/// How the simulator steps rapier inside each control period.
+/// How the simulator steps rapier inside each control period, and the
+/// servo model's gains.
 ///
-/// The defaults were chosen with `cargo bench -p pulvinus-worker --bench
-/// accuracy`, against the same scenarios at 1 ms and 4 solver iterations
-/// (random robots at the paper's caps, random environments, their own
-/// controllers; 300 robots, 1176 servos, 234 well-posed, on 2026-12-14):
+/// **The servo model** (docs/model.md): torque
+/// τ = clamp(k·(s − θ) + d·(ṡ − θ̇), ±1.5 N·m) with k = [`stiffness`],
+/// d = [`damping`], the setpoint s slewed at 5.236 rad/s. Nothing else acts
+/// on a joint: rapier's own default multibody joint damping is set to 0
+/// (`world.rs`), and the motor is aimed at the setpoint (`sim.rs`).
 ///
-/// | physics step / iterations | servo RMS p95 / max, well-posed robots | hinge gap max | ms per evaluation |
-/// |---|---|---|---|
-/// | 10 ms / 1 | 0.73° / 2.41° | 0 | 5.1 |
-/// | 6.25 ms / 1 | 0.47° / 0.86° | 0 | 7.4 |
-/// | **5 ms / 1** | **0.37° / 0.81°** | **0** | **9.0** |
-/// | 5 ms / 2 | 0.24° / 0.59° | 0 | 14.2 |
+/// The defaults against MuJoCo at 0.1 ms, on 297 random robots at the
+/// paper's caps in random environments (194 touch nothing but their base,
+/// 68 are chaotic), servo RMS in degrees, on 2026-12-15:
 ///
-/// (rapier's "iterations" are substeps of its soft-step solver; more of
-/// them inside one 10 or 25 ms step are cheaper than shorter steps but,
-/// on 60 robots less accurate: 10 ms / 2 reaches 1.1° max, 25 ms / 5 1.3°.)
-/// 6.25 ms also meets the 1° bound, with a third more energy error (p95
-/// 9.6 % against 7.0 %); 5 ms is what V-REP ran in the paper.
+/// | physics step / iterations | touch nothing: p95 / max | not chaotic: median / p95 | saturated arm vs Lagrangian: first 0.6 s / at rest | ρ light | ms per evaluation |
+/// |---|---|---|---|---|---|
+/// | **5 ms / 1** | **0.21 / 1.19** | **0.015 / 0.70** | **7.09 / 0.32** | 0.9997 | 11.6 |
+/// | 5 ms / 2 | 0.14 / 0.55 | 0.061 / 0.40 | 5.63 / 0.10 | 0.9967 | 16.7 |
+/// | 2.5 ms / 1 | 0.10 / 0.36 | 0.008 / 0.41 | 3.96 / 0.10 | 0.9997 | 20.8 |
+/// | 1 ms / 1 | 0.04 / 0.32 | 0.004 / 0.35 | 1.73 / 0.018 | 0.9996 | 47.6 |
 ///
 /// So: multibody joints (no drift by construction), physics every 5 ms
 /// (10 substeps of the 50 ms control step, as V-REP ran the paper's), one
-/// solver iteration, a force-based position motor of stiffness 20 N·m/rad
-/// and damping 0.5 N·m·s/rad capped at 1.5 N·m, its setpoint slewed at the
-/// servo's 5.236 rad/s. About a quarter of random robots are *not*
-/// well-posed: a stalled servo pressing a module into the floor, or a heavy
-/// arm at the torque limit that can fall either way. On those even the
-/// 1 ms references at 4 and 16 iterations disagree (by up to 68°), so no
-/// setting can match them; friction is the main driver (0 → ~1° p95), so
-/// it is set to 0.5, a plausible value for printed plastic on a table, not
-/// tuned for accuracy. `length_unit` 0.1 m scales rapier's contact
-/// tolerances to robots 5-30 cm across (its default assumes 1 m bodies).
+/// solver iteration. Freely moving robots are within a fraction of a degree
+/// of MuJoCo and fitness ranks agree with it; a servo thrown past its
+/// torque cap (the two-servo arm of `tests/references.rs`) is off by
+/// several degrees for a few tenths of a second, the error of a
+/// first-order step, which only 1 ms steps bring under 2°. Friction is
+/// 0.5, a plausible value for printed plastic on a table. `length_unit`
+/// 0.1 m scales rapier's contact tolerances to robots 5-30 cm across (its
+/// default assumes 1 m bodies).
+///
+/// [`stiffness`]: PhysicsSettings::stiffness
+/// [`damping`]: PhysicsSettings::damping
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PhysicsSettings {
@@ -54,9 +56,10 @@ pub struct PhysicsSettings {
     /// Contacts between the robot and the floor, obstacles and itself; off
     /// only for studies (segments then pass through everything).
     pub contacts: bool,
-    /// Motor stiffness, N·m/rad.
+    /// The servo model's stiffness k, N·m/rad.
     pub stiffness: f32,
-    /// Motor damping, N·m·s/rad.
+    /// The servo model's damping d, N·m·s/rad (on ṡ − θ̇, inside the
+    /// torque cap; there is no other joint damping).
     pub damping: f32,
     /// A body faster than this (m/s) marks the run unstable.
     pub max_linear_speed: f32,
@@ -85,8 +88,9 @@ impl Default for PhysicsSettings {
 }
 
 impl PhysicsSettings {
-    /// The fine reference the defaults are measured against: 1 ms steps,
-    /// 4 solver iterations, the same motor.
+    /// rapier's own fine setting: 1 ms steps, 4 solver iterations, the same
+    /// motor. (The independent references are MuJoCo and the Lagrangian
+    /// model of the tests; this one tells chaotic robots apart.)
     pub fn reference() -> Self {
         PhysicsSettings {
             physics_dt: 0.001,

@@ -9,7 +9,7 @@
 //!   no joint drift by construction; one multibody per branch off the base,
 //!   see [`MultibodyLayout`]), driven by a force-based position motor
 //!   capped at the servo torque, with ±90° limits.
-//! - Self-collision is filtered (see `../shared/PHYSICS.md`): a segment
+//! - Self-collision is filtered (see docs/physics.md): a segment
 //!   does not touch its parent, children, siblings, grandparent or
 //!   grandchildren, or the base segment; panels touch only the floor and
 //!   obstacles; everything touches the floor and obstacles.

@@ -227,3 +227,70 @@ fn contact_free_robots_follow_mujoco() {
         worst_rms.to_degrees()
     );
 }
+
+/// The articulated core's whole episode (motion scored like any measured
+/// motion) on random robots of 1–8 servos that touch nothing: its servo
+/// angles against MuJoCo's, RMS per servo, p95 ≤ 0.5°.
+#[test]
+fn the_articulated_core_follows_mujoco_on_contact_free_robots() {
+    let settings = PhysicsSettings::default();
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(31);
+    let scenario = Scenario {
+        environment: Environment::Stationary,
+        episode_seconds: 2.0,
+        ..Scenario::default()
+    };
+    let mut robots = Vec::new();
+    while robots.len() < 10 {
+        let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        let plan = develop(&g, scenario.environment, &Caps::inventory()).unwrap();
+        if plan.joints.is_empty() {
+            continue;
+        }
+        let rapier = traced(&plan, &scenario, &settings);
+        if rapier.evaluation.status.is_ok() && rapier.contact_steps == 0 {
+            robots.push((plan, rapier));
+        }
+    }
+    let jobs = robots
+        .iter()
+        .map(|(plan, rapier)| {
+            mujoco::job(
+                plan,
+                &settings,
+                scenario.control_period,
+                rapier.trace.as_ref().unwrap(),
+            )
+        })
+        .collect();
+    let (_, runs) = mujoco::run(jobs);
+    let mut rms = Vec::new();
+    for ((plan, rapier), reference) in robots.iter().zip(&runs) {
+        if reference.contact_steps > 0 {
+            continue;
+        }
+        let (evaluation, trace) =
+            pulvinus_worker::articulated::contact_free_episode(plan, &scenario, &settings, 5)
+                .unwrap();
+        assert!(evaluation.status.is_ok(), "{:?}", evaluation.status);
+        let ours: Vec<Vec<f64>> = trace.steps.iter().map(|s| s.angles.clone()).collect();
+        rms.extend(mujoco::servo_rms(&ours, &reference.angles));
+        // The same motion earns the same light as rapier's, scored apart.
+        let light = rapier.evaluation.light;
+        assert!(
+            (evaluation.light - light).abs() <= 0.02 * light.max(0.05),
+            "light {} against rapier's {light}",
+            evaluation.light
+        );
+    }
+    rms.sort_by(f64::total_cmp);
+    let p95 = rms[((rms.len() - 1) as f64 * 0.95).round() as usize].to_degrees();
+    eprintln!(
+        "articulated core on {} servos against MuJoCo: RMS p95 {p95:.3}°, max {:.3}°",
+        rms.len(),
+        rms.last().unwrap().to_degrees()
+    );
+    assert!(rms.len() >= 10);
+    assert!(p95 <= 0.5, "servo RMS p95 {p95:.3}° from MuJoCo");
+}

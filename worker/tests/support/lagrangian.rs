@@ -131,7 +131,7 @@ impl Model {
     }
 
     /// Mass matrix and gravity's generalised force at q.
-    fn mass_and_gravity(&self, q: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+    pub fn mass_and_gravity(&self, q: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
         let n = self.joints;
         let x = self.displacements(q);
         // Current hinge points and axes of every joint.

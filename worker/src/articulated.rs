@@ -1,0 +1,585 @@
+//! A purpose-built reduced-coordinate core for these robots: the dynamics
+//! of a fixed-base tree of at most [`MAX_JOINTS`] hinges, each segment one
+//! rigid body, driven by the servo model and held by its ±90° limits.
+//!
+//! Written here rather than taken from a crate because no maintained Rust
+//! crate offers articulated-body dynamics for small trees without a whole
+//! engine around it (rapier's multibodies build dense, heap-allocated
+//! matrices every step; that cost is what this core removes).
+//!
+//! - **Dynamics** in f64 with fixed-size storage, nothing allocated per
+//!   step: forward kinematics, the mass matrix by the composite-rigid-body
+//!   algorithm, gravity and Coriolis terms by recursive Newton–Euler, and a
+//!   Cholesky factorisation.
+//! - **Steps.** The mass matrix and the bias forces are built once per
+//!   physics step (`h_outer`, 5 ms by default) and held over
+//!   `inner` substeps (1 ms), in which the servo, the stiff part of the
+//!   motion, is integrated implicitly. A first-order step of the whole
+//!   dynamics at 5 ms errs by 7° on a torque-saturated arm; holding the
+//!   slowly varying terms and substepping the servo brings that under 2°
+//!   for a fifth of the cost of 1 ms steps throughout (measured with the
+//!   Lagrangian model of the tests).
+//! - **The servo** is exactly the model's: the torque
+//!   τ = clamp(k·(s − θ) + d·(ṡ − θ̇), ±τmax), taken at the end of each
+//!   substep (implicit in θ and θ̇), with the clamp solved exactly: each joint
+//!   is either tracking (implicit spring), saturated (constant ±τmax) or
+//!   held at a limit (velocity prescribed), and the set is settled by
+//!   iterating the coupled solve until no joint changes.
+//! - **Limits** are inelastic stops: a substep that would carry a joint
+//!   past ±90° is solved with that joint landing on its limit, as long as
+//!   the limit has to push (otherwise the joint is released).
+//! - **Same bits everywhere**: trigonometry through `libm`, a fixed
+//!   iteration order, no FMA (Rust does not contract `a * b + c`).
+//!
+//! Contacts are not here yet: this core moves robots that touch nothing
+//! but their base, and [`contact_free_episode`] scores such a robot's
+//! episode (for the tests and the speed bench). The simulator uses rapier
+//! until contacts are in.
+
+use crate::settings::PhysicsSettings;
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use pulvinus_common::BodyPlan;
+use pulvinus_common::controller::Controller;
+use pulvinus_common::light::score_motion;
+use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace};
+
+/// The most hinges a tree may have (the lab's 8 servos).
+pub const MAX_JOINTS: usize = 8;
+
+/// A joint-space vector (entries past the tree's joints stay 0).
+pub type Vec8 = SVector<f64, MAX_JOINTS>;
+type Mat8 = SMatrix<f64, MAX_JOINTS, MAX_JOINTS>;
+
+const GRAVITY: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
+
+/// Why a body plan cannot be simulated by this core.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum TreeError {
+    #[error("{0} servos: the articulated core takes at most {MAX_JOINTS}")]
+    TooManyJoints(usize),
+    #[error("segment {0} is not ordered after its parent")]
+    Unordered(usize),
+}
+
+/// The servo model's parameters for one joint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ServoModel {
+    /// k, N·m/rad.
+    pub stiffness: f64,
+    /// d, N·m·s/rad.
+    pub damping: f64,
+    /// τmax, N·m.
+    pub max_torque: f64,
+    /// Limits, rad.
+    pub lower: f64,
+    pub upper: f64,
+}
+
+/// Rotation about x by `angle`.
+fn rot_x(angle: f64) -> Matrix3<f64> {
+    let (s, c) = (libm::sin(angle), libm::cos(angle));
+    Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
+}
+
+/// The tree: constant data of the robot.
+#[derive(Clone, Debug)]
+pub struct Tree {
+    n: usize,
+    /// The parent joint of each joint's body (None: hangs on the base).
+    parent: [Option<usize>; MAX_JOINTS],
+    /// The body frame at zero angle in its parent's frame (or the world
+    /// for a body on the base): rotation and origin (the hinge).
+    rest_rotation: [Matrix3<f64>; MAX_JOINTS],
+    rest_origin: [Vector3<f64>; MAX_JOINTS],
+    mass: [f64; MAX_JOINTS],
+    /// Centre of mass and inertia about it, body frame.
+    centre: [Vector3<f64>; MAX_JOINTS],
+    inertia: [Matrix3<f64>; MAX_JOINTS],
+    servo: [ServoModel; MAX_JOINTS],
+}
+
+/// Where every body is, world frame.
+#[derive(Clone, Copy, Debug)]
+pub struct Kinematics {
+    pub rotation: [Matrix3<f64>; MAX_JOINTS],
+    /// The hinge point (body frame origin).
+    pub origin: [Vector3<f64>; MAX_JOINTS],
+    /// The hinge axis.
+    pub axis: [Vector3<f64>; MAX_JOINTS],
+    pub centre: [Vector3<f64>; MAX_JOINTS],
+    /// Angular velocity, and the velocity of the centre of mass.
+    pub angular_velocity: [Vector3<f64>; MAX_JOINTS],
+    pub velocity: [Vector3<f64>; MAX_JOINTS],
+}
+
+/// The state that moves: joint angles and velocities.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct State {
+    pub angle: Vec8,
+    pub velocity: Vec8,
+}
+
+impl Tree {
+    /// The tree of a body plan: body j is the segment that servo j turns.
+    pub fn new(plan: &BodyPlan, servo: impl Fn(usize) -> ServoModel) -> Result<Tree, TreeError> {
+        let n = plan.joints.len();
+        if n > MAX_JOINTS {
+            return Err(TreeError::TooManyJoints(n));
+        }
+        let mut tree = Tree {
+            n,
+            parent: [None; MAX_JOINTS],
+            rest_rotation: [Matrix3::identity(); MAX_JOINTS],
+            rest_origin: [Vector3::zeros(); MAX_JOINTS],
+            mass: [0.0; MAX_JOINTS],
+            centre: [Vector3::zeros(); MAX_JOINTS],
+            inertia: [Matrix3::zeros(); MAX_JOINTS],
+            servo: [servo(0); MAX_JOINTS],
+        };
+        for (j, joint) in plan.joints.iter().enumerate() {
+            let segment = &plan.segments[joint.child_segment];
+            let parent_segment = &plan.segments[joint.parent_segment];
+            tree.parent[j] = parent_segment.joint;
+            if let Some(p) = parent_segment.joint
+                && p >= j
+            {
+                return Err(TreeError::Unordered(joint.child_segment));
+            }
+            let rest = parent_segment.frame.inverse() * segment.frame;
+            tree.rest_rotation[j] = rest.rotation.to_rotation_matrix().into_inner();
+            tree.rest_origin[j] = rest.translation.vector;
+            // Mass properties of the segment's boxes, in its frame.
+            let to_body = segment.frame.inverse();
+            let shapes: Vec<_> = plan
+                .shapes
+                .iter()
+                .filter(|x| x.segment == joint.child_segment)
+                .collect();
+            let mass: f64 = shapes.iter().map(|x| x.mass).sum();
+            let centre = if mass > 0.0 {
+                shapes
+                    .iter()
+                    .map(|x| (to_body * x.obb.pose).translation.vector * x.mass)
+                    .sum::<Vector3<f64>>()
+                    / mass
+            } else {
+                Vector3::zeros()
+            };
+            let mut inertia = Matrix3::zeros();
+            for x in &shapes {
+                let (h, m) = (x.obb.half_extents, x.mass);
+                let own = Matrix3::from_diagonal(&Vector3::new(
+                    m / 3.0 * (h.y * h.y + h.z * h.z),
+                    m / 3.0 * (h.x * h.x + h.z * h.z),
+                    m / 3.0 * (h.x * h.x + h.y * h.y),
+                ));
+                let pose = to_body * x.obb.pose;
+                let r = pose.rotation.to_rotation_matrix().into_inner();
+                let d = pose.translation.vector - centre;
+                inertia += r * own * r.transpose()
+                    + (Matrix3::identity() * d.dot(&d) - d * d.transpose()) * m;
+            }
+            tree.mass[j] = mass;
+            tree.centre[j] = centre;
+            tree.inertia[j] = inertia;
+            tree.servo[j] = servo(j);
+        }
+        Ok(tree)
+    }
+
+    pub fn joints(&self) -> usize {
+        self.n
+    }
+
+    /// Joint accelerations under joint torques `torque` in `state`
+    /// (unused entries past the tree's joints are 0).
+    pub fn acceleration(&self, state: &State, torque: &Vec8) -> Vec8 {
+        let k = self.kinematics(state);
+        let mass = self.mass_matrix(&k);
+        let rhs = torque - self.bias(&k, state);
+        match mass.cholesky() {
+            Some(c) => c.solve(&rhs),
+            None => Vec8::from_element(f64::NAN),
+        }
+    }
+
+    /// Poses and velocities of every body for `state` (the base frame is
+    /// the world's).
+    pub fn kinematics(&self, state: &State) -> Kinematics {
+        let mut k = Kinematics {
+            rotation: [Matrix3::identity(); MAX_JOINTS],
+            origin: [Vector3::zeros(); MAX_JOINTS],
+            axis: [Vector3::zeros(); MAX_JOINTS],
+            centre: [Vector3::zeros(); MAX_JOINTS],
+            angular_velocity: [Vector3::zeros(); MAX_JOINTS],
+            velocity: [Vector3::zeros(); MAX_JOINTS],
+        };
+        for j in 0..self.n {
+            let (parent_rotation, parent_origin, parent_omega, parent_centre, parent_velocity) =
+                match self.parent[j] {
+                    Some(p) => (
+                        k.rotation[p],
+                        k.origin[p],
+                        k.angular_velocity[p],
+                        k.centre[p],
+                        k.velocity[p],
+                    ),
+                    None => (
+                        Matrix3::identity(),
+                        Vector3::zeros(),
+                        Vector3::zeros(),
+                        Vector3::zeros(),
+                        Vector3::zeros(),
+                    ),
+                };
+            let frame = parent_rotation * self.rest_rotation[j];
+            k.axis[j] = frame.column(0).into_owned();
+            k.rotation[j] = frame * rot_x(state.angle[j]);
+            k.origin[j] = parent_origin + parent_rotation * self.rest_origin[j];
+            k.centre[j] = k.origin[j] + k.rotation[j] * self.centre[j];
+            k.angular_velocity[j] = parent_omega + k.axis[j] * state.velocity[j];
+            // The hinge moves with the parent; the centre turns about it.
+            let hinge_velocity =
+                parent_velocity + parent_omega.cross(&(k.origin[j] - parent_centre));
+            k.velocity[j] =
+                hinge_velocity + k.angular_velocity[j].cross(&(k.centre[j] - k.origin[j]));
+        }
+        k
+    }
+
+    /// The joint-space mass matrix (composite-rigid-body algorithm).
+    fn mass_matrix(&self, k: &Kinematics) -> Mat8 {
+        // Composite of each subtree: mass, centre, inertia about that centre.
+        let mut mass = [0.0; MAX_JOINTS];
+        let mut centre = [Vector3::zeros(); MAX_JOINTS];
+        let mut inertia = [Matrix3::zeros(); MAX_JOINTS];
+        for j in 0..self.n {
+            mass[j] = self.mass[j];
+            centre[j] = k.centre[j] * self.mass[j];
+            inertia[j] = k.rotation[j] * self.inertia[j] * k.rotation[j].transpose();
+        }
+        // First moments and inertias about the world origin, summed leaf to root.
+        let about_origin = |m: f64, c: &Vector3<f64>, i: &Matrix3<f64>| {
+            i + (Matrix3::identity() * c.dot(c) - c * c.transpose()) * m
+        };
+        let mut origin_inertia = [Matrix3::zeros(); MAX_JOINTS];
+        for j in 0..self.n {
+            origin_inertia[j] = about_origin(self.mass[j], &k.centre[j], &inertia[j]);
+        }
+        for j in (0..self.n).rev() {
+            if let Some(p) = self.parent[j] {
+                mass[p] += mass[j];
+                let (cj, ij) = (centre[j], origin_inertia[j]);
+                centre[p] += cj;
+                origin_inertia[p] += ij;
+            }
+        }
+        let mut m = Mat8::zeros();
+        for i in 0..self.n {
+            if mass[i] == 0.0 {
+                continue;
+            }
+            // The subtree's inertia about joint i's hinge point.
+            let com = centre[i] / mass[i];
+            let about_com = origin_inertia[i]
+                - (Matrix3::identity() * com.dot(&com) - com * com.transpose()) * mass[i];
+            let d = com - k.origin[i];
+            let about_hinge =
+                about_com + (Matrix3::identity() * d.dot(&d) - d * d.transpose()) * mass[i];
+            // The wrench that accelerates the subtree about axis i.
+            let a = k.axis[i];
+            let force = a.cross(&d) * mass[i];
+            let moment = about_hinge * a;
+            m[(i, i)] = a.dot(&moment);
+            let mut j = self.parent[i];
+            while let Some(p) = j {
+                let value = k.axis[p].dot(&(moment + (k.origin[i] - k.origin[p]).cross(&force)));
+                m[(p, i)] = value;
+                m[(i, p)] = value;
+                j = self.parent[p];
+            }
+        }
+        for i in self.n..MAX_JOINTS {
+            m[(i, i)] = 1.0;
+        }
+        m
+    }
+
+    /// Joint torques that give zero joint acceleration: gravity, Coriolis
+    /// and centrifugal terms (recursive Newton–Euler).
+    fn bias(&self, k: &Kinematics, state: &State) -> Vec8 {
+        let mut alpha = [Vector3::zeros(); MAX_JOINTS];
+        let mut accel = [Vector3::zeros(); MAX_JOINTS];
+        let mut force = [Vector3::zeros(); MAX_JOINTS];
+        let mut moment = [Vector3::zeros(); MAX_JOINTS];
+        for j in 0..self.n {
+            let omega = k.angular_velocity[j];
+            let (parent_alpha, parent_omega, parent_accel, parent_centre) = match self.parent[j] {
+                Some(p) => (alpha[p], k.angular_velocity[p], accel[p], k.centre[p]),
+                None => (
+                    Vector3::zeros(),
+                    Vector3::zeros(),
+                    Vector3::zeros(),
+                    Vector3::zeros(),
+                ),
+            };
+            // With zero joint acceleration: the axis turns with the parent.
+            alpha[j] = parent_alpha + parent_omega.cross(&(k.axis[j] * state.velocity[j]));
+            let to_hinge = k.origin[j] - parent_centre;
+            let hinge_accel = parent_accel
+                + parent_alpha.cross(&to_hinge)
+                + parent_omega.cross(&parent_omega.cross(&to_hinge));
+            let arm = k.centre[j] - k.origin[j];
+            accel[j] = hinge_accel + alpha[j].cross(&arm) + omega.cross(&omega.cross(&arm));
+            let inertia = k.rotation[j] * self.inertia[j] * k.rotation[j].transpose();
+            force[j] = (accel[j] - GRAVITY) * self.mass[j];
+            // Moment about the hinge point.
+            moment[j] = inertia * alpha[j] + omega.cross(&(inertia * omega)) + arm.cross(&force[j]);
+        }
+        let mut tau = Vec8::zeros();
+        for j in (0..self.n).rev() {
+            tau[j] = k.axis[j].dot(&moment[j]);
+            if let Some(p) = self.parent[j] {
+                let (f, m) = (force[j], moment[j]);
+                force[p] += f;
+                moment[p] += m + (k.origin[j] - k.origin[p]).cross(&f);
+            }
+        }
+        tau
+    }
+}
+
+/// How a joint is solved in a substep.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Mode {
+    /// The servo tracks: implicit spring and damper.
+    Tracking,
+    /// The servo pushes with this constant torque (±τmax).
+    Saturated(f64),
+    /// Held on this limit (its velocity is prescribed).
+    AtLimit(f64),
+}
+
+/// The core: a tree and its state.
+#[derive(Clone, Debug)]
+pub struct Articulated {
+    pub tree: Tree,
+    pub state: State,
+    /// Servo torques applied in the last substep, N·m.
+    pub torque: Vec8,
+}
+
+impl Articulated {
+    pub fn new(tree: Tree) -> Articulated {
+        Articulated {
+            tree,
+            state: State {
+                angle: Vec8::zeros(),
+                velocity: Vec8::zeros(),
+            },
+            torque: Vec8::zeros(),
+        }
+    }
+
+    /// Advances by `inner` substeps of `h` seconds, the mass matrix and
+    /// bias held from the start. `setpoint[j]` is servo j's setpoint at the
+    /// start, `slew[j]` its rate (rad/s) over the whole step.
+    pub fn step(&mut self, h: f64, inner: usize, setpoint: &[f64], slew: &[f64]) {
+        let n = self.tree.n;
+        let k = self.tree.kinematics(&self.state);
+        let mass = self.tree.mass_matrix(&k);
+        let bias = self.tree.bias(&k, &self.state);
+        for sub in 0..inner {
+            let mut modes = [Mode::Tracking; MAX_JOINTS];
+            let q = self.state.angle;
+            let v0 = self.state.velocity;
+            // The setpoint at the end of this substep.
+            let target = |j: usize| setpoint[j] + slew[j] * h * (sub + 1) as f64;
+            let momentum = mass * v0 - bias * h;
+            let mut velocity = v0;
+            for _ in 0..4 * MAX_JOINTS {
+                let mut a = mass;
+                let mut rhs = momentum;
+                let mut prescribed = [false; MAX_JOINTS];
+                for j in 0..n {
+                    let s = &self.tree.servo[j];
+                    match modes[j] {
+                        Mode::Tracking => {
+                            a[(j, j)] += h * (h * s.stiffness + s.damping);
+                            rhs[j] += h * (s.stiffness * (target(j) - q[j]) + s.damping * slew[j]);
+                        }
+                        Mode::Saturated(t) => rhs[j] += h * t,
+                        Mode::AtLimit(limit) => {
+                            prescribed[j] = true;
+                            velocity[j] = (limit - q[j]) / h;
+                        }
+                    }
+                }
+                velocity = solve_with_prescribed(&a, &rhs, &velocity, &prescribed, n);
+                // The joint torques the solution implies.
+                let implied = (mass * velocity - momentum) / h;
+                let mut changed = false;
+                for j in 0..n {
+                    let s = &self.tree.servo[j];
+                    let spring = s.stiffness * (target(j) - q[j] - h * velocity[j])
+                        + s.damping * (slew[j] - velocity[j]);
+                    let next = q[j] + h * velocity[j];
+                    let mode = match modes[j] {
+                        Mode::Tracking | Mode::Saturated(_) if next > s.upper => {
+                            Mode::AtLimit(s.upper)
+                        }
+                        Mode::Tracking | Mode::Saturated(_) if next < s.lower => {
+                            Mode::AtLimit(s.lower)
+                        }
+                        Mode::Tracking if spring.abs() > s.max_torque => {
+                            Mode::Saturated(spring.clamp(-s.max_torque, s.max_torque))
+                        }
+                        Mode::Saturated(t) if spring.abs() <= s.max_torque || spring * t < 0.0 => {
+                            Mode::Tracking
+                        }
+                        Mode::AtLimit(limit) => {
+                            // The servo's torque plus the limit's must hold the
+                            // joint; the limit can only push away from itself.
+                            let servo = spring.clamp(-s.max_torque, s.max_torque);
+                            let stop = implied[j] - servo;
+                            let pushes = if limit > 0.0 {
+                                stop <= 0.0
+                            } else {
+                                stop >= 0.0
+                            };
+                            if pushes { modes[j] } else { Mode::Tracking }
+                        }
+                        m => m,
+                    };
+                    if mode != modes[j] {
+                        modes[j] = mode;
+                        changed = true;
+                    }
+                }
+                if !changed {
+                    break;
+                }
+            }
+            for j in 0..n {
+                let s = &self.tree.servo[j];
+                self.torque[j] = match modes[j] {
+                    Mode::Saturated(t) => t,
+                    _ => (s.stiffness * (target(j) - q[j] - h * velocity[j])
+                        + s.damping * (slew[j] - velocity[j]))
+                        .clamp(-s.max_torque, s.max_torque),
+                };
+            }
+            self.state.velocity = velocity;
+            for j in 0..n {
+                self.state.angle[j] = q[j] + h * velocity[j];
+            }
+        }
+    }
+}
+
+/// Solves a·v = rhs for the joints not `prescribed`, the prescribed ones
+/// keeping their value in `v` (their rows' residual is the torque that holds
+/// them). Cholesky of the free block; a has unit diagonal past `n`.
+fn solve_with_prescribed(
+    a: &Mat8,
+    rhs: &Vec8,
+    v: &Vec8,
+    prescribed: &[bool; MAX_JOINTS],
+    n: usize,
+) -> Vec8 {
+    let mut reduced = *a;
+    let mut b = *rhs;
+    for j in 0..MAX_JOINTS {
+        if j >= n || prescribed[j] {
+            // Move the known velocity to the right-hand side, and pin it.
+            for i in 0..MAX_JOINTS {
+                if i != j {
+                    b[i] -= a[(i, j)] * if j < n { v[j] } else { 0.0 };
+                    reduced[(i, j)] = 0.0;
+                    reduced[(j, i)] = 0.0;
+                }
+            }
+            reduced[(j, j)] = 1.0;
+            b[j] = if j < n { v[j] } else { 0.0 };
+        }
+    }
+    match reduced.cholesky() {
+        Some(c) => c.solve(&b),
+        // Not positive definite only if the state is already non-finite.
+        None => Vec8::from_element(f64::NAN),
+    }
+}
+
+/// One episode of a robot that touches nothing but its base, on the core:
+/// the servo setpoints slewed per physics step of `settings.physics_dt`,
+/// `servo_substeps` servo substeps in each; the angles at every control
+/// step scored as every measured motion is (`score_motion`: light, energy,
+/// angular movement, the trace). A non-finite state or a joint faster than
+/// the settings' angular bound is `unstable`. Contacts are not simulated:
+/// the caller makes sure the robot has none (the tests compare with MuJoCo's
+/// contact count).
+pub fn contact_free_episode(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    servo_substeps: usize,
+) -> Result<(Evaluation, Trace), TreeError> {
+    let n = plan.joints.len();
+    let tree = Tree::new(plan, |j| {
+        let joint = &plan.joints[j];
+        ServoModel {
+            stiffness: settings.stiffness as f64,
+            damping: settings.damping as f64,
+            max_torque: joint.max_torque,
+            lower: joint.lower_limit,
+            upper: joint.upper_limit,
+        }
+    })?;
+    let mut core = Articulated::new(tree);
+    let mut controllers: Vec<Controller> = plan
+        .joints
+        .iter()
+        .map(|j| Controller::new(&j.controller, scenario.control_period))
+        .collect();
+    let substeps = settings.substeps(scenario.control_period) as usize;
+    let outer = scenario.control_period / substeps as f64;
+    let inner = servo_substeps.max(1);
+    let mut setpoint = [0.0; MAX_JOINTS];
+    let mut slew = [0.0; MAX_JOINTS];
+    let mut steps = Vec::with_capacity(scenario.steps());
+    let mut status = Status::Ok;
+    'episode: for k in 0..scenario.steps() {
+        let angles: Vec<f64> = core.state.angle.iter().take(n).copied().collect();
+        let targets: Vec<f64> = controllers
+            .iter_mut()
+            .map(|c| Controller::target_angle(c.step()))
+            .collect();
+        steps.push((targets.clone(), angles));
+        for _ in 0..substeps {
+            for j in 0..n {
+                let max_step = plan.joints[j].max_speed * outer;
+                slew[j] = (targets[j] - setpoint[j]).clamp(-max_step, max_step) / outer;
+            }
+            core.step(outer / inner as f64, inner, &setpoint[..n], &slew[..n]);
+            for j in 0..n {
+                setpoint[j] += slew[j] * outer;
+            }
+            let bound = settings.max_angular_speed as f64;
+            if let Some(j) = (0..n).find(|&j| {
+                !(core.state.angle[j].is_finite() && core.state.velocity[j].abs() <= bound)
+            }) {
+                status = Status::Unstable(format!(
+                    "servo {} moved at {:.1} rad/s at t = {:.2} s",
+                    j + 1,
+                    core.state.velocity[j],
+                    k as f64 * scenario.control_period
+                ));
+                break 'episode;
+            }
+        }
+    }
+    if !status.is_ok() {
+        return Ok((Evaluation::failed(status), Trace::default()));
+    }
+    Ok(score_motion(plan, scenario, &steps))
+}

@@ -1,0 +1,201 @@
+//! The articulated core (`pulvinus_worker::articulated`) against the
+//! Lagrangian model of `support/lagrangian.rs`, which shares no code with
+//! it: the same accelerations at random states, and the same motion of the
+//! torque-saturated arm and of random contact-free robots.
+
+#[path = "support/lagrangian.rs"]
+mod lagrangian;
+#[path = "support/robots.rs"]
+mod robots;
+
+use nalgebra::DVector;
+use pulvinus_common::catalogue::Caps;
+use pulvinus_common::controller::Controller;
+use pulvinus_common::genome::DEFAULT_LAYOUT;
+use pulvinus_common::scenario::Scenario;
+use pulvinus_common::{BodyPlan, Environment, SeededRng, Variation, develop};
+use pulvinus_worker::PhysicsSettings;
+use pulvinus_worker::articulated::{Articulated, ServoModel, State, Tree, Vec8};
+use rand::{RngExt, SeedableRng};
+
+fn servo(plan: &BodyPlan, j: usize) -> ServoModel {
+    let settings = PhysicsSettings::default();
+    let joint = &plan.joints[j];
+    ServoModel {
+        stiffness: settings.stiffness as f64,
+        damping: settings.damping as f64,
+        max_torque: joint.max_torque,
+        lower: joint.lower_limit,
+        upper: joint.upper_limit,
+    }
+}
+
+fn servo_model(plan: &BodyPlan) -> lagrangian::Servo {
+    let settings = PhysicsSettings::default();
+    lagrangian::Servo {
+        stiffness: settings.stiffness as f64,
+        damping: settings.damping as f64,
+        max_torque: plan.joints[0].max_torque,
+        max_speed: plan.joints[0].max_speed,
+    }
+}
+
+fn random_robots(seed: u64, servos: std::ops::RangeInclusive<usize>) -> Vec<BodyPlan> {
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    while out.len() < 12 {
+        let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        let plan = develop(&g, Environment::Stationary, &Caps::inventory()).unwrap();
+        if servos.contains(&plan.joints.len()) {
+            out.push(plan);
+        }
+    }
+    out
+}
+
+/// The core's joint accelerations equal the Lagrangian model's at random
+/// angles, velocities and torques, on robots of 1–8 servos.
+#[test]
+fn accelerations_match_the_lagrangian_model() {
+    let mut rng = SeededRng::seed_from_u64(9);
+    let mut worst = 0.0f64;
+    for plan in random_robots(4, 1..=8) {
+        let n = plan.joints.len();
+        let tree = Tree::new(&plan, |j| servo(&plan, j)).unwrap();
+        let model = lagrangian::Model::new(&plan);
+        for _ in 0..5 {
+            let mut state = State {
+                angle: Vec8::zeros(),
+                velocity: Vec8::zeros(),
+            };
+            let mut torque = Vec8::zeros();
+            for j in 0..n {
+                state.angle[j] = rng.random_range(-1.5..1.5);
+                state.velocity[j] = rng.random_range(-5.0..5.0);
+                torque[j] = rng.random_range(-1.5..1.5);
+            }
+            let ours = tree.acceleration(&state, &torque);
+            let q = DVector::from_iterator(n, state.angle.iter().take(n).copied());
+            let qd = DVector::from_iterator(n, state.velocity.iter().take(n).copied());
+            let tau = DVector::from_iterator(n, torque.iter().take(n).copied());
+            let theirs = model.acceleration(&q, &qd, &tau);
+            let scale = theirs.amax().max(1.0);
+            for j in 0..n {
+                worst = worst.max((ours[j] - theirs[j]).abs() / scale);
+            }
+        }
+    }
+    assert!(worst < 1e-6, "accelerations differ by {worst} relative");
+}
+
+/// Runs the plan's controllers through `scenario` on the core: the setpoint
+/// slewed per physics step of `outer` seconds, `inner` servo substeps in each.
+fn run_core(plan: &BodyPlan, scenario: &Scenario, outer: f64, inner: usize) -> Vec<Vec<f64>> {
+    let n = plan.joints.len();
+    let tree = Tree::new(plan, |j| servo(plan, j)).unwrap();
+    let mut core = Articulated::new(tree);
+    let mut controllers: Vec<Controller> = plan
+        .joints
+        .iter()
+        .map(|j| Controller::new(&j.controller, scenario.control_period))
+        .collect();
+    let substeps = (scenario.control_period / outer).round() as usize;
+    let max_step = plan.joints[0].max_speed * outer;
+    let mut setpoint = vec![0.0; n];
+    let mut angles = Vec::new();
+    for _ in 0..scenario.steps() {
+        angles.push(core.state.angle.iter().take(n).copied().collect());
+        let targets: Vec<f64> = controllers
+            .iter_mut()
+            .map(|c| Controller::target_angle(c.step()))
+            .collect();
+        for _ in 0..substeps {
+            let slew: Vec<f64> = (0..n)
+                .map(|j| (targets[j] - setpoint[j]).clamp(-max_step, max_step) / outer)
+                .collect();
+            core.step(outer / inner as f64, inner, &setpoint, &slew);
+            for j in 0..n {
+                setpoint[j] += slew[j] * outer;
+            }
+        }
+    }
+    angles
+}
+
+fn worst_deg(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs().to_degrees())
+        .fold(0.0, f64::max)
+}
+
+/// The saturated arm on the core at 5 ms steps with 1 ms servo substeps:
+/// within 2° of the Lagrangian model through the first 0.6 s and 0.5° at
+/// rest (a first-order 5 ms step of everything errs by 7°).
+#[test]
+fn the_core_follows_the_saturated_arm() {
+    let plan = robots::saturated_arm();
+    let scenario = Scenario {
+        environment: Environment::Stationary,
+        episode_seconds: 2.0,
+        ..Scenario::default()
+    };
+    let reference = lagrangian::simulate(&plan, &scenario, servo_model(&plan), 1e-4);
+    let ours = run_core(&plan, &scenario, 0.005, 5);
+    let early = ours
+        .iter()
+        .zip(&reference.angles)
+        .take(13)
+        .map(|(a, b)| worst_deg(a, b))
+        .fold(0.0, f64::max);
+    let at_rest = worst_deg(ours.last().unwrap(), reference.angles.last().unwrap());
+    eprintln!("core on the saturated arm: {early:.3}° in the first 0.6 s, {at_rest:.4}° at rest");
+    assert!(early <= 2.0, "{early:.3}° in the first 0.6 s");
+    assert!(at_rest <= 0.5, "{at_rest:.3}° at rest");
+}
+
+/// Random robots with 1–3 servos (contacts play no part in the core yet):
+/// the servo angles follow the Lagrangian model, RMS per servo ≤ 0.5°,
+/// where the model applies (inside ±90°); and the limits hold.
+#[test]
+fn the_core_follows_random_chains() {
+    let scenario = Scenario {
+        environment: Environment::Stationary,
+        episode_seconds: 3.0,
+        ..Scenario::default()
+    };
+    let mut compared = 0;
+    let mut worst = 0.0f64;
+    for plan in random_robots(17, 1..=3) {
+        let ours = run_core(&plan, &scenario, 0.005, 5);
+        for step in &ours {
+            assert!(
+                step.iter()
+                    .all(|a| a.abs() <= std::f64::consts::FRAC_PI_2 + 1e-9)
+            );
+        }
+        let reference = lagrangian::simulate(&plan, &scenario, servo_model(&plan), 2e-4);
+        if !reference.within_limits(0.01) {
+            continue;
+        }
+        compared += 1;
+        for j in 0..plan.joints.len() {
+            let sq: f64 = ours
+                .iter()
+                .zip(&reference.angles)
+                .map(|(a, b)| (a[j] - b[j]).powi(2))
+                .sum();
+            worst = worst.max((sq / ours.len() as f64).sqrt().to_degrees());
+        }
+    }
+    eprintln!("core on {compared} random chains: worst servo RMS {worst:.3}°");
+    assert!(
+        compared >= 4,
+        "only {compared} robots stayed inside the limits"
+    );
+    assert!(
+        worst <= 0.5,
+        "a servo {worst:.3}° RMS from the Lagrangian model"
+    );
+}
