@@ -153,11 +153,20 @@ struct Tally {
 
 fn main() {
     let args = args();
+    // "core" is the articulated core (5 ms steps, 5 servo substeps) at the
+    // default settings; anything else is a rapier setting.
     let settings: Vec<PhysicsSettings> = args
         .candidates
         .iter()
-        .map(|c| PhysicsSettings::from_spec(c).expect("--candidates"))
+        .map(|c| {
+            if c == "core" {
+                PhysicsSettings::default()
+            } else {
+                PhysicsSettings::from_spec(c).expect("--candidates")
+            }
+        })
         .collect();
+    let is_core: Vec<bool> = args.candidates.iter().map(|c| c == "core").collect();
     let fine = PhysicsSettings::from_spec("dt=1,it=4").unwrap();
     let check = PhysicsSettings::from_spec("dt=1,it=16").unwrap();
     let v = Variation::default();
@@ -193,9 +202,13 @@ fn main() {
         );
         let mut candidates = Vec::new();
         let mut candidate_seconds = Vec::new();
-        for s in &settings {
+        for (s, &core) in settings.iter().zip(&is_core) {
             let t = Instant::now();
-            candidates.push(traced(s));
+            candidates.push(if core {
+                on_core(&plan, &scenario, s)
+            } else {
+                traced(s)
+            });
             candidate_seconds.push(t.elapsed().as_secs_f64());
         }
         robots.push(Robot {
@@ -353,7 +366,7 @@ fn main() {
         let fine = sorted(tally.rapier_fine);
         let light_rel = sorted(tally.light_rel);
         let energy_rel = sorted(tally.energy_rel);
-        let (arm_early, arm_rest) = arm_errors(&settings[i]);
+        let (arm_early, arm_rest) = arm_errors(&settings[i], is_core[i]);
         let ms = 1000.0 * robots.iter().map(|r| r.candidate_seconds[i]).sum::<f64>()
             / robots.len().max(1) as f64;
         println!(
@@ -381,14 +394,18 @@ fn main() {
 
 /// The saturated arm under `settings` against the Lagrangian model: worst
 /// servo difference through the first 0.6 s, and at the end of 2 s, degrees.
-fn arm_errors(settings: &PhysicsSettings) -> (f64, f64) {
+fn arm_errors(settings: &PhysicsSettings, core: bool) -> (f64, f64) {
     let plan = robots::saturated_arm();
     let scenario = Scenario {
         environment: Environment::Stationary,
         episode_seconds: 2.0,
         ..Scenario::default()
     };
-    let ours = run(&plan, &scenario, settings, RunOptions { trace: true });
+    let ours = if core {
+        on_core(&plan, &scenario, settings)
+    } else {
+        run(&plan, &scenario, settings, RunOptions { trace: true })
+    };
     let ours = angles(ours.trace.as_ref().unwrap());
     let servo = lagrangian::Servo {
         stiffness: settings.stiffness as f64,
@@ -413,4 +430,17 @@ fn arm_errors(settings: &PhysicsSettings) -> (f64, f64) {
         early,
         worst(ours.last().unwrap(), reference.angles.last().unwrap()),
     )
+}
+
+/// An episode on the articulated core, as an `Outcome` with its trace.
+fn on_core(plan: &BodyPlan, scenario: &Scenario, settings: &PhysicsSettings) -> Outcome {
+    let outcome = pulvinus_worker::articulated::episode(plan, scenario, settings, 5)
+        .expect("at most 8 servos");
+    Outcome {
+        trace: outcome.evaluation.status.is_ok().then_some(outcome.trace),
+        evaluation: outcome.evaluation,
+        timing: Default::default(),
+        max_joint_gap: 0.0,
+        contact_steps: outcome.contact_steps,
+    }
 }

@@ -202,6 +202,7 @@ fn main() {
         reps,
         revolve2,
     );
+    time_articulated(&plan, &scenario, &settings, reps, revolve2);
     if let Some(seconds) = revolve2 {
         // Timed again after ours, so a change of the machine's load shows.
         let after = revolve2_seconds(reps).unwrap_or(seconds);
@@ -313,6 +314,15 @@ fn time_articulated(
         let _ = pulvinus_common::light::score_motion(robot, scenario, &steps);
         scoring.push(start.elapsed().as_secs_f64());
     }
+    let mut with_contacts = Vec::new();
+    for _ in 0..reps.max(3) * 2 {
+        let start = Instant::now();
+        let outcome = pulvinus_worker::articulated::episode(robot, scenario, settings, 5)
+            .expect("at most 8 servos");
+        with_contacts.push(start.elapsed().as_secs_f64());
+        assert!(outcome.evaluation.status.is_ok());
+    }
+    let with_contacts = median(with_contacts);
     let (whole, scoring) = (median(whole), median(scoring));
     let steps = scenario.steps() as f64 * settings.substeps(scenario.control_period) as f64;
     let against = revolve2.map_or(String::new(), |r| {
@@ -324,5 +334,9 @@ fn time_articulated(
         (whole - scoring) * 1e3,
         (whole - scoring) * 1e6 / steps,
         scoring * 1e3
+    );
+    println!(
+        "  articulated core with contacts (rapier's collision detection every step): {:.2} ms per evaluation",
+        with_contacts * 1e3
     );
 }

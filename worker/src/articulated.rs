@@ -37,11 +37,13 @@
 //! until contacts are in.
 
 use crate::settings::PhysicsSettings;
+use crate::world::RobotWorld;
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use pulvinus_common::BodyPlan;
 use pulvinus_common::controller::Controller;
 use pulvinus_common::light::score_motion;
 use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace};
+use rapier3d::prelude::{ColliderHandle, Pose, RigidBodyHandle};
 
 /// The most hinges a tree may have (the lab's 8 servos).
 pub const MAX_JOINTS: usize = 8;
@@ -189,6 +191,25 @@ impl Tree {
 
     pub fn joints(&self) -> usize {
         self.n
+    }
+
+    /// The joint-space row of the velocity, along `direction`, of the point
+    /// `p` (world) carried by the body of `joint` (None: the base, which
+    /// does not move).
+    fn point_jacobian(
+        &self,
+        k: &Kinematics,
+        joint: Option<usize>,
+        p: &Vector3<f64>,
+        direction: &Vector3<f64>,
+    ) -> Vec8 {
+        let mut row = Vec8::zeros();
+        let mut j = joint;
+        while let Some(i) = j {
+            row[i] = direction.dot(&k.axis[i].cross(&(p - k.origin[i])));
+            j = self.parent[i];
+        }
+        row
     }
 
     /// Joint accelerations under joint torques `torque` in `state`
@@ -383,12 +404,25 @@ impl Articulated {
 
     /// Advances by `inner` substeps of `h` seconds, the mass matrix and
     /// bias held from the start. `setpoint[j]` is servo j's setpoint at the
-    /// start, `slew[j]` its rate (rad/s) over the whole step.
-    pub fn step(&mut self, h: f64, inner: usize, setpoint: &[f64], slew: &[f64]) {
+    /// start, `slew[j]` its rate (rad/s) over the whole step. `contacts` are
+    /// the contact points found at the start (their gaps are carried along
+    /// the substeps), with Coulomb friction `friction`.
+    pub fn step(
+        &mut self,
+        h: f64,
+        inner: usize,
+        setpoint: &[f64],
+        slew: &[f64],
+        contacts: &mut [Contact],
+        friction: f64,
+    ) {
         let n = self.tree.n;
         let k = self.tree.kinematics(&self.state);
         let mass = self.tree.mass_matrix(&k);
         let bias = self.tree.bias(&k, &self.state);
+        // The contact rows' responses, kept while the servo and limit modes
+        // (hence the system matrix) stay the same.
+        let mut cache: Option<ContactCache> = None;
         for sub in 0..inner {
             let mut modes = [Mode::Tracking; MAX_JOINTS];
             let q = self.state.angle;
@@ -415,9 +449,24 @@ impl Articulated {
                         }
                     }
                 }
-                velocity = solve_with_prescribed(&a, &rhs, &velocity, &prescribed, n);
-                // The joint torques the solution implies.
-                let implied = (mass * velocity - momentum) / h;
+                let system = Reduced::new(&a, &prescribed, n);
+                for j in n..MAX_JOINTS {
+                    velocity[j] = 0.0;
+                }
+                velocity = system.solve(&rhs, &velocity);
+                let mut contact_impulse = Vec8::zeros();
+                if !contacts.is_empty() {
+                    if cache
+                        .as_ref()
+                        .is_none_or(|c| c.a != a || c.prescribed != prescribed)
+                    {
+                        cache = Some(ContactCache::new(&system, a, prescribed, contacts));
+                    }
+                    let cache = cache.as_ref().expect("just built");
+                    contact_impulse = solve_contacts(cache, h, &mut velocity, contacts, friction);
+                }
+                // The joint torques the solution implies (contacts apart).
+                let implied = (mass * velocity - momentum - contact_impulse) / h;
                 let mut changed = false;
                 for j in 0..n {
                     let s = &self.tree.servo[j];
@@ -473,57 +522,245 @@ impl Articulated {
             for j in 0..n {
                 self.state.angle[j] = q[j] + h * velocity[j];
             }
+            for c in contacts.iter_mut() {
+                c.gap += h * c.normal.dot(&velocity);
+            }
         }
     }
 }
 
-/// Solves a·v = rhs for the joints not `prescribed`, the prescribed ones
-/// keeping their value in `v` (their rows' residual is the torque that holds
-/// them). Cholesky of the free block; a has unit diagonal past `n`.
-fn solve_with_prescribed(
-    a: &Mat8,
-    rhs: &Vec8,
-    v: &Vec8,
-    prescribed: &[bool; MAX_JOINTS],
-    n: usize,
+/// One contact point between a robot segment and the floor, an obstacle
+/// or another segment, as joint-space rows: the relative velocity along
+/// the normal (positive: separating) and along two tangents is
+/// `normal · q̇`, `tangent[i] · q̇`.
+#[derive(Clone, Copy, Debug)]
+pub struct Contact {
+    pub normal: Vec8,
+    pub tangent: [Vec8; 2],
+    /// Signed distance, m (negative: penetrating), carried over substeps.
+    pub gap: f64,
+    /// Impulses of the last substep (normal, tangents), to start from.
+    pub impulse: [f64; 3],
+}
+
+/// Penetration left alone, m, and the share of the rest removed per substep.
+const CONTACT_SLOP: f64 = 2e-4;
+const CONTACT_ERP: f64 = 0.2;
+/// Fastest push out of a penetration, m/s.
+const MAX_PUSH_OUT: f64 = 0.1;
+/// Projected Gauss–Seidel sweeps over the contact rows per solve.
+const CONTACT_SWEEPS: usize = 10;
+
+/// The contact rows of one physics step with their responses under one
+/// system matrix: the joint-velocity change per unit impulse of each row,
+/// and the rows' Delassus matrix J·A⁻¹·Jᵀ.
+struct ContactCache {
+    a: Mat8,
+    prescribed: [bool; MAX_JOINTS],
+    jacobian: Vec<Vec8>,
+    response: Vec<Vec8>,
+    delassus: Vec<f64>,
+}
+
+impl ContactCache {
+    fn new(
+        system: &Reduced,
+        a: Mat8,
+        prescribed: [bool; MAX_JOINTS],
+        contacts: &[Contact],
+    ) -> ContactCache {
+        let jacobian: Vec<Vec8> = contacts
+            .iter()
+            .flat_map(|c| [c.normal, c.tangent[0], c.tangent[1]])
+            .collect();
+        let response: Vec<Vec8> = jacobian.iter().map(|j| system.response(j)).collect();
+        let rows = jacobian.len();
+        let mut delassus = vec![0.0; rows * rows];
+        for r in 0..rows {
+            for c in 0..rows {
+                delassus[r * rows + c] = jacobian[r].dot(&response[c]);
+            }
+        }
+        ContactCache {
+            a,
+            prescribed,
+            jacobian,
+            response,
+            delassus,
+        }
+    }
+}
+
+/// Solves the contact impulses for one substep by projected Gauss–Seidel
+/// over the rows' Delassus matrix (the servo and limit modes held), adds
+/// their effect to `velocity`, and returns the joint impulse they apply.
+fn solve_contacts(
+    cache: &ContactCache,
+    h: f64,
+    velocity: &mut Vec8,
+    contacts: &mut [Contact],
+    friction: f64,
 ) -> Vec8 {
-    let mut reduced = *a;
-    let mut b = *rhs;
-    for j in 0..MAX_JOINTS {
-        if j >= n || prescribed[j] {
-            // Move the known velocity to the right-hand side, and pin it.
-            for i in 0..MAX_JOINTS {
-                if i != j {
-                    b[i] -= a[(i, j)] * if j < n { v[j] } else { 0.0 };
-                    reduced[(i, j)] = 0.0;
-                    reduced[(j, i)] = 0.0;
+    let (jacobian, response, delassus) = (&cache.jacobian, &cache.response, &cache.delassus);
+    let rows = jacobian.len();
+    let mut lambda: Vec<f64> = contacts.iter().flat_map(|c| c.impulse).collect();
+    let mut u: Vec<f64> = (0..rows)
+        .map(|r| {
+            jacobian[r].dot(velocity)
+                + (0..rows)
+                    .map(|c| delassus[r * rows + c] * lambda[c])
+                    .sum::<f64>()
+        })
+        .collect();
+    let targets: Vec<f64> = contacts
+        .iter()
+        .map(|c| {
+            if c.gap >= 0.0 {
+                -c.gap / h
+            } else {
+                (CONTACT_ERP * (-c.gap - CONTACT_SLOP).max(0.0) / h).min(MAX_PUSH_OUT)
+            }
+        })
+        .collect();
+    for _ in 0..CONTACT_SWEEPS {
+        for (i, target) in targets.iter().enumerate() {
+            let base = 3 * i;
+            // Normal: λ ≥ 0, u ≥ target.
+            let w = delassus[base * rows + base];
+            if w > 0.0 {
+                let new = (lambda[base] + (target - u[base]) / w).max(0.0);
+                apply(delassus, rows, base, new - lambda[base], &mut u);
+                lambda[base] = new;
+            }
+            // Friction: |λ_t| ≤ μ λ_n, u_t → 0.
+            let bound = friction * lambda[base];
+            for t in 1..3 {
+                let r = base + t;
+                let w = delassus[r * rows + r];
+                if w > 0.0 {
+                    let new = (lambda[r] - u[r] / w).clamp(-bound, bound);
+                    apply(delassus, rows, r, new - lambda[r], &mut u);
+                    lambda[r] = new;
                 }
             }
-            reduced[(j, j)] = 1.0;
-            b[j] = if j < n { v[j] } else { 0.0 };
         }
     }
-    match reduced.cholesky() {
-        Some(c) => c.solve(&b),
-        // Not positive definite only if the state is already non-finite.
-        None => Vec8::from_element(f64::NAN),
+    let mut impulse = Vec8::zeros();
+    for r in 0..rows {
+        *velocity += response[r] * lambda[r];
+        impulse += jacobian[r] * lambda[r];
+    }
+    for (i, c) in contacts.iter_mut().enumerate() {
+        c.impulse = [lambda[3 * i], lambda[3 * i + 1], lambda[3 * i + 2]];
+    }
+    impulse
+}
+
+/// Adds row `r`'s impulse change to every row's velocity.
+fn apply(delassus: &[f64], rows: usize, r: usize, change: f64, u: &mut [f64]) {
+    if change != 0.0 {
+        for (i, ui) in u.iter_mut().enumerate() {
+            *ui += delassus[i * rows + r] * change;
+        }
     }
 }
 
-/// One episode of a robot that touches nothing but its base, on the core:
-/// the servo setpoints slewed per physics step of `settings.physics_dt`,
-/// `servo_substeps` servo substeps in each; the angles at every control
-/// step scored as every measured motion is (`score_motion`: light, energy,
-/// angular movement, the trace). A non-finite state or a joint faster than
-/// the settings' angular bound is `unstable`. Contacts are not simulated:
-/// the caller makes sure the robot has none (the tests compare with MuJoCo's
-/// contact count).
+/// a·v = rhs restricted to the joints not `prescribed` (the prescribed
+/// ones keep a given velocity; their rows' residual is the torque that
+/// holds them), factored once for many right-hand sides. Past `n`, the
+/// unused joints are pinned at 0.
+struct Reduced {
+    a: Mat8,
+    pinned: [bool; MAX_JOINTS],
+    factor: Option<nalgebra::Cholesky<f64, nalgebra::Const<MAX_JOINTS>>>,
+}
+
+impl Reduced {
+    fn new(a: &Mat8, prescribed: &[bool; MAX_JOINTS], n: usize) -> Reduced {
+        let mut pinned = *prescribed;
+        for p in pinned.iter_mut().skip(n) {
+            *p = true;
+        }
+        let mut reduced = *a;
+        for j in (0..MAX_JOINTS).filter(|&j| pinned[j]) {
+            for i in 0..MAX_JOINTS {
+                reduced[(i, j)] = 0.0;
+                reduced[(j, i)] = 0.0;
+            }
+            reduced[(j, j)] = 1.0;
+        }
+        Reduced {
+            a: *a,
+            pinned,
+            factor: reduced.cholesky(),
+        }
+    }
+
+    /// The velocities, the pinned ones taken from `v`.
+    fn solve(&self, rhs: &Vec8, v: &Vec8) -> Vec8 {
+        let mut b = *rhs;
+        for j in (0..MAX_JOINTS).filter(|&j| self.pinned[j]) {
+            for i in 0..MAX_JOINTS {
+                if i != j {
+                    b[i] -= self.a[(i, j)] * v[j];
+                }
+            }
+        }
+        for j in (0..MAX_JOINTS).filter(|&j| self.pinned[j]) {
+            b[j] = v[j];
+        }
+        match &self.factor {
+            Some(c) => c.solve(&b),
+            // Not positive definite only if the state is already non-finite.
+            None => Vec8::from_element(f64::NAN),
+        }
+    }
+
+    /// The velocity change of a joint impulse `j` (pinned joints keep theirs).
+    fn response(&self, j: &Vec8) -> Vec8 {
+        self.solve(j, &Vec8::zeros())
+    }
+}
+
+/// One episode of a robot that touches nothing but its base, on the core
+/// ([`episode`] with contacts off): for the tests and the speed bench.
 pub fn contact_free_episode(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
     servo_substeps: usize,
 ) -> Result<(Evaluation, Trace), TreeError> {
+    let settings = PhysicsSettings {
+        contacts: false,
+        ..*settings
+    };
+    episode(plan, scenario, &settings, servo_substeps).map(|o| (o.evaluation, o.trace))
+}
+
+/// What an episode on the core gives.
+#[derive(Clone, Debug)]
+pub struct CoreOutcome {
+    pub evaluation: Evaluation,
+    pub trace: Trace,
+    /// Physics steps that began with a contact point.
+    pub contact_steps: u64,
+}
+
+/// One episode on the core: the servo setpoints slewed per physics step
+/// of `settings.physics_dt`, `servo_substeps` servo substeps in each; with
+/// `settings.contacts`, rapier finds the contacts of the robot's boxes (the
+/// simulator's filtered colliders, moved to the core's poses) at every
+/// physics step and the core resolves them with friction
+/// `settings.friction`. The angles at every control step are scored as
+/// every measured motion is (`score_motion`: light, energy, angular
+/// movement, the trace). A non-finite state or a joint faster than the
+/// settings' angular bound is `unstable`.
+pub fn episode(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    servo_substeps: usize,
+) -> Result<CoreOutcome, TreeError> {
     let n = plan.joints.len();
     let tree = Tree::new(plan, |j| {
         let joint = &plan.joints[j];
@@ -536,6 +773,7 @@ pub fn contact_free_episode(
         }
     })?;
     let mut core = Articulated::new(tree);
+    let mut collisions = settings.contacts.then(|| Collisions::new(plan, settings));
     let mut controllers: Vec<Controller> = plan
         .joints
         .iter()
@@ -548,6 +786,8 @@ pub fn contact_free_episode(
     let mut slew = [0.0; MAX_JOINTS];
     let mut steps = Vec::with_capacity(scenario.steps());
     let mut status = Status::Ok;
+    let mut contacts = Vec::new();
+    let mut contact_steps = 0;
     'episode: for k in 0..scenario.steps() {
         let angles: Vec<f64> = core.state.angle.iter().take(n).copied().collect();
         let targets: Vec<f64> = controllers
@@ -560,7 +800,18 @@ pub fn contact_free_episode(
                 let max_step = plan.joints[j].max_speed * outer;
                 slew[j] = (targets[j] - setpoint[j]).clamp(-max_step, max_step) / outer;
             }
-            core.step(outer / inner as f64, inner, &setpoint[..n], &slew[..n]);
+            if let Some(collisions) = collisions.as_mut() {
+                collisions.find(&core, &mut contacts);
+                contact_steps += u64::from(!contacts.is_empty());
+            }
+            core.step(
+                outer / inner as f64,
+                inner,
+                &setpoint[..n],
+                &slew[..n],
+                &mut contacts,
+                settings.friction as f64,
+            );
             for j in 0..n {
                 setpoint[j] += slew[j] * outer;
             }
@@ -579,7 +830,107 @@ pub fn contact_free_episode(
         }
     }
     if !status.is_ok() {
-        return Ok((Evaluation::failed(status), Trace::default()));
+        return Ok(CoreOutcome {
+            evaluation: Evaluation::failed(status),
+            trace: Trace::default(),
+            contact_steps,
+        });
     }
-    Ok(score_motion(plan, scenario, &steps))
+    let (evaluation, trace) = score_motion(plan, scenario, &steps);
+    Ok(CoreOutcome {
+        evaluation,
+        trace,
+        contact_steps,
+    })
+}
+
+/// rapier as the core's collision detector: the robot's filtered
+/// colliders on kinematic bodies, put where the core says every step.
+struct Collisions {
+    robot: RobotWorld,
+    /// The joint that turns each segment (None: the base).
+    segment_joint: Vec<Option<usize>>,
+    body_segment: std::collections::HashMap<RigidBodyHandle, usize>,
+}
+
+impl Collisions {
+    fn new(plan: &BodyPlan, settings: &PhysicsSettings) -> Collisions {
+        let robot = RobotWorld::build_kinematic(plan, settings);
+        let body_segment = robot
+            .bodies
+            .iter()
+            .enumerate()
+            .map(|(s, &h)| (h, s))
+            .collect();
+        Collisions {
+            robot,
+            segment_joint: plan.segments.iter().map(|s| s.joint).collect(),
+            body_segment,
+        }
+    }
+
+    /// Moves the bodies to the core's state, runs rapier's collision
+    /// detection, and writes every contact point as joint-space rows.
+    fn find(&mut self, core: &Articulated, out: &mut Vec<Contact>) {
+        let k = core.tree.kinematics(&core.state);
+        for (s, joint) in self.segment_joint.iter().enumerate() {
+            if let Some(j) = *joint {
+                // Closed form (`from_matrix` iterates, and costs more than
+                // the whole step).
+                let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(
+                    &nalgebra::Rotation3::from_matrix_unchecked(k.rotation[j]),
+                );
+                let pose = nalgebra::Isometry3::from_parts(k.origin[j].into(), rotation);
+                self.robot.world.bodies[self.robot.bodies[s]]
+                    .set_position(crate::world::pose(&pose), false);
+            }
+        }
+        self.robot.world.detect_collisions(&(), &());
+        // Warm starts survive for points that stay (same pair, same order).
+        let previous: Vec<[f64; 3]> = out.iter().map(|c| c.impulse).collect();
+        out.clear();
+        let world = &self.robot.world;
+        for pair in world.contact_pairs() {
+            let side = |h: ColliderHandle| {
+                world.colliders[h]
+                    .parent()
+                    .and_then(|b| self.body_segment.get(&b))
+                    .and_then(|&s| self.segment_joint[s])
+            };
+            let (joint1, joint2) = (side(pair.collider1), side(pair.collider2));
+            if joint1.is_none() && joint2.is_none() {
+                continue;
+            }
+            let collider1 = &world.colliders[pair.collider1];
+            for manifold in pair.manifolds() {
+                let shape1 = *collider1.position()
+                    * manifold.subshape_pos1().copied().unwrap_or(Pose::IDENTITY);
+                let normal = shape1.rotation * manifold.local_n1;
+                let normal = Vector3::new(normal.x as f64, normal.y as f64, normal.z as f64);
+                for point in &manifold.points {
+                    let p1 = shape1.transform_point(point.local_p1);
+                    let p = Vector3::new(p1.x as f64, p1.y as f64, p1.z as f64)
+                        + normal * (point.dist as f64 / 2.0);
+                    let row = |direction: &Vector3<f64>| {
+                        core.tree.point_jacobian(&k, joint2, &p, direction)
+                            - core.tree.point_jacobian(&k, joint1, &p, direction)
+                    };
+                    let helper = if normal.x.abs() < 0.9 {
+                        Vector3::x()
+                    } else {
+                        Vector3::y()
+                    };
+                    let t1 = normal.cross(&helper).normalize();
+                    let t2 = normal.cross(&t1);
+                    let index = out.len();
+                    out.push(Contact {
+                        normal: row(&normal),
+                        tangent: [row(&t1), row(&t2)],
+                        gap: point.dist as f64,
+                        impulse: previous.get(index).copied().unwrap_or([0.0; 3]),
+                    });
+                }
+            }
+        }
+    }
 }

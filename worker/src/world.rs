@@ -361,6 +361,34 @@ impl RobotWorld {
         }
     }
 
+    /// The same robot for collision detection only (the articulated core
+    /// moves it): no joints, every segment a kinematic body, and contacts
+    /// generated between kinematic and fixed bodies too.
+    pub fn build_kinematic(plan: &BodyPlan, settings: &PhysicsSettings) -> RobotWorld {
+        let mut robot = RobotWorld::build(
+            plan,
+            settings,
+            settings.physics_dt,
+            MultibodyLayout::PerBaseBranch,
+            ColliderLayout::Compound,
+        );
+        for seg in plan.segments.iter().filter(|s| s.parent.is_some()) {
+            let handle = robot.bodies[seg.id];
+            robot
+                .world
+                .multibody_joints
+                .remove_multibody_articulations(handle, false);
+            robot.world.bodies[handle].set_body_type(RigidBodyType::KinematicPositionBased, false);
+        }
+        let handles: Vec<ColliderHandle> = robot.world.colliders.iter().map(|(h, _)| h).collect();
+        for h in handles {
+            robot.world.colliders[h].set_active_collision_types(ActiveCollisionTypes::all());
+        }
+        robot.joints.clear();
+        robot.world.detect_collisions(&(), &());
+        robot
+    }
+
     /// Measured joint angle of servo `j`, rad.
     pub fn angle(&self, j: usize) -> f32 {
         self.world

@@ -114,7 +114,7 @@ fn run_core(plan: &BodyPlan, scenario: &Scenario, outer: f64, inner: usize) -> V
             let slew: Vec<f64> = (0..n)
                 .map(|j| (targets[j] - setpoint[j]).clamp(-max_step, max_step) / outer)
                 .collect();
-            core.step(outer / inner as f64, inner, &setpoint, &slew);
+            core.step(outer / inner as f64, inner, &setpoint, &slew, &mut [], 0.0);
             for j in 0..n {
                 setpoint[j] += slew[j] * outer;
             }

@@ -294,3 +294,81 @@ fn the_articulated_core_follows_mujoco_on_contact_free_robots() {
     assert!(rms.len() >= 10);
     assert!(p95 <= 0.5, "servo RMS p95 {p95:.3}° from MuJoCo");
 }
+
+/// The articulated core with contacts (rapier finding them, the core
+/// resolving them in joint space) on random robots that touch the floor,
+/// an obstacle or themselves in MuJoCo: over the servos of robots that are
+/// not chaotic (rapier's two fine settings agree within 0.1° RMS), the RMS
+/// against MuJoCo has median < 2° and p95 < 5°; and no robot goes unstable.
+#[test]
+fn the_articulated_core_with_contacts_follows_mujoco() {
+    let settings = PhysicsSettings::default();
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(41);
+    let environments = [
+        Environment::Stationary,
+        Environment::Constrained,
+        Environment::Blocked,
+        Environment::Moving,
+    ];
+    let mut robots = Vec::new();
+    let mut i = 0;
+    while robots.len() < 20 {
+        let environment = environments[i % 4];
+        i += 1;
+        let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        let plan = develop(&g, environment, &Caps::inventory()).unwrap();
+        if plan.joints.is_empty() {
+            continue;
+        }
+        let scenario = Scenario {
+            environment,
+            episode_seconds: 3.0,
+            ..Scenario::default()
+        };
+        let core = pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
+        assert!(
+            core.evaluation.status.is_ok(),
+            "{:?}",
+            core.evaluation.status
+        );
+        if core.contact_steps > 0 {
+            robots.push((plan, scenario, core));
+        }
+    }
+    let jobs = robots
+        .iter()
+        .map(|(plan, scenario, core)| {
+            mujoco::job(plan, &settings, scenario.control_period, &core.trace)
+        })
+        .collect();
+    let (_, runs) = mujoco::run(jobs);
+    let fine = |solver_iterations| PhysicsSettings {
+        solver_iterations,
+        ..PhysicsSettings::reference()
+    };
+    let mut rms = Vec::new();
+    let mut chaotic = 0;
+    for ((plan, scenario, core), reference) in robots.iter().zip(&runs) {
+        let a = traced(plan, scenario, &fine(4));
+        let b = traced(plan, scenario, &fine(16));
+        let spread = mujoco::servo_rms(&angles(&a), &angles(&b));
+        if spread.iter().any(|x| x.to_degrees() > 0.1) {
+            chaotic += 1;
+            continue;
+        }
+        let ours: Vec<Vec<f64>> = core.trace.steps.iter().map(|s| s.angles.clone()).collect();
+        rms.extend(mujoco::servo_rms(&ours, &reference.angles));
+    }
+    rms.sort_by(f64::total_cmp);
+    let at = |p: f64| rms[((rms.len() - 1) as f64 * p).round() as usize].to_degrees();
+    eprintln!(
+        "articulated core with contacts on {} robots ({chaotic} chaotic left out), {} servos: RMS against MuJoCo median {:.3}°, p95 {:.3}°",
+        robots.len(),
+        rms.len(),
+        at(0.5),
+        at(0.95)
+    );
+    assert!(rms.len() >= 20);
+    assert!(at(0.5) < 2.0 && at(0.95) < 5.0);
+}
