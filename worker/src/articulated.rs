@@ -77,6 +77,20 @@ pub struct ServoModel {
     pub upper: f64,
 }
 
+impl ServoModel {
+    /// Servo `j` of `plan` under `settings`' gains.
+    pub fn of(plan: &BodyPlan, j: usize, settings: &PhysicsSettings) -> ServoModel {
+        let joint = &plan.joints[j];
+        ServoModel {
+            stiffness: settings.stiffness as f64,
+            damping: settings.damping as f64,
+            max_torque: joint.max_torque,
+            lower: joint.lower_limit,
+            upper: joint.upper_limit,
+        }
+    }
+}
+
 /// Rotation about x by `angle`.
 fn rot_x(angle: f64) -> Matrix3<f64> {
     let (s, c) = (libm::sin(angle), libm::cos(angle));
@@ -762,16 +776,7 @@ pub fn episode(
     servo_substeps: usize,
 ) -> Result<CoreOutcome, TreeError> {
     let n = plan.joints.len();
-    let tree = Tree::new(plan, |j| {
-        let joint = &plan.joints[j];
-        ServoModel {
-            stiffness: settings.stiffness as f64,
-            damping: settings.damping as f64,
-            max_torque: joint.max_torque,
-            lower: joint.lower_limit,
-            upper: joint.upper_limit,
-        }
-    })?;
+    let tree = Tree::new(plan, |j| ServoModel::of(plan, j, settings))?;
     let mut core = Articulated::new(tree);
     let mut collisions = settings.contacts.then(|| Collisions::new(plan, settings));
     let mut controllers: Vec<Controller> = plan

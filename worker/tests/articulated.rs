@@ -19,15 +19,7 @@ use pulvinus_worker::articulated::{Articulated, ServoModel, State, Tree, Vec8};
 use rand::{RngExt, SeedableRng};
 
 fn servo(plan: &BodyPlan, j: usize) -> ServoModel {
-    let settings = PhysicsSettings::default();
-    let joint = &plan.joints[j];
-    ServoModel {
-        stiffness: settings.stiffness as f64,
-        damping: settings.damping as f64,
-        max_torque: joint.max_torque,
-        lower: joint.lower_limit,
-        upper: joint.upper_limit,
-    }
+    ServoModel::of(plan, j, &PhysicsSettings::default())
 }
 
 fn servo_model(plan: &BodyPlan) -> lagrangian::Servo {

@@ -2,31 +2,21 @@
 //! plain geometry, independent of rapier), plus determinism and failure
 //! handling.
 
+#[path = "support/robots.rs"]
+mod robots;
+
+use robots::state;
+
 use nalgebra::{Point3, Vector3};
 use pulvinus_common::body::{PlacedModule, PlacedShape};
 use pulvinus_common::catalogue::{Caps, ModuleKind};
 use pulvinus_common::controller::{Network, NeuronKind};
-use pulvinus_common::genome::{Rule, State};
+use pulvinus_common::genome::State;
 use pulvinus_common::geometry::Obb;
 use pulvinus_common::scenario::{Scenario, Status};
 use pulvinus_common::{BodyPlan, Environment, Genome, SeededRng, Variation, develop};
 use pulvinus_worker::{PhysicsSettings, RunOptions, evaluate, run};
 use rand::SeedableRng;
-
-fn state(module: ModuleKind, rules: &[(u32, u32, u32)], net: Option<Network>) -> State {
-    State {
-        module,
-        rules: rules
-            .iter()
-            .map(|&(face, child, orientation)| Rule {
-                face,
-                child,
-                orientation,
-            })
-            .collect(),
-        controller: net,
-    }
-}
 
 fn plan(states: Vec<State>, env: Environment) -> BodyPlan {
     develop(&Genome { states }, env, &Caps::inventory()).unwrap()

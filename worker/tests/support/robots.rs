@@ -8,7 +8,9 @@ use pulvinus_common::controller::{Network, NeuronKind};
 use pulvinus_common::genome::{Rule, State};
 use pulvinus_common::{BodyPlan, Environment, Genome, develop};
 
-fn state(module: ModuleKind, rules: &[(u32, u32, u32)], net: Option<Network>) -> State {
+/// A genome state from its module, rules (face, child, orientation) and
+/// network.
+pub fn state(module: ModuleKind, rules: &[(u32, u32, u32)], net: Option<Network>) -> State {
     State {
         module,
         rules: rules
