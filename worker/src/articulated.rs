@@ -402,6 +402,8 @@ pub struct Articulated {
     pub state: State,
     /// Servo torques applied in the last substep, N·m.
     pub torque: Vec8,
+    /// How each joint was solved in the last substep.
+    modes: [Mode; MAX_JOINTS],
 }
 
 impl Articulated {
@@ -413,6 +415,7 @@ impl Articulated {
                 velocity: Vec8::zeros(),
             },
             torque: Vec8::zeros(),
+            modes: [Mode::Tracking; MAX_JOINTS],
         }
     }
 
@@ -437,8 +440,11 @@ impl Articulated {
         // The contact rows' responses, kept while the servo and limit modes
         // (hence the system matrix) stay the same.
         let mut cache: Option<ContactCache> = None;
+        // Each substep starts from the modes the last one settled on (they
+        // seldom change, and then the system matrix and the contact
+        // responses stay the same).
+        let mut modes = self.modes;
         for sub in 0..inner {
-            let mut modes = [Mode::Tracking; MAX_JOINTS];
             let q = self.state.angle;
             let v0 = self.state.velocity;
             // The setpoint at the end of this substep.
@@ -540,6 +546,7 @@ impl Articulated {
                 c.gap += h * c.normal.dot(&velocity);
             }
         }
+        self.modes = modes;
     }
 }
 
