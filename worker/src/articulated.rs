@@ -570,17 +570,17 @@ const CONTACT_ERP: f64 = 0.2;
 /// Fastest push out of a penetration, m/s.
 const MAX_PUSH_OUT: f64 = 0.1;
 /// Projected Gauss–Seidel sweeps over the contact rows per solve.
-const CONTACT_SWEEPS: usize = 10;
+const CONTACT_SWEEPS: usize = 8;
 
 /// The contact rows of one physics step with their responses under one
 /// system matrix: the joint-velocity change per unit impulse of each row,
-/// and the rows' Delassus matrix J·A⁻¹·Jᵀ.
+/// and each row's own effective inverse mass J·A⁻¹·Jᵀ.
 struct ContactCache {
     a: Mat8,
     prescribed: [bool; MAX_JOINTS],
     jacobian: Vec<Vec8>,
     response: Vec<Vec8>,
-    delassus: Vec<f64>,
+    diagonal: Vec<f64>,
 }
 
 impl ContactCache {
@@ -595,26 +595,25 @@ impl ContactCache {
             .flat_map(|c| [c.normal, c.tangent[0], c.tangent[1]])
             .collect();
         let response: Vec<Vec8> = jacobian.iter().map(|j| system.response(j)).collect();
-        let rows = jacobian.len();
-        let mut delassus = vec![0.0; rows * rows];
-        for r in 0..rows {
-            for c in 0..rows {
-                delassus[r * rows + c] = jacobian[r].dot(&response[c]);
-            }
-        }
+        let diagonal = jacobian
+            .iter()
+            .zip(&response)
+            .map(|(j, y)| j.dot(y))
+            .collect();
         ContactCache {
             a,
             prescribed,
             jacobian,
             response,
-            delassus,
+            diagonal,
         }
     }
 }
 
 /// Solves the contact impulses for one substep by projected Gauss–Seidel
-/// over the rows' Delassus matrix (the servo and limit modes held), adds
-/// their effect to `velocity`, and returns the joint impulse they apply.
+/// on the joint velocities (each row's impulse change moves them by its
+/// response; the servo and limit modes held), from the last substep's
+/// impulses, and returns the joint impulse the contacts apply.
 fn solve_contacts(
     cache: &ContactCache,
     h: f64,
@@ -622,68 +621,53 @@ fn solve_contacts(
     contacts: &mut [Contact],
     friction: f64,
 ) -> Vec8 {
-    let (jacobian, response, delassus) = (&cache.jacobian, &cache.response, &cache.delassus);
-    let rows = jacobian.len();
-    let mut lambda: Vec<f64> = contacts.iter().flat_map(|c| c.impulse).collect();
-    let mut u: Vec<f64> = (0..rows)
-        .map(|r| {
-            jacobian[r].dot(velocity)
-                + (0..rows)
-                    .map(|c| delassus[r * rows + c] * lambda[c])
-                    .sum::<f64>()
-        })
-        .collect();
-    let targets: Vec<f64> = contacts
-        .iter()
-        .map(|c| {
-            if c.gap >= 0.0 {
+    let (jacobian, response, diagonal) = (&cache.jacobian, &cache.response, &cache.diagonal);
+    let mut lambda = [0.0; 3];
+    let mut impulse = Vec8::zeros();
+    // Start from the last substep's impulses.
+    for (i, c) in contacts.iter().enumerate() {
+        for (t, &l) in c.impulse.iter().enumerate() {
+            *velocity += response[3 * i + t] * l;
+            impulse += jacobian[3 * i + t] * l;
+        }
+    }
+    for _ in 0..CONTACT_SWEEPS {
+        for (i, c) in contacts.iter_mut().enumerate() {
+            let base = 3 * i;
+            lambda.copy_from_slice(&c.impulse);
+            // Normal: λ ≥ 0, the normal velocity at least the target.
+            let target = if c.gap >= 0.0 {
                 -c.gap / h
             } else {
                 (CONTACT_ERP * (-c.gap - CONTACT_SLOP).max(0.0) / h).min(MAX_PUSH_OUT)
+            };
+            let mut change = [0.0; 3];
+            if diagonal[base] > 0.0 {
+                let u = jacobian[base].dot(velocity);
+                let new = (lambda[0] + (target - u) / diagonal[base]).max(0.0);
+                change[0] = new - lambda[0];
+                *velocity += response[base] * change[0];
+                lambda[0] = new;
             }
-        })
-        .collect();
-    for _ in 0..CONTACT_SWEEPS {
-        for (i, target) in targets.iter().enumerate() {
-            let base = 3 * i;
-            // Normal: λ ≥ 0, u ≥ target.
-            let w = delassus[base * rows + base];
-            if w > 0.0 {
-                let new = (lambda[base] + (target - u[base]) / w).max(0.0);
-                apply(delassus, rows, base, new - lambda[base], &mut u);
-                lambda[base] = new;
-            }
-            // Friction: |λ_t| ≤ μ λ_n, u_t → 0.
-            let bound = friction * lambda[base];
+            // Friction: |λ_t| ≤ μ λ_n, the tangential velocity toward 0.
+            let bound = friction * lambda[0];
             for t in 1..3 {
                 let r = base + t;
-                let w = delassus[r * rows + r];
-                if w > 0.0 {
-                    let new = (lambda[r] - u[r] / w).clamp(-bound, bound);
-                    apply(delassus, rows, r, new - lambda[r], &mut u);
-                    lambda[r] = new;
+                if diagonal[r] > 0.0 {
+                    let u = jacobian[r].dot(velocity);
+                    let new = (lambda[t] - u / diagonal[r]).clamp(-bound, bound);
+                    change[t] = new - lambda[t];
+                    *velocity += response[r] * change[t];
+                    lambda[t] = new;
                 }
             }
+            for t in 0..3 {
+                impulse += jacobian[base + t] * change[t];
+            }
+            c.impulse = lambda;
         }
-    }
-    let mut impulse = Vec8::zeros();
-    for r in 0..rows {
-        *velocity += response[r] * lambda[r];
-        impulse += jacobian[r] * lambda[r];
-    }
-    for (i, c) in contacts.iter_mut().enumerate() {
-        c.impulse = [lambda[3 * i], lambda[3 * i + 1], lambda[3 * i + 2]];
     }
     impulse
-}
-
-/// Adds row `r`'s impulse change to every row's velocity.
-fn apply(delassus: &[f64], rows: usize, r: usize, change: f64, u: &mut [f64]) {
-    if change != 0.0 {
-        for (i, ui) in u.iter_mut().enumerate() {
-            *ui += delassus[i * rows + r] * change;
-        }
-    }
 }
 
 /// a·v = rhs restricted to the joints not `prescribed` (the prescribed
