@@ -1,13 +1,13 @@
 //! The module catalogue: the five module types, their boxes, masses,
 //! connection faces, solar panels and servo hinge, and the lab inventory.
 //!
-//! Numbers come from `MODEL.md` §1-2 and §6. Every module has its own frame:
+//! Numbers come from `docs/model.md` §1-2 and §6. Every module has its own frame:
 //! the origin is the centre of its male face and +z points from that face
 //! into the module, so a child placed on a parent's female face takes the
 //! face's frame (z = outward normal) turned by its orientation. The base has
 //! no male face; its frame is the world.
 //!
-//! Where MODEL.md gives outer sizes only, the split into boxes and masses is
+//! Where docs/model.md gives outer sizes only, the split into boxes and masses is
 //! ours (marked *ours* below) and chosen so that (a) a servo's bracket never
 //! touches its own chassis over the whole ±90° range and (b) a module on one
 //! of the base's tilted sites clears the base body.
@@ -138,7 +138,7 @@ pub struct ModuleSpec {
     pub faces: Vec<FaceSpec>,
     pub panels: Vec<PanelSpec>,
     pub joint: Option<JointSpec>,
-    /// How many of this module exist in the lab (MODEL.md §1).
+    /// How many of this module exist in the lab (docs/model.md §1).
     pub inventory: u32,
 }
 
@@ -153,7 +153,7 @@ impl ModuleSpec {
     }
 }
 
-/// The servo's limits (MODEL.md §2).
+/// The servo's limits (docs/model.md §2).
 pub mod servo {
     /// Range of motion either side of centre, rad (±90°).
     pub const ANGLE_LIMIT: f64 = std::f64::consts::FRAC_PI_2;
@@ -165,7 +165,7 @@ pub mod servo {
     pub const HINGE_HEIGHT: f64 = 0.045;
 }
 
-/// Solar panel sizes (MODEL.md §1, §6).
+/// Solar panel sizes (docs/model.md §1, §6).
 pub mod solar {
     pub const PLATE_THICKNESS: f64 = 0.005;
     pub const PANEL_GAP: f64 = 0.0031;
@@ -214,7 +214,7 @@ fn shape(name: &'static str, part: Part, centre: [f64; 3], size: [f64; 3], mass:
 }
 
 fn base() -> ModuleSpec {
-    // Body 0.13 × 0.07 × 0.0275 centred at z = 0 (MODEL.md). The pedestal
+    // Body 0.13 × 0.07 × 0.0275 centred at z = 0 (docs/model.md). The pedestal
     // under the flat site is ours: 35 mm square, narrow enough that modules
     // on the tilted sites clear it.
     let pedestal_bottom = 0.0275 / 2.0;
@@ -409,7 +409,7 @@ fn solar_module() -> ModuleSpec {
     }
 }
 
-/// The flower (a stretch goal, MODEL.md §1): a hub with five petals, each a
+/// The flower (a stretch goal, docs/model.md §1): a hub with five petals, each a
 /// solar panel with 5 rays. Its sizes and masses are ours: a 55 × 55 × 30
 /// hub of 0.080 kg and five 64 × 37 × 3 petals (the SP3-37 panel) of
 /// 0.010 kg each, opened 30° above the horizontal. The petals' actuator is
@@ -481,7 +481,7 @@ pub fn orientation_pose(k: u32) -> Pose {
 }
 
 /// Upper bounds on a phenotype's module counts: the lab inventory by
-/// default; an experiment may lower any of them (MODEL.md §1, §8).
+/// default; an experiment may lower any of them (docs/model.md §1, §8).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Caps {

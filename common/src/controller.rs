@@ -1,4 +1,4 @@
-//! The servo controller of MODEL.md §4: one input neuron driven with 1.0,
+//! The servo controller of docs/model.md §4: one input neuron driven with 1.0,
 //! up to six sinusoidal or binary-step interneurons, one output neuron.
 //!
 //! Connections are not weighted: "once a neuron gets activated, all the

@@ -1,5 +1,5 @@
 //! Development: genome → body plan, by five iterations of context-sensitive
-//! rewriting from the base axiom (MODEL.md §3).
+//! rewriting from the base axiom (docs/model.md §3).
 //!
 //! In each iteration every module that existed before it applies its
 //! state's rules, in face order, to its free faces. A child is placed only
@@ -24,7 +24,7 @@ use crate::geometry::{CONTACT_TOLERANCE, Obb, Pose};
 use nalgebra::Point3;
 use std::collections::{BTreeMap, HashSet};
 
-/// Development iterations (MODEL.md §3).
+/// Development iterations (docs/model.md §3).
 pub const ITERATIONS: u32 = 5;
 
 /// A box with a bounding sphere for a cheap first rejection.
@@ -111,7 +111,7 @@ impl<'g> Growth<'g> {
 
     fn run(mut self) -> BodyPlan {
         // The axiom: the base, fixed at the world origin. It is exempt from
-        // the floor test (its body is centred at z = 0, MODEL.md §1).
+        // the floor test (its body is centred at z = 0, docs/model.md §1).
         let base_pose = Pose::identity();
         let base_shapes = self.shapes_of(ModuleKind::Base, &base_pose);
         self.commit(ModuleKind::Base, 0, None, 0, base_pose, base_shapes);

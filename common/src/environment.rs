@@ -1,4 +1,4 @@
-//! The four environments of MODEL.md §7: where the light is, over time, and
+//! The four environments of docs/model.md §7: where the light is, over time, and
 //! which obstacles stand around the base. Obstacles block placement during
 //! development and light rays alike.
 

@@ -1,5 +1,5 @@
 //! The genome: a context-sensitive L-system over module states
-//! (MODEL.md §3-4), its JSON file format, and its validation.
+//! (docs/model.md §3-4), its JSON file format, and its validation.
 //!
 //! State 0 is the axiom and is the base. Each state names a module type,
 //! holds at most one rule per female face of that module (face, child state,

@@ -22,8 +22,8 @@ pub const CONTACT_TOLERANCE: f64 = 1e-6;
 
 /// The angle between two directions, rad, in [0, π]: atan2(|a×b|, a·b).
 ///
-/// This is the paper's angular-movement measure per step (MODEL.md §6 in
-/// the docs: the turn of a panel normal between two control steps). It is
+/// This is the paper's angular-movement measure per step (docs/model.md,
+/// "Light and fitness": the turn of a panel normal between two control steps). It is
 /// accurate for every angle, where `acos` of the dot product, or any f32
 /// formula, rounds turns below ~0.02° to 0; neither vector needs to be
 /// unit length.

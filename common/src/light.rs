@@ -1,6 +1,6 @@
 //! Light and fitness from joint angles alone: forward kinematics of the
 //! body plan, the five rays of each panel tested against the robot's own
-//! boxes and the environment's obstacles, scored by MODEL.md §6.
+//! boxes and the environment's obstacles, scored by docs/model.md §6.
 //!
 //! The simulator measures the same quantities on its rapier world; this is
 //! for motion that was not simulated: the angles a real robot's servos

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 /// Longest trace a message may carry (an hour at 1 ms).
 pub const MAX_TRACE_STEPS: usize = 3_600_000;
 
-/// Light counts only from this time on, so the robot can settle (MODEL.md §6).
+/// Light counts only from this time on, so the robot can settle (docs/model.md §6).
 pub const LIGHT_FROM_SECONDS: f64 = 0.2;
 
 /// The conditions of one evaluation.
@@ -136,7 +136,7 @@ impl Status {
     }
 }
 
-/// The score of one robot in one scenario, part by part (MODEL.md §6).
+/// The score of one robot in one scenario, part by part (docs/model.md §6).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
     pub status: Status,

@@ -1,4 +1,4 @@
-//! Variation operators (MODEL.md §4-5): random genomes, morphology mutation,
+//! Variation operators (docs/model.md §4-5): random genomes, morphology mutation,
 //! control mutation and segment crossover. Every operator takes the RNG
 //! explicitly, so the same seed gives the same genome.
 //!

@@ -1,4 +1,4 @@
-//! Dynamixel protocol 1.0 as the AX-18A speaks it (MODEL.md §9): framing
+//! Dynamixel protocol 1.0 as the AX-18A speaks it (docs/model.md §9): framing
 //! and checksums, the instruction set, status error bits, the control
 //! table, and conversions between joint angles and positions.
 //!

@@ -1,5 +1,5 @@
 //! Experiment grids: groups of conditions (environment × panel cap ×
-//! energy cost) × seeds, as in MODEL.md §8. Every cell is a normal run
+//! energy cost) × seeds, as in docs/model.md §8. Every cell is a normal run
 //! directory (`OUT/<environment>-solar<K>-cost<c>/seed-<s>`), so the store,
 //! `resume` and the CSV exports work as for any run. Running a grid again
 //! resumes it: finished cells are left alone, a half-finished cell

@@ -1,4 +1,4 @@
-//! The steady-state GA of MODEL.md §5, as ask/tell.
+//! The steady-state GA of docs/model.md §5, as ask/tell.
 //!
 //! [`Ga::ask`] hands out a whole batch: first the random initial
 //! population, then rounds of offspring, each from a uniformly random

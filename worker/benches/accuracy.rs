@@ -13,7 +13,7 @@
 //!   than 0.1° RMS on a servo: no fine setting pins their motion) are
 //!   counted and reported separately;
 //! - the **Lagrangian model** of `tests/support/lagrangian.rs` (robots with
-//!   1–3 servos that touch nothing and stay inside ±90°), at 0.2 ms;
+//!   1–3 servos that touch nothing and stay inside ±90°), at 0.1 ms;
 //! - the **saturated two-servo arm** against the Lagrangian model: worst
 //!   servo difference through the first 0.6 s and at rest;
 //! - rapier itself at 1 ms / 4 iterations, on robots that are not chaotic
@@ -268,7 +268,7 @@ fn main() {
                 max_torque: robot.plan.joints[0].max_torque,
                 max_speed: robot.plan.joints[0].max_speed,
             };
-            lagrangian::simulate(&robot.plan, &robot.scenario, servo, 2e-4)
+            lagrangian::simulate(&robot.plan, &robot.scenario, servo, 1e-4)
         });
         let lagrangian = lagrangian.filter(|l| l.within_limits(0.01));
         lagrangian_robots += usize::from(lagrangian.is_some());

@@ -7,8 +7,8 @@
 //! engine around it (rapier's multibodies build dense, heap-allocated
 //! matrices every step; that cost is what this core removes).
 //!
-//! - **Dynamics** in f64 with fixed-size storage, nothing allocated per
-//!   step: forward kinematics, the mass matrix by the composite-rigid-body
+//! - **Dynamics** in f64 with fixed-size storage (the contact rows are the
+//!   only thing allocated per step): forward kinematics, the mass matrix by the composite-rigid-body
 //!   algorithm, gravity and Coriolis terms by recursive Newton–Euler, and a
 //!   Cholesky factorisation.
 //! - **Steps.** The mass matrix and the bias forces are built once per
@@ -31,10 +31,16 @@
 //! - **Same bits everywhere**: trigonometry through `libm`, a fixed
 //!   iteration order, no FMA (Rust does not contract `a * b + c`).
 //!
-//! Contacts are not here yet: this core moves robots that touch nothing
-//! but their base, and [`contact_free_episode`] scores such a robot's
-//! episode (for the tests and the speed bench). The simulator uses rapier
-//! until contacts are in.
+//! - **Contacts** in joint space: rapier finds them (the simulator's
+//!   filtered colliders on kinematic bodies, put where the core says every
+//!   physics step); each point becomes a normal row and two tangent rows,
+//!   solved by projected Gauss–Seidel with a friction pyramid (each tangent
+//!   within μ times the normal impulse), speculative for points not yet
+//!   touching.
+//!
+//! [`episode`] scores a robot's episode on the core. It is not the
+//! simulator's default yet: its contact solve is still slower than rapier
+//! on robots in contact (docs/physics.md).
 
 use crate::settings::PhysicsSettings;
 use crate::world::RobotWorld;
@@ -150,7 +156,13 @@ impl Tree {
             mass: [0.0; MAX_JOINTS],
             centre: [Vector3::zeros(); MAX_JOINTS],
             inertia: [Matrix3::zeros(); MAX_JOINTS],
-            servo: [servo(0); MAX_JOINTS],
+            servo: [ServoModel {
+                stiffness: 0.0,
+                damping: 0.0,
+                max_torque: 0.0,
+                lower: 0.0,
+                upper: 0.0,
+            }; MAX_JOINTS],
         };
         for (j, joint) in plan.joints.iter().enumerate() {
             let segment = &plan.segments[joint.child_segment];
@@ -423,7 +435,7 @@ impl Articulated {
     /// bias held from the start. `setpoint[j]` is servo j's setpoint at the
     /// start, `slew[j]` its rate (rad/s) over the whole step. `contacts` are
     /// the contact points found at the start (their gaps are carried along
-    /// the substeps), with Coulomb friction `friction`.
+    /// the substeps), with friction coefficient `friction` (a pyramid).
     pub fn step(
         &mut self,
         h: f64,
@@ -451,7 +463,11 @@ impl Articulated {
             let target = |j: usize| setpoint[j] + slew[j] * h * (sub + 1) as f64;
             let momentum = mass * v0 - bias * h;
             let mut velocity = v0;
+            // The modes the last solve was made under: if the iterations run
+            // out before the modes settle, the motion keeps to those.
+            let mut solved = modes;
             for _ in 0..4 * MAX_JOINTS {
+                solved = modes;
                 let mut a = mass;
                 let mut rhs = momentum;
                 let mut prescribed = [false; MAX_JOINTS];
@@ -511,7 +527,7 @@ impl Articulated {
                             // joint; the limit can only push away from itself.
                             let servo = spring.clamp(-s.max_torque, s.max_torque);
                             let stop = implied[j] - servo;
-                            let pushes = if limit > 0.0 {
+                            let pushes = if limit == s.upper {
                                 stop <= 0.0
                             } else {
                                 stop >= 0.0
@@ -529,6 +545,7 @@ impl Articulated {
                     break;
                 }
             }
+            modes = solved;
             for j in 0..n {
                 let s = &self.tree.servo[j];
                 self.torque[j] = match modes[j] {
@@ -562,6 +579,9 @@ pub struct Contact {
     pub gap: f64,
     /// Impulses of the last substep (normal, tangents), to start from.
     pub impulse: [f64; 3],
+    /// Which point this is (collider indices, manifold, point), to carry
+    /// its impulses over to the next physics step.
+    pub key: [u32; 4],
 }
 
 /// Penetration left alone, m, and the share of the rest removed per substep.
@@ -882,8 +902,10 @@ impl Collisions {
             }
         }
         self.robot.world.detect_collisions(&(), &());
-        // Warm starts survive for points that stay (same pair, same order).
-        let previous: Vec<[f64; 3]> = out.iter().map(|c| c.impulse).collect();
+        // Warm starts survive for points that stay: the same colliders, the
+        // same manifold and point (parry keeps a point's index while it
+        // lasts); a new point starts from no impulse.
+        let previous: Vec<([u32; 4], [f64; 3])> = out.iter().map(|c| (c.key, c.impulse)).collect();
         out.clear();
         let world = &self.robot.world;
         for pair in world.contact_pairs() {
@@ -898,12 +920,16 @@ impl Collisions {
                 continue;
             }
             let collider1 = &world.colliders[pair.collider1];
-            for manifold in pair.manifolds() {
+            let (c1, c2) = (
+                pair.collider1.into_raw_parts().0,
+                pair.collider2.into_raw_parts().0,
+            );
+            for (m, manifold) in pair.manifolds().iter().enumerate() {
                 let shape1 = *collider1.position()
                     * manifold.subshape_pos1().copied().unwrap_or(Pose::IDENTITY);
                 let normal = shape1.rotation * manifold.local_n1;
                 let normal = Vector3::new(normal.x as f64, normal.y as f64, normal.z as f64);
-                for point in &manifold.points {
+                for (index, point) in manifold.points.iter().enumerate() {
                     let p1 = shape1.transform_point(point.local_p1);
                     let p = Vector3::new(p1.x as f64, p1.y as f64, p1.z as f64)
                         + normal * (point.dist as f64 / 2.0);
@@ -918,12 +944,17 @@ impl Collisions {
                     };
                     let t1 = normal.cross(&helper).normalize();
                     let t2 = normal.cross(&t1);
-                    let index = out.len();
+                    let key = [c1, c2, m as u32, index as u32];
+                    let impulse = previous
+                        .iter()
+                        .find(|(k, _)| *k == key)
+                        .map_or([0.0; 3], |(_, i)| *i);
                     out.push(Contact {
                         normal: row(&normal),
                         tangent: [row(&t1), row(&t2)],
                         gap: point.dist as f64,
-                        impulse: previous.get(index).copied().unwrap_or([0.0; 3]),
+                        impulse,
+                        key,
                     });
                 }
             }

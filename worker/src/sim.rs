@@ -30,7 +30,7 @@ use std::time::{Duration, Instant};
 pub const BREAK_FORCE: f32 = 80_000.0;
 /// ... or this torque (N·m) ...
 pub const BREAK_TORQUE: f32 = 10_000.0;
-/// ... for this many consecutive physics steps breaks (MODEL.md §1).
+/// ... for this many consecutive physics steps breaks (docs/model.md §1).
 pub const BREAK_STEPS: u32 = 100;
 
 /// What to produce besides the evaluation.

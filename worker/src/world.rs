@@ -272,7 +272,8 @@ impl RobotWorld {
             world.insert_collider(
                 ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
                     .position(pose(&obstacle.pose))
-                    .collision_groups(environment_groups),
+                    .collision_groups(environment_groups)
+                    .friction(settings.friction),
                 Some(ground),
             );
         }
@@ -329,7 +330,7 @@ impl RobotWorld {
         // rapier gives every free angular dof of a multibody a damping of
         // 0.1 N·m·s/rad when its link is added (`default_damping`); it acts
         // outside the servo's torque cap and is no part of the servo model
-        // (MODEL.md §2), so it goes: the motor is all the torque a joint gets.
+        // (docs/model.md §2), so it goes: the motor is all the torque a joint gets.
         // (After every joint is in: adding a link to a multibody copies the
         // damping of the ones it merges.)
         for joint in &joints {

@@ -52,7 +52,15 @@ fn random_robots(seed: u64, servos: std::ops::RangeInclusive<usize>) -> Vec<Body
 fn accelerations_match_the_lagrangian_model() {
     let mut rng = SeededRng::seed_from_u64(9);
     let mut worst = 0.0f64;
-    for plan in random_robots(4, 1..=8) {
+    let robots = random_robots(4, 1..=8);
+    // Big and branching trees are among them.
+    assert!(robots.iter().any(|p| p.joints.len() >= 5));
+    assert!(robots.iter().any(|p| {
+        p.segments
+            .iter()
+            .any(|s| p.segments.iter().filter(|c| c.parent == Some(s.id)).count() >= 2)
+    }));
+    for plan in robots {
         let n = plan.joints.len();
         let tree = Tree::new(&plan, |j| servo(&plan, j)).unwrap();
         let model = lagrangian::Model::new(&plan);
@@ -74,7 +82,9 @@ fn accelerations_match_the_lagrangian_model() {
             let theirs = model.acceleration(&q, &qd, &tau);
             let scale = theirs.amax().max(1.0);
             for j in 0..n {
-                worst = worst.max((ours[j] - theirs[j]).abs() / scale);
+                let apart = (ours[j] - theirs[j]).abs() / scale;
+                assert!(apart.is_finite(), "a non-finite acceleration");
+                worst = worst.max(apart);
             }
         }
     }
@@ -118,7 +128,11 @@ fn run_core(plan: &BodyPlan, scenario: &Scenario, outer: f64, inner: usize) -> V
 fn worst_deg(a: &[f64], b: &[f64]) -> f64 {
     a.iter()
         .zip(b)
-        .map(|(x, y)| (x - y).abs().to_degrees())
+        .map(|(x, y)| {
+            let apart = (x - y).abs().to_degrees();
+            assert!(apart.is_finite(), "a non-finite angle");
+            apart
+        })
         .fold(0.0, f64::max)
 }
 
@@ -147,8 +161,8 @@ fn the_core_follows_the_saturated_arm() {
     assert!(at_rest <= 0.5, "{at_rest:.3}° at rest");
 }
 
-/// Random robots with 1–3 servos (contacts play no part in the core yet):
-/// the servo angles follow the Lagrangian model, RMS per servo ≤ 0.5°,
+/// Random robots with 1–3 servos, contacts left out (the Lagrangian model
+/// has none): the servo angles follow the Lagrangian model, RMS per servo ≤ 0.5°,
 /// where the model applies (inside ±90°); and the limits hold.
 #[test]
 fn the_core_follows_random_chains() {
@@ -167,7 +181,7 @@ fn the_core_follows_random_chains() {
                     .all(|a| a.abs() <= std::f64::consts::FRAC_PI_2 + 1e-9)
             );
         }
-        let reference = lagrangian::simulate(&plan, &scenario, servo_model(&plan), 2e-4);
+        let reference = lagrangian::simulate(&plan, &scenario, servo_model(&plan), 1e-4);
         if !reference.within_limits(0.01) {
             continue;
         }

@@ -201,14 +201,18 @@ fn contact_free_robots_follow_mujoco() {
         .collect();
     let (_, runs) = mujoco::run(jobs);
     let mut worst_rms = 0.0f64;
+    let (mut compared, mut both) = (0, 0);
     for ((plan, ours), reference) in robots.iter().zip(&runs) {
         if reference.contact_steps > 0 {
             continue;
         }
+        compared += 1;
         let rms = mujoco::servo_rms(&angles(ours), &reference.angles);
+        assert!(rms.iter().all(|x| x.is_finite()));
         worst_rms = rms.iter().copied().fold(worst_rms, f64::max);
         let lagrangian = lagrangian::simulate(plan, &scenario, servo_model(plan, &settings), 1e-4);
         if lagrangian.within_limits(0.01) {
+            both += 1;
             let apart = mujoco::servo_rms(&lagrangian.angles, &reference.angles);
             let apart = apart.iter().copied().fold(0.0, f64::max).to_degrees();
             assert!(
@@ -217,6 +221,10 @@ fn contact_free_robots_follow_mujoco() {
             );
         }
     }
+    assert!(
+        compared >= 4 && both >= 2,
+        "{compared} robots compared, {both} with both references"
+    );
     eprintln!(
         "contact-free robots: worst servo RMS against MuJoCo {:.3}°",
         worst_rms.to_degrees()
@@ -296,8 +304,9 @@ fn the_articulated_core_follows_mujoco_on_contact_free_robots() {
 }
 
 /// The articulated core with contacts (rapier finding them, the core
-/// resolving them in joint space) on random robots that touch the floor,
-/// an obstacle or themselves in MuJoCo: over the servos of robots that are
+/// resolving them in joint space) on random robots that come into contact
+/// (within rapier's prediction distance) with the floor, an obstacle or
+/// themselves: over the servos of robots that are
 /// not chaotic (rapier's two fine settings agree within 0.1° RMS), the RMS
 /// against MuJoCo has median < 2° and p95 < 5°; and no robot goes unstable.
 #[test]
@@ -360,6 +369,7 @@ fn the_articulated_core_with_contacts_follows_mujoco() {
         let ours: Vec<Vec<f64>> = core.trace.steps.iter().map(|s| s.angles.clone()).collect();
         rms.extend(mujoco::servo_rms(&ours, &reference.angles));
     }
+    assert!(rms.iter().all(|x| x.is_finite()));
     rms.sort_by(f64::total_cmp);
     let at = |p: f64| rms[((rms.len() - 1) as f64 * p).round() as usize].to_degrees();
     eprintln!(

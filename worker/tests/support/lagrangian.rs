@@ -1,6 +1,6 @@
 //! An independent reference for the servo dynamics: the Lagrangian
 //! equations of motion of a fixed-base tree of rigid segments, with the
-//! servo model of MODEL.md §2 as the only joint torque, integrated with
+//! servo model of docs/model.md §2 as the only joint torque, integrated with
 //! classical Runge–Kutta at a small fixed step.
 //!
 //! It shares nothing with rapier (or with a future articulated-body core):
