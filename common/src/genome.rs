@@ -157,21 +157,15 @@ impl Genome {
         serde_json::to_string_pretty(self).expect("a genome always serialises")
     }
 
-    /// Reads a genome file, or a run's `best.json`, refusing oversized files
-    /// before reading them.
+    /// Reads a genome file, or a run's `best.json`, through a bounded
+    /// reader: an oversized file, a device or a FIFO is refused at
+    /// [`MAX_GENOME_BYTES`].
     pub fn load(path: &Path) -> Result<Genome, GenomeError> {
-        let io_err = |source| GenomeError::Io {
-            path: path.to_owned(),
-            source,
-        };
-        let size = std::fs::metadata(path).map_err(io_err)?.len();
-        if size > MAX_GENOME_BYTES {
-            return Err(GenomeError::TooLarge {
-                size,
-                limit: MAX_GENOME_BYTES,
-            });
-        }
-        let text = std::fs::read_to_string(path).map_err(io_err)?;
+        let text =
+            crate::read_text_bounded(path, MAX_GENOME_BYTES).map_err(|source| GenomeError::Io {
+                path: path.to_owned(),
+                source,
+            })?;
         Genome::from_json_or_best(&text)
     }
 

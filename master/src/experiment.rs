@@ -86,15 +86,39 @@ pub struct Cell {
     pub dir: PathBuf,
 }
 
+/// Largest experiment file: real ones are a few hundred bytes.
+const MAX_FILE_BYTES: u64 = 1 << 20;
+/// Most runs one grid may hold (the paper's grids have 40 and 160).
+pub const MAX_CELLS: u64 = 100_000;
+
+/// A TOML error in one line: where, and what, without the quoted source
+/// (a 10 000-deep array would be echoed whole).
+fn toml_error(text: &str, e: &toml::de::Error) -> String {
+    let at = e.span().map(|span| {
+        let before = &text[..span.start.min(text.len())];
+        let line = before.matches('\n').count() + 1;
+        let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+        format!("line {line}, column {column}: ")
+    });
+    format!(
+        "{}{}",
+        at.unwrap_or_default(),
+        pulvinus_common::one_line(e.message(), 200)
+    )
+}
+
 impl Experiment {
     pub fn load(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let experiment: Experiment = toml::from_str(&text)
-            .with_context(|| format!("{} is not a valid experiment", path.display()))?;
-        experiment
-            .check()
-            .with_context(|| format!("in {}", path.display()))?;
+        let text = pulvinus_common::read_text_bounded(path, MAX_FILE_BYTES)
+            .with_context(|| format!("reading {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("in {}", path.display()))
+    }
+
+    /// Parses and checks an experiment's TOML text.
+    pub fn parse(text: &str) -> Result<Self> {
+        let experiment: Experiment = toml::from_str(text)
+            .map_err(|e| anyhow::anyhow!("not a valid experiment: {}", toml_error(text, &e)))?;
+        experiment.check()?;
         Ok(experiment)
     }
 
@@ -127,8 +151,33 @@ impl Experiment {
                 );
             }
         }
-        if self.seeds().is_empty() {
+        let seeds = match &self.seeds {
+            Seeds::Count(n) => *n,
+            Seeds::List(l) => l.len() as u64,
+        };
+        if seeds == 0 {
             bail!("no seeds");
+        }
+        // Counted before anything is allocated: `seeds = 1099511627776`
+        // must be refused, not tried.
+        let conditions = self.groups.iter().fold(0u64, |sum, g| {
+            let product = (g.environments.len() as u64)
+                .saturating_mul(g.max_solar.len() as u64)
+                .saturating_mul(g.energy_cost.len() as u64);
+            sum.saturating_add(product)
+        });
+        let cells = conditions.saturating_mul(seeds);
+        if cells > MAX_CELLS {
+            bail!(
+                "{conditions} conditions × {seeds} seeds is {cells} runs; a grid may hold at most {MAX_CELLS}"
+            );
+        }
+        if self.population > crate::ga::MAX_POPULATION {
+            bail!(
+                "population {} is more than {}",
+                self.population,
+                crate::ga::MAX_POPULATION
+            );
         }
         Ok(())
     }
@@ -341,16 +390,34 @@ mod tests {
 
     #[test]
     fn bad_experiments_are_named() {
-        let bad = |text: &str| {
-            toml::from_str::<Experiment>(text)
-                .map_err(|e| e.to_string())
-                .and_then(|e| e.check().map_err(|e| e.to_string()))
-        };
+        let bad = |text: &str| Experiment::parse(text).map_err(|e| format!("{e:#}"));
         let e = bad("name='x'\nevaluations=10\nseeds=1\n[[group]]\nname='g'\nenvironments=['moving']\nmax_solar=[9]\n").unwrap_err();
         assert!(e.contains("max_solar 9"), "{e}");
         let e = bad("name='x'\nevaluations=10\nseeds=1\n[[group]]\nname='g'\nenvironments=['sunny']\nmax_solar=[1]\n").unwrap_err();
         assert!(e.contains("sunny"), "{e}");
         let e = bad("name='x'\nevaluations=10\nseeds=1\n").unwrap_err();
         assert!(e.contains("group"), "{e}");
+    }
+
+    /// Found by review: a huge seed count aborted with an 8 TB allocation,
+    /// and a deeply nested array was echoed whole in the error.
+    #[test]
+    fn hostile_experiments_are_refused_in_one_line() {
+        let bad = |text: &str| Experiment::parse(text).map_err(|e| format!("{e:#}"));
+        let grid = "[[group]]\nname='g'\nenvironments=['moving','stationary']\nmax_solar=[1,2]\n";
+        let e = bad(&format!(
+            "name='x'\nevaluations=10\nseeds=1099511627776\n{grid}"
+        ))
+        .unwrap_err();
+        assert!(e.contains("4 conditions × 1099511627776 seeds"), "{e}");
+        let e = bad(&format!(
+            "name='x'\nevaluations=10\nseeds=1\npopulation=10000000000\n{grid}"
+        ))
+        .unwrap_err();
+        assert!(e.contains("population"), "{e}");
+        let deep = format!("name = {}{}", "[".repeat(10_000), "]".repeat(10_000));
+        let e = bad(&deep).unwrap_err();
+        assert!(e.len() < 400 && !e.contains('\n'), "{} bytes: {e}", e.len());
+        assert!(e.contains("line 1"), "{e}");
     }
 }

@@ -102,7 +102,18 @@ pub enum GaError {
     NotFinite(u64),
     #[error("population must be at least 1 and rounds at least 1 offspring")]
     Empty,
+    #[error(
+        "population {population} and round size {round_size}: each may be at most {MAX_POPULATION}"
+    )]
+    TooLarge {
+        population: usize,
+        round_size: usize,
+    },
 }
+
+/// Largest population or round: far beyond any study (the paper's is 92),
+/// small enough that a typo cannot ask for terabytes.
+pub const MAX_POPULATION: usize = 100_000;
 
 pub struct Ga {
     config: GaConfig,
@@ -115,6 +126,12 @@ impl Ga {
     pub fn new(config: GaConfig, seed: u64) -> Result<Self, GaError> {
         if config.population == 0 || config.round_size == 0 {
             return Err(GaError::Empty);
+        }
+        if config.population > MAX_POPULATION || config.round_size > MAX_POPULATION {
+            return Err(GaError::TooLarge {
+                population: config.population,
+                round_size: config.round_size,
+            });
         }
         let state = GaState {
             rng: SeededRng::seed_from_u64(seed),

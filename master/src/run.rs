@@ -287,6 +287,7 @@ fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
 pub fn start(dir: &Path, config: RunConfig, execution: &Execution) -> Result<Summary> {
     config.scenario.validate().context("scenario")?;
     let ga = Ga::new(config.ga.clone(), config.seed)?;
+    let _lock = crate::store::RunLock::acquire(dir)?;
     let store = RunStore::create(dir, &serde_json::to_string_pretty(&config)?)?;
     tracing::info!(dir = %dir.display(), seed = config.seed, budget = config.ga.budget, "run started");
     drive(dir, store, ga, config, HashMap::new(), execution)
@@ -294,6 +295,15 @@ pub fn start(dir: &Path, config: RunConfig, execution: &Execution) -> Result<Sum
 
 /// Continues the run in `dir` from its last committed round.
 pub fn resume(dir: &Path, execution: &Execution) -> Result<Summary> {
+    if !dir.join(crate::store::DATABASE).exists() {
+        // Checked first, so a mistyped path is not created by the lock.
+        anyhow::bail!(
+            "{} holds no run (no {})",
+            dir.display(),
+            crate::store::DATABASE
+        );
+    }
+    let _lock = crate::store::RunLock::acquire(dir)?;
     let store = RunStore::open(dir)?;
     let config: RunConfig = serde_json::from_str(&store.config_json()?)
         .context("the run's stored configuration does not parse")?;

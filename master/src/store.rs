@@ -8,6 +8,10 @@
 //! export for pandas and R, appended after each commit and rewritten from
 //! the database on resume.
 //!
+//! While a master runs in a directory it holds [`RunLock`] on
+//! `master.lock` there, so a second master is refused instead of racing
+//! the first to commit the same rounds.
+//!
 //! A database that is not a pulvinus run (another application's, a newer
 //! schema, a truncated or corrupt file) is refused with an error that says
 //! so; nothing stored is ever overwritten: creating a run where one exists
@@ -27,6 +31,70 @@ const APPLICATION_ID: i32 = 0x504c_564e;
 const SCHEMA_VERSION: i32 = 1;
 
 pub const DATABASE: &str = "run.db";
+/// The lock file a running master holds (its content: PID and host).
+pub const LOCK_FILE: &str = "master.lock";
+
+/// A master's exclusive hold on a run directory: an advisory lock
+/// (`flock`) on `DIR/master.lock`. The kernel releases it when the process
+/// dies, however it dies, so a stale lock file never blocks `resume`.
+#[derive(Debug)]
+pub struct RunLock {
+    _file: std::fs::File,
+}
+
+/// This machine's name, for lock messages.
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_owned())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "an unknown host".into())
+}
+
+impl RunLock {
+    /// Takes the lock on `dir` (creating the directory), or says who holds it.
+    pub fn acquire(dir: &Path) -> Result<RunLock> {
+        use std::io::Read;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating run directory {}", dir.display()))?;
+        let path = dir.join(LOCK_FILE);
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        match file.try_lock() {
+            Ok(()) => {
+                file.set_len(0)?;
+                writeln!(file, "{} {}", std::process::id(), host_name())?;
+                file.sync_data()?;
+                Ok(RunLock { _file: file })
+            }
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                let mut words = holder.split_whitespace();
+                let (pid, host) = (words.next(), words.next());
+                match (pid, host) {
+                    (Some(pid), Some(host)) => bail!(
+                        "{} is in use by PID {pid} on {host}: another master is running this run; wait for it or stop it first",
+                        dir.display()
+                    ),
+                    _ => bail!(
+                        "{} is in use by another master (it is starting); wait for it or stop it first",
+                        dir.display()
+                    ),
+                }
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(e).with_context(|| format!("locking {}", path.display()))
+            }
+        }
+    }
+}
 pub const EVALUATIONS_CSV: &str = "evaluations.csv";
 
 /// One evaluation as stored.
@@ -237,7 +305,11 @@ impl RunStore {
             .query_row("PRAGMA quick_check", [], |r| r.get(0))
             .with_context(not_ours)?;
         if check != "ok" {
-            bail!("{}: integrity check failed: {check}", not_ours());
+            bail!(
+                "{}: integrity check failed: {}; restore {DATABASE} from a backup (evaluations.csv beside it lists every committed evaluation)",
+                not_ours(),
+                pulvinus_common::one_line(&check, 120)
+            );
         }
         conn.execute_batch("PRAGMA synchronous = FULL;")?;
         Ok(RunStore {
@@ -559,6 +631,52 @@ mod tests {
         .unwrap();
         let e = format!("{:#}", RunStore::open(dir.path()).err().unwrap());
         assert!(e.contains("not a pulvinus run database"), "{e}");
+    }
+
+    /// Found by review: a damaged page printed the whole 101-line report.
+    #[test]
+    fn a_damaged_database_is_refused_in_one_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut store = RunStore::create(dir.path(), "{}").unwrap();
+        let rows: Vec<EvaluationRow> = (0..500).map(row).collect();
+        let summary = RoundSummary {
+            round: 0,
+            evaluations: 500,
+            best_fitness: 0.3,
+            mean_fitness: 0.3,
+        };
+        store.commit_round(&rows, &summary, &state()).unwrap();
+        store
+            .conn
+            .execute_batch("PRAGMA wal_checkpoint(TRUNCATE);")
+            .unwrap();
+        drop(store);
+        let path = dir.path().join(DATABASE);
+        let mut bytes = std::fs::read(&path).unwrap();
+        // Scribble over pages 2 to 5 (the tables' roots and first leaves).
+        for b in &mut bytes[4096..5 * 4096] {
+            *b = 0xa5;
+        }
+        std::fs::write(&path, &bytes).unwrap();
+        let e = format!("{:#}", RunStore::open(dir.path()).err().unwrap());
+        assert!(
+            e.contains("integrity") || e.contains("not a pulvinus run"),
+            "{e}"
+        );
+        assert!(!e.contains('\n') && e.len() < 600, "{} bytes: {e}", e.len());
+    }
+
+    #[test]
+    fn a_second_master_is_refused_and_a_dead_one_does_not_block() {
+        let dir = tempfile::tempdir().unwrap();
+        let first = RunLock::acquire(dir.path()).unwrap();
+        let e = RunLock::acquire(dir.path()).unwrap_err().to_string();
+        let pid = std::process::id().to_string();
+        assert!(e.contains(&format!("in use by PID {pid} on ")), "{e}");
+        drop(first);
+        // The lock file stays behind, as after a kill -9; it blocks nothing.
+        assert!(dir.path().join(LOCK_FILE).exists());
+        RunLock::acquire(dir.path()).unwrap();
     }
 
     #[test]

@@ -105,6 +105,75 @@ fn bad_input_gets_a_clear_error() {
     );
 }
 
+/// Found by review: each of these escaped (an endless read, a physics
+/// setting run for ever, an 8 TB allocation, a 20 KB echo).
+#[test]
+fn hostile_inputs_are_refused_cleanly() {
+    let refused = |cmd: &mut std::process::Command, says: &str| {
+        let out = run(cmd);
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(!out.status.success(), "accepted: {err}");
+        assert!(err.contains(says), "{err:?} should say {says:?}");
+        assert!(!err.contains("panicked") && err.len() < 1000, "{err}");
+    };
+    refused(master().args(["develop", "/dev/zero"]), "larger than the");
+
+    let dir = tempfile::tempdir().unwrap();
+    let genome = dir.path().join("g.json");
+    std::fs::write(
+        &genome,
+        run_ok(master().args(["genome", "random", "--seed", "4"])),
+    )
+    .unwrap();
+    for (spec, says) in [
+        ("dt=-1", "physics_dt"),
+        ("dt=nan", "physics_dt"),
+        ("it=0", "solver_iterations"),
+        ("it=100000000", "solver_iterations"),
+    ] {
+        refused(
+            master()
+                .arg("evaluate")
+                .arg(&genome)
+                .args(["--physics", spec]),
+            says,
+        );
+    }
+
+    let grid = "[[group]]\nname='g'\nenvironments=['moving']\nmax_solar=[1]\n";
+    let huge = dir.path().join("huge.toml");
+    std::fs::write(
+        &huge,
+        format!("name='x'\nevaluations=10\nseeds=1099511627776\n{grid}"),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    refused(
+        master()
+            .arg("experiment")
+            .arg(&huge)
+            .arg("--out")
+            .arg(&out)
+            .arg("--dry-run"),
+        "a grid may hold at most",
+    );
+    let deep = dir.path().join("deep.toml");
+    std::fs::write(
+        &deep,
+        format!("name = {}{}", "[".repeat(10_000), "]".repeat(10_000)),
+    )
+    .unwrap();
+    refused(
+        master()
+            .arg("experiment")
+            .arg(&deep)
+            .arg("--out")
+            .arg(&out)
+            .arg("--dry-run"),
+        "not a valid experiment: line 1",
+    );
+}
+
 #[test]
 fn help_explains_every_command() {
     let help = run_ok(master().arg("--help"));

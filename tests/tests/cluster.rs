@@ -61,6 +61,19 @@ fn one_worker_or_three_give_the_same_run() {
     );
 }
 
+/// Asserts two runs' rows are equal, showing the first that differ.
+fn same_rows(got: &[String], want: &[String], what: &str) {
+    if let Some(i) = (0..got.len().max(want.len())).find(|&i| got.get(i) != want.get(i)) {
+        panic!(
+            "{what}: {} rows against {}; first difference at row {i}:\n got  {:?}\n want {:?}",
+            got.len(),
+            want.len(),
+            got.get(i),
+            want.get(i)
+        );
+    }
+}
+
 /// The RUN with threads only: the reference an undisturbed run gives.
 fn reference(dir: &Path) -> Vec<String> {
     run_ok(
@@ -303,102 +316,236 @@ fn listening_beyond_loopback_needs_a_token() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("without a token"));
 }
 
+/// What a rogue session does with the first task it is given.
+#[derive(Clone, Copy, Debug)]
+enum Rogue {
+    WrongTaskId,
+    NanFitness,
+    NoEvaluation,
+    RaggedTrace,
+    HugeFitness,
+    ShortMovementTrace,
+    /// Answers a task of an earlier session (a duplicate of a stale lease).
+    Duplicate,
+    /// Takes the task and drops the stream without answering.
+    DropsMidTask,
+    /// Takes the task and sends nothing more, heartbeats included.
+    GoesSilent,
+    /// A result larger than the message limit.
+    Oversized,
+}
+
+/// One rogue session named "rogue" on the master at `port`; returns the
+/// task id it was given, and the status its stream ended with (if it
+/// waited to see it). Its template answer is a plausible lie for a robot
+/// without panels (which no check can catch), so each behaviour tests one
+/// check.
+async fn rogue_session(port: u16, behaviour: Rogue) -> Option<(u64, Option<tonic::Status>)> {
+    let mut client = MasterClient::connect(format!("http://127.0.0.1:{port}"))
+        .await
+        .ok()?
+        .max_decoding_message_size(64 << 20)
+        .max_encoding_message_size(64 << 20);
+    let (tx, rx) = tokio::sync::mpsc::channel(16);
+    let mut greeting = hello("sesame", pulvinus_proto::PROTOCOL_VERSION);
+    if let Some(wire::worker_message::Message::Hello(h)) = &mut greeting.message {
+        h.name = "rogue".into();
+    }
+    tx.send(greeting).await.unwrap();
+    let mut inbound = client
+        .work(ReceiverStream::new(rx))
+        .await
+        .ok()?
+        .into_inner();
+    let _welcome = inbound.message().await;
+    let request = wire::WorkerMessage {
+        message: Some(wire::worker_message::Message::Request(wire::WorkRequest {
+            free_slots: 1,
+        })),
+    };
+    tx.send(request).await.unwrap();
+    let Ok(Some(wire::MasterMessage {
+        message: Some(wire::master_message::Message::Task(task)),
+    })) = tokio::time::timeout(Duration::from_secs(10), inbound.message())
+        .await
+        .unwrap_or(Ok(None))
+    else {
+        return None;
+    };
+    let id = task.task_id;
+    let good = wire::Evaluation {
+        status: wire::Status::Ok as i32,
+        fitness: 0.0,
+        movement_trace: vec![0.0; 100],
+        ..Default::default()
+    };
+    let result = |task_id, evaluation, trace| wire::TaskResult {
+        task_id,
+        evaluation,
+        seconds: 0.0,
+        trace,
+    };
+    let answer = match behaviour {
+        Rogue::WrongTaskId => result(id + 1_000_000, Some(good), None),
+        Rogue::NanFitness => result(
+            id,
+            Some(wire::Evaluation {
+                fitness: f64::NAN,
+                ..good
+            }),
+            None,
+        ),
+        Rogue::NoEvaluation => result(id, None, None),
+        Rogue::RaggedTrace => result(
+            id,
+            Some(good),
+            Some(wire::Trace {
+                steps: vec![
+                    wire::TraceStep {
+                        light_position: vec![0.0, 0.0, 1.0],
+                        targets: vec![0.0, 0.0],
+                        angles: vec![0.0, 0.0],
+                        ..Default::default()
+                    },
+                    wire::TraceStep {
+                        light_position: vec![0.0, 0.0, 1.0],
+                        ..Default::default()
+                    },
+                ],
+            }),
+        ),
+        Rogue::HugeFitness => result(
+            id,
+            Some(wire::Evaluation {
+                fitness: 1e300,
+                light: 1e300,
+                ..good
+            }),
+            None,
+        ),
+        Rogue::ShortMovementTrace => result(
+            id,
+            Some(wire::Evaluation {
+                movement_trace: vec![0.0; 3],
+                ..good
+            }),
+            None,
+        ),
+        // Task 0 was answered in the first round: a duplicate, however
+        // plausible.
+        Rogue::Duplicate => {
+            assert_ne!(id, 0);
+            result(0, Some(good), None)
+        }
+        Rogue::DropsMidTask => return Some((id, None)),
+        Rogue::GoesSilent => {
+            tokio::time::sleep(HEARTBEAT_TIMEOUT + Duration::from_secs(2)).await;
+            return Some((id, None));
+        }
+        Rogue::Oversized => result(
+            id,
+            Some(wire::Evaluation {
+                movement_trace: vec![0.0; 2_200_000],
+                ..good
+            }),
+            None,
+        ),
+    };
+    let _ = tx
+        .send(wire::WorkerMessage {
+            message: Some(wire::worker_message::Message::Result(answer)),
+        })
+        .await;
+    // The master ends a stream that sent garbage with an error status.
+    let end = match tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            match inbound.message().await {
+                Ok(Some(_)) => continue,
+                Ok(None) => return None,
+                Err(status) => return Some(status),
+            }
+        }
+    })
+    .await
+    {
+        Ok(end) => end,
+        Err(_) => panic!("{behaviour:?}: the master kept the stream open"),
+    };
+    Some((id, end))
+}
+
+const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// A rogue client with the token, reconnecting under one name, tries each
+/// kind of garbage; the run completes with the evaluations of a clean run,
+/// every garbage result is answered with an error status, and the tasks it
+/// dropped are not recorded as failed.
 #[test]
 fn malformed_results_do_no_harm() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, rogue) = (dir.path().join("whole"), dir.path().join("rogue"));
     let whole_rows = reference(&whole);
-    let (mut m, port, _) = serving_master(&rogue);
+    let (mut m, port, log) = serving_master(&rogue);
+    // Once the first round is committed, task 0 has been answered: the
+    // rogue's duplicate of it comes too late.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::fs::read_to_string(rogue.join("evaluations.csv")).map_or(0, |t| t.lines().count())
+        < 2
+    {
+        assert!(Instant::now() < deadline, "the first round never committed");
+        std::thread::sleep(Duration::from_millis(20));
+    }
     let rt = tokio::runtime::Runtime::new().unwrap();
+    let mut refused = vec![];
     rt.block_on(async {
-        // Four rogue sessions, each answering its first task with a different kind of garbage.
-        for garbage in 0..4 {
-            let Ok(mut client) = MasterClient::connect(format!("http://127.0.0.1:{port}")).await
-            else {
-                return;
+        let behaviours = [
+            Rogue::WrongTaskId,
+            Rogue::NanFitness,
+            Rogue::NoEvaluation,
+            Rogue::RaggedTrace,
+            Rogue::HugeFitness,
+            Rogue::ShortMovementTrace,
+            Rogue::Duplicate,
+            Rogue::Oversized,
+            Rogue::DropsMidTask,
+            Rogue::DropsMidTask,
+            Rogue::DropsMidTask,
+            Rogue::DropsMidTask,
+            Rogue::GoesSilent,
+        ];
+        for behaviour in behaviours {
+            let started = Instant::now();
+            let session = rogue_session(port, behaviour).await;
+            eprintln!("{behaviour:?}: {:?} after {:?}", session, started.elapsed());
+            let Some((_, end)) = session else {
+                return; // the run is over
             };
-            let (tx, rx) = tokio::sync::mpsc::channel(16);
-            tx.send(hello("sesame", pulvinus_proto::PROTOCOL_VERSION))
-                .await
-                .unwrap();
-            let Ok(response) = client.work(ReceiverStream::new(rx)).await else {
-                return;
-            };
-            let mut inbound = response.into_inner();
-            let _welcome = inbound.message().await;
-            let request = wire::WorkerMessage {
-                message: Some(wire::worker_message::Message::Request(wire::WorkRequest {
-                    free_slots: 1,
-                })),
-            };
-            tx.send(request).await.unwrap();
-            let Ok(Some(wire::MasterMessage {
-                message: Some(wire::master_message::Message::Task(task)),
-            })) = tokio::time::timeout(Duration::from_secs(10), inbound.message())
-                .await
-                .unwrap_or(Ok(None))
-            else {
-                return;
-            };
-            let good = wire::Evaluation {
-                status: wire::Status::Ok as i32,
-                fitness: 123.0,
-                ..Default::default()
-            };
-            let result = match garbage {
-                0 => wire::TaskResult {
-                    task_id: task.task_id + 1_000_000,
-                    evaluation: Some(good),
-                    seconds: 0.0,
-                    trace: None,
-                },
-                1 => wire::TaskResult {
-                    task_id: task.task_id,
-                    evaluation: Some(wire::Evaluation {
-                        fitness: f64::NAN,
-                        ..good
-                    }),
-                    seconds: 0.0,
-                    trace: None,
-                },
-                2 => wire::TaskResult {
-                    task_id: task.task_id,
-                    evaluation: None,
-                    seconds: 0.0,
-                    trace: None,
-                },
-                _ => wire::TaskResult {
-                    task_id: task.task_id,
-                    evaluation: Some(good),
-                    seconds: 0.0,
-                    // Steps of different widths: a hostile trace.
-                    trace: Some(wire::Trace {
-                        steps: vec![
-                            wire::TraceStep {
-                                light_position: vec![0.0, 0.0, 1.0],
-                                targets: vec![0.0, 0.0],
-                                angles: vec![0.0, 0.0],
-                                ..Default::default()
-                            },
-                            wire::TraceStep {
-                                light_position: vec![0.0, 0.0, 1.0],
-                                ..Default::default()
-                            },
-                        ],
-                    }),
-                },
-            };
-            let _ = tx
-                .send(wire::WorkerMessage {
-                    message: Some(wire::worker_message::Message::Result(result)),
-                })
-                .await;
-            // Hold the stream a moment, then drop it (as a crashed worker would).
-            tokio::time::sleep(Duration::from_millis(200)).await;
+            if !matches!(behaviour, Rogue::DropsMidTask | Rogue::GoesSilent) {
+                let status = end.unwrap_or_else(|| panic!("{behaviour:?} ended without an error"));
+                assert_ne!(status.code(), tonic::Code::Ok, "{behaviour:?}");
+                refused.push((behaviour, status.message().to_owned()));
+            }
         }
     });
     assert!(wait_for(&mut m, Duration::from_secs(120)).success());
-    assert_eq!(rows(&rogue), whole_rows, "garbage never reached the run");
+    for line in log.lock().unwrap().iter() {
+        if ["WARN", "ERROR", "re-issued"]
+            .iter()
+            .any(|k| line.contains(k))
+        {
+            eprintln!("master: {line}");
+        }
+    }
+    same_rows(&rows(&rogue), &whole_rows, "garbage never reached the run");
+    assert!(refused.len() >= 5, "the rogue had a go: {refused:?}");
+    let lines = log.lock().unwrap().clone();
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("rogue") && l.contains("result refused")),
+        "a refusal names the worker"
+    );
+    assert!(!lines.iter().any(|l| l.contains("recorded as failed")));
 }
 
 #[test]
@@ -516,4 +663,122 @@ fn sigterm_makes_a_worker_leave_at_once() {
         "noticed at once, not by a missed heartbeat: {gone:?}"
     );
     assert_eq!(rows(&left), whole_rows);
+}
+
+/// The processes whose parent is `pid`, with their command names.
+fn children_of(pid: u32) -> Vec<(u32, String)> {
+    let mut out = vec![];
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(child) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(entry.path().join("stat")) else {
+            continue;
+        };
+        // pid (comm) state ppid …: comm may hold spaces, so split after ')'.
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
+        let comm = stat[open + 1..close].to_owned();
+        let ppid = stat[close + 2..].split_whitespace().nth(1);
+        if ppid.and_then(|p| p.parse().ok()) == Some(pid) {
+            out.push((child, comm));
+        }
+    }
+    out
+}
+
+/// Alive: present and not a zombie (a reaper may be slow to collect it).
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|stat| {
+        stat.rfind(')')
+            .and_then(|i| stat[i + 2..].split_whitespace().next())
+            .is_some_and(|state| state != "Z" && state != "X")
+    })
+}
+
+/// Found by review: local workers outlived a `kill -9`'d master by about
+/// 11 s (their retry loop), unable to rejoin the resumed master.
+#[test]
+fn local_workers_die_with_a_killed_master() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("long");
+    let out = out.to_str().unwrap();
+    let (mut m, _port, log) = start_master(&[
+        "run",
+        "--evaluations",
+        "1000000",
+        "--workers",
+        "2",
+        "--listen",
+        "127.0.0.1:0",
+        "--token",
+        "sesame",
+        "--out",
+        out,
+    ]);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|l| l.contains("worker joined"))
+        .count()
+        < 2
+    {
+        assert!(Instant::now() < deadline, "the local workers never joined");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let workers: Vec<u32> = children_of(m.id())
+        .into_iter()
+        .filter(|(_, comm)| comm == "worker")
+        .map(|(pid, _)| pid)
+        .collect();
+    assert_eq!(workers.len(), 2, "{:?}", children_of(m.id()));
+    m.kill().unwrap(); // SIGKILL: no destructor, no goodbye
+    m.wait().unwrap();
+    let killed = Instant::now();
+    while workers.iter().any(|&w| alive(w)) {
+        assert!(
+            killed.elapsed() < Duration::from_secs(3),
+            "local workers still running {:?} after the master died",
+            killed.elapsed()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    eprintln!("local workers gone {:?} after the master", killed.elapsed());
+}
+
+/// Found by review: the retry deadline was checked only after a failed
+/// try and its backoff, so `--retry-seconds 5` gave up after 6.3 s.
+#[test]
+fn a_worker_gives_up_at_its_retry_deadline() {
+    // A port nobody listens on: bound, then released.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let worker = binary("worker"); // (may build it: not timed)
+    let started = Instant::now();
+    let out = std::process::Command::new(worker)
+        .args([
+            "--master",
+            &format!("http://127.0.0.1:{port}"),
+            "--retry-seconds",
+            "5",
+        ])
+        .output()
+        .unwrap();
+    let took = started.elapsed();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("no master at"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        took >= Duration::from_millis(4900) && took < Duration::from_millis(6000),
+        "gave up after {took:?}"
+    );
 }

@@ -132,8 +132,19 @@ fn kill_nine_then_resume_gives_the_undisturbed_run() {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
+    // While it runs, a second master is refused the directory.
+    let second = run(master().arg("resume").arg(&killed).args(["--threads", "1"]));
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(!second.status.success(), "a second master ran: {err}");
+    assert!(
+        err.contains(&format!("is in use by PID {} on ", child.id())),
+        "{err}"
+    );
+    assert!(child.try_wait().unwrap().is_none(), "the first is unharmed");
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
+    // Its lock file stays behind, and blocks nothing (below).
+    assert!(killed.join("master.lock").exists());
     let partial = deterministic(&killed, true).len();
     assert!(partial < 601, "killed before the end ({partial} rows)");
 

@@ -121,33 +121,7 @@ impl TryFrom<&wire::PhysicsSettings> for PhysicsSettings {
             max_angular_speed: w.max_angular_speed,
             step_budget: w.step_budget,
         };
-        let positive = [
-            ("physics_dt", s.physics_dt),
-            ("length_unit", s.length_unit as f64),
-            ("contact_frequency", s.contact_frequency as f64),
-            ("max_linear_speed", s.max_linear_speed as f64),
-            ("max_angular_speed", s.max_angular_speed as f64),
-        ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                bail!("physics.{name} is {v}; it must be a positive number");
-            }
-        }
-        for (name, v) in [
-            ("friction", s.friction),
-            ("stiffness", s.stiffness),
-            ("damping", s.damping),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                bail!("physics.{name} is {v}; it must be a number ≥ 0");
-            }
-        }
-        if !(1..=64).contains(&s.solver_iterations) {
-            bail!(
-                "physics.solver_iterations is {}; expected 1-64",
-                s.solver_iterations
-            );
-        }
+        s.validate().map_err(|e| anyhow!(e))?;
         Ok(s)
     }
 }
@@ -194,6 +168,9 @@ pub struct WorkerOptions {
     pub tls_ca: Option<Vec<u8>>,
     /// The name the master's certificate is for (default: the URL's host).
     pub tls_domain: Option<String>,
+    /// Leave when stdin closes: a master starts its local workers with a
+    /// pipe on stdin, so they go with it even when it is killed outright.
+    pub watch_stdin: bool,
 }
 
 /// The command-line flags of how a worker reaches its master, shared by
@@ -220,6 +197,11 @@ pub struct ConnectArgs {
     /// The name on the master's certificate, if not the URL's host.
     #[arg(long)]
     pub tls_domain: Option<String>,
+    /// Exit as soon as stdin closes. `master --workers N` starts its local
+    /// workers with a pipe on stdin, so they die with it (within
+    /// milliseconds, even after a `kill -9`).
+    #[arg(long)]
+    pub watch_stdin: bool,
 }
 
 impl ConnectArgs {
@@ -245,6 +227,7 @@ impl ConnectArgs {
                 .map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display())))
                 .transpose()?,
             tls_domain: self.tls_domain,
+            watch_stdin: self.watch_stdin,
         })
     }
 }
@@ -275,14 +258,41 @@ async fn termination() {
     }
 }
 
+/// Resolves when stdin reaches its end (or fails), if `watch` is set.
+async fn stdin_closed(watch: bool) {
+    if !watch {
+        return std::future::pending().await;
+    }
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    // A plain thread: reading stdin blocks, and nothing else needs it.
+    let spawned = std::thread::Builder::new()
+        .name("watch-stdin".into())
+        .spawn(move || {
+            use std::io::Read;
+            let mut sink = [0u8; 256];
+            let mut stdin = std::io::stdin();
+            while matches!(stdin.read(&mut sink), Ok(n) if n > 0) {}
+            let _ = tx.send(());
+        });
+    if spawned.is_err() {
+        return std::future::pending().await;
+    }
+    let _ = rx.await;
+}
+
 /// Serves the master until it shuts down, reconnecting after failures. On
-/// Ctrl-C or SIGTERM the stream is closed at once, so the master requeues
-/// this worker's tasks without waiting for missed heartbeats.
+/// Ctrl-C or SIGTERM (or, with `watch_stdin`, when stdin closes) the stream
+/// is closed at once, so the master requeues this worker's tasks without
+/// waiting for missed heartbeats.
 pub async fn serve(options: WorkerOptions, evaluator: Arc<dyn Evaluator>) -> Result<()> {
     tokio::select! {
         result = serve_until_shutdown(&options, evaluator) => result,
         _ = termination() => {
             tracing::info!("signal received; leaving the master");
+            Ok(())
+        }
+        _ = stdin_closed(options.watch_stdin) => {
+            tracing::info!("stdin closed: the master that started this worker is gone; leaving");
             Ok(())
         }
     }
@@ -295,7 +305,19 @@ async fn serve_until_shutdown(
     let mut backoff = Duration::from_millis(100);
     let mut failing_since: Option<Instant> = None;
     loop {
-        match session(options, evaluator.clone()).await {
+        // Each try, connecting included, ends by the retry deadline.
+        let left = failing_since.map_or(options.retry_for, |since| {
+            options.retry_for.saturating_sub(since.elapsed())
+        });
+        let mut welcomed = false;
+        let within = left.max(Duration::from_millis(200));
+        let outcome = session(options, evaluator.clone(), within, &mut welcomed).await;
+        if welcomed {
+            // It was connected: a new failure starts a new retry period.
+            failing_since = None;
+            backoff = Duration::from_millis(100);
+        }
+        match outcome {
             Ok(SessionEnd::Shutdown(reason)) => {
                 tracing::info!(reason, "master shut down; worker exiting");
                 return Ok(());
@@ -317,17 +339,19 @@ async fn serve_until_shutdown(
                     ));
                 }
                 let since = *failing_since.get_or_insert_with(Instant::now);
-                if since.elapsed() > options.retry_for {
+                let left = options.retry_for.saturating_sub(since.elapsed());
+                if left.is_zero() {
                     return Err(e.context(format!(
                         "no master at {} for {:?}",
                         options.master, options.retry_for
                     )));
                 }
+                let pause = backoff.min(left);
                 tracing::warn!(
-                    "connection to {} lost: {e:#}; retrying in {backoff:?}",
+                    "connection to {} lost: {e:#}; retrying in {pause:?}",
                     options.master
                 );
-                tokio::time::sleep(backoff).await;
+                tokio::time::sleep(pause).await;
                 backoff = (backoff * 2).min(Duration::from_secs(5));
             }
         }
@@ -377,7 +401,15 @@ fn evaluation_threads(slots: u32, evaluator: Arc<dyn Evaluator>) -> std::sync::m
     tx
 }
 
-async fn session(options: &WorkerOptions, evaluator: Arc<dyn Evaluator>) -> Result<SessionEnd> {
+/// One connection to the master, from dialling to the end of its stream.
+/// Dialling gives up after `connect_within`; `welcomed` is set once the
+/// master accepted this worker.
+async fn session(
+    options: &WorkerOptions,
+    evaluator: Arc<dyn Evaluator>,
+    connect_within: Duration,
+    welcomed: &mut bool,
+) -> Result<SessionEnd> {
     let mut endpoint = tonic::transport::Endpoint::from_shared(options.master.clone())
         .with_context(|| {
             format!(
@@ -385,7 +417,7 @@ async fn session(options: &WorkerOptions, evaluator: Arc<dyn Evaluator>) -> Resu
                 options.master
             )
         })?
-        .connect_timeout(Duration::from_secs(5));
+        .connect_timeout(Duration::from_secs(5).min(connect_within));
     if options.tls_ca.is_some() || options.master.starts_with("https://") {
         let Some(ca) = &options.tls_ca else {
             bail!("an https:// master needs --tls-ca: the CA certificate that signed the master's");
@@ -414,15 +446,14 @@ async fn session(options: &WorkerOptions, evaluator: Arc<dyn Evaluator>) -> Resu
         name: options.name.clone(),
     })))
     .await?;
-    let mut inbound = client
-        .work(ReceiverStream::new(rx))
+    let mut inbound = tokio::time::timeout(connect_within, client.work(ReceiverStream::new(rx)))
         .await
+        .map_err(|_| anyhow!("the master did not answer within {connect_within:?}"))?
         .map_err(anyhow::Error::new)?
         .into_inner();
     let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
     let (done_tx, mut done_rx) = mpsc::channel::<Result<wire::TaskResult, EvaluatorFailed>>(64);
     let jobs = evaluation_threads(options.slots, evaluator.clone());
-    let mut welcomed = false;
     loop {
         tokio::select! {
             message = inbound.message() => {
@@ -432,8 +463,8 @@ async fn session(options: &WorkerOptions, evaluator: Arc<dyn Evaluator>) -> Resu
                 };
                 match message {
                     wire::master_message::Message::Welcome(w) => {
-                        if !welcomed {
-                            welcomed = true;
+                        if !*welcomed {
+                            *welcomed = true;
                             let every = Duration::from_millis(w.heartbeat_millis.clamp(100, 60_000) as u64);
                             heartbeat = tokio::time::interval(every);
                             tx.send(send(wire::worker_message::Message::Request(wire::WorkRequest { free_slots: options.slots + options.prefetch }))).await?;

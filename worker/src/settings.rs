@@ -112,23 +112,120 @@ impl PhysicsSettings {
             let number: f64 = value
                 .parse()
                 .map_err(|_| format!("{key}: {value:?} is not a number"))?;
+            let whole = |number: f64| {
+                if number.fract() == 0.0 && (0.0..=1e9).contains(&number) {
+                    Ok(number as usize)
+                } else {
+                    Err(format!("{key}: {value:?} is not a whole number"))
+                }
+            };
             match key {
                 "dt" => s.physics_dt = number / 1000.0,
-                "it" => s.solver_iterations = number as usize,
+                "it" => s.solver_iterations = whole(number)?,
                 "unit" => s.length_unit = number as f32,
                 "hz" => s.contact_frequency = number as f32,
                 "mu" => s.friction = number as f32,
                 "k" => s.stiffness = number as f32,
                 "d" => s.damping = number as f32,
                 "contacts" => s.contacts = number != 0.0,
-                _ => return Err(format!("unknown physics setting {key:?}")),
+                _ => {
+                    return Err(format!(
+                        "unknown physics setting {key:?} (known: dt, it, unit, hz, mu, k, d, contacts)"
+                    ));
+                }
             }
         }
+        s.validate()?;
         Ok(s)
+    }
+
+    /// Checks every setting, naming the first out of range: the same checks
+    /// for `--physics` on the command line and for settings off the wire.
+    pub fn validate(&self) -> Result<(), String> {
+        let dt = self.physics_dt;
+        if !(dt.is_finite() && (1e-5..=0.05).contains(&dt)) {
+            return Err(format!(
+                "physics.physics_dt is {dt} s; expected 0.01 ms to 50 ms"
+            ));
+        }
+        let positive = [
+            ("length_unit", self.length_unit as f64),
+            ("contact_frequency", self.contact_frequency as f64),
+            ("max_linear_speed", self.max_linear_speed as f64),
+            ("max_angular_speed", self.max_angular_speed as f64),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!(
+                    "physics.{name} is {v}; it must be a positive number"
+                ));
+            }
+        }
+        for (name, v) in [
+            ("friction", self.friction),
+            ("stiffness", self.stiffness),
+            ("damping", self.damping),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("physics.{name} is {v}; it must be a number ≥ 0"));
+            }
+        }
+        if !(1..=64).contains(&self.solver_iterations) {
+            return Err(format!(
+                "physics.solver_iterations is {}; expected 1-64",
+                self.solver_iterations
+            ));
+        }
+        if self.step_budget == 0 {
+            return Err("physics.step_budget is 0; it must be at least 1".into());
+        }
+        Ok(())
     }
 
     /// Physics steps per control period.
     pub fn substeps(&self, control_period: f64) -> u32 {
         ((control_period / self.physics_dt).round() as u32).max(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_and_the_reference_are_valid() {
+        PhysicsSettings::default().validate().unwrap();
+        PhysicsSettings::reference().validate().unwrap();
+        assert_eq!(
+            PhysicsSettings::from_spec("dt=1,it=2").unwrap(),
+            PhysicsSettings {
+                physics_dt: 0.001,
+                solver_iterations: 2,
+                ..PhysicsSettings::default()
+            }
+        );
+    }
+
+    /// Found by review: `--physics dt=-1`, `dt=nan`, `it=0` were accepted
+    /// and `it=100000000` ran for ever; the wire decoder refused them.
+    #[test]
+    fn a_spec_goes_through_the_same_checks_as_the_wire() {
+        for (spec, says) in [
+            ("dt=-1", "physics_dt"),
+            ("dt=nan", "physics_dt"),
+            ("dt=0", "physics_dt"),
+            ("dt=1e9", "physics_dt"),
+            ("it=0", "solver_iterations"),
+            ("it=100000000", "solver_iterations"),
+            ("it=2.5", "whole number"),
+            ("mu=-0.5", "friction"),
+            ("k=inf", "stiffness"),
+            ("unit=0", "length_unit"),
+            ("warp=9", "unknown physics setting"),
+            ("dt", "not key=value"),
+        ] {
+            let e = PhysicsSettings::from_spec(spec).unwrap_err();
+            assert!(e.contains(says), "{spec}: {e}");
+        }
     }
 }

@@ -1,0 +1,925 @@
+//! The scheduler: which worker runs which task, and what happens when a
+//! worker dies, stalls or lies. A plain state object behind a std mutex
+//! that is never held across an `.await`; the gRPC handler in
+//! [`crate::cluster`] only converts messages and calls it.
+//!
+//! **Invariant** (checked after every event in the unit tests): every task
+//! is either queued, leased to at least one connected worker, or answered.
+//! - A worker asks for work with credits and is sent queued tasks.
+//! - A worker whose stream ends or whose heartbeats stop (a sweep every
+//!   second) is dropped; the task it was running is charged to it, and all
+//!   its tasks go back to the front of the queue.
+//! - A result is checked against its task ([`crate::result_check`]). A
+//!   refused result is charged to its task like a crash, its sender is
+//!   dropped, and its tasks are requeued at once.
+//! - A result for a task the worker was never given (or a second one) is a
+//!   protocol violation: the worker is dropped the same way.
+//! - A task charged by [`ALLOWED_FAILURES`] distinct workers (by name) is
+//!   answered as failed, with the reason, and the run goes on. So is a task
+//!   charged that often when every connected worker of its kind has failed
+//!   it already (one worker restarted three times, say). A single rogue
+//!   connection that keeps taking a task and dropping it cannot fail it.
+//! - When the queue is empty, an idle worker is given a copy of the
+//!   longest-running leased task once it has run for [`STRAGGLER_AFTER`]
+//!   (at most [`MAX_LEASES`] leases per task), so one slow worker cannot
+//!   stall a round. The first valid answer wins; a late copy keeps its
+//!   worker's slot until its own answer comes.
+
+use crate::result_check::{self, Expected};
+use pulvinus_common::proto::v1 as wire;
+use pulvinus_common::scenario::{Evaluation, Status, Trace};
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::{mpsc, watch};
+use tokio::time::Instant;
+use tonic::Status as RpcStatus;
+
+/// A worker that has been silent this long is taken for dead.
+pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(10);
+/// Workers send heartbeats this often.
+pub const HEARTBEAT_INTERVAL: Duration = Duration::from_millis(1000);
+/// Distinct workers a task may take down (or be refused from) before it is
+/// recorded as failed.
+pub const ALLOWED_FAILURES: u32 = 3;
+/// Most simultaneous leases of one task (the original and one re-issue).
+pub const MAX_LEASES: usize = 2;
+/// A task leased this long ago may be re-issued to an idle worker. Tasks
+/// take milliseconds; re-issuing every round's last task at once would only
+/// duplicate work on a healthy cluster.
+pub const STRAGGLER_AFTER: Duration = Duration::from_secs(2);
+
+/// An answered task.
+#[derive(Clone, Debug)]
+pub struct Answer {
+    pub task_id: u64,
+    pub evaluation: Evaluation,
+    /// The measured trace a hardware worker returns.
+    pub trace: Option<Trace>,
+    pub worker: String,
+    pub seconds: f64,
+}
+
+/// What the outbound half of a worker's stream carries.
+pub type Outbound = mpsc::Sender<Result<wire::MasterMessage, RpcStatus>>;
+
+struct TaskEntry {
+    message: wire::Task,
+    /// What a valid answer may be (`None` if the task cannot be checked).
+    expected: Option<Expected>,
+    /// The kind of worker that may run it.
+    kind: wire::WorkerKind,
+    /// Workers currently holding it, and since when.
+    leases: Vec<(u64, Instant)>,
+    /// Times it took a worker down or was refused.
+    failures: u32,
+    /// The distinct workers (by name) it was charged to.
+    failed_by: Vec<String>,
+}
+
+struct WorkerEntry {
+    /// For logs and the run store.
+    name: String,
+    /// Who it is for counting failures: its name, or its address if unnamed.
+    identity: String,
+    kind: wire::WorkerKind,
+    sender: Outbound,
+    /// Tasks it runs at once; credits beyond them are for tasks held ready.
+    slots: usize,
+    free: u32,
+    /// Tasks it was sent and has not answered, each with its place in the
+    /// order of sending. A copy another worker answered first stays here
+    /// until its own late result comes back: it still occupies a slot.
+    leased: HashMap<u64, u64>,
+    last_seen: Instant,
+}
+
+/// The scheduler's state.
+#[derive(Default)]
+struct State {
+    queue: VecDeque<u64>,
+    tasks: HashMap<u64, TaskEntry>,
+    workers: HashMap<u64, WorkerEntry>,
+    next_worker: u64,
+    /// Tasks sent so far, to number each lease.
+    sent: u64,
+    answers: Vec<Answer>,
+}
+
+/// Which of a dropped worker's tasks are charged for its loss.
+#[derive(Clone, Copy)]
+enum Blame {
+    /// The tasks it was running (its oldest `slots`): it died or went silent.
+    Running,
+    /// This task alone: its result was refused.
+    Task(u64),
+    /// None: it broke the protocol, which no task made it do.
+    Nothing,
+}
+
+/// Leases tasks to workers and collects their answers.
+#[derive(Clone)]
+pub struct Scheduler {
+    state: Arc<Mutex<State>>,
+    /// Bumped whenever answers arrive.
+    answered: Arc<watch::Sender<u64>>,
+    /// Set once the run is over: workers leaving then is expected.
+    closing: Arc<std::sync::atomic::AtomicBool>,
+}
+
+fn message(m: wire::master_message::Message) -> wire::MasterMessage {
+    wire::MasterMessage { message: Some(m) }
+}
+
+impl Default for Scheduler {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Scheduler {
+    pub fn new() -> Self {
+        let (answered, _) = watch::channel(0);
+        Scheduler {
+            state: Arc::new(Mutex::new(State::default())),
+            answered: Arc::new(answered),
+            closing: Arc::new(std::sync::atomic::AtomicBool::new(false)),
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// Number of connected simulation workers.
+    pub fn workers(&self) -> usize {
+        self.workers_of(wire::WorkerKind::Simulation)
+    }
+
+    /// Number of connected workers of one kind.
+    pub fn workers_of(&self, kind: wire::WorkerKind) -> usize {
+        self.lock()
+            .workers
+            .values()
+            .filter(|w| w.kind == kind)
+            .count()
+    }
+
+    /// Queues tasks for simulation workers.
+    pub fn submit(&self, tasks: Vec<wire::Task>) {
+        self.submit_for(wire::WorkerKind::Simulation, tasks);
+    }
+
+    /// Queues tasks for workers of one kind: a hardware task goes only to
+    /// a hardware worker, and is never run twice at once.
+    pub fn submit_for(&self, kind: wire::WorkerKind, tasks: Vec<wire::Task>) {
+        // Worked out before taking the lock: it develops each genome.
+        let entries: Vec<TaskEntry> = tasks
+            .into_iter()
+            .map(|message| TaskEntry {
+                expected: Expected::of(&message),
+                message,
+                kind,
+                leases: vec![],
+                failures: 0,
+                failed_by: vec![],
+            })
+            .collect();
+        let mut state = self.lock();
+        for entry in entries {
+            state.queue.push_back(entry.message.task_id);
+            state.tasks.insert(entry.message.task_id, entry);
+        }
+        Self::dispatch(&mut state);
+    }
+
+    /// Waits until every task in `ids` is answered, and returns the answers.
+    pub async fn collect(&self, ids: &[u64]) -> HashMap<u64, Answer> {
+        let wanted: HashSet<u64> = ids.iter().copied().collect();
+        let mut got: HashMap<u64, Answer> = HashMap::new();
+        let mut changes = self.answered.subscribe();
+        loop {
+            {
+                let mut state = self.lock();
+                let answers = std::mem::take(&mut state.answers);
+                for a in answers {
+                    if wanted.contains(&a.task_id) {
+                        got.entry(a.task_id).or_insert(a);
+                    }
+                }
+            }
+            if got.len() == wanted.len() {
+                return got;
+            }
+            let _ = tokio::time::timeout(Duration::from_millis(500), changes.changed()).await;
+        }
+    }
+
+    /// Registers a worker that said hello; returns its number.
+    pub fn join(
+        &self,
+        name: String,
+        identity: String,
+        kind: wire::WorkerKind,
+        slots: u32,
+        sender: Outbound,
+    ) -> u64 {
+        let mut state = self.lock();
+        state.next_worker += 1;
+        let w = state.next_worker;
+        tracing::info!(
+            worker = name,
+            slots,
+            kind = kind.as_str_name(),
+            "worker joined"
+        );
+        state.workers.insert(
+            w,
+            WorkerEntry {
+                name,
+                identity,
+                kind,
+                sender,
+                slots: slots.max(1) as usize,
+                free: 0,
+                leased: HashMap::new(),
+                last_seen: Instant::now(),
+            },
+        );
+        w
+    }
+
+    fn answer(
+        state: &mut State,
+        task_id: u64,
+        evaluation: Evaluation,
+        trace: Option<Trace>,
+        worker: String,
+        seconds: f64,
+    ) -> bool {
+        if state.tasks.remove(&task_id).is_none() {
+            return false;
+        }
+        state.queue.retain(|&t| t != task_id);
+        state.answers.push(Answer {
+            task_id,
+            evaluation,
+            trace,
+            worker,
+            seconds,
+        });
+        true
+    }
+
+    /// Hands queued tasks (or, with nothing queued, copies of the oldest
+    /// running ones) to workers with free slots.
+    fn dispatch(state: &mut State) {
+        let mut ids: Vec<u64> = state.workers.keys().copied().collect();
+        ids.sort_unstable();
+        for w in ids {
+            while let Some(worker) = state.workers.get(&w) {
+                if worker.free == 0 {
+                    break;
+                }
+                let kind = worker.kind;
+                let of_kind = |t: &u64| state.tasks.get(t).is_some_and(|e| e.kind == kind);
+                let queued = state.queue.iter().position(of_kind);
+                // A task held ready behind a busy slot waits for that slot;
+                // near the end of a round an idle worker could have run it.
+                // So ready-tasks are handed out only while the queue still
+                // holds a task for every slot of this kind.
+                let ready_task = worker.leased.len() >= worker.slots;
+                if ready_task {
+                    let slots: usize = state
+                        .workers
+                        .values()
+                        .filter(|x| x.kind == kind)
+                        .map(|x| x.slots)
+                        .sum();
+                    if state.queue.iter().filter(|t| of_kind(t)).count() <= slots {
+                        break;
+                    }
+                }
+                let next = match queued.and_then(|i| state.queue.remove(i)) {
+                    Some(t) => Some(t),
+                    None if ready_task => None,
+                    None => state
+                        .tasks
+                        .iter()
+                        .filter(|(id, e)| {
+                            e.kind == wire::WorkerKind::Simulation
+                                && kind == wire::WorkerKind::Simulation
+                                && e.leases.len() < MAX_LEASES
+                                && e.leases
+                                    .first()
+                                    .is_some_and(|(_, since)| since.elapsed() >= STRAGGLER_AFTER)
+                                && !worker.leased.contains_key(id)
+                        })
+                        .min_by_key(|(id, e)| (e.leases[0].1, **id))
+                        .map(|(id, _)| *id),
+                };
+                let Some(task_id) = next else { break };
+                let Some(entry) = state.tasks.get_mut(&task_id) else {
+                    continue;
+                };
+                if let Some((_, since)) = entry.leases.first() {
+                    tracing::info!(
+                        task_id,
+                        "re-issued to a second worker: running for {:?}",
+                        since.elapsed()
+                    );
+                }
+                let task = message(wire::master_message::Message::Task(entry.message.clone()));
+                let worker = state.workers.get_mut(&w).expect("present");
+                if worker.sender.try_send(Ok(task)).is_err() {
+                    // The stream is gone or full; the sweep will clean it up.
+                    // (A straggler copy is still running elsewhere.)
+                    if entry.leases.is_empty() {
+                        state.queue.push_front(task_id);
+                    }
+                    break;
+                }
+                entry.leases.push((w, Instant::now()));
+                worker.free -= 1;
+                state.sent += 1;
+                worker.leased.insert(task_id, state.sent);
+            }
+        }
+    }
+
+    /// Charges `task_id` to a worker; true once it has failed for good.
+    fn charge(state: &mut State, task_id: u64, identity: &str) -> bool {
+        let Some(entry) = state.tasks.get_mut(&task_id) else {
+            return false;
+        };
+        entry.failures += 1;
+        if !entry.failed_by.iter().any(|i| i == identity) {
+            entry.failed_by.push(identity.to_owned());
+        }
+        let kind = entry.kind;
+        let every_live_worker_failed_it = state
+            .workers
+            .values()
+            .filter(|w| w.kind == kind)
+            .all(|w| entry.failed_by.contains(&w.identity));
+        entry.failed_by.len() >= ALLOWED_FAILURES as usize
+            || (entry.failures >= ALLOWED_FAILURES && every_live_worker_failed_it)
+    }
+
+    /// Removes a worker under the lock: its tasks go back to the front of
+    /// the queue, those blamed are charged, and those charged enough are
+    /// answered as failed. Returns whether any was.
+    fn remove_worker(&self, state: &mut State, w: u64, why: &str, blame: Blame) -> bool {
+        let Some(worker) = state.workers.remove(&w) else {
+            return false;
+        };
+        // It ran its tasks in the order it was sent them, `slots` at a time:
+        // the oldest were running, the rest only held ready, and only a task
+        // that was running can have taken the worker down.
+        let mut held: Vec<(u64, u64)> = worker.leased.iter().map(|(&t, &n)| (n, t)).collect();
+        held.sort_unstable();
+        let mut failed = vec![];
+        let mut requeue = vec![];
+        for (i, (_, task_id)) in held.into_iter().enumerate() {
+            let Some(entry) = state.tasks.get_mut(&task_id) else {
+                continue; // a late copy of a task answered elsewhere
+            };
+            entry.leases.retain(|(holder, _)| *holder != w);
+            let blamed = match blame {
+                Blame::Running => i < worker.slots,
+                Blame::Task(t) => t == task_id,
+                Blame::Nothing => false,
+            };
+            if blamed && Self::charge(state, task_id, &worker.identity) {
+                failed.push(task_id);
+            } else if state.tasks[&task_id].leases.is_empty() {
+                requeue.push(task_id);
+            }
+        }
+        if self.closing.load(std::sync::atomic::Ordering::SeqCst) {
+            tracing::debug!(worker = worker.name, "worker left: {why}");
+        } else {
+            tracing::warn!(
+                worker = worker.name,
+                "worker lost: {why}; {} tasks requeued",
+                requeue.len()
+            );
+        }
+        for task_id in requeue.into_iter().rev() {
+            state.queue.push_front(task_id);
+        }
+        let any_failed = !failed.is_empty();
+        for task_id in failed {
+            let entry = &state.tasks[&task_id];
+            let reason = format!(
+                "task took down {} workers ({}; last: {why})",
+                entry.failures,
+                entry.failed_by.join(", ")
+            );
+            tracing::error!(task_id, "{reason}; recorded as failed");
+            Self::answer(
+                state,
+                task_id,
+                Evaluation::failed(Status::Failed(reason)),
+                None,
+                "none".into(),
+                0.0,
+            );
+        }
+        Self::dispatch(state);
+        any_failed
+    }
+
+    /// Drops a worker whose stream ended or broke; the task it was running
+    /// is charged for it.
+    pub fn lose_worker(&self, w: u64, why: &str) {
+        let mut state = self.lock();
+        let any_failed = self.remove_worker(&mut state, w, why, Blame::Running);
+        drop(state);
+        if any_failed {
+            self.answered.send_modify(|n| *n += 1);
+        }
+    }
+
+    /// Drops workers that have missed their heartbeats.
+    pub fn sweep(&self) {
+        let silent: Vec<u64> = {
+            let state = self.lock();
+            state
+                .workers
+                .iter()
+                .filter(|(_, w)| w.last_seen.elapsed() > HEARTBEAT_TIMEOUT)
+                .map(|(id, _)| *id)
+                .collect()
+        };
+        for w in silent {
+            self.lose_worker(w, "missed its heartbeats");
+        }
+        // Stragglers become eligible for re-issue with time alone.
+        Self::dispatch(&mut self.lock());
+    }
+
+    /// Tells every worker to leave.
+    pub fn shutdown(&self, reason: &str) {
+        self.closing
+            .store(true, std::sync::atomic::Ordering::SeqCst);
+        let state = self.lock();
+        for w in state.workers.values() {
+            let _ = w
+                .sender
+                .try_send(Ok(message(wire::master_message::Message::Shutdown(
+                    wire::Shutdown {
+                        reason: reason.into(),
+                    },
+                ))));
+        }
+    }
+
+    /// Handles one message from worker `w`. An `Err` is the status to end
+    /// its stream with; the worker has then been dropped already.
+    pub fn on_message(
+        &self,
+        w: u64,
+        message: wire::worker_message::Message,
+    ) -> Result<(), RpcStatus> {
+        let mut state = self.lock();
+        let Some(worker) = state.workers.get_mut(&w) else {
+            return Err(RpcStatus::cancelled("this worker was dropped"));
+        };
+        worker.last_seen = Instant::now();
+        match message {
+            wire::worker_message::Message::Hello(_) => {
+                let why = "sent a second hello";
+                self.remove_worker(&mut state, w, why, Blame::Nothing);
+                Err(RpcStatus::invalid_argument(why))
+            }
+            wire::worker_message::Message::Heartbeat(_) => Ok(()),
+            wire::worker_message::Message::Request(r) => {
+                worker.free = (worker.free + r.free_slots).min(1024);
+                Self::dispatch(&mut state);
+                Ok(())
+            }
+            wire::worker_message::Message::Result(r) => {
+                let task_id = r.task_id;
+                if !worker.leased.contains_key(&task_id) {
+                    // Honest workers answer each task they were sent once.
+                    let why = format!("sent a result for task {task_id}, which it does not hold");
+                    tracing::warn!(worker = worker.name, "{why}");
+                    self.remove_worker(&mut state, w, &why, Blame::Nothing);
+                    return Err(RpcStatus::invalid_argument(why));
+                }
+                if !state.tasks.contains_key(&task_id) {
+                    state
+                        .workers
+                        .get_mut(&w)
+                        .expect("present")
+                        .leased
+                        .remove(&task_id);
+                    tracing::debug!(task_id, "late copy answered; its slot is free again");
+                    return Ok(());
+                }
+                let entry = &state.tasks[&task_id];
+                let (evaluation, trace) = match result_check::check(entry.expected.as_ref(), &r) {
+                    Ok(checked) => checked,
+                    Err(why) => {
+                        let why = format!("sent an invalid result for task {task_id}: {why}");
+                        let name = &state.workers[&w].name;
+                        tracing::warn!(worker = name, "result refused: {why}");
+                        let any_failed =
+                            self.remove_worker(&mut state, w, &why, Blame::Task(task_id));
+                        drop(state);
+                        if any_failed {
+                            self.answered.send_modify(|n| *n += 1);
+                        }
+                        return Err(RpcStatus::invalid_argument(why));
+                    }
+                };
+                let seconds = if r.seconds.is_finite() {
+                    r.seconds.max(0.0)
+                } else {
+                    0.0
+                };
+                let worker = state.workers.get_mut(&w).expect("present");
+                worker.leased.remove(&task_id);
+                let name = worker.name.clone();
+                Self::answer(&mut state, task_id, evaluation, trace, name, seconds);
+                drop(state);
+                self.answered.send_modify(|n| *n += 1);
+                Ok(())
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pulvinus_common::scenario::Scenario;
+    use pulvinus_common::{SeededRng, Variation, genome::DEFAULT_LAYOUT};
+    use rand::{RngExt, SeedableRng};
+
+    /// The invariant: every task queued (once, unleased) or leased to a
+    /// connected worker that knows it holds it.
+    fn check_invariant(state: &State) {
+        let queued: HashSet<u64> = state.queue.iter().copied().collect();
+        assert_eq!(queued.len(), state.queue.len(), "a task queued twice");
+        for (id, entry) in &state.tasks {
+            let is_queued = queued.contains(id);
+            let is_leased = !entry.leases.is_empty();
+            assert!(
+                is_queued != is_leased,
+                "task {id}: queued {is_queued}, leased {is_leased}"
+            );
+            let holders: HashSet<u64> = entry.leases.iter().map(|(w, _)| *w).collect();
+            assert_eq!(holders.len(), entry.leases.len(), "task {id} leased twice");
+            for w in holders {
+                let worker = state
+                    .workers
+                    .get(&w)
+                    .unwrap_or_else(|| panic!("task {id} leased to departed worker {w}"));
+                assert!(
+                    worker.leased.contains_key(id),
+                    "worker {w} forgot task {id}"
+                );
+            }
+        }
+        for id in &state.queue {
+            assert!(
+                state.tasks.contains_key(id),
+                "answered task {id} still queued"
+            );
+        }
+        for (w, worker) in &state.workers {
+            for id in worker.leased.keys() {
+                if let Some(entry) = state.tasks.get(id) {
+                    assert!(
+                        entry.leases.iter().any(|(h, _)| h == w),
+                        "worker {w} holds task {id} without a lease"
+                    );
+                }
+            }
+        }
+    }
+
+    fn tasks(ids: std::ops::Range<u64>) -> Vec<wire::Task> {
+        let mut rng = SeededRng::seed_from_u64(9);
+        let scenario = wire::Scenario::from(&Scenario::default());
+        ids.map(|task_id| wire::Task {
+            task_id,
+            genome: Some(wire::Genome::from(
+                &Variation::default().random_genome(&DEFAULT_LAYOUT, &mut rng),
+            )),
+            scenario: Some(scenario),
+            physics: None,
+        })
+        .collect()
+    }
+
+    type Inbox = mpsc::Receiver<Result<wire::MasterMessage, RpcStatus>>;
+
+    fn join(scheduler: &Scheduler, name: &str, slots: u32) -> (u64, Inbox) {
+        let (sender, inbox) = mpsc::channel(1024);
+        let w = scheduler.join(
+            name.into(),
+            name.into(),
+            wire::WorkerKind::Simulation,
+            slots,
+            sender,
+        );
+        (w, inbox)
+    }
+
+    fn request(scheduler: &Scheduler, w: u64, credits: u32) -> Result<(), RpcStatus> {
+        scheduler.on_message(
+            w,
+            wire::worker_message::Message::Request(wire::WorkRequest {
+                free_slots: credits,
+            }),
+        )
+    }
+
+    /// The answer an honest worker gives in these tests (valid for any task).
+    fn honest(task_id: u64) -> wire::TaskResult {
+        wire::TaskResult {
+            task_id,
+            evaluation: Some(wire::Evaluation::from(&Evaluation::failed(Status::Broken(
+                format!("honest answer {task_id}"),
+            )))),
+            seconds: 0.01,
+            trace: None,
+        }
+    }
+
+    fn send(scheduler: &Scheduler, w: u64, r: wire::TaskResult) -> Result<(), RpcStatus> {
+        scheduler.on_message(w, wire::worker_message::Message::Result(r))
+    }
+
+    /// Tasks the worker was sent and still holds, oldest first.
+    fn held(scheduler: &Scheduler, w: u64) -> Vec<u64> {
+        let state = scheduler.lock();
+        let mut held: Vec<(u64, u64)> = state
+            .workers
+            .get(&w)
+            .map_or(vec![], |x| x.leased.iter().map(|(&t, &n)| (n, t)).collect());
+        held.sort_unstable();
+        held.into_iter().map(|(_, t)| t).collect()
+    }
+
+    /// Each one-slot worker asks for two tasks (one to run, one held ready).
+    #[test]
+    fn ready_tasks_go_out_while_the_queue_is_long() {
+        let scheduler = Scheduler::new();
+        let (a, _ia) = join(&scheduler, "a", 1);
+        let (b, _ib) = join(&scheduler, "b", 1);
+        scheduler.submit(tasks(0..10));
+        request(&scheduler, a, 2).unwrap();
+        request(&scheduler, b, 2).unwrap();
+        assert_eq!(held(&scheduler, a).len(), 2);
+        assert_eq!(held(&scheduler, b).len(), 2);
+        assert_eq!(scheduler.lock().queue.len(), 6);
+        check_invariant(&scheduler.lock());
+    }
+
+    /// Near the end of a round a ready task could wait behind a long
+    /// evaluation while another worker sits idle: only free slots are fed.
+    #[test]
+    fn the_last_tasks_of_a_round_go_only_to_free_slots() {
+        let scheduler = Scheduler::new();
+        let (a, _ia) = join(&scheduler, "a", 1);
+        let (b, _ib) = join(&scheduler, "b", 1);
+        scheduler.lock().workers.get_mut(&a).unwrap().free = 2;
+        scheduler.lock().workers.get_mut(&b).unwrap().free = 2;
+        scheduler.submit(tasks(0..3));
+        // Worker a takes one to run and, with 2 left for 2 slots, no more;
+        // worker b takes one to run; the last waits for whoever frees first.
+        assert_eq!(held(&scheduler, a).len(), 1);
+        assert_eq!(held(&scheduler, b).len(), 1);
+        assert_eq!(scheduler.lock().queue.len(), 1);
+        assert_eq!(scheduler.lock().workers[&a].free, 1, "the credit is kept");
+        check_invariant(&scheduler.lock());
+    }
+
+    /// A worker that dies was running its oldest task; the one it held
+    /// ready did not take it down and is not charged for it.
+    #[test]
+    fn only_the_running_task_is_charged_for_a_lost_worker() {
+        let scheduler = Scheduler::new();
+        let (a, _ia) = join(&scheduler, "a", 1);
+        scheduler.submit(tasks(0..10));
+        request(&scheduler, a, 2).unwrap();
+        scheduler.lose_worker(a, "killed");
+        let state = scheduler.lock();
+        assert_eq!(state.tasks[&0].failures, 1);
+        assert_eq!(state.tasks[&1].failures, 0);
+        assert_eq!(
+            state.queue.iter().take(3).copied().collect::<Vec<_>>(),
+            [0, 1, 2]
+        );
+        check_invariant(&state);
+    }
+
+    /// When a straggler's copy is answered elsewhere, the straggler is still
+    /// busy with it: its slot stays taken until its own late result.
+    #[test]
+    fn a_late_copy_keeps_its_slot_until_it_answers() {
+        let scheduler = Scheduler::new();
+        let (a, _ia) = join(&scheduler, "a", 1);
+        let (b, _ib) = join(&scheduler, "b", 1);
+        scheduler.submit(tasks(0..1));
+        request(&scheduler, a, 1).unwrap();
+        {
+            // Worker b got a copy of task 0 (as a straggler re-issue would).
+            let mut state = scheduler.lock();
+            state
+                .tasks
+                .get_mut(&0)
+                .unwrap()
+                .leases
+                .push((b, Instant::now()));
+            state.workers.get_mut(&b).unwrap().leased.insert(0, 99);
+        }
+        send(&scheduler, b, honest(0)).unwrap();
+        assert_eq!(held(&scheduler, a), [0]);
+        assert!(held(&scheduler, b).is_empty());
+        // Worker a asks for a ready task; with the queue short it gets none,
+        // because its slot is still taken by the late copy.
+        scheduler.submit(tasks(1..2));
+        request(&scheduler, a, 1).unwrap();
+        assert_eq!(held(&scheduler, a), [0]);
+        // Its late result frees the slot (and is otherwise dropped).
+        send(&scheduler, a, honest(0)).unwrap();
+        assert!(held(&scheduler, a).is_empty());
+        assert_eq!(scheduler.lock().answers.len(), 1, "the first answer wins");
+        check_invariant(&scheduler.lock());
+    }
+
+    /// The finding this module was rewritten for: a refused result used to
+    /// leave its task leased to a departed worker, and a second refusal
+    /// left it unissuable for ever.
+    #[test]
+    fn a_refused_result_requeues_its_task_at_once() {
+        let scheduler = Scheduler::new();
+        let (honest_worker, _ih) = join(&scheduler, "honest", 1);
+        scheduler.submit(tasks(0..2));
+        for attempt in 0..5 {
+            let (rogue, _ir) = join(&scheduler, "rogue", 1);
+            request(&scheduler, rogue, 1).unwrap();
+            let task = held(&scheduler, rogue)[0];
+            let mut lie = honest(task);
+            lie.evaluation.as_mut().unwrap().fitness = 1e300;
+            assert!(send(&scheduler, rogue, lie).is_err(), "attempt {attempt}");
+            check_invariant(&scheduler.lock());
+            assert!(scheduler.lock().queue.contains(&task), "requeued at once");
+            assert!(!scheduler.lock().workers.contains_key(&rogue), "dropped");
+        }
+        // One rogue, however often it reconnects, is one worker: nothing failed.
+        assert!(scheduler.lock().answers.is_empty());
+        request(&scheduler, honest_worker, 1).unwrap();
+        for _ in 0..2 {
+            let task = held(&scheduler, honest_worker)[0];
+            send(&scheduler, honest_worker, honest(task)).unwrap();
+            request(&scheduler, honest_worker, 1).unwrap();
+        }
+        let state = scheduler.lock();
+        assert!(state.tasks.is_empty(), "the round completed");
+        assert!(state.answers.iter().all(|a| a.worker == "honest"));
+    }
+
+    #[test]
+    fn a_task_that_takes_down_three_distinct_workers_fails() {
+        let scheduler = Scheduler::new();
+        let (_stays, _is) = join(&scheduler, "bystander", 1);
+        scheduler.submit(tasks(0..1));
+        for name in ["x", "y", "z"] {
+            let (w, _i) = join(&scheduler, name, 1);
+            request(&scheduler, w, 1).unwrap();
+            assert_eq!(held(&scheduler, w), [0]);
+            scheduler.lose_worker(w, "crashed");
+            check_invariant(&scheduler.lock());
+        }
+        let state = scheduler.lock();
+        assert_eq!(state.answers.len(), 1);
+        let reason = state.answers[0].evaluation.status.reason().unwrap();
+        assert!(reason.contains("took down 3 workers (x, y, z"), "{reason}");
+    }
+
+    /// With one worker (restarted under its own name), three crashes fail
+    /// the task: there is no other worker to try.
+    #[test]
+    fn a_lone_worker_crashing_three_times_fails_the_task() {
+        let scheduler = Scheduler::new();
+        scheduler.submit(tasks(0..2));
+        for crash in 0..3 {
+            assert!(scheduler.lock().answers.is_empty(), "crash {crash}");
+            let (w, _i) = join(&scheduler, "local-0", 1);
+            request(&scheduler, w, 1).unwrap();
+            assert_eq!(held(&scheduler, w), [0]);
+            scheduler.lose_worker(w, "aborted");
+            check_invariant(&scheduler.lock());
+        }
+        assert_eq!(scheduler.lock().answers.len(), 1);
+        assert_eq!(scheduler.lock().queue, [1]);
+    }
+
+    /// Random events from honest and rogue workers; the invariant holds
+    /// after each, and the run ends with only honest answers.
+    #[test]
+    fn no_sequence_of_worker_events_breaks_the_invariant_or_hangs() {
+        let mut refused = 0;
+        for seed in 0..20 {
+            let mut rng = SeededRng::seed_from_u64(seed);
+            let scheduler = Scheduler::new();
+            let (honest_worker, _ih) = join(&scheduler, "honest", 2);
+            let mut inboxes = vec![];
+            let mut rogues: Vec<u64> = vec![];
+            scheduler.submit(tasks(0..12));
+            for _ in 0..300 {
+                match rng.random_range(0..9) {
+                    0 => {
+                        let name = if rng.random_bool(0.5) { "r1" } else { "r2" };
+                        let (w, inbox) = join(&scheduler, name, rng.random_range(1..3));
+                        inboxes.push(inbox);
+                        rogues.push(w);
+                    }
+                    1 if !rogues.is_empty() => {
+                        let w = rogues[rng.random_range(0..rogues.len())];
+                        let _ = request(&scheduler, w, rng.random_range(1..4));
+                    }
+                    2 if !rogues.is_empty() => {
+                        let w = rogues.swap_remove(rng.random_range(0..rogues.len()));
+                        scheduler.lose_worker(w, "dropped its stream");
+                    }
+                    3 if !rogues.is_empty() => {
+                        // Goes silent: the sweep finds it.
+                        let w = rogues[rng.random_range(0..rogues.len())];
+                        if let Some(x) = scheduler.lock().workers.get_mut(&w) {
+                            x.last_seen = Instant::now() - 2 * HEARTBEAT_TIMEOUT;
+                        }
+                        scheduler.sweep();
+                    }
+                    4..=6 if !rogues.is_empty() => {
+                        let w = rogues[rng.random_range(0..rogues.len())];
+                        let task = held(&scheduler, w).first().copied().unwrap_or(5);
+                        let mut lie = honest(task);
+                        let e = lie.evaluation.as_mut().unwrap();
+                        match rng.random_range(0..6) {
+                            0 => e.fitness = f64::NAN,
+                            1 => {
+                                e.status = wire::Status::Ok as i32;
+                                e.fitness = 1e300;
+                            }
+                            2 => {
+                                e.status = wire::Status::Ok as i32;
+                                e.movement_trace = vec![0.0; 3];
+                            }
+                            3 => lie.task_id += 1_000,
+                            4 => lie.evaluation = None,
+                            _ => {
+                                // An honest-looking answer, then the same again.
+                                let _ = send(&scheduler, w, lie.clone());
+                            }
+                        }
+                        if send(&scheduler, w, lie).is_err() {
+                            refused += 1;
+                        }
+                    }
+                    7 => {
+                        let _ = request(&scheduler, honest_worker, 1);
+                    }
+                    _ => {
+                        if let Some(&task) = held(&scheduler, honest_worker).first() {
+                            send(&scheduler, honest_worker, honest(task)).unwrap();
+                        }
+                    }
+                }
+                check_invariant(&scheduler.lock());
+            }
+            // The honest worker alone finishes the round.
+            for _ in 0..100 {
+                if scheduler.lock().tasks.is_empty() {
+                    break;
+                }
+                for task in held(&scheduler, honest_worker) {
+                    send(&scheduler, honest_worker, honest(task)).unwrap();
+                }
+                request(&scheduler, honest_worker, 2).unwrap();
+                check_invariant(&scheduler.lock());
+            }
+            let state = scheduler.lock();
+            assert!(state.tasks.is_empty(), "seed {seed}: the round hung");
+            for a in &state.answers {
+                let want = format!("honest answer {}", a.task_id);
+                assert_eq!(
+                    a.evaluation.status.reason(),
+                    Some(want.as_str()),
+                    "seed {seed}: task {} answered by {}",
+                    a.task_id,
+                    a.worker
+                );
+            }
+        }
+        assert!(refused > 200, "the rogues were refused {refused} times");
+    }
+}
