@@ -288,6 +288,12 @@ struct RunArgs {
     /// The run directory (must not hold a run yet).
     #[arg(long, default_value = "runs/run")]
     out: PathBuf,
+    /// Physics settings as key=value pairs over the measured defaults, e.g.
+    /// "engine=core" (the articulated core) or "dt=1" (1 ms rapier steps);
+    /// keys: dt (ms), it, unit, hz, mu, k, d, contacts, engine (rapier or
+    /// core). Stored with the run: `resume` keeps them.
+    #[arg(long, default_value = "")]
+    physics: String,
     #[command(flatten)]
     exec: ExecArgs,
     /// Simulate every offspring, even repeats of an evaluated phenotype
@@ -571,7 +577,8 @@ fn run(cli: Cli) -> Result<()> {
                     ..ga::GaConfig::default()
                 },
                 seed: args.seed,
-                physics: PhysicsSettings::default(),
+                physics: PhysicsSettings::from_spec(&args.physics)
+                    .map_err(|e| anyhow::anyhow!("--physics: {e}"))?,
                 cache: !args.no_cache,
             };
             anyhow::ensure!(

@@ -104,6 +104,9 @@ pub struct Summary {
     pub evaluators: String,
     pub scenario: Scenario,
     pub ga: GaConfig,
+    /// The physics settings every evaluation ran with (the engine among them).
+    #[serde(default)]
+    pub physics: PhysicsSettings,
 }
 
 /// `best.json`.
@@ -535,5 +538,6 @@ fn summary_of(
         evaluators: execution.backend.describe(),
         scenario: config.scenario,
         ga: config.ga.clone(),
+        physics: config.physics,
     }
 }

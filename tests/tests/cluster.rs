@@ -74,6 +74,61 @@ fn same_rows(got: &[String], want: &[String], what: &str) {
     }
 }
 
+/// `--physics engine=core` runs the articulated core on the workers (it
+/// travels with each task), as deterministically as rapier: one worker,
+/// two, or threads give the same run; and it is not rapier's run.
+#[test]
+fn the_core_engine_runs_the_same_on_any_number_of_workers() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = [
+        "run",
+        "--env",
+        "blocked",
+        "--evaluations",
+        "96",
+        "--population",
+        "24",
+        "--seed",
+        "5",
+    ];
+    let core = ["--physics", "engine=core"];
+    let out = |name: &str| dir.path().join(name);
+    run_ok(
+        master()
+            .args(args)
+            .args(core)
+            .args(["--workers", "1", "--out"])
+            .arg(out("one")),
+    );
+    run_ok(
+        master()
+            .args(args)
+            .args(core)
+            .args(["--workers", "2", "--out"])
+            .arg(out("two")),
+    );
+    run_ok(
+        master()
+            .args(args)
+            .args(core)
+            .args(["--threads", "2", "--out"])
+            .arg(out("threads")),
+    );
+    run_ok(
+        master()
+            .args(args)
+            .args(["--threads", "2", "--out"])
+            .arg(out("rapier")),
+    );
+    let one = rows(&out("one"));
+    assert_eq!(one.len(), 97);
+    same_rows(&rows(&out("two")), &one, "two workers");
+    same_rows(&rows(&out("threads")), &one, "threads");
+    assert_ne!(rows(&out("rapier")), one, "the engine setting took effect");
+    let summary = std::fs::read_to_string(out("one").join("summary.json")).unwrap();
+    assert!(summary.contains(r#""engine": "core""#), "{summary}");
+}
+
 /// The RUN with threads only: the reference an undisturbed run gives.
 fn reference(dir: &Path) -> Vec<String> {
     run_ok(

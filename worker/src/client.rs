@@ -101,6 +101,10 @@ impl From<&PhysicsSettings> for wire::PhysicsSettings {
             max_linear_speed: s.max_linear_speed,
             max_angular_speed: s.max_angular_speed,
             step_budget: s.step_budget,
+            engine: match s.engine {
+                crate::settings::Engine::Rapier => wire::Engine::Rapier,
+                crate::settings::Engine::Core => wire::Engine::Core,
+            } as i32,
         }
     }
 }
@@ -120,6 +124,16 @@ impl TryFrom<&wire::PhysicsSettings> for PhysicsSettings {
             max_linear_speed: w.max_linear_speed,
             max_angular_speed: w.max_angular_speed,
             step_budget: w.step_budget,
+            engine: match wire::Engine::try_from(w.engine) {
+                Ok(wire::Engine::Unspecified | wire::Engine::Rapier) => {
+                    crate::settings::Engine::Rapier
+                }
+                Ok(wire::Engine::Core) => crate::settings::Engine::Core,
+                Err(_) => bail!(
+                    "physics.engine {} is unknown: expected rapier or core",
+                    w.engine
+                ),
+            },
         };
         s.validate().map_err(|e| anyhow!(e))?;
         Ok(s)

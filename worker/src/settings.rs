@@ -5,6 +5,32 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Which dynamics steps the robot. Both use rapier for collision detection
+/// and the light's rays.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Engine {
+    /// rapier3d's multibody solver: the reference engine.
+    #[default]
+    Rapier,
+    /// The articulated core (`articulated.rs`): reduced coordinates, the
+    /// servo solved implicitly in 1 ms substeps, contacts in joint space.
+    Core,
+}
+
+impl Engine {
+    pub fn is_rapier(&self) -> bool {
+        *self == Engine::Rapier
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Engine::Rapier => "rapier",
+            Engine::Core => "core",
+        }
+    }
+}
+
 /// How the simulator steps rapier inside each control period, and the
 /// servo model's gains.
 ///
@@ -67,6 +93,10 @@ pub struct PhysicsSettings {
     pub max_angular_speed: f32,
     /// Most physics steps one evaluation may take.
     pub step_budget: u64,
+    /// The dynamics. Left out of a stored configuration when rapier, so the
+    /// configurations (and phenotype cache keys) of earlier runs stay valid.
+    #[serde(default, skip_serializing_if = "Engine::is_rapier")]
+    pub engine: Engine,
 }
 
 impl Default for PhysicsSettings {
@@ -83,6 +113,7 @@ impl Default for PhysicsSettings {
             max_linear_speed: 20.0,
             max_angular_speed: 100.0,
             step_budget: 10_000_000,
+            engine: Engine::Rapier,
         }
     }
 }
@@ -102,13 +133,22 @@ impl PhysicsSettings {
     /// Parses `key=value` pairs separated by commas, over the defaults:
     /// `dt` (ms), `it` (solver iterations), `unit` (length unit, m), `hz`
     /// (contact frequency), `mu` (friction), `k`, `d` (motor gains),
-    /// `contacts` (0 or 1). For studies and benches.
+    /// `contacts` (0 or 1), `engine` (`rapier` or `core`). For studies and
+    /// benches.
     pub fn from_spec(spec: &str) -> Result<Self, String> {
         let mut s = PhysicsSettings::default();
         for pair in spec.split(',').filter(|p| !p.is_empty()) {
             let (key, value) = pair
                 .split_once('=')
                 .ok_or_else(|| format!("{pair:?} is not key=value"))?;
+            if key == "engine" {
+                s.engine = match value {
+                    "rapier" => Engine::Rapier,
+                    "core" => Engine::Core,
+                    _ => return Err(format!("engine: {value:?} is not rapier or core")),
+                };
+                continue;
+            }
             let number: f64 = value
                 .parse()
                 .map_err(|_| format!("{key}: {value:?} is not a number"))?;
@@ -130,7 +170,7 @@ impl PhysicsSettings {
                 "contacts" => s.contacts = number != 0.0,
                 _ => {
                     return Err(format!(
-                        "unknown physics setting {key:?} (known: dt, it, unit, hz, mu, k, d, contacts)"
+                        "unknown physics setting {key:?} (known: dt, it, unit, hz, mu, k, d, contacts, engine)"
                     ));
                 }
             }
@@ -182,6 +222,11 @@ impl PhysicsSettings {
         Ok(())
     }
 
+    /// Servo substeps of the core in one physics step: 1 ms each.
+    pub fn core_substeps(&self) -> usize {
+        ((self.physics_dt / 0.001).round() as usize).max(1)
+    }
+
     /// Physics steps per control period.
     pub fn substeps(&self, control_period: f64) -> u32 {
         ((control_period / self.physics_dt).round() as u32).max(1)
@@ -204,6 +249,30 @@ mod tests {
                 ..PhysicsSettings::default()
             }
         );
+        assert_eq!(
+            PhysicsSettings::from_spec("engine=core").unwrap().engine,
+            Engine::Core
+        );
+    }
+
+    /// A run stored before the engine existed keeps its configuration and
+    /// its phenotype cache keys (which hash the serialised settings).
+    #[test]
+    fn rapier_settings_serialise_as_before_the_engine_existed() {
+        let json = serde_json::to_string(&PhysicsSettings::default()).unwrap();
+        assert!(!json.contains("engine"), "{json}");
+        let back: PhysicsSettings = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, PhysicsSettings::default());
+        let core = PhysicsSettings {
+            engine: Engine::Core,
+            ..PhysicsSettings::default()
+        };
+        let json = serde_json::to_string(&core).unwrap();
+        assert!(json.contains(r#""engine":"core""#), "{json}");
+        assert_eq!(
+            serde_json::from_str::<PhysicsSettings>(&json).unwrap(),
+            core
+        );
     }
 
     /// Found by review: `--physics dt=-1`, `dt=nan`, `it=0` were accepted
@@ -222,6 +291,7 @@ mod tests {
             ("k=inf", "stiffness"),
             ("unit=0", "length_unit"),
             ("warp=9", "unknown physics setting"),
+            ("engine=mujoco", "not rapier or core"),
             ("dt", "not key=value"),
         ] {
             let e = PhysicsSettings::from_spec(spec).unwrap_err();

@@ -14,7 +14,7 @@
 //! non-finite angle ends the run as `unstable`; an overloaded connection as
 //! `broken`. Each scores 0.
 
-use crate::settings::PhysicsSettings;
+use crate::settings::{Engine, PhysicsSettings};
 use crate::world::{ColliderLayout, MultibodyLayout, RobotWorld, point3};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use pulvinus_common::BodyPlan;
@@ -144,8 +144,9 @@ fn run_built(
             settings.step_budget
         )));
     }
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        Episode::new(plan, scenario, settings, options, construction).run()
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match settings.engine {
+        Engine::Rapier => Episode::new(plan, scenario, settings, options, construction).run(),
+        Engine::Core => core_episode(plan, scenario, settings, options),
     })) {
         Ok(outcome) => outcome,
         Err(panic) => {
@@ -158,6 +159,41 @@ fn run_built(
                 "physics engine panicked: {message}"
             )))
         }
+    }
+}
+
+/// An episode on the articulated core, as an [`Outcome`].
+fn core_episode(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    options: RunOptions,
+) -> Outcome {
+    let start = Instant::now();
+    let (evaluation, trace, contact_steps) =
+        match crate::articulated::episode(plan, scenario, settings, settings.core_substeps()) {
+            Ok(o) => (o.evaluation, Some(o.trace), o.contact_steps),
+            Err(e) => (
+                Evaluation::failed(Status::Failed(format!(
+                    "the articulated core cannot simulate this robot: {e}; use engine=rapier"
+                ))),
+                None,
+                0,
+            ),
+        };
+    let total = start.elapsed();
+    Outcome {
+        evaluation,
+        trace: trace.filter(|_| options.trace),
+        timing: Timing {
+            physics: total,
+            total,
+            physics_steps: scenario.steps() as u64
+                * settings.substeps(scenario.control_period) as u64,
+            ..Timing::default()
+        },
+        max_joint_gap: 0.0,
+        contact_steps,
     }
 }
 

@@ -205,3 +205,35 @@ fn the_core_follows_random_chains() {
         "a servo {worst:.3}° RMS from the Lagrangian model"
     );
 }
+
+/// `engine=core` reaches the core through the simulator's entry point (the
+/// one workers call), with its outcome unchanged, and travels the wire.
+#[test]
+fn engine_core_is_the_core_behind_the_simulator() {
+    let settings = PhysicsSettings::from_spec("engine=core").unwrap();
+    let wire = pulvinus_common::proto::v1::PhysicsSettings::from(&settings);
+    assert_eq!(PhysicsSettings::try_from(&wire).unwrap(), settings);
+    let scenario = Scenario::default();
+    let mut compared = 0;
+    let with_panels: Vec<BodyPlan> = (0..40)
+        .flat_map(|seed| random_robots(seed, 1..=8))
+        .filter(|p| !p.panels.is_empty())
+        .take(5)
+        .collect();
+    for plan in with_panels {
+        let direct = pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
+        let through = pulvinus_worker::sim::run(
+            &plan,
+            &scenario,
+            &settings,
+            pulvinus_worker::RunOptions { trace: true },
+        );
+        assert_eq!(through.evaluation, direct.evaluation);
+        assert_eq!(through.trace.as_ref(), Some(&direct.trace));
+        assert_eq!(through.contact_steps, direct.contact_steps);
+        if direct.evaluation.status.is_ok() && direct.evaluation.light > 0.0 {
+            compared += 1;
+        }
+    }
+    assert!(compared >= 3, "only {compared} robots harvested light");
+}
