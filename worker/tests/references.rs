@@ -382,3 +382,67 @@ fn the_articulated_core_with_contacts_follows_mujoco() {
     assert!(rms.len() >= 20);
     assert!(at(0.5) < 2.0 && at(0.95) < 5.0);
 }
+
+/// The speed bench's evolved robot, which leans on the floor with its
+/// panels: MuJoCo (0.1 ms) against rapier (5 ms and 1 ms) and the core,
+/// by servo RMS and by the light and energy of the motion (each engine's
+/// angles scored by the same code).
+#[test]
+fn the_evolved_robot_against_mujoco() {
+    let genome = pulvinus_common::Genome::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/evolved-robot.json"),
+    )
+    .unwrap();
+    let scenario = Scenario::default();
+    let plan = develop(&genome, scenario.environment, &Caps::inventory()).unwrap();
+    let settings = PhysicsSettings::default();
+    let core = pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
+    let (_, runs) = mujoco::run(vec![mujoco::job(
+        &plan,
+        &settings,
+        scenario.control_period,
+        &core.trace,
+    )]);
+    let reference = &runs[0];
+    let score = |angles: &[Vec<f64>]| {
+        let steps: Vec<(Vec<f64>, Vec<f64>)> = core
+            .trace
+            .steps
+            .iter()
+            .zip(angles)
+            .map(|(s, a)| (s.targets.clone(), a.clone()))
+            .collect();
+        pulvinus_common::light::score_motion(&plan, &scenario, &steps).0
+    };
+    let truth = score(&reference.angles);
+    let report = |name: &str, angles: &[Vec<f64>]| {
+        let rms = mujoco::servo_rms(angles, &reference.angles);
+        let worst = rms.iter().fold(0.0f64, |a, &b| a.max(b)).to_degrees();
+        let e = score(angles);
+        eprintln!(
+            "{name:>12}: worst servo RMS {worst:6.2}°, light {:.4} (MuJoCo {:.4}), energy {:.3} (MuJoCo {:.3})",
+            e.light, truth.light, e.energy, truth.energy
+        );
+        (worst, e)
+    };
+    let core_angles: Vec<Vec<f64>> = core.trace.steps.iter().map(|s| s.angles.clone()).collect();
+    let (core_worst, core_e) = report("core", &core_angles);
+    let (rapier_worst, rapier_e) =
+        report("rapier 5 ms", &angles(&traced(&plan, &scenario, &settings)));
+    let (fine_worst, fine_e) = report(
+        "rapier 1 ms",
+        &angles(&traced(&plan, &scenario, &PhysicsSettings::reference())),
+    );
+    assert!(reference.contact_steps > 0, "it leans on the floor");
+    // rapier, soft contacts at either step, follows MuJoCo's motion and light.
+    assert!(
+        fine_worst < 2.0 && rapier_worst < 5.0,
+        "{fine_worst}° {rapier_worst}°"
+    );
+    for e in [&rapier_e, &fine_e] {
+        assert!((e.light - truth.light).abs() < 0.01 * truth.light);
+    }
+    // The core does not (2026-12-17: servos 5 and 8 stick where MuJoCo's
+    // slide; docs/physics.md): what it gives is reported, not yet held to.
+    assert!(core_worst.is_finite() && core_e.light.is_finite());
+}
