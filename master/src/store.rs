@@ -633,9 +633,8 @@ mod tests {
         assert!(e.contains("not a pulvinus run database"), "{e}");
     }
 
-    /// Found by review: a damaged page printed the whole 101-line report.
-    #[test]
-    fn a_damaged_database_is_refused_in_one_line() {
+    /// A store with one committed round of 500 rows, all in run.db.
+    fn stored_round() -> tempfile::TempDir {
         let dir = tempfile::tempdir().unwrap();
         let mut store = RunStore::create(dir.path(), "{}").unwrap();
         let rows: Vec<EvaluationRow> = (0..500).map(row).collect();
@@ -651,6 +650,13 @@ mod tests {
             .execute_batch("PRAGMA wal_checkpoint(TRUNCATE);")
             .unwrap();
         drop(store);
+        dir
+    }
+
+    /// Found by review: a damaged page printed the whole 101-line report.
+    #[test]
+    fn a_damaged_database_is_refused_in_one_line() {
+        let dir = stored_round();
         let path = dir.path().join(DATABASE);
         let mut bytes = std::fs::read(&path).unwrap();
         // Scribble over pages 2 to 5 (the tables' roots and first leaves).
@@ -681,21 +687,7 @@ mod tests {
 
     #[test]
     fn a_truncated_database_is_refused_without_damage() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut store = RunStore::create(dir.path(), "{}").unwrap();
-        let rows: Vec<EvaluationRow> = (0..500).map(row).collect();
-        let summary = RoundSummary {
-            round: 0,
-            evaluations: 500,
-            best_fitness: 0.3,
-            mean_fitness: 0.3,
-        };
-        store.commit_round(&rows, &summary, &state()).unwrap();
-        store
-            .conn
-            .execute_batch("PRAGMA wal_checkpoint(TRUNCATE);")
-            .unwrap();
-        drop(store);
+        let dir = stored_round();
         let path = dir.path().join(DATABASE);
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();

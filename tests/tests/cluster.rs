@@ -91,35 +91,22 @@ fn the_core_engine_runs_the_same_on_any_number_of_workers() {
         "--seed",
         "5",
     ];
-    let core = ["--physics", "engine=core"];
     let out = |name: &str| dir.path().join(name);
-    run_ok(
-        master()
-            .args(args)
-            .args(core)
-            .args(["--workers", "1", "--out"])
-            .arg(out("one")),
-    );
-    run_ok(
-        master()
-            .args(args)
-            .args(core)
-            .args(["--workers", "2", "--out"])
-            .arg(out("two")),
-    );
-    run_ok(
-        master()
-            .args(args)
-            .args(core)
-            .args(["--threads", "2", "--out"])
-            .arg(out("threads")),
-    );
-    run_ok(
-        master()
-            .args(args)
-            .args(["--threads", "2", "--out"])
-            .arg(out("rapier")),
-    );
+    for (physics, evaluators, name) in [
+        ("engine=core", ["--workers", "1"], "one"),
+        ("engine=core", ["--workers", "2"], "two"),
+        ("engine=core", ["--threads", "2"], "threads"),
+        ("", ["--threads", "2"], "rapier"),
+    ] {
+        run_ok(
+            master()
+                .args(args)
+                .args(["--physics", physics])
+                .args(evaluators)
+                .arg("--out")
+                .arg(out(name)),
+        );
+    }
     let one = rows(&out("one"));
     assert_eq!(one.len(), 97);
     same_rows(&rows(&out("two")), &one, "two workers");
