@@ -234,20 +234,22 @@ enum Command {
         genome: PathBuf,
         #[command(flatten)]
         conditions: Conditions,
-        /// Energy cost c: fitness = light − c · Σ|Δθ| / T.
-        #[arg(long, default_value_t = 0.0)]
-        energy_cost: f64,
-        /// Episode length T in seconds.
-        #[arg(long, default_value_t = 5.0)]
-        episode: f64,
+        /// Energy cost c: fitness = light − c · Σ|Δθ| / T. Default: a run's
+        /// best.json's own, else 0.
+        #[arg(long)]
+        energy_cost: Option<f64>,
+        /// Episode length T in seconds. Default: a run's best.json's own, else 5.
+        #[arg(long)]
+        episode: Option<f64>,
         /// Write the full per-step trace to this CSV file.
         #[arg(long, value_name = "FILE.csv")]
         trace: Option<PathBuf>,
         /// Physics settings for studies, as key=value pairs (dt in ms, it,
-        /// unit, hz, mu, k, d, contacts), e.g. "dt=1,it=4". Default: the
-        /// measured defaults (5 ms, 1 iteration).
-        #[arg(long, default_value = "")]
-        physics: String,
+        /// unit, hz, mu, k, d, contacts, engine), e.g. "dt=1,it=4", over the
+        /// measured defaults. Default: a run's best.json's own, else those
+        /// defaults (rapier, 5 ms, 1 iteration).
+        #[arg(long)]
+        physics: Option<String>,
     },
 }
 
@@ -342,17 +344,65 @@ struct ExecArgs {
 #[derive(Args, Debug, Clone)]
 struct Conditions {
     /// Environment: stationary, constrained, blocked or moving. Obstacles
-    /// block placement, so the same genome can grow differently.
-    #[arg(long, default_value = "moving")]
-    env: Environment,
-    /// Most solar modules a robot may use (the paper runs 1, 2 and 5; the lab has 5).
-    #[arg(long, default_value_t = 5)]
-    max_solar: u32,
+    /// block placement, so the same genome can grow differently. Default:
+    /// a run's best.json's own, else moving.
+    #[arg(long)]
+    env: Option<Environment>,
+    /// Most solar modules a robot may use (the paper runs 1, 2 and 5; the
+    /// lab has 5). Default: a run's best.json's own caps, else 5.
+    #[arg(long)]
+    max_solar: Option<u32>,
 }
 
 impl Conditions {
-    fn caps(&self) -> Result<Caps> {
-        Caps::with_max_solar(self.max_solar).context("--max-solar")
+    /// The flags over the defaults (moving, 5 panels): for new robots.
+    fn fresh(&self) -> Result<(Environment, Caps)> {
+        let caps = Caps::with_max_solar(self.max_solar.unwrap_or(5)).context("--max-solar")?;
+        Ok((self.env.unwrap_or_default(), caps))
+    }
+
+    /// The conditions to rebuild the genome at `path` under: a run's
+    /// best.json carries its run's, which the flags override with a note; a
+    /// bare genome takes the flags over the defaults, and says so.
+    fn for_genome(
+        &self,
+        path: &std::path::Path,
+        stored: Option<&run::StoredContext>,
+    ) -> Result<(Environment, Caps)> {
+        let Some(stored) = stored else {
+            if self.env.is_none() || self.max_solar.is_none() {
+                let (env, caps) = self.fresh()?;
+                eprintln!(
+                    "note: {} is a bare genome: developing it in the {env} environment with up to {} panels (--env and --max-solar choose)",
+                    path.display(),
+                    caps.solar
+                );
+            }
+            return self.fresh();
+        };
+        let run = &stored.scenario;
+        let env = match self.env {
+            Some(e) if e != run.environment => {
+                eprintln!(
+                    "note: --env {e} overrides the {} environment of the run {} comes from",
+                    run.environment,
+                    path.display()
+                );
+                e
+            }
+            _ => run.environment,
+        };
+        let caps = match self.max_solar {
+            Some(k) if k != run.caps.solar => {
+                eprintln!(
+                    "note: --max-solar {k} overrides the run's {} panels",
+                    run.caps.solar
+                );
+                Caps::with_max_solar(k).context("--max-solar")?
+            }
+            _ => run.caps,
+        };
+        Ok((env, caps))
     }
 }
 
@@ -533,8 +583,24 @@ fn write_output(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// A genome file, or a run's best.json, with the file named on error.
-fn load_genome(path: &std::path::Path) -> Result<Genome> {
-    Genome::load(path).with_context(|| format!("loading {}", path.display()))
+/// A genome file, or a run's best.json with the run's context (scenario
+/// and physics) beside its genome.
+fn load_genome(path: &std::path::Path) -> Result<(Genome, Option<run::StoredContext>)> {
+    let text = pulvinus_common::read_text_bounded(path, pulvinus_common::genome::MAX_GENOME_BYTES)
+        .with_context(|| format!("loading {}", path.display()))?;
+    let genome =
+        Genome::from_json_or_best(&text).with_context(|| format!("loading {}", path.display()))?;
+    Ok((genome, run::StoredContext::of(&text)))
+}
+
+/// `load_genome`, developed under the conditions `for_genome` resolves.
+fn load_and_develop(
+    path: &std::path::Path,
+    conditions: &Conditions,
+) -> Result<pulvinus_common::BodyPlan> {
+    let (genome, stored) = load_genome(path)?;
+    let (env, caps) = conditions.for_genome(path, stored.as_ref())?;
+    Ok(develop(&genome, env, &caps)?)
 }
 
 fn print_validation((slot, v): &(PathBuf, validate::Validation)) {
@@ -562,10 +628,10 @@ fn print_validation((slot, v): &(PathBuf, validate::Validation)) {
 fn run(cli: Cli) -> Result<()> {
     match cli.command.unwrap_or(Command::Run(cli.run)) {
         Command::Run(args) => {
-            let caps = args.conditions.caps()?;
+            let (environment, caps) = args.conditions.fresh()?;
             let config = run::RunConfig {
                 scenario: Scenario {
-                    environment: args.conditions.env,
+                    environment,
                     energy_cost: args.energy_cost,
                     caps,
                     ..Scenario::default()
@@ -695,7 +761,7 @@ fn run(cli: Cli) -> Result<()> {
             conditions,
             light_time,
         } => {
-            let plan = develop(&load_genome(&genome)?, conditions.env, &conditions.caps()?)?;
+            let plan = load_and_develop(&genome, &conditions)?;
             let picture = render::render(&plan, &[], light_time, 5.0);
             let bytes = match out.extension().and_then(|e| e.to_str()) {
                 Some("svg") => picture.svg.into_bytes(),
@@ -710,7 +776,7 @@ fn run(cli: Cli) -> Result<()> {
             out,
             conditions,
         } => {
-            let plan = develop(&load_genome(&genome)?, conditions.env, &conditions.caps()?)?;
+            let plan = load_and_develop(&genome, &conditions)?;
             let name = genome
                 .file_stem()
                 .and_then(|s| s.to_str())
@@ -728,8 +794,11 @@ fn run(cli: Cli) -> Result<()> {
                 timestep.is_finite() && timestep > 0.0 && timestep <= 0.05,
                 "--timestep {timestep}: expected 0 < s ≤ 0.05"
             );
-            let plan = develop(&load_genome(&genome)?, conditions.env, &conditions.caps()?)?;
-            let mjcf = pulvinus_worker::mjcf::mjcf(&plan, &PhysicsSettings::default(), timestep);
+            let (loaded, stored) = load_genome(&genome)?;
+            let (env, caps) = conditions.for_genome(&genome, stored.as_ref())?;
+            let plan = develop(&loaded, env, &caps)?;
+            let physics = stored.map_or_else(PhysicsSettings::default, |s| s.physics);
+            let mjcf = pulvinus_worker::mjcf::mjcf(&plan, &physics, timestep);
             write_output(&out, mjcf.as_bytes())?;
             eprintln!("{}: {}", out.display(), summary(&plan));
         }
@@ -738,7 +807,7 @@ fn run(cli: Cli) -> Result<()> {
             out,
             conditions,
         } => {
-            let plan = develop(&load_genome(&genome)?, conditions.env, &conditions.caps()?)?;
+            let plan = load_and_develop(&genome, &conditions)?;
             let title = genome.display().to_string();
             match out {
                 Some(out) => {
@@ -797,10 +866,10 @@ fn run(cli: Cli) -> Result<()> {
             conditions,
             out,
         }) => {
-            let caps = conditions.caps()?;
+            let (env, caps) = conditions.fresh()?;
             let mut rng = SeededRng::seed_from_u64(seed);
             let genome = Variation::default().random_genome(&DEFAULT_LAYOUT, &mut rng);
-            let plan = develop(&genome, conditions.env, &caps)?;
+            let plan = develop(&genome, env, &caps)?;
             eprintln!("seed {seed}: develops into {}", summary(&plan));
             match out {
                 Some(path) => genome.save(&path)?,
@@ -815,20 +884,34 @@ fn run(cli: Cli) -> Result<()> {
             trace,
             physics,
         } => {
-            let caps = conditions.caps()?;
             let path = genome;
-            let genome = load_genome(&path)?;
+            let (genome, stored) = load_genome(&path)?;
+            let (environment, caps) = conditions.for_genome(&path, stored.as_ref())?;
+            let run_scenario = stored.as_ref().map(|s| s.scenario);
             let scenario = Scenario {
-                environment: conditions.env,
-                episode_seconds: episode,
-                energy_cost,
+                environment,
+                episode_seconds: episode
+                    .or(run_scenario.map(|s| s.episode_seconds))
+                    .unwrap_or(5.0),
+                energy_cost: energy_cost
+                    .or(run_scenario.map(|s| s.energy_cost))
+                    .unwrap_or(0.0),
+                control_period: run_scenario.map_or(0.05, |s| s.control_period),
                 caps,
-                ..Scenario::default()
             };
             scenario.validate()?;
-            let settings = PhysicsSettings::from_spec(&physics)
-                .map_err(|e| anyhow::anyhow!("--physics: {e}"))?;
-            let plan = develop(&genome, conditions.env, &caps)?;
+            let settings = match (&physics, &stored) {
+                (Some(spec), stored) => {
+                    if stored.is_some() {
+                        eprintln!("note: --physics {spec:?} replaces the run's physics settings");
+                    }
+                    PhysicsSettings::from_spec(spec)
+                        .map_err(|e| anyhow::anyhow!("--physics: {e}"))?
+                }
+                (None, Some(stored)) => stored.physics,
+                (None, None) => PhysicsSettings::default(),
+            };
+            let plan = develop(&genome, environment, &caps)?;
             let outcome = pulvinus_worker::run(
                 &plan,
                 &scenario,
@@ -860,9 +943,7 @@ fn run(cli: Cli) -> Result<()> {
             conditions,
             summary: short,
         } => {
-            let caps = conditions.caps()?;
-            let genome = load_genome(&genome)?;
-            let plan = develop(&genome, conditions.env, &caps)?;
+            let plan = load_and_develop(&genome, &conditions)?;
             if short {
                 writeln!(std::io::stdout(), "{}", summary(&plan))?;
             } else {

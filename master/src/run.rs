@@ -117,6 +117,26 @@ struct Best<'a> {
     genome: &'a pulvinus_common::Genome,
     result: &'a Evaluation,
     body_plan: &'a BodyPlan,
+    /// What the robot was developed and scored under, so commands that
+    /// read this file rebuild the same robot.
+    scenario: &'a Scenario,
+    physics: &'a PhysicsSettings,
+}
+
+/// The run context a `best.json` carries (files from before it did have
+/// none: commands then fall back to the defaults, and say so).
+#[derive(Clone, Debug, Deserialize)]
+pub struct StoredContext {
+    pub scenario: Scenario,
+    #[serde(default)]
+    pub physics: PhysicsSettings,
+}
+
+impl StoredContext {
+    /// The context in a genome file's text, if it is a `best.json` that has one.
+    pub fn of(text: &str) -> Option<StoredContext> {
+        serde_json::from_str(text).ok()
+    }
 }
 
 /// The cache key of a developed robot in a scenario.
@@ -476,6 +496,8 @@ fn drive(
                     genome: &c.genome,
                     result: &r.evaluation,
                     body_plan: plan,
+                    scenario: &config.scenario,
+                    physics: &config.physics,
                 },
             )?;
         }

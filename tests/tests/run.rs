@@ -193,3 +193,78 @@ fn a_foreign_database_is_refused() {
     assert!(err.contains("not a pulvinus run database"), "{err}");
     assert!(!err.contains("panicked"));
 }
+
+/// Found by review: commands reading a run's best.json rebuilt its robot
+/// under the default scenario (a 1-panel run's best developed with 3
+/// panels; `evaluate` gave 0.672 against the stored 0.698, silently).
+#[test]
+fn a_runs_best_robot_is_rebuilt_under_the_runs_own_scenario() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("capped");
+    run_ok(
+        master()
+            .args([
+                "run",
+                "--env",
+                "blocked",
+                "--max-solar",
+                "1",
+                "--energy-cost",
+                "0.5",
+                "--evaluations",
+                "72",
+                "--population",
+                "24",
+                "--seed",
+                "8",
+                "--threads",
+                "2",
+                "--physics",
+                "dt=2.5",
+                "--out",
+            ])
+            .arg(&out),
+    );
+    let best_path = out.join("best.json");
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&best_path).unwrap()).unwrap();
+    let develop = run(master().arg("develop").arg(&best_path).arg("--summary"));
+    let summary = String::from_utf8_lossy(&develop.stdout).into_owned();
+    assert!(summary.contains("in the blocked environment"), "{summary}");
+    let panels: u32 = summary
+        .split(", ")
+        .find_map(|part| part.strip_suffix(" panels in the blocked environment\n"))
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or_else(|| panic!("{summary}"));
+    assert!(panels <= 1, "{summary}");
+    assert!(String::from_utf8_lossy(&develop.stderr).is_empty());
+
+    let evaluated: serde_json::Value =
+        serde_json::from_str(&run_ok(master().arg("evaluate").arg(&best_path))).unwrap();
+    assert_eq!(
+        evaluated["evaluation"]["fitness"], best["result"]["fitness"],
+        "the stored fitness, bit for bit"
+    );
+    assert_eq!(evaluated["scenario"]["energy_cost"], 0.5);
+
+    let overridden =
+        run(master()
+            .arg("develop")
+            .arg(&best_path)
+            .args(["--env", "moving", "--summary"]));
+    assert!(
+        String::from_utf8_lossy(&overridden.stderr)
+            .contains("note: --env moving overrides the blocked environment"),
+        "{}",
+        String::from_utf8_lossy(&overridden.stderr)
+    );
+
+    let bare = dir.path().join("bare.json");
+    std::fs::write(&bare, run_ok(master().args(["genome", "random"]))).unwrap();
+    let plain = run(master().arg("develop").arg(&bare).arg("--summary"));
+    assert!(
+        String::from_utf8_lossy(&plain.stderr).contains("is a bare genome"),
+        "{}",
+        String::from_utf8_lossy(&plain.stderr)
+    );
+}
