@@ -243,6 +243,12 @@ mod tests {
             },
             "fitness",
         );
+        for (field, says) in [(f64::INFINITY, "fitness: inf"), (f64::NAN, "fitness: NaN")] {
+            let mut wire = result(&honest);
+            wire.evaluation.as_mut().unwrap().fitness = field;
+            let why = check(Some(&expected), &wire).unwrap_err();
+            assert!(why.contains(says), "{why}");
+        }
         refuse(
             Evaluation {
                 light: 1e300,
