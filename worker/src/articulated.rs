@@ -31,25 +31,27 @@
 //! - **Same bits everywhere**: trigonometry through `libm`, a fixed
 //!   iteration order, no FMA (Rust does not contract `a * b + c`).
 //!
-//! - **Contacts** in joint space: rapier finds them (the simulator's
-//!   filtered colliders on kinematic bodies, put where the core says every
-//!   physics step); each point becomes a normal row and two tangent rows,
-//!   solved by projected Gauss–Seidel with a friction pyramid (each tangent
-//!   within μ times the normal impulse), speculative for points not yet
-//!   touching.
+//! - **Contacts** in joint space: [`crate::collide`] finds them at every
+//!   physics step (the simulator's filtered boxes where the core puts
+//!   them); each point becomes the four edges of its friction pyramid
+//!   (Jₙ ± μ·Jₜ), soft constraints exactly as MuJoCo makes them (its
+//!   default time constant, damping ratio and impedance,
+//!   [`CONTACT_SOLREF`], [`CONTACT_SOLIMP`], and its regulariser from the
+//!   bodies' mean inverse masses), solved by projected Gauss–Seidel. Rigid
+//!   rows were tried first: they stuck a pressed segment on the floor by
+//!   static friction where MuJoCo and rapier let it slide.
 //!
 //! [`episode`] scores a robot's episode on the core. It is not the
 //! simulator's default yet: its contact solve is still slower than rapier
 //! on robots in contact (docs/physics.md).
 
+use crate::collide::{ContactPoint, Detector, RapierDetector};
 use crate::settings::PhysicsSettings;
-use crate::world::RobotWorld;
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use pulvinus_common::BodyPlan;
 use pulvinus_common::controller::Controller;
 use pulvinus_common::light::score_motion;
 use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace};
-use rapier3d::prelude::{ColliderHandle, Pose, RigidBodyHandle};
 
 /// The most hinges a tree may have (the lab's 8 servos).
 pub const MAX_JOINTS: usize = 8;
@@ -118,6 +120,10 @@ pub struct Tree {
     centre: [Vector3<f64>; MAX_JOINTS],
     inertia: [Matrix3<f64>; MAX_JOINTS],
     servo: [ServoModel; MAX_JOINTS],
+    /// Each body's mean translational inverse mass at zero angles (the
+    /// trace of J·M⁻¹·Jᵀ at its centre of mass, over 3): MuJoCo's
+    /// `body_invweight0`, which scales its contacts' softness.
+    invweight: [f64; MAX_JOINTS],
 }
 
 /// Where every body is, world frame.
@@ -163,6 +169,7 @@ impl Tree {
                 lower: 0.0,
                 upper: 0.0,
             }; MAX_JOINTS],
+            invweight: [0.0; MAX_JOINTS],
         };
         for (j, joint) in plan.joints.iter().enumerate() {
             let segment = &plan.segments[joint.child_segment];
@@ -211,6 +218,31 @@ impl Tree {
             tree.centre[j] = centre;
             tree.inertia[j] = inertia;
             tree.servo[j] = servo(j);
+        }
+        let rest = State {
+            angle: Vec8::zeros(),
+            velocity: Vec8::zeros(),
+        };
+        let k = tree.kinematics(&rest);
+        let mut mass = tree.mass_matrix(&k);
+        for j in n..MAX_JOINTS {
+            mass[(j, j)] = 1.0;
+        }
+        if let Some(factor) = mass.cholesky() {
+            for j in 0..n {
+                tree.invweight[j] = (0..3)
+                    .map(|axis| {
+                        let row = tree.point_jacobian(
+                            &k,
+                            Some(j),
+                            &k.centre[j],
+                            &Vector3::ith(axis, 1.0),
+                        );
+                        row.dot(&factor.solve(&row))
+                    })
+                    .sum::<f64>()
+                    / 3.0;
+            }
         }
         Ok(tree)
     }
@@ -496,10 +528,13 @@ impl Articulated {
                         .as_ref()
                         .is_none_or(|c| c.a != a || c.prescribed != prescribed)
                     {
-                        cache = Some(ContactCache::new(&system, a, prescribed, contacts));
+                        cache = Some(ContactCache::new(
+                            &system, a, prescribed, contacts, friction,
+                        ));
                     }
                     let cache = cache.as_ref().expect("just built");
-                    contact_impulse = solve_contacts(cache, h, &mut velocity, contacts, friction);
+                    contact_impulse =
+                        solve_contacts(cache, h, &v0, &mut velocity, contacts, friction);
                 }
                 // The joint torques the solution implies (contacts apart).
                 let implied = (mass * velocity - momentum - contact_impulse) / h;
@@ -577,24 +612,49 @@ pub struct Contact {
     pub tangent: [Vec8; 2],
     /// Signed distance, m (negative: penetrating), carried over substeps.
     pub gap: f64,
-    /// Impulses of the last substep (normal, tangents), to start from.
-    pub impulse: [f64; 3],
+    /// Impulses of the last substep (the friction pyramid's edges), to
+    /// start from.
+    pub impulse: [f64; EDGES],
     /// Which point this is (collider indices, manifold, point), to carry
     /// its impulses over to the next physics step.
     pub key: [u32; 4],
+    /// This substep's target velocity and regulariser of each row.
+    soft: [[f64; 2]; EDGES],
+    /// The two sides' mean inverse masses ([`Tree`]'s `invweight`), 1/kg.
+    weight: f64,
 }
 
-/// Penetration left alone, m, and the share of the rest removed per substep.
-const CONTACT_SLOP: f64 = 2e-4;
-const CONTACT_ERP: f64 = 0.2;
-/// Fastest push out of a penetration, m/s.
-const MAX_PUSH_OUT: f64 = 0.1;
+/// The contacts' softness: MuJoCo's default `solref` (time constant, s;
+/// damping ratio) and `solimp` (impedance at no penetration, at `width`
+/// metres and beyond, the sigmoid's midpoint; its power is 2). The MJCF
+/// export writes the same figures, so the core and its MuJoCo reference
+/// share one contact model. Soft rows are what make a pressed contact's
+/// forces definite: a segment held by its hinge and pressed on the floor is
+/// statically indeterminate, and rigid rows settle on whatever split the
+/// solver reached first (the evolved robot stuck on the floor by friction
+/// where MuJoCo and rapier slide: docs/physics.md).
+pub const CONTACT_SOLREF: [f64; 2] = [0.02, 1.0];
+pub const CONTACT_SOLIMP: [f64; 4] = [0.9, 0.95, 0.001, 0.5];
 /// Projected Gauss–Seidel sweeps over the contact rows per solve.
 const CONTACT_SWEEPS: usize = 8;
 
+/// MuJoCo's impedance d ∈ (0, 1) of a contact `penetration` metres deep.
+fn impedance(penetration: f64) -> f64 {
+    let [low, high, width, mid] = CONTACT_SOLIMP;
+    let x = (penetration / width).clamp(0.0, 1.0);
+    let y = if x <= mid {
+        x * x / mid
+    } else {
+        1.0 - (1.0 - x) * (1.0 - x) / (1.0 - mid)
+    };
+    low + y * (high - low)
+}
+
 /// The contact rows of one physics step with their responses under one
 /// system matrix: the joint-velocity change per unit impulse of each row,
-/// and each row's own effective inverse mass J·A⁻¹·Jᵀ.
+/// and each row's own effective inverse mass J·A⁻¹·Jᵀ. The rows of a
+/// point are the four edges of its friction pyramid, J = Jₙ ± μ·Jₜᵢ, as
+/// MuJoCo's pyramidal cones (the default of its MJCF).
 struct ContactCache {
     a: Mat8,
     prescribed: [bool; MAX_JOINTS],
@@ -603,18 +663,28 @@ struct ContactCache {
     diagonal: Vec<f64>,
 }
 
+/// Rows per contact point: the pyramid's edges.
+const EDGES: usize = 4;
+
 impl ContactCache {
     fn new(
         system: &Reduced,
         a: Mat8,
         prescribed: [bool; MAX_JOINTS],
         contacts: &[Contact],
+        friction: f64,
     ) -> ContactCache {
-        let jacobian: Vec<Vec8> = contacts
-            .iter()
-            .flat_map(|c| [c.normal, c.tangent[0], c.tangent[1]])
-            .collect();
-        let response: Vec<Vec8> = jacobian.iter().map(|j| system.response(j)).collect();
+        let mut jacobian = Vec::with_capacity(EDGES * contacts.len());
+        let mut response = Vec::with_capacity(EDGES * contacts.len());
+        for c in contacts {
+            let normal = system.response(&c.normal);
+            for t in 0..2 {
+                let tangent = system.response(&c.tangent[t]) * friction;
+                let row = c.tangent[t] * friction;
+                jacobian.extend([c.normal + row, c.normal - row]);
+                response.extend([normal + tangent, normal - tangent]);
+            }
+        }
         let diagonal = jacobian
             .iter()
             .zip(&response)
@@ -634,57 +704,67 @@ impl ContactCache {
 /// on the joint velocities (each row's impulse change moves them by its
 /// response; the servo and limit modes held), from the last substep's
 /// impulses, and returns the joint impulse the contacts apply.
+///
+/// Each row (an edge of a point's friction pyramid) is MuJoCo's soft
+/// constraint in impulse form: with the row's velocity u₀ at the
+/// substep's start (`start`), its reference acceleration a = −b·u₀ − k·r
+/// (r the point's gap), and regulariser R, the impulse λ ≥ 0 satisfies
+/// u(λ) + R·λ = u₀ + h·a. b, k and the impedance d come from
+/// [`CONTACT_SOLREF`] and [`CONTACT_SOLIMP`] as MuJoCo computes them, and
+/// R = (1 − d)/d · (1 + μ²)/2 · (w₁ + w₂), w the two sides' mean inverse
+/// masses ([`Tree`]'s `invweight`), as MuJoCo's for pyramid edges. A point
+/// not yet touching (r > 0) pushes nothing.
 fn solve_contacts(
     cache: &ContactCache,
     h: f64,
+    start: &Vec8,
     velocity: &mut Vec8,
     contacts: &mut [Contact],
     friction: f64,
 ) -> Vec8 {
     let (jacobian, response, diagonal) = (&cache.jacobian, &cache.response, &cache.diagonal);
-    let mut lambda = [0.0; 3];
+    let [timeconst, dampratio] = CONTACT_SOLREF;
+    let high = CONTACT_SOLIMP[1];
+    let damping = 2.0 / (high * timeconst);
     let mut impulse = Vec8::zeros();
-    // Start from the last substep's impulses.
-    for (i, c) in contacts.iter().enumerate() {
-        for (t, &l) in c.impulse.iter().enumerate() {
-            *velocity += response[3 * i + t] * l;
-            impulse += jacobian[3 * i + t] * l;
+    for (i, c) in contacts.iter_mut().enumerate() {
+        if c.gap > 0.0 {
+            c.impulse = [0.0; EDGES];
+            continue;
+        }
+        let d = impedance(-c.gap);
+        let stiffness = d / (high * high * timeconst * timeconst * dampratio * dampratio);
+        let regulariser = (1.0 - d) / d * (1.0 + friction * friction) / 2.0 * c.weight;
+        for (e, row) in c.soft.iter_mut().enumerate() {
+            let u0 = jacobian[EDGES * i + e].dot(start);
+            *row = [u0 - h * (damping * u0 + stiffness * c.gap), regulariser];
+        }
+        // Start from the last substep's impulses.
+        for (e, &l) in c.impulse.iter().enumerate() {
+            *velocity += response[EDGES * i + e] * l;
+            impulse += jacobian[EDGES * i + e] * l;
         }
     }
     for _ in 0..CONTACT_SWEEPS {
         for (i, c) in contacts.iter_mut().enumerate() {
-            let base = 3 * i;
-            lambda.copy_from_slice(&c.impulse);
-            // Normal: λ ≥ 0, the normal velocity at least the target.
-            let target = if c.gap >= 0.0 {
-                -c.gap / h
-            } else {
-                (CONTACT_ERP * (-c.gap - CONTACT_SLOP).max(0.0) / h).min(MAX_PUSH_OUT)
-            };
-            let mut change = [0.0; 3];
-            if diagonal[base] > 0.0 {
-                let u = jacobian[base].dot(velocity);
-                let new = (lambda[0] + (target - u) / diagonal[base]).max(0.0);
-                change[0] = new - lambda[0];
-                *velocity += response[base] * change[0];
-                lambda[0] = new;
+            if c.gap > 0.0 {
+                continue;
             }
-            // Friction: |λ_t| ≤ μ λ_n, the tangential velocity toward 0.
-            let bound = friction * lambda[0];
-            for t in 1..3 {
-                let r = base + t;
-                if diagonal[r] > 0.0 {
-                    let u = jacobian[r].dot(velocity);
-                    let new = (lambda[t] - u / diagonal[r]).clamp(-bound, bound);
-                    change[t] = new - lambda[t];
-                    *velocity += response[r] * change[t];
-                    lambda[t] = new;
+            for e in 0..EDGES {
+                let r = EDGES * i + e;
+                let [target, regulariser] = c.soft[e];
+                let inverse = diagonal[r] + regulariser;
+                if inverse <= 0.0 {
+                    continue;
                 }
+                let u = jacobian[r].dot(velocity);
+                let lambda = c.impulse[e];
+                let new = (lambda - (u + regulariser * lambda - target) / inverse).max(0.0);
+                let change = new - lambda;
+                *velocity += response[r] * change;
+                impulse += jacobian[r] * change;
+                c.impulse[e] = new;
             }
-            for t in 0..3 {
-                impulse += jacobian[base + t] * change[t];
-            }
-            c.impulse = lambda;
         }
     }
     impulse
@@ -789,7 +869,7 @@ pub fn episode(
     let n = plan.joints.len();
     let tree = Tree::new(plan, |j| ServoModel::of(plan, j, settings))?;
     let mut core = Articulated::new(tree);
-    let mut collisions = settings.contacts.then(|| Collisions::new(plan, settings));
+    let mut collisions = settings.contacts.then(|| Collisions::new(plan));
     let mut controllers: Vec<Controller> = plan
         .joints
         .iter()
@@ -860,104 +940,111 @@ pub fn episode(
     })
 }
 
-/// rapier as the core's collision detector: the robot's filtered
-/// colliders on kinematic bodies, put where the core says every step.
+/// The core's contacts: the detector's points as joint-space rows, with
+/// the impulses of points that stay carried over.
 struct Collisions {
-    robot: RobotWorld,
-    /// The joint that turns each segment (None: the base).
-    segment_joint: Vec<Option<usize>>,
-    body_segment: std::collections::HashMap<RigidBodyHandle, usize>,
+    detector: Detector,
+    points: Vec<ContactPoint>,
+    previous: Vec<([u32; 4], [f64; EDGES])>,
 }
 
+/// How close a point must come to be reported, m: rapier's prediction
+/// distance at the simulator's length unit (0.02 × 0.1 m).
+const PREDICTION: f64 = 0.002;
+
 impl Collisions {
-    fn new(plan: &BodyPlan, settings: &PhysicsSettings) -> Collisions {
-        let robot = RobotWorld::build_kinematic(plan, settings);
-        let body_segment = robot
-            .bodies
-            .iter()
-            .enumerate()
-            .map(|(s, &h)| (h, s))
-            .collect();
+    fn new(plan: &BodyPlan) -> Collisions {
         Collisions {
-            robot,
-            segment_joint: plan.segments.iter().map(|s| s.joint).collect(),
-            body_segment,
+            detector: Detector::new(plan, PREDICTION),
+            points: Vec::new(),
+            previous: Vec::new(),
         }
     }
 
-    /// Moves the bodies to the core's state, runs rapier's collision
-    /// detection, and writes every contact point as joint-space rows.
+    /// Finds the contacts of the core's state and writes every contact
+    /// point as joint-space rows.
     fn find(&mut self, core: &Articulated, out: &mut Vec<Contact>) {
         let k = core.tree.kinematics(&core.state);
-        for (s, joint) in self.segment_joint.iter().enumerate() {
-            if let Some(j) = *joint {
-                // Closed form (`from_matrix` iterates, and costs more than
-                // the whole step).
-                let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(
-                    &nalgebra::Rotation3::from_matrix_unchecked(k.rotation[j]),
-                );
-                let pose = nalgebra::Isometry3::from_parts(k.origin[j].into(), rotation);
-                self.robot.world.bodies[self.robot.bodies[s]]
-                    .set_position(crate::world::pose(&pose), false);
-            }
-        }
-        self.robot.world.detect_collisions(&(), &());
-        // Warm starts survive for points that stay: the same colliders, the
-        // same manifold and point (parry keeps a point's index while it
-        // lasts); a new point starts from no impulse.
-        let previous: Vec<([u32; 4], [f64; 3])> = out.iter().map(|c| (c.key, c.impulse)).collect();
+        self.detector.find(&k.rotation, &k.origin, &mut self.points);
+        // Warm starts survive for points that stay (the same pair and
+        // features); a new point starts from no impulse.
+        self.previous.clear();
+        self.previous.extend(out.iter().map(|c| (c.key, c.impulse)));
         out.clear();
-        let world = &self.robot.world;
-        for pair in world.contact_pairs() {
-            let side = |h: ColliderHandle| {
-                world.colliders[h]
-                    .parent()
-                    .and_then(|b| self.body_segment.get(&b))
-                    .and_then(|&s| self.segment_joint[s])
-            };
-            let (joint1, joint2) = (side(pair.collider1), side(pair.collider2));
-            if joint1.is_none() && joint2.is_none() {
-                continue;
-            }
-            let collider1 = &world.colliders[pair.collider1];
-            let (c1, c2) = (
-                pair.collider1.into_raw_parts().0,
-                pair.collider2.into_raw_parts().0,
-            );
-            for (m, manifold) in pair.manifolds().iter().enumerate() {
-                let shape1 = *collider1.position()
-                    * manifold.subshape_pos1().copied().unwrap_or(Pose::IDENTITY);
-                let normal = shape1.rotation * manifold.local_n1;
-                let normal = Vector3::new(normal.x as f64, normal.y as f64, normal.z as f64);
-                for (index, point) in manifold.points.iter().enumerate() {
-                    let p1 = shape1.transform_point(point.local_p1);
-                    let p = Vector3::new(p1.x as f64, p1.y as f64, p1.z as f64)
-                        + normal * (point.dist as f64 / 2.0);
-                    let row = |direction: &Vector3<f64>| {
-                        core.tree.point_jacobian(&k, joint2, &p, direction)
-                            - core.tree.point_jacobian(&k, joint1, &p, direction)
-                    };
-                    let helper = if normal.x.abs() < 0.9 {
-                        Vector3::x()
-                    } else {
-                        Vector3::y()
-                    };
-                    let t1 = normal.cross(&helper).normalize();
-                    let t2 = normal.cross(&t1);
-                    let key = [c1, c2, m as u32, index as u32];
-                    let impulse = previous
-                        .iter()
-                        .find(|(k, _)| *k == key)
-                        .map_or([0.0; 3], |(_, i)| *i);
-                    out.push(Contact {
-                        normal: row(&normal),
-                        tangent: [row(&t1), row(&t2)],
-                        gap: point.dist as f64,
-                        impulse,
-                        key,
-                    });
-                }
-            }
+        for point in &self.points {
+            out.push(contact_rows(
+                &core.tree,
+                &k,
+                point,
+                self.previous
+                    .iter()
+                    .find(|(key, _)| *key == point.key)
+                    .map_or([0.0; EDGES], |(_, i)| *i),
+            ));
         }
     }
+}
+
+/// A contact point as joint-space rows (normal and two tangents).
+fn contact_rows(
+    tree: &Tree,
+    k: &Kinematics,
+    point: &ContactPoint,
+    impulse: [f64; EDGES],
+) -> Contact {
+    let [joint1, joint2] = point.joints;
+    let row = |direction: &Vector3<f64>| {
+        tree.point_jacobian(k, joint2, &point.point, direction)
+            - tree.point_jacobian(k, joint1, &point.point, direction)
+    };
+    let normal = point.normal;
+    let helper = if normal.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let t1 = normal.cross(&helper).normalize();
+    let t2 = normal.cross(&t1);
+    Contact {
+        normal: row(&normal),
+        tangent: [row(&t1), row(&t2)],
+        gap: point.gap,
+        impulse,
+        key: point.key,
+        soft: [[0.0; 2]; EDGES],
+        weight: point
+            .joints
+            .iter()
+            .flatten()
+            .map(|&j| tree.invweight[j])
+            .sum(),
+    }
+}
+
+/// The contact points of `plan` with its joints at `angles`, found by the
+/// core's detector, or (`rapier`) by rapier's collision pipeline on
+/// kinematic copies of the segments: for the tests, which hold the one
+/// against the other.
+pub fn contact_points(
+    plan: &BodyPlan,
+    settings: &PhysicsSettings,
+    angles: &[f64],
+    rapier: bool,
+) -> Result<Vec<ContactPoint>, TreeError> {
+    let tree = Tree::new(plan, |j| ServoModel::of(plan, j, settings))?;
+    let mut state = State {
+        angle: Vec8::zeros(),
+        velocity: Vec8::zeros(),
+    };
+    for (j, a) in angles.iter().enumerate().take(tree.n) {
+        state.angle[j] = *a;
+    }
+    let k = tree.kinematics(&state);
+    let mut out = Vec::new();
+    if rapier {
+        RapierDetector::new(plan, settings).find(&k.rotation, &k.origin, &mut out);
+    } else {
+        Detector::new(plan, PREDICTION).find(&k.rotation, &k.origin, &mut out);
+    }
+    Ok(out)
 }

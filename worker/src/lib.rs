@@ -11,6 +11,7 @@
 
 pub mod articulated;
 pub mod client;
+pub mod collide;
 pub mod mjcf;
 pub mod settings;
 pub mod sim;

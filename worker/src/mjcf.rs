@@ -72,10 +72,14 @@ pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> Strin
         "  <option timestep=\"{timestep}\" gravity=\"0 0 -9.81\" integrator=\"Euler\"/>"
     );
     // Stiff limits (their time constant at MuJoCo's floor of two steps),
-    // friction without torsion or rolling, as the simulator has it.
+    // friction without torsion or rolling, as the simulator has it, and
+    // the articulated core's contact softness (MuJoCo's defaults, written
+    // out so that the two cannot part).
+    let [timeconst, dampratio] = crate::articulated::CONTACT_SOLREF;
+    let [low, high, width, mid] = crate::articulated::CONTACT_SOLIMP;
     let _ = writeln!(
         out,
-        "  <default>\n    <joint solreflimit=\"{} 1\"/>\n    <geom condim=\"3\" friction=\"{friction} 0 0\"/>\n  </default>",
+        "  <default>\n    <joint solreflimit=\"{} 1\"/>\n    <geom condim=\"3\" friction=\"{friction} 0 0\" solref=\"{timeconst} {dampratio}\" solimp=\"{low} {high} {width} {mid} 2\"/>\n  </default>",
         2.0 * timestep
     );
     let _ = writeln!(out, "  <worldbody>");

@@ -237,3 +237,80 @@ fn engine_core_is_the_core_behind_the_simulator() {
     }
     assert!(compared >= 3, "only {compared} robots harvested light");
 }
+
+/// The core's own collision detector finds the contact points rapier's
+/// pipeline finds (the simulator's filtered colliders on kinematic bodies),
+/// at the poses random robots take in their episodes, in every environment:
+/// every point either reports that penetrates the other reports too, at the
+/// same place, with the same normal and depth.
+#[test]
+fn the_core_finds_the_contacts_rapier_finds() {
+    use pulvinus_worker::articulated::contact_points;
+    use pulvinus_worker::collide::ContactPoint;
+    let settings = PhysicsSettings::default();
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(7);
+    let (mut poses, mut compared, mut self_contacts, mut obstacle_contacts) = (0, 0, 0, 0);
+    // Each side's points, the floor or obstacle first, as (joints, point, normal, gap).
+    let canonical = |p: &ContactPoint| {
+        if p.joints[0].is_some() && p.joints[1].is_none()
+            || (p.joints[0] > p.joints[1] && p.joints[1].is_some())
+        {
+            ([p.joints[1], p.joints[0]], p.point, -p.normal, p.gap)
+        } else {
+            (p.joints, p.point, p.normal, p.gap)
+        }
+    };
+    let environments = Environment::ALL;
+    while poses < 1000 {
+        let environment = environments[poses % environments.len()];
+        let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        let plan = develop(&g, environment, &Caps::inventory()).unwrap();
+        if plan.joints.is_empty() || plan.joints.len() > 8 {
+            continue;
+        }
+        let scenario = Scenario {
+            environment,
+            ..Scenario::default()
+        };
+        let outcome =
+            pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
+        if !outcome.evaluation.status.is_ok() {
+            continue;
+        }
+        for step in outcome.trace.steps.iter().step_by(37) {
+            poses += 1;
+            let ours: Vec<_> = contact_points(&plan, &settings, &step.angles, false)
+                .unwrap()
+                .iter()
+                .map(canonical)
+                .collect();
+            let theirs: Vec<_> = contact_points(&plan, &settings, &step.angles, true)
+                .unwrap()
+                .iter()
+                .map(canonical)
+                .collect();
+            for (a, b, name) in [(&ours, &theirs, "ours"), (&theirs, &ours, "rapier's")] {
+                for p in a.iter().filter(|p| p.3 < -1e-4) {
+                    let found = b.iter().find(|q| {
+                        q.0 == p.0
+                            && (q.1 - p.1).norm() < 1e-4
+                            && (q.2 - p.2).norm() < 1e-4
+                            && (q.3 - p.3).abs() < 1e-5
+                    });
+                    assert!(
+                        found.is_some(),
+                        "{name} point {p:?} ({environment:?}) has no match among {b:?}"
+                    );
+                    compared += 1;
+                    self_contacts += usize::from(p.0[0].is_some());
+                    obstacle_contacts += usize::from(p.0[0].is_none() && p.2.z.abs() < 0.9);
+                }
+            }
+        }
+    }
+    eprintln!(
+        "{compared} penetrating points matched over {poses} poses ({self_contacts} between segments, {obstacle_contacts} on obstacle sides)"
+    );
+    assert!(compared > 300 && self_contacts > 20 && obstacle_contacts > 20);
+}

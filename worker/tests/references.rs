@@ -442,7 +442,10 @@ fn the_evolved_robot_against_mujoco() {
     for e in [&rapier_e, &fine_e] {
         assert!((e.light - truth.light).abs() < 0.01 * truth.light);
     }
-    // The core does not (2026-12-17: servos 5 and 8 stick where MuJoCo's
-    // slide; docs/physics.md): what it gives is reported, not yet held to.
-    assert!(core_worst.is_finite() && core_e.light.is_finite());
+    // So does the core, whose soft contacts are MuJoCo's (with rigid ones
+    // its servos stuck on the floor where MuJoCo's slide: 65° off), and its
+    // energy with them: rapier's pressed contacts jitter at 5 ms.
+    assert!(core_worst < 2.0, "{core_worst}°");
+    assert!((core_e.light - truth.light).abs() < 0.01 * truth.light);
+    assert!((core_e.energy - truth.energy).abs() < 0.05 * truth.energy);
 }

@@ -1,0 +1,346 @@
+//! Collision detection for the articulated core: where the robot's boxes
+//! touch the floor, the obstacles and each other, as contact points.
+//!
+//! Every collider of these robots is a box and the floor is the plane
+//! z = 0, so the work is small and known in advance; this module does it
+//! without a physics world:
+//!
+//! - **Broad phase by hand**: the candidate pairs are fixed when the robot
+//!   is built (each moving box with the floor and each obstacle; boxes of
+//!   segments the simulator's self-collision filter lets meet, panels only
+//!   with the environment), and a pair is looked at only when its bounding
+//!   spheres come within the prediction distance. rapier's broad phase,
+//!   which rebuilds its tree for every moved body each step, costs more
+//!   than the whole rest of a contact-free step on these robots.
+//! - **Box on floor by hand**, in f64: the corners within the prediction
+//!   distance of the plane (a box's lowest points are corners), at the
+//!   midpoint between corner and plane, normal +z. This is what parry's
+//!   box–box manifold gives against the floor slab, in a few
+//!   multiplications.
+//! - **Box on box by parry** (rapier's narrow phase): its cuboid–cuboid
+//!   manifold (separating axes and face clipping), kept per pair so its
+//!   feature ids follow a point from step to step.
+//!
+//! The base segment is fixed, so its boxes (which touch only fixed things
+//! or are filtered out) are not looked at.
+
+use crate::settings::PhysicsSettings;
+use crate::world::{RobotWorld, excluded_segments, pose};
+use nalgebra::{Isometry3, Matrix3, Vector3};
+use pulvinus_common::BodyPlan;
+use rapier3d::parry::query::ContactManifold;
+use rapier3d::parry::query::details::contact_manifold_cuboid_cuboid;
+use rapier3d::parry::shape::Cuboid;
+use rapier3d::prelude::{ColliderHandle, Pose, RigidBodyHandle, Vector};
+
+/// A contact point between a robot segment and the floor, an obstacle or
+/// another segment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactPoint {
+    /// The joints that turn the two sides (None: the world, or the base).
+    /// The normal points from the first side to the second.
+    pub joints: [Option<usize>; 2],
+    /// Where it acts, m (midway between the two surfaces).
+    pub point: Vector3<f64>,
+    pub normal: Vector3<f64>,
+    /// Signed distance, m (negative: penetrating).
+    pub gap: f64,
+    /// Which point this is, stable while it lasts (pair, features).
+    pub key: [u32; 4],
+}
+
+/// One robot box, in its segment's frame.
+struct RobotBox {
+    joint: usize,
+    segment: usize,
+    /// Rotation and centre in the segment's frame (the frame at the hinge).
+    rotation: Matrix3<f64>,
+    centre: Vector3<f64>,
+    half: Vector3<f64>,
+    cuboid: Cuboid,
+    radius: f64,
+}
+
+/// What a box can meet besides the floor.
+enum Other {
+    Obstacle(usize),
+    Box(usize),
+}
+
+struct Pair {
+    first: usize,
+    other: Other,
+    manifold: ContactManifold<(), ()>,
+}
+
+struct Obstacle {
+    rotation: Matrix3<f64>,
+    centre: Vector3<f64>,
+    cuboid: Cuboid,
+    radius: f64,
+}
+
+/// The core's collision detector for one robot in its environment.
+pub struct Detector {
+    boxes: Vec<RobotBox>,
+    obstacles: Vec<Obstacle>,
+    pairs: Vec<Pair>,
+    /// Each box's rotation and centre in the world this step.
+    placed: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    prediction: f64,
+}
+
+/// Key of the floor in a contact's key.
+const FLOOR: u32 = u32::MAX;
+
+impl Detector {
+    /// The detector for `plan`, reporting points within `prediction` m.
+    pub fn new(plan: &BodyPlan, prediction: f64) -> Detector {
+        let mut boxes = Vec::new();
+        let mut panel = Vec::new();
+        for shape in &plan.shapes {
+            let segment = &plan.segments[shape.segment];
+            let Some(joint) = segment.joint else {
+                continue;
+            };
+            let h = shape.obb.half_extents;
+            let local = segment.frame.inverse() * shape.obb.pose;
+            boxes.push(RobotBox {
+                joint,
+                segment: shape.segment,
+                rotation: local.rotation.to_rotation_matrix().into_inner(),
+                centre: local.translation.vector,
+                half: h,
+                cuboid: Cuboid::new(Vector::new(h.x as f32, h.y as f32, h.z as f32)),
+                radius: h.norm(),
+            });
+            panel.push(shape.is_panel);
+        }
+        let obstacles: Vec<Obstacle> = plan
+            .environment
+            .obstacles()
+            .iter()
+            .map(|o| {
+                let h = o.half_extents;
+                Obstacle {
+                    rotation: o.pose.rotation.to_rotation_matrix().into_inner(),
+                    centre: o.pose.translation.vector,
+                    cuboid: Cuboid::new(Vector::new(h.x as f32, h.y as f32, h.z as f32)),
+                    radius: h.norm(),
+                }
+            })
+            .collect();
+        let excluded: Vec<Vec<usize>> = plan
+            .segments
+            .iter()
+            .map(|s| excluded_segments(plan, s.id))
+            .collect();
+        let mut pairs = Vec::new();
+        for (i, b) in boxes.iter().enumerate() {
+            for o in 0..obstacles.len() {
+                pairs.push(Pair {
+                    first: i,
+                    other: Other::Obstacle(o),
+                    manifold: ContactManifold::new(),
+                });
+            }
+            if panel[i] {
+                continue;
+            }
+            for (j, c) in boxes.iter().enumerate().skip(i + 1) {
+                if !panel[j] && !excluded[b.segment].contains(&c.segment) {
+                    pairs.push(Pair {
+                        first: i,
+                        other: Other::Box(j),
+                        manifold: ContactManifold::new(),
+                    });
+                }
+            }
+        }
+        Detector {
+            placed: vec![(Matrix3::identity(), Vector3::zeros()); boxes.len()],
+            boxes,
+            obstacles,
+            pairs,
+            prediction,
+        }
+    }
+
+    /// The contact points with the segments where `rotation[j]` and
+    /// `origin[j]` put the frame of the segment that joint j turns.
+    pub fn find(
+        &mut self,
+        rotation: &[Matrix3<f64>],
+        origin: &[Vector3<f64>],
+        out: &mut Vec<ContactPoint>,
+    ) {
+        out.clear();
+        for (b, placed) in self.boxes.iter().zip(self.placed.iter_mut()) {
+            let r = &rotation[b.joint];
+            *placed = (r * b.rotation, origin[b.joint] + r * b.centre);
+        }
+        for (i, (b, placed)) in self.boxes.iter().zip(&self.placed).enumerate() {
+            floor_contacts(i as u32, b, placed, self.prediction, out);
+        }
+        let prediction = self.prediction;
+        for (pair_index, pair) in self.pairs.iter_mut().enumerate() {
+            let first = &self.boxes[pair.first];
+            let pose1 = &self.placed[pair.first];
+            let (pose2, cuboid2, radius2, joint2) = match pair.other {
+                Other::Obstacle(o) => {
+                    let o = &self.obstacles[o];
+                    ((o.rotation, o.centre), &o.cuboid, o.radius, None)
+                }
+                Other::Box(j) => {
+                    let b = &self.boxes[j];
+                    (self.placed[j], &b.cuboid, b.radius, Some(b.joint))
+                }
+            };
+            let reach = first.radius + radius2 + prediction;
+            if (pose1.1 - pose2.1).norm_squared() > reach * reach {
+                pair.manifold.clear();
+                continue;
+            }
+            let rotation12 = pose1.0.transpose() * pose2.0;
+            let pos12 = pose(&Isometry3::from_parts(
+                (pose1.0.transpose() * (pose2.1 - pose1.1)).into(),
+                // Closed form (`from_matrix` iterates).
+                nalgebra::UnitQuaternion::from_rotation_matrix(
+                    &nalgebra::Rotation3::from_matrix_unchecked(rotation12),
+                ),
+            ));
+            contact_manifold_cuboid_cuboid(
+                &pos12,
+                &first.cuboid,
+                cuboid2,
+                prediction as f32,
+                &mut pair.manifold,
+            );
+            let n = pair.manifold.local_n1;
+            let normal = pose1.0 * Vector3::new(n.x as f64, n.y as f64, n.z as f64);
+            for point in &pair.manifold.points {
+                let p = point.local_p1;
+                let p1 = pose1.1 + pose1.0 * Vector3::new(p.x as f64, p.y as f64, p.z as f64);
+                out.push(ContactPoint {
+                    joints: [Some(first.joint), joint2],
+                    point: p1 + normal * (point.dist as f64 / 2.0),
+                    normal,
+                    gap: point.dist as f64,
+                    key: [pair_index as u32, point.fid1.0, point.fid2.0, 1],
+                });
+            }
+        }
+    }
+}
+
+/// The corners of box `b` (placed at `placed`) within `prediction` of the
+/// floor, as contacts from the floor (normal +z) to the box.
+fn floor_contacts(
+    index: u32,
+    b: &RobotBox,
+    (r, centre): &(Matrix3<f64>, Vector3<f64>),
+    prediction: f64,
+    out: &mut Vec<ContactPoint>,
+) {
+    // The box's lowest point: its centre less its extent along z.
+    let reach = (0..3).map(|a| r[(2, a)].abs() * b.half[a]).sum::<f64>();
+    if centre.z - reach > prediction {
+        return;
+    }
+    for corner in 0..8u32 {
+        let sign = |a: u32| if corner >> a & 1 == 1 { 1.0 } else { -1.0 };
+        let offset = r * Vector3::new(sign(0) * b.half.x, sign(1) * b.half.y, sign(2) * b.half.z);
+        let p = centre + offset;
+        if p.z <= prediction {
+            out.push(ContactPoint {
+                joints: [None, Some(b.joint)],
+                point: Vector3::new(p.x, p.y, p.z / 2.0),
+                normal: Vector3::z(),
+                gap: p.z,
+                key: [index, FLOOR, corner, 0],
+            });
+        }
+    }
+}
+
+/// rapier's collision pipeline on kinematic copies of the segments (the
+/// simulator's own filtered compound colliders), giving the same points:
+/// the reference [`Detector`] is tested against.
+pub struct RapierDetector {
+    robot: RobotWorld,
+    /// The joint that turns each segment (None: the base).
+    segment_joint: Vec<Option<usize>>,
+    body_segment: std::collections::HashMap<RigidBodyHandle, usize>,
+}
+
+impl RapierDetector {
+    pub fn new(plan: &BodyPlan, settings: &PhysicsSettings) -> RapierDetector {
+        let robot = RobotWorld::build_kinematic(plan, settings);
+        let body_segment = robot
+            .bodies
+            .iter()
+            .enumerate()
+            .map(|(s, &h)| (h, s))
+            .collect();
+        RapierDetector {
+            robot,
+            segment_joint: plan.segments.iter().map(|s| s.joint).collect(),
+            body_segment,
+        }
+    }
+
+    /// As [`Detector::find`].
+    pub fn find(
+        &mut self,
+        rotation: &[Matrix3<f64>],
+        origin: &[Vector3<f64>],
+        out: &mut Vec<ContactPoint>,
+    ) {
+        for (s, joint) in self.segment_joint.iter().enumerate() {
+            if let Some(j) = *joint {
+                let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(
+                    &nalgebra::Rotation3::from_matrix_unchecked(rotation[j]),
+                );
+                let placed = Isometry3::from_parts(origin[j].into(), rotation);
+                self.robot.world.bodies[self.robot.bodies[s]].set_position(pose(&placed), false);
+            }
+        }
+        self.robot.world.detect_collisions(&(), &());
+        out.clear();
+        let world = &self.robot.world;
+        for pair in world.contact_pairs() {
+            let side = |h: ColliderHandle| {
+                world.colliders[h]
+                    .parent()
+                    .and_then(|b| self.body_segment.get(&b))
+                    .and_then(|&s| self.segment_joint[s])
+            };
+            let joints = [side(pair.collider1), side(pair.collider2)];
+            if joints == [None, None] {
+                continue;
+            }
+            let collider1 = &world.colliders[pair.collider1];
+            let (c1, c2) = (
+                pair.collider1.into_raw_parts().0,
+                pair.collider2.into_raw_parts().0,
+            );
+            for (m, manifold) in pair.manifolds().iter().enumerate() {
+                let shape1 = *collider1.position()
+                    * manifold.subshape_pos1().copied().unwrap_or(Pose::IDENTITY);
+                let normal = shape1.rotation * manifold.local_n1;
+                let normal = Vector3::new(normal.x as f64, normal.y as f64, normal.z as f64);
+                for (index, point) in manifold.points.iter().enumerate() {
+                    let p1 = shape1.transform_point(point.local_p1);
+                    out.push(ContactPoint {
+                        joints,
+                        point: Vector3::new(p1.x as f64, p1.y as f64, p1.z as f64)
+                            + normal * (point.dist as f64 / 2.0),
+                        normal,
+                        gap: point.dist as f64,
+                        key: [c1, c2, m as u32, index as u32],
+                    });
+                }
+            }
+        }
+    }
+}
