@@ -618,8 +618,9 @@ pub struct Contact {
     /// Which point this is (collider indices, manifold, point), to carry
     /// its impulses over to the next physics step.
     pub key: [u32; 4],
-    /// This substep's target velocity and regulariser of each row.
-    soft: [[f64; 2]; EDGES],
+    /// This substep's target velocity, regulariser, and 1 / (the row's
+    /// effective inverse mass + its regulariser), per row.
+    soft: [[f64; 3]; EDGES],
     /// The two sides' mean inverse masses ([`Tree`]'s `invweight`), 1/kg.
     weight: f64,
 }
@@ -635,8 +636,11 @@ pub struct Contact {
 /// where MuJoCo and rapier slide: docs/physics.md).
 pub const CONTACT_SOLREF: [f64; 2] = [0.02, 1.0];
 pub const CONTACT_SOLIMP: [f64; 4] = [0.9, 0.95, 0.001, 0.5];
-/// Projected Gauss–Seidel sweeps over the contact rows per solve.
-const CONTACT_SWEEPS: usize = 8;
+/// Projected Gauss–Seidel sweeps over the contact rows per solve, at most;
+/// they stop once a sweep changes no impulse by more than this share of
+/// the largest.
+const CONTACT_SWEEPS: usize = 16;
+const CONTACT_TOLERANCE: f64 = 1e-3;
 
 /// MuJoCo's impedance d ∈ (0, 1) of a contact `penetration` metres deep.
 fn impedance(penetration: f64) -> f64 {
@@ -736,8 +740,14 @@ fn solve_contacts(
         let stiffness = d / (high * high * timeconst * timeconst * dampratio * dampratio);
         let regulariser = (1.0 - d) / d * (1.0 + friction * friction) / 2.0 * c.weight;
         for (e, row) in c.soft.iter_mut().enumerate() {
-            let u0 = jacobian[EDGES * i + e].dot(start);
-            *row = [u0 - h * (damping * u0 + stiffness * c.gap), regulariser];
+            let r = EDGES * i + e;
+            let u0 = jacobian[r].dot(start);
+            let inverse = diagonal[r] + regulariser;
+            *row = [
+                u0 - h * (damping * u0 + stiffness * c.gap),
+                regulariser,
+                if inverse > 0.0 { 1.0 / inverse } else { 0.0 },
+            ];
         }
         // Start from the last substep's impulses.
         for (e, &l) in c.impulse.iter().enumerate() {
@@ -746,25 +756,30 @@ fn solve_contacts(
         }
     }
     for _ in 0..CONTACT_SWEEPS {
+        // The sweep's largest impulse change and largest impulse.
+        let (mut moved, mut largest) = (0.0f64, 0.0f64);
         for (i, c) in contacts.iter_mut().enumerate() {
             if c.gap > 0.0 {
                 continue;
             }
             for e in 0..EDGES {
                 let r = EDGES * i + e;
-                let [target, regulariser] = c.soft[e];
-                let inverse = diagonal[r] + regulariser;
-                if inverse <= 0.0 {
-                    continue;
-                }
+                let [target, regulariser, gain] = c.soft[e];
                 let u = jacobian[r].dot(velocity);
                 let lambda = c.impulse[e];
-                let new = (lambda - (u + regulariser * lambda - target) / inverse).max(0.0);
+                let new = (lambda - (u + regulariser * lambda - target) * gain).max(0.0);
                 let change = new - lambda;
-                *velocity += response[r] * change;
-                impulse += jacobian[r] * change;
-                c.impulse[e] = new;
+                if change != 0.0 {
+                    *velocity += response[r] * change;
+                    impulse += jacobian[r] * change;
+                    c.impulse[e] = new;
+                }
+                moved = moved.max(change.abs());
+                largest = largest.max(new);
             }
+        }
+        if moved <= CONTACT_TOLERANCE * largest {
+            break;
         }
     }
     impulse
@@ -1011,7 +1026,7 @@ fn contact_rows(
         gap: point.gap,
         impulse,
         key: point.key,
-        soft: [[0.0; 2]; EDGES],
+        soft: [[0.0; 3]; EDGES],
         weight: point
             .joints
             .iter()

@@ -24,6 +24,7 @@
 //! The base segment is fixed, so its boxes (which touch only fixed things
 //! or are filtered out) are not looked at.
 
+use crate::articulated::MAX_JOINTS;
 use crate::settings::PhysicsSettings;
 use crate::world::{RobotWorld, excluded_segments, pose};
 use nalgebra::{Isometry3, Matrix3, Vector3};
@@ -80,8 +81,26 @@ struct Obstacle {
     radius: f64,
 }
 
+/// The pairs between one segment and another segment or an obstacle.
+struct Group {
+    joint: usize,
+    /// The other segment's joint, or `MAX_JOINTS` + the obstacle's index.
+    other: usize,
+    pairs: std::ops::Range<usize>,
+}
+
+/// A segment's bounding sphere, in its frame.
+#[derive(Clone, Copy)]
+struct Sphere {
+    centre: Vector3<f64>,
+    radius: f64,
+}
+
 /// The core's collision detector for one robot in its environment.
 pub struct Detector {
+    /// Each moving segment's bounding sphere, by the joint that turns it.
+    spheres: [Option<Sphere>; MAX_JOINTS],
+    groups: Vec<Group>,
     boxes: Vec<RobotBox>,
     obstacles: Vec<Obstacle>,
     pairs: Vec<Pair>,
@@ -157,7 +176,46 @@ impl Detector {
                 }
             }
         }
+        // Pairs of the same two segments (or segment and obstacle) side by
+        // side, so that a group whose segments are apart is passed over whole.
+        let side = |pair: &Pair| {
+            (
+                boxes[pair.first].joint,
+                match pair.other {
+                    Other::Obstacle(o) => MAX_JOINTS + o,
+                    Other::Box(j) => boxes[j].joint,
+                },
+            )
+        };
+        pairs.sort_by_key(|p| side(p));
+        let mut groups: Vec<Group> = Vec::new();
+        for (i, pair) in pairs.iter().enumerate() {
+            let (a, b) = side(pair);
+            match groups.last_mut() {
+                Some(g) if g.joint == a && g.other == b => g.pairs.end = i + 1,
+                _ => groups.push(Group {
+                    joint: a,
+                    other: b,
+                    pairs: i..i + 1,
+                }),
+            }
+        }
+        let mut spheres = [None; MAX_JOINTS];
+        for (joint, sphere) in spheres.iter_mut().enumerate() {
+            let own: Vec<&RobotBox> = boxes.iter().filter(|b| b.joint == joint).collect();
+            if own.is_empty() {
+                continue;
+            }
+            let centre = own.iter().map(|b| b.centre).sum::<Vector3<f64>>() / own.len() as f64;
+            let radius = own
+                .iter()
+                .map(|b| (b.centre - centre).norm() + b.radius)
+                .fold(0.0, f64::max);
+            *sphere = Some(Sphere { centre, radius });
+        }
         Detector {
+            spheres,
+            groups,
             placed: vec![(Matrix3::identity(), Vector3::zeros()); boxes.len()],
             boxes,
             obstacles,
@@ -175,59 +233,109 @@ impl Detector {
         out: &mut Vec<ContactPoint>,
     ) {
         out.clear();
+        let prediction = self.prediction;
+        // Whole segments first: which can touch the floor, an obstacle, or
+        // each other (by their bounding spheres); only their boxes are
+        // placed and looked at.
+        let mut world = [None; MAX_JOINTS];
+        for (j, sphere) in self.spheres.iter().enumerate() {
+            if let Some(s) = sphere {
+                world[j] = Some((origin[j] + rotation[j] * s.centre, s.radius));
+            }
+        }
+        let near = |a: (Vector3<f64>, f64), b: &Vector3<f64>, radius: f64| {
+            let reach = a.1 + radius + prediction;
+            (a.0 - b).norm_squared() <= reach * reach
+        };
+        let mut floor = [false; MAX_JOINTS];
+        let mut obstacle = [false; MAX_JOINTS];
+        let mut segments = [[false; MAX_JOINTS]; MAX_JOINTS];
+        for j in 0..MAX_JOINTS {
+            let Some(a) = world[j] else { continue };
+            floor[j] = a.0.z - a.1 <= prediction;
+            obstacle[j] = self.obstacles.iter().any(|o| near(a, &o.centre, o.radius));
+            for k in j + 1..MAX_JOINTS {
+                if let Some(b) = world[k] {
+                    segments[j][k] = near(a, &b.0, b.1);
+                    segments[k][j] = segments[j][k];
+                }
+            }
+        }
+        let wanted: Vec<bool> = (0..MAX_JOINTS)
+            .map(|j| floor[j] || obstacle[j] || segments[j].iter().any(|&x| x))
+            .collect();
         for (b, placed) in self.boxes.iter().zip(self.placed.iter_mut()) {
-            let r = &rotation[b.joint];
-            *placed = (r * b.rotation, origin[b.joint] + r * b.centre);
+            if wanted[b.joint] {
+                let r = &rotation[b.joint];
+                *placed = (r * b.rotation, origin[b.joint] + r * b.centre);
+            }
         }
         for (i, (b, placed)) in self.boxes.iter().zip(&self.placed).enumerate() {
-            floor_contacts(i as u32, b, placed, self.prediction, out);
-        }
-        let prediction = self.prediction;
-        for (pair_index, pair) in self.pairs.iter_mut().enumerate() {
-            let first = &self.boxes[pair.first];
-            let pose1 = &self.placed[pair.first];
-            let (pose2, cuboid2, radius2, joint2) = match pair.other {
-                Other::Obstacle(o) => {
-                    let o = &self.obstacles[o];
-                    ((o.rotation, o.centre), &o.cuboid, o.radius, None)
-                }
-                Other::Box(j) => {
-                    let b = &self.boxes[j];
-                    (self.placed[j], &b.cuboid, b.radius, Some(b.joint))
-                }
-            };
-            let reach = first.radius + radius2 + prediction;
-            if (pose1.1 - pose2.1).norm_squared() > reach * reach {
-                pair.manifold.clear();
-                continue;
+            if floor[b.joint] {
+                floor_contacts(i as u32, b, placed, prediction, out);
             }
-            let rotation12 = pose1.0.transpose() * pose2.0;
-            let pos12 = pose(&Isometry3::from_parts(
-                (pose1.0.transpose() * (pose2.1 - pose1.1)).into(),
-                // Closed form (`from_matrix` iterates).
-                nalgebra::UnitQuaternion::from_rotation_matrix(
-                    &nalgebra::Rotation3::from_matrix_unchecked(rotation12),
-                ),
-            ));
-            contact_manifold_cuboid_cuboid(
-                &pos12,
-                &first.cuboid,
-                cuboid2,
-                prediction as f32,
-                &mut pair.manifold,
-            );
-            let n = pair.manifold.local_n1;
-            let normal = pose1.0 * Vector3::new(n.x as f64, n.y as f64, n.z as f64);
-            for point in &pair.manifold.points {
-                let p = point.local_p1;
-                let p1 = pose1.1 + pose1.0 * Vector3::new(p.x as f64, p.y as f64, p.z as f64);
-                out.push(ContactPoint {
-                    joints: [Some(first.joint), joint2],
-                    point: p1 + normal * (point.dist as f64 / 2.0),
-                    normal,
-                    gap: point.dist as f64,
-                    key: [pair_index as u32, point.fid1.0, point.fid2.0, 1],
-                });
+        }
+        for group in &self.groups {
+            let possible = if group.other >= MAX_JOINTS {
+                obstacle[group.joint]
+            } else {
+                segments[group.joint][group.other]
+            };
+            for pair_index in group.pairs.clone() {
+                let pair = &mut self.pairs[pair_index];
+                if !possible {
+                    if !pair.manifold.points.is_empty() {
+                        pair.manifold.clear();
+                    }
+                    continue;
+                }
+                let first = &self.boxes[pair.first];
+                let pose1 = &self.placed[pair.first];
+                let (pose2, cuboid2, radius2, joint2) = match pair.other {
+                    Other::Obstacle(o) => {
+                        let o = &self.obstacles[o];
+                        ((o.rotation, o.centre), &o.cuboid, o.radius, None)
+                    }
+                    Other::Box(j) => {
+                        let b = &self.boxes[j];
+                        (self.placed[j], &b.cuboid, b.radius, Some(b.joint))
+                    }
+                };
+                let reach = first.radius + radius2 + prediction;
+                if (pose1.1 - pose2.1).norm_squared() > reach * reach {
+                    if !pair.manifold.points.is_empty() {
+                        pair.manifold.clear();
+                    }
+                    continue;
+                }
+                let rotation12 = pose1.0.transpose() * pose2.0;
+                let pos12 = pose(&Isometry3::from_parts(
+                    (pose1.0.transpose() * (pose2.1 - pose1.1)).into(),
+                    // Closed form (`from_matrix` iterates).
+                    nalgebra::UnitQuaternion::from_rotation_matrix(
+                        &nalgebra::Rotation3::from_matrix_unchecked(rotation12),
+                    ),
+                ));
+                contact_manifold_cuboid_cuboid(
+                    &pos12,
+                    &first.cuboid,
+                    cuboid2,
+                    prediction as f32,
+                    &mut pair.manifold,
+                );
+                let n = pair.manifold.local_n1;
+                let normal = pose1.0 * Vector3::new(n.x as f64, n.y as f64, n.z as f64);
+                for point in &pair.manifold.points {
+                    let p = point.local_p1;
+                    let p1 = pose1.1 + pose1.0 * Vector3::new(p.x as f64, p.y as f64, p.z as f64);
+                    out.push(ContactPoint {
+                        joints: [Some(first.joint), joint2],
+                        point: p1 + normal * (point.dist as f64 / 2.0),
+                        normal,
+                        gap: point.dist as f64,
+                        key: [pair_index as u32, point.fid1.0, point.fid2.0, 1],
+                    });
+                }
             }
         }
     }
