@@ -245,9 +245,9 @@ enum Command {
         #[arg(long, value_name = "FILE.csv")]
         trace: Option<PathBuf>,
         /// Physics settings for studies, as key=value pairs (dt in ms, it,
-        /// unit, hz, mu, k, d, contacts, engine), e.g. "dt=1,it=4", over the
-        /// measured defaults. Default: a run's best.json's own, else those
-        /// defaults (rapier, 5 ms, 1 iteration).
+        /// unit, hz, mu, k, d, contacts, engine), e.g. "engine=rapier,dt=1",
+        /// over the measured defaults. Default: a run's best.json's own,
+        /// else those defaults (the articulated core, 5 ms steps).
         #[arg(long)]
         physics: Option<String>,
     },
@@ -290,10 +290,12 @@ struct RunArgs {
     /// The run directory (must not hold a run yet).
     #[arg(long, default_value = "runs/run")]
     out: PathBuf,
-    /// Physics settings as key=value pairs over the measured defaults, e.g.
-    /// "engine=core" (the articulated core) or "dt=1" (1 ms rapier steps);
-    /// keys: dt (ms), it, unit, hz, mu, k, d, contacts, engine (rapier or
-    /// core). Stored with the run: `resume` keeps them.
+    /// Physics settings as key=value pairs over the measured defaults (the
+    /// articulated core at 5 ms steps), e.g. "engine=rapier" (rapier's
+    /// multibodies, the engine of earlier runs) or "engine=rapier,dt=1";
+    /// keys: dt (ms), it, unit, hz, mu, k, d, contacts, engine (core or
+    /// rapier; it, unit and hz are rapier's). Stored with the run: `resume`
+    /// keeps them.
     #[arg(long, default_value = "")]
     physics: String,
     #[command(flatten)]

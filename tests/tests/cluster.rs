@@ -96,7 +96,7 @@ fn the_core_engine_runs_the_same_on_any_number_of_workers() {
         ("engine=core", ["--workers", "1"], "one"),
         ("engine=core", ["--workers", "2"], "two"),
         ("engine=core", ["--threads", "2"], "threads"),
-        ("", ["--threads", "2"], "rapier"),
+        ("engine=rapier", ["--threads", "2"], "rapier"),
     ] {
         run_ok(
             master()
@@ -195,33 +195,54 @@ fn killing_a_worker_mid_round_loses_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, hurt) = (dir.path().join("whole"), dir.path().join("hurt"));
     let whole_rows = reference(&whole);
-    // A master with one local worker, serving a second, external worker that we kill.
+    // A master with one local worker, serving a second, external worker that
+    // we kill once it has joined and taken work. A worker killed between
+    // rounds holds nothing (the run is quick), so up to five victims are
+    // sent until one dies holding a lease.
     let (mut m, port, log) = serving_master(&hurt);
-    let mut external = external_worker(port, "victim");
-    // Let it take work, then SIGKILL it mid-run.
-    std::thread::sleep(Duration::from_millis(700));
-    external.kill().unwrap();
-    external.wait().unwrap();
+    let line_with = |what: &str, name: &str, within: Duration| {
+        let deadline = Instant::now() + within;
+        loop {
+            let found = log
+                .lock()
+                .unwrap()
+                .iter()
+                .find(|l| l.contains(what) && l.contains(&format!("\"{name}\"")))
+                .cloned();
+            if found.is_some() || Instant::now() > deadline {
+                return found;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    let mut held = None;
+    for attempt in 0..5 {
+        let name = format!("victim{attempt}");
+        let mut external = external_worker(port, &name);
+        let joined = line_with("worker joined", &name, Duration::from_secs(10));
+        if joined.is_some() {
+            std::thread::sleep(Duration::from_millis(60));
+        }
+        external.kill().unwrap();
+        external.wait().unwrap();
+        let Some(lost) = line_with("worker lost", &name, Duration::from_secs(10)) else {
+            break; // the run ended first
+        };
+        // It holds the task it runs and the one it keeps ready (`--prefetch 1`).
+        let requeued: usize = lost
+            .split(" tasks requeued")
+            .next()
+            .and_then(|head| head.rsplit(' ').next())
+            .and_then(|n| n.parse().ok())
+            .expect("a requeued count");
+        assert!(requeued <= 2, "{lost}");
+        if requeued >= 1 {
+            held = Some(lost);
+            break;
+        }
+    }
     assert!(wait_for(&mut m, Duration::from_secs(120)).success());
-    let lost: Vec<String> = log
-        .lock()
-        .unwrap()
-        .iter()
-        .filter(|l| l.contains("worker lost") && l.contains("victim"))
-        .cloned()
-        .collect();
-    assert_eq!(lost.len(), 1, "{lost:?}");
-    // It holds the task it runs and the one it keeps ready (`--prefetch 1`).
-    let requeued: usize = lost[0]
-        .split(" tasks requeued")
-        .next()
-        .and_then(|head| head.rsplit(' ').next())
-        .and_then(|n| n.parse().ok())
-        .expect("a requeued count");
-    assert!(
-        (1..=2).contains(&requeued),
-        "the victim held a lease when it died: {lost:?}"
-    );
+    assert!(held.is_some(), "no victim held a lease when it died");
     assert_eq!(rows(&hurt), whole_rows);
 }
 

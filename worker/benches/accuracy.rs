@@ -54,7 +54,7 @@ fn args() -> Args {
     let mut out = Args {
         genomes: 300,
         seed: 1,
-        candidates: vec!["dt=5,it=1".into(), "dt=2.5,it=1".into(), "dt=1,it=1".into()],
+        candidates: vec!["core".into(), "dt=5,it=1".into(), "dt=1,it=1".into()],
     };
     let raw: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -154,7 +154,8 @@ struct Tally {
 fn main() {
     let args = args();
     // "core" is the articulated core (5 ms steps, 5 servo substeps) at the
-    // default settings; anything else is a rapier setting.
+    // default settings; anything else is a rapier setting over rapier's
+    // defaults.
     let settings: Vec<PhysicsSettings> = args
         .candidates
         .iter()
@@ -162,13 +163,16 @@ fn main() {
             if c == "core" {
                 PhysicsSettings::default()
             } else {
-                PhysicsSettings::from_spec(c).expect("--candidates")
+                PhysicsSettings::from_spec(&format!("engine=rapier,{c}")).expect("--candidates")
             }
         })
         .collect();
     let is_core: Vec<bool> = args.candidates.iter().map(|c| c == "core").collect();
-    let fine = PhysicsSettings::from_spec("dt=1,it=4").unwrap();
-    let check = PhysicsSettings::from_spec("dt=1,it=16").unwrap();
+    let fine = PhysicsSettings::reference();
+    let check = PhysicsSettings {
+        solver_iterations: 16,
+        ..PhysicsSettings::reference()
+    };
     let v = Variation::default();
     let mut rng = SeededRng::seed_from_u64(args.seed);
     let mut robots = Vec::new();

@@ -117,7 +117,9 @@ fn fifteen_module_robot() -> (Genome, BodyPlan) {
 fn main() {
     let genomes = arg("--genomes", 200);
     let reps = arg("--reps", 5);
-    let settings = PhysicsSettings::default();
+    // The default engine (the articulated core), and rapier's multibodies.
+    let core = PhysicsSettings::default();
+    let settings = PhysicsSettings::rapier();
     let scenario = Scenario::default();
     let caps = Caps::inventory();
 
@@ -147,6 +149,19 @@ fn main() {
         servos as f64 / genomes as f64,
         panels as f64 / genomes as f64
     );
+    let mut core_rates = Vec::new();
+    for _ in 0..reps {
+        let start = Instant::now();
+        for plan in &plans {
+            let _ = run(plan, &scenario, &core, RunOptions::default());
+        }
+        core_rates.push(genomes as f64 / start.elapsed().as_secs_f64());
+    }
+    println!(
+        "  the articulated core (the default): {:.1} evaluations/s on one core (median of {reps}; {:.2} ms each)",
+        median(core_rates.clone()),
+        1000.0 / median(core_rates)
+    );
     let mut rates = Vec::new();
     let mut timing = Timing::default();
     for _ in 0..reps {
@@ -159,7 +174,7 @@ fn main() {
     }
     let share = |d: Duration| 100.0 * d.as_secs_f64() / timing.total.as_secs_f64();
     println!(
-        "  {:.1} evaluations/s on one core (median of {reps}; {:.2} ms each): build {:.1}%, physics {:.1}%, rays {:.1}%, controller {:.2}%, other {:.1}%",
+        "  rapier: {:.1} evaluations/s on one core (median of {reps}; {:.2} ms each): build {:.1}%, physics {:.1}%, rays {:.1}%, controller {:.2}%, other {:.1}%",
         median(rates.clone()),
         1000.0 / median(rates),
         share(timing.build),
@@ -188,7 +203,7 @@ fn main() {
         reps,
         revolve2,
     );
-    time_articulated(&robot, &scenario, &settings, reps, revolve2);
+    time_articulated(&robot, &scenario, &core, reps, revolve2);
     // The fixed robot never touches anything; evolved ones lean on the
     // floor, and contacts cost.
     let evolved = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
@@ -202,7 +217,7 @@ fn main() {
         reps,
         revolve2,
     );
-    time_articulated(&plan, &scenario, &settings, reps, revolve2);
+    time_articulated(&plan, &scenario, &core, reps, revolve2);
     if let Some(seconds) = revolve2 {
         // Timed again after ours, so a change of the machine's load shows.
         let after = revolve2_seconds(reps).unwrap_or(seconds);

@@ -5,22 +5,30 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Which dynamics steps the robot. Both use rapier for collision detection
-/// and the light's rays.
+/// Which dynamics steps the robot.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Engine {
-    /// rapier3d's multibody solver: the reference engine.
-    #[default]
+    /// rapier3d's multibody solver, with rapier's soft contacts: the engine
+    /// of runs made before the core, kept for studies and as a reference.
     Rapier,
     /// The articulated core (`articulated.rs`): reduced coordinates, the
-    /// servo solved implicitly in 1 ms substeps, contacts in joint space.
+    /// servo solved implicitly in 1 ms substeps, MuJoCo's soft contacts in
+    /// joint space. The default: the most accurate against MuJoCo and the
+    /// fastest (docs/physics.md).
+    #[default]
     Core,
 }
 
 impl Engine {
     pub fn is_rapier(&self) -> bool {
         *self == Engine::Rapier
+    }
+
+    /// The engine of a stored configuration that names none: one written
+    /// before the engine could be chosen, when every run was on rapier.
+    pub fn unnamed() -> Engine {
+        Engine::Rapier
     }
 
     pub fn name(self) -> &'static str {
@@ -93,9 +101,10 @@ pub struct PhysicsSettings {
     pub max_angular_speed: f32,
     /// Most physics steps one evaluation may take.
     pub step_budget: u64,
-    /// The dynamics. Left out of a stored configuration when rapier, so the
-    /// configurations (and phenotype cache keys) of earlier runs stay valid.
-    #[serde(default, skip_serializing_if = "Engine::is_rapier")]
+    /// The dynamics. Left out of a stored configuration when rapier, and
+    /// rapier when left out, so the configurations (and phenotype cache
+    /// keys) of earlier runs stay valid and resume as they ran.
+    #[serde(default = "Engine::unnamed", skip_serializing_if = "Engine::is_rapier")]
     pub engine: Engine,
 }
 
@@ -113,7 +122,7 @@ impl Default for PhysicsSettings {
             max_linear_speed: 20.0,
             max_angular_speed: 100.0,
             step_budget: 10_000_000,
-            engine: Engine::Rapier,
+            engine: Engine::Core,
         }
     }
 }
@@ -126,6 +135,15 @@ impl PhysicsSettings {
         PhysicsSettings {
             physics_dt: 0.001,
             solver_iterations: 4,
+            ..PhysicsSettings::rapier()
+        }
+    }
+
+    /// The default settings on rapier's multibodies (the engine of runs
+    /// before the core).
+    pub fn rapier() -> Self {
+        PhysicsSettings {
+            engine: Engine::Rapier,
             ..PhysicsSettings::default()
         }
     }
@@ -249,24 +267,24 @@ mod tests {
                 ..PhysicsSettings::default()
             }
         );
+        assert_eq!(PhysicsSettings::default().engine, Engine::Core);
         assert_eq!(
-            PhysicsSettings::from_spec("engine=core").unwrap().engine,
-            Engine::Core
+            PhysicsSettings::from_spec("engine=rapier").unwrap(),
+            PhysicsSettings::rapier()
         );
+        assert_eq!(PhysicsSettings::reference().engine, Engine::Rapier);
     }
 
     /// A run stored before the engine existed keeps its configuration and
-    /// its phenotype cache keys (which hash the serialised settings).
+    /// its phenotype cache keys (which hash the serialised settings), and
+    /// resumes on rapier, as it ran; the default (the core) is named.
     #[test]
     fn rapier_settings_serialise_as_before_the_engine_existed() {
-        let json = serde_json::to_string(&PhysicsSettings::default()).unwrap();
+        let json = serde_json::to_string(&PhysicsSettings::rapier()).unwrap();
         assert!(!json.contains("engine"), "{json}");
         let back: PhysicsSettings = serde_json::from_str(&json).unwrap();
-        assert_eq!(back, PhysicsSettings::default());
-        let core = PhysicsSettings {
-            engine: Engine::Core,
-            ..PhysicsSettings::default()
-        };
+        assert_eq!(back, PhysicsSettings::rapier());
+        let core = PhysicsSettings::default();
         let json = serde_json::to_string(&core).unwrap();
         assert!(json.contains(r#""engine":"core""#), "{json}");
         assert_eq!(

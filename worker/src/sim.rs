@@ -644,7 +644,7 @@ mod tests {
 
     /// The same robot evaluated as built by default and by `other`, with traces.
     fn both_ways(plan: &BodyPlan, scenario: &Scenario, other: Construction) -> (Outcome, Outcome) {
-        let settings = PhysicsSettings::default();
+        let settings = PhysicsSettings::rapier();
         let options = RunOptions { trace: true };
         (
             run_built(plan, scenario, &settings, options, Construction::default()),

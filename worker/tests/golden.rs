@@ -62,7 +62,7 @@ fn flat_panel_under_the_stationary_light() {
     let e = evaluate(
         &p,
         &scenario(Environment::Stationary),
-        &PhysicsSettings::default(),
+        &PhysicsSettings::rapier(),
     );
     assert_eq!(e.status, Status::Ok);
     assert!(
@@ -81,7 +81,7 @@ fn blocked_environment_shades_the_flat_panel() {
     let e = evaluate(
         &p,
         &scenario(Environment::Blocked),
-        &PhysicsSettings::default(),
+        &PhysicsSettings::rapier(),
     );
     assert_eq!(e.status, Status::Ok);
     assert_eq!(e.light, 0.0);
@@ -107,7 +107,7 @@ fn tilted_panel_earns_the_cosine() {
     let e = evaluate(
         &p,
         &scenario(Environment::Stationary),
-        &PhysicsSettings::default(),
+        &PhysicsSettings::rapier(),
     );
     assert!(
         (e.light - 0.96 * per_step).abs() < 1e-5,
@@ -126,7 +126,7 @@ fn a_module_shading_a_panel_takes_exactly_its_rays() {
     let open = evaluate(
         &p,
         &scenario(Environment::Stationary),
-        &PhysicsSettings::default(),
+        &PhysicsSettings::rapier(),
     );
     let id = p.modules.len();
     let cube = Obb::aligned([0.055, 0.0, 0.3], [0.025, 0.08, 0.01]);
@@ -163,7 +163,7 @@ fn a_module_shading_a_panel_takes_exactly_its_rays() {
     let outcome = run(
         &p,
         &scenario(Environment::Stationary),
-        &PhysicsSettings::default(),
+        &PhysicsSettings::rapier(),
         RunOptions { trace: true },
     );
     let e = outcome.evaluation;
@@ -208,7 +208,7 @@ fn a_sweeping_servo_pays_for_its_path() {
     let outcome = run(
         &p,
         &s,
-        &PhysicsSettings::default(),
+        &PhysicsSettings::rapier(),
         RunOptions { trace: true },
     );
     let e = &outcome.evaluation;
@@ -284,7 +284,7 @@ fn angular_movement_is_exact_for_creeping_and_random_robots() {
         let outcome = run(
             p,
             &scenario(p.environment),
-            &PhysicsSettings::default(),
+            &PhysicsSettings::rapier(),
             RunOptions { trace: true },
         );
         let e = &outcome.evaluation;
@@ -329,7 +329,7 @@ fn servo_never_passes_its_limits() {
     let out = run(
         &p,
         &scenario(Environment::Stationary),
-        &PhysicsSettings::default(),
+        &PhysicsSettings::rapier(),
         RunOptions { trace: true },
     );
     let trace = out.trace.unwrap();
@@ -351,7 +351,7 @@ fn same_robot_same_bits() {
         let a = run(
             &p,
             &s,
-            &PhysicsSettings::default(),
+            &PhysicsSettings::rapier(),
             RunOptions { trace: true },
         );
         let p2 = p.clone();
@@ -359,7 +359,7 @@ fn same_robot_same_bits() {
             run(
                 &p2,
                 &Scenario::default(),
-                &PhysicsSettings::default(),
+                &PhysicsSettings::rapier(),
                 RunOptions { trace: true },
             )
         })
@@ -386,7 +386,7 @@ fn non_finite_input_is_unstable_not_a_panic() {
     let e = evaluate(
         &p,
         &scenario(Environment::Stationary),
-        &PhysicsSettings::default(),
+        &PhysicsSettings::rapier(),
     );
     assert!(!e.status.is_ok(), "{:?}", e.status);
     assert_eq!(e.fitness, 0.0);
@@ -398,7 +398,7 @@ fn the_step_budget_is_enforced() {
     let p = sweeping_servo(0.5);
     let settings = PhysicsSettings {
         step_budget: 100,
-        ..PhysicsSettings::default()
+        ..PhysicsSettings::rapier()
     };
     let e = evaluate(&p, &scenario(Environment::Stationary), &settings);
     assert!(
@@ -415,7 +415,7 @@ fn bad_scenario_is_a_failed_evaluation() {
         episode_seconds: -1.0,
         ..Scenario::default()
     };
-    let e = evaluate(&p, &s, &PhysicsSettings::default());
+    let e = evaluate(&p, &s, &PhysicsSettings::rapier());
     assert!(
         matches!(&e.status, Status::Failed(r) if r.contains("episode_seconds")),
         "{:?}",
@@ -434,7 +434,7 @@ fn hinges_stay_closed_on_the_stray_link_robot() {
     let out = run(
         &plan,
         &scenario(Environment::Blocked),
-        &PhysicsSettings::default(),
+        &PhysicsSettings::rapier(),
         RunOptions::default(),
     );
     assert!(out.evaluation.status.is_ok(), "{:?}", out.evaluation.status);
@@ -462,7 +462,7 @@ fn hinges_stay_closed_on_random_robots() {
         let out = run(
             &plan,
             &scenario(Environment::Moving),
-            &PhysicsSettings::default(),
+            &PhysicsSettings::rapier(),
             RunOptions::default(),
         );
         worst = worst.max(out.max_joint_gap);

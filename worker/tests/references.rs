@@ -93,7 +93,7 @@ fn saturated_arm_errors(settings: &PhysicsSettings) -> (f64, f64) {
 fn saturated_arm_follows_the_lagrangian_reference_at_1_ms() {
     let fine = PhysicsSettings::from_spec("dt=1,it=1").unwrap();
     let (early, at_rest) = saturated_arm_errors(&fine);
-    let (default_early, default_at_rest) = saturated_arm_errors(&PhysicsSettings::default());
+    let (default_early, default_at_rest) = saturated_arm_errors(&PhysicsSettings::rapier());
     eprintln!(
         "saturated arm, worst servo difference from the Lagrangian reference: 1 ms {early:.2}° in the first 0.6 s, {at_rest:.3}° at rest; default {default_early:.2}°, {default_at_rest:.3}°"
     );
@@ -115,7 +115,7 @@ fn lagrangian_reference_is_converged() {
         episode_seconds: 1.0,
         ..Scenario::default()
     };
-    let servo = servo_model(&plan, &PhysicsSettings::default());
+    let servo = servo_model(&plan, &PhysicsSettings::rapier());
     let coarse = lagrangian::simulate(&plan, &scenario, servo, 2e-4);
     let fine = lagrangian::simulate(&plan, &scenario, servo, 1e-4);
     let worst = coarse
@@ -138,7 +138,7 @@ fn mujoco_and_the_lagrangian_model_agree_on_the_saturated_arm() {
         episode_seconds: 2.0,
         ..Scenario::default()
     };
-    let settings = PhysicsSettings::default();
+    let settings = PhysicsSettings::rapier();
     let ours = traced(&plan, &scenario, &settings);
     let job = mujoco::job(
         &plan,
@@ -168,7 +168,7 @@ fn mujoco_and_the_lagrangian_model_agree_on_the_saturated_arm() {
 /// MuJoCo against the Lagrangian model.
 #[test]
 fn contact_free_robots_follow_mujoco() {
-    let settings = PhysicsSettings::default();
+    let settings = PhysicsSettings::rapier();
     let v = Variation::default();
     let mut rng = SeededRng::seed_from_u64(5);
     let scenario = Scenario {
@@ -241,7 +241,7 @@ fn contact_free_robots_follow_mujoco() {
 /// angles against MuJoCo's, RMS per servo, p95 ≤ 0.5°.
 #[test]
 fn the_articulated_core_follows_mujoco_on_contact_free_robots() {
-    let settings = PhysicsSettings::default();
+    let settings = PhysicsSettings::rapier();
     let v = Variation::default();
     let mut rng = SeededRng::seed_from_u64(31);
     let scenario = Scenario {
@@ -311,7 +311,7 @@ fn the_articulated_core_follows_mujoco_on_contact_free_robots() {
 /// against MuJoCo has median < 2° and p95 < 5°; and no robot goes unstable.
 #[test]
 fn the_articulated_core_with_contacts_follows_mujoco() {
-    let settings = PhysicsSettings::default();
+    let settings = PhysicsSettings::rapier();
     let v = Variation::default();
     let mut rng = SeededRng::seed_from_u64(41);
     let environments = [
@@ -395,7 +395,7 @@ fn the_evolved_robot_against_mujoco() {
     .unwrap();
     let scenario = Scenario::default();
     let plan = develop(&genome, scenario.environment, &Caps::inventory()).unwrap();
-    let settings = PhysicsSettings::default();
+    let settings = PhysicsSettings::rapier();
     let core = pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
     let (_, runs) = mujoco::run(vec![mujoco::job(
         &plan,
