@@ -351,7 +351,7 @@ fn time_articulated(
         scoring * 1e3
     );
     println!(
-        "  articulated core with contacts (rapier's collision detection every step): {:.2} ms per evaluation",
+        "  articulated core with contacts (its collision detection every step): {:.2} ms per evaluation",
         with_contacts * 1e3
     );
 }
