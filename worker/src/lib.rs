@@ -2,8 +2,11 @@
 //!
 //! The simulation side of pulvinus: [`sim::run`] turns a body plan and a
 //! scenario into an evaluation (fitness, light, energy, angular movement,
-//! and on request a full trace) by stepping a rapier3d world built from the
-//! body plan ([`world`]) with the tunables of [`settings`].
+//! and on request a full trace) with the tunables of [`settings`], on the
+//! engine they name: by default [`articulated`], the reduced-coordinate
+//! core with MuJoCo's contacts, whose collision detection is [`collide`];
+//! or a rapier3d world built from the body plan (`world.rs`). [`mjcf`]
+//! exports a robot for the MuJoCo reference.
 //!
 //! The simulator knows nothing of gRPC; [`client`] is the worker's
 //! connection loop to the master, generic over an `Evaluator`, and the

@@ -39,8 +39,17 @@ impl Engine {
     }
 }
 
-/// How the simulator steps rapier inside each control period, and the
-/// servo model's gains.
+/// How the simulator steps the robot inside each control period (on the
+/// articulated core by default, or rapier), and the servo model's gains.
+///
+/// **The default engine**, the articulated core at 5 ms steps with 1 ms
+/// servo substeps, against MuJoCo at 0.1 ms on the same 297 robots
+/// (2026-12-17, `cargo bench -p pulvinus-worker --bench accuracy`), servo
+/// RMS in degrees: touch nothing p95 / max 0.046 / 0.32, not chaotic
+/// median / p95 0.002 / 0.10, chaotic 0.062 / 1.46, the saturated arm
+/// 1.70 / 0.000, ρ light 0.9999, 9.3 ms per evaluation where rapier's 5 ms
+/// step took 18.2 in the same run (docs/physics.md). The table below chose
+/// rapier's settings, which `engine=rapier` runs:
 ///
 /// **The servo model** (docs/model.md): torque
 /// τ = clamp(k·(s − θ) + d·(ṡ − θ̇), ±1.5 N·m) with k = [`stiffness`],
