@@ -314,3 +314,41 @@ fn the_core_finds_the_contacts_rapier_finds() {
     );
     assert!(compared > 300 && self_contacts > 20 && obstacle_contacts > 20);
 }
+
+/// No runaways on the default engine: 1 000 random genomes (their
+/// offspring, as a population mid-run has), in random environments, all
+/// end their 5 s episode `ok` (a non-finite state or a joint above the
+/// speed bound would be `unstable`).
+#[test]
+fn a_thousand_random_genomes_run_without_a_runaway() {
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(1000);
+    let settings = PhysicsSettings::default();
+    assert_eq!(settings.engine, pulvinus_worker::settings::Engine::Core);
+    let (mut with_servos, mut bad) = (0, Vec::new());
+    for _ in 0..1000 {
+        let mut g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        for _ in 0..rng.random_range(0..6) {
+            let other = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+            g = v.offspring(&g, &other, &mut rng);
+        }
+        let environment = Environment::ALL[rng.random_range(0..4)];
+        let plan = develop(&g, environment, &Caps::inventory()).unwrap();
+        with_servos += usize::from(!plan.joints.is_empty());
+        let scenario = Scenario {
+            environment,
+            ..Scenario::default()
+        };
+        let outcome = pulvinus_worker::sim::run(
+            &plan,
+            &scenario,
+            &settings,
+            pulvinus_worker::RunOptions::default(),
+        );
+        if !outcome.evaluation.status.is_ok() {
+            bad.push(format!("{environment:?}: {:?}", outcome.evaluation.status));
+        }
+    }
+    assert!(with_servos > 400, "{with_servos} robots with servos");
+    assert!(bad.is_empty(), "{} of 1000 not ok: {bad:?}", bad.len());
+}
