@@ -229,7 +229,7 @@ impl Experiment {
             .collect()
     }
 
-    fn config(&self, cell: &Cell) -> Result<RunConfig> {
+    fn config(&self, cell: &Cell, physics: PhysicsSettings) -> Result<RunConfig> {
         Ok(RunConfig {
             scenario: Scenario {
                 environment: cell.condition.environment,
@@ -244,9 +244,24 @@ impl Experiment {
                 ..GaConfig::default()
             },
             seed: cell.seed,
-            physics: PhysicsSettings::default(),
+            physics,
             cache: true,
         })
+    }
+}
+
+/// The physics of a grid's cells still to start: those of its cells already
+/// started, so that one grid never mixes engines (a grid begun on rapier,
+/// the default before the core, goes on on rapier), else the defaults.
+fn grid_physics(cells: &[Cell]) -> Result<PhysicsSettings> {
+    match cells
+        .iter()
+        .find(|c| c.dir.join(crate::store::DATABASE).exists())
+    {
+        Some(started) => Ok(run::stored_config(&started.dir)
+            .with_context(|| format!("reading {}", started.dir.display()))?
+            .physics),
+        None => Ok(PhysicsSettings::default()),
     }
 }
 
@@ -289,6 +304,7 @@ pub fn run_grid(
         &out.join("experiment.json"),
         serde_json::to_string_pretty(&manifest)?.as_bytes(),
     )?;
+    let physics = grid_physics(&cells)?;
     let chosen: Vec<(usize, &Cell)> = cells
         .iter()
         .enumerate()
@@ -329,7 +345,7 @@ pub fn run_grid(
         let summary = if cell.dir.join(crate::store::DATABASE).exists() {
             run::resume(&cell.dir, &inner).with_context(|| format!("resuming {label}"))?
         } else {
-            run::start(&cell.dir, experiment.config(cell)?, &inner)
+            run::start(&cell.dir, experiment.config(cell, physics)?, &inner)
                 .with_context(|| format!("starting {label}"))?
         };
         if summary.status == "complete" {
@@ -351,6 +367,21 @@ pub fn run_grid(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A grid begun on rapier starts its remaining cells on rapier; a new
+    /// grid takes the defaults.
+    #[test]
+    fn a_grid_keeps_the_engine_its_cells_began_on() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = shipped("quick.toml");
+        let cells = e.cells(dir.path());
+        assert_eq!(grid_physics(&cells).unwrap(), PhysicsSettings::default());
+        let begun = &cells[cells.len() / 2];
+        std::fs::create_dir_all(&begun.dir).unwrap();
+        let old = e.config(begun, PhysicsSettings::rapier()).unwrap();
+        crate::store::RunStore::create(&begun.dir, &serde_json::to_string(&old).unwrap()).unwrap();
+        assert_eq!(grid_physics(&cells).unwrap(), PhysicsSettings::rapier());
+    }
 
     fn shipped(name: &str) -> Experiment {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))

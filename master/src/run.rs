@@ -105,7 +105,8 @@ pub struct Summary {
     pub scenario: Scenario,
     pub ga: GaConfig,
     /// The physics settings every evaluation ran with (the engine among them).
-    #[serde(default)]
+    /// A summary from before they were written comes from a rapier run.
+    #[serde(default = "PhysicsSettings::rapier")]
     pub physics: PhysicsSettings,
 }
 
@@ -128,7 +129,9 @@ struct Best<'a> {
 #[derive(Clone, Debug, Deserialize)]
 pub struct StoredContext {
     pub scenario: Scenario,
-    #[serde(default)]
+    /// A best.json from before its physics was written comes from a run
+    /// on rapier, the only engine then.
+    #[serde(default = "PhysicsSettings::rapier")]
     pub physics: PhysicsSettings,
 }
 
@@ -317,6 +320,16 @@ pub fn start(dir: &Path, config: RunConfig, execution: &Execution) -> Result<Sum
 }
 
 /// Continues the run in `dir` from its last committed round.
+/// The configuration a run in `dir` was started with.
+pub fn stored_config(dir: &Path) -> Result<RunConfig> {
+    parse_config(&RunStore::open(dir)?)
+}
+
+fn parse_config(store: &RunStore) -> Result<RunConfig> {
+    serde_json::from_str(&store.config_json()?)
+        .context("the run's stored configuration does not parse")
+}
+
 pub fn resume(dir: &Path, execution: &Execution) -> Result<Summary> {
     if !dir.join(crate::store::DATABASE).exists() {
         // Checked first, so a mistyped path is not created by the lock.
@@ -328,8 +341,7 @@ pub fn resume(dir: &Path, execution: &Execution) -> Result<Summary> {
     }
     let _lock = crate::store::RunLock::acquire(dir)?;
     let store = RunStore::open(dir)?;
-    let config: RunConfig = serde_json::from_str(&store.config_json()?)
-        .context("the run's stored configuration does not parse")?;
+    let config = parse_config(&store)?;
     let ga = match store.checkpoint()? {
         Some(state) => Ga::resume(config.ga.clone(), state),
         None => Ga::new(config.ga.clone(), config.seed)?,
@@ -561,5 +573,30 @@ fn summary_of(
         scenario: config.scenario,
         ga: config.ga.clone(),
         physics: config.physics,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A best.json or summary.json written before the physics was stored
+    /// came from a rapier run, and is read back as one, not as the default.
+    #[test]
+    fn files_without_physics_are_from_rapier_runs() {
+        let scenario = serde_json::to_value(Scenario::default()).unwrap();
+        let old = serde_json::json!({ "scenario": scenario, "fitness": 0.5 }).to_string();
+        let context = StoredContext::of(&old).expect("a context");
+        assert_eq!(context.physics, PhysicsSettings::rapier());
+        assert_ne!(context.physics, PhysicsSettings::default());
+        let with = serde_json::json!({
+            "scenario": scenario,
+            "physics": PhysicsSettings::default(),
+        })
+        .to_string();
+        assert_eq!(
+            StoredContext::of(&with).unwrap().physics,
+            PhysicsSettings::default()
+        );
     }
 }
