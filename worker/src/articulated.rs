@@ -41,9 +41,9 @@
 //!   rows were tried first: they stuck a pressed segment on the floor by
 //!   static friction where MuJoCo and rapier let it slide.
 //!
-//! [`episode`] scores a robot's episode on the core. It is not the
-//! simulator's default yet: its contact solve is still slower than rapier
-//! on robots in contact (docs/physics.md).
+//! [`episode`] scores a robot's episode on the core; it is the simulator's
+//! default engine (docs/physics.md has its accuracy against MuJoCo and
+//! rapier, and its speed).
 
 use crate::collide::{ContactPoint, Detector, RapierDetector};
 use crate::settings::PhysicsSettings;
@@ -477,10 +477,26 @@ impl Articulated {
         contacts: &mut [Contact],
         friction: f64,
     ) {
-        let n = self.tree.n;
         let k = self.tree.kinematics(&self.state);
-        let mass = self.tree.mass_matrix(&k);
-        let bias = self.tree.bias(&k, &self.state);
+        self.step_from(&k, h, inner, setpoint, slew, contacts, friction);
+    }
+
+    /// [`Articulated::step`] with the kinematics of the current state
+    /// already at hand (the episode finds the contacts with them).
+    #[allow(clippy::too_many_arguments)]
+    fn step_from(
+        &mut self,
+        k: &Kinematics,
+        h: f64,
+        inner: usize,
+        setpoint: &[f64],
+        slew: &[f64],
+        contacts: &mut [Contact],
+        friction: f64,
+    ) {
+        let n = self.tree.n;
+        let mass = self.tree.mass_matrix(k);
+        let bias = self.tree.bias(k, &self.state);
         // The contact rows' responses, kept while the servo and limit modes
         // (hence the system matrix) stay the same.
         let mut cache: Option<ContactCache> = None;
@@ -615,8 +631,8 @@ pub struct Contact {
     /// Impulses of the last substep (the friction pyramid's edges), to
     /// start from.
     pub impulse: [f64; EDGES],
-    /// Which point this is (collider indices, manifold, point), to carry
-    /// its impulses over to the next physics step.
+    /// Which point this is ([`ContactPoint`]'s key: the pair and its
+    /// features), to carry its impulses over to the next physics step.
     pub key: [u32; 4],
     /// This substep's target velocity, regulariser, and 1 / (the row's
     /// effective inverse mass + its regulariser), per row.
@@ -911,11 +927,13 @@ pub fn episode(
                 let max_step = plan.joints[j].max_speed * outer;
                 slew[j] = (targets[j] - setpoint[j]).clamp(-max_step, max_step) / outer;
             }
+            let kinematics = core.tree.kinematics(&core.state);
             if let Some(collisions) = collisions.as_mut() {
-                collisions.find(&core, &mut contacts);
+                collisions.find(&core.tree, &kinematics, &mut contacts);
                 contact_steps += u64::from(!contacts.is_empty());
             }
-            core.step(
+            core.step_from(
+                &kinematics,
                 outer / inner as f64,
                 inner,
                 &setpoint[..n],
@@ -976,10 +994,9 @@ impl Collisions {
         }
     }
 
-    /// Finds the contacts of the core's state and writes every contact
-    /// point as joint-space rows.
-    fn find(&mut self, core: &Articulated, out: &mut Vec<Contact>) {
-        let k = core.tree.kinematics(&core.state);
+    /// Finds the contacts of the bodies where `k` puts them and writes
+    /// every contact point as joint-space rows.
+    fn find(&mut self, tree: &Tree, k: &Kinematics, out: &mut Vec<Contact>) {
         self.detector.find(&k.rotation, &k.origin, &mut self.points);
         // Warm starts survive for points that stay (the same pair and
         // features); a new point starts from no impulse.
@@ -988,8 +1005,8 @@ impl Collisions {
         out.clear();
         for point in &self.points {
             out.push(contact_rows(
-                &core.tree,
-                &k,
+                tree,
+                k,
                 point,
                 self.previous
                     .iter()

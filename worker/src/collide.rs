@@ -261,9 +261,8 @@ impl Detector {
                 }
             }
         }
-        let wanted: Vec<bool> = (0..MAX_JOINTS)
-            .map(|j| floor[j] || obstacle[j] || segments[j].iter().any(|&x| x))
-            .collect();
+        let wanted: [bool; MAX_JOINTS] =
+            std::array::from_fn(|j| floor[j] || obstacle[j] || segments[j].iter().any(|&x| x));
         for (b, placed) in self.boxes.iter().zip(self.placed.iter_mut()) {
             if wanted[b.joint] {
                 let r = &rotation[b.joint];
@@ -308,14 +307,10 @@ impl Detector {
                     }
                     continue;
                 }
-                let rotation12 = pose1.0.transpose() * pose2.0;
-                let pos12 = pose(&Isometry3::from_parts(
-                    (pose1.0.transpose() * (pose2.1 - pose1.1)).into(),
-                    // Closed form (`from_matrix` iterates).
-                    nalgebra::UnitQuaternion::from_rotation_matrix(
-                        &nalgebra::Rotation3::from_matrix_unchecked(rotation12),
-                    ),
-                ));
+                let pos12 = frame_pose(
+                    &(pose1.0.transpose() * pose2.0),
+                    pose1.0.transpose() * (pose2.1 - pose1.1),
+                );
                 contact_manifold_cuboid_cuboid(
                     &pos12,
                     &first.cuboid,
@@ -339,6 +334,17 @@ impl Detector {
             }
         }
     }
+}
+
+/// A frame given by its rotation matrix and origin, as rapier's pose.
+fn frame_pose(rotation: &Matrix3<f64>, origin: Vector3<f64>) -> Pose {
+    pose(&Isometry3::from_parts(
+        origin.into(),
+        // Closed form (`from_matrix` iterates).
+        nalgebra::UnitQuaternion::from_rotation_matrix(
+            &nalgebra::Rotation3::from_matrix_unchecked(*rotation),
+        ),
+    ))
 }
 
 /// The corners of box `b` (placed at `placed`) within `prediction` of the
@@ -406,11 +412,8 @@ impl RapierDetector {
     ) {
         for (s, joint) in self.segment_joint.iter().enumerate() {
             if let Some(j) = *joint {
-                let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(
-                    &nalgebra::Rotation3::from_matrix_unchecked(rotation[j]),
-                );
-                let placed = Isometry3::from_parts(origin[j].into(), rotation);
-                self.robot.world.bodies[self.robot.bodies[s]].set_position(pose(&placed), false);
+                self.robot.world.bodies[self.robot.bodies[s]]
+                    .set_position(frame_pose(&rotation[j], origin[j]), false);
             }
         }
         self.robot.world.detect_collisions(&(), &());
