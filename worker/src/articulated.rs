@@ -7,10 +7,12 @@
 //! engine around it (rapier's multibodies build dense, heap-allocated
 //! matrices every step; that cost is what this core removes).
 //!
-//! - **Dynamics** in f64 with fixed-size storage (the contact rows are the
-//!   only thing allocated per step): forward kinematics, the mass matrix by the composite-rigid-body
+//! - **Dynamics** in f64 with fixed-size storage (the contact rows' buffers
+//!   grow to the robot's count of contact points and are then reused):
+//!   forward kinematics, the mass matrix by the composite-rigid-body
 //!   algorithm, gravity and Coriolis terms by recursive Newton–Euler, and a
-//!   Cholesky factorisation.
+//!   factorisation that follows the tree's sparsity (Featherstone's LTDL),
+//!   kept over the substeps while the servos' modes keep their kinds.
 //! - **Steps.** The mass matrix and the bias forces are built once per
 //!   physics step (`h_outer`, 5 ms by default) and held over
 //!   `inner` substeps (1 ms), in which the servo, the stiff part of the
@@ -439,6 +441,31 @@ enum Mode {
     AtLimit(f64),
 }
 
+/// What each joint's mode makes of the system matrix: a tracking servo
+/// adds its implicit spring to the diagonal, a joint at a limit is pinned,
+/// a saturated one adds nothing. Two sets of modes of the same kinds share
+/// one factorisation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Kinds {
+    tracking: [bool; MAX_JOINTS],
+    pinned: [bool; MAX_JOINTS],
+}
+
+impl Kinds {
+    /// The kinds of `modes`; the unused joints past `n` are pinned at 0.
+    fn of(modes: &[Mode; MAX_JOINTS], n: usize) -> Kinds {
+        let mut kinds = Kinds {
+            tracking: [false; MAX_JOINTS],
+            pinned: [true; MAX_JOINTS],
+        };
+        for (j, mode) in modes.iter().enumerate().take(n) {
+            kinds.tracking[j] = *mode == Mode::Tracking;
+            kinds.pinned[j] = matches!(mode, Mode::AtLimit(_));
+        }
+        kinds
+    }
+}
+
 /// The core: a tree and its state.
 #[derive(Clone, Debug)]
 pub struct Articulated {
@@ -448,6 +475,8 @@ pub struct Articulated {
     pub torque: Vec8,
     /// How each joint was solved in the last substep.
     modes: [Mode; MAX_JOINTS],
+    /// The contact rows' buffers, reused from step to step.
+    rows: ContactRows,
 }
 
 impl Articulated {
@@ -460,6 +489,7 @@ impl Articulated {
             },
             torque: Vec8::zeros(),
             modes: [Mode::Tracking; MAX_JOINTS],
+            rows: ContactRows::default(),
         }
     }
 
@@ -497,12 +527,13 @@ impl Articulated {
         let n = self.tree.n;
         let mass = self.tree.mass_matrix(k);
         let bias = self.tree.bias(k, &self.state);
-        // The contact rows' responses, kept while the servo and limit modes
-        // (hence the system matrix) stay the same.
-        let mut cache: Option<ContactCache> = None;
+        // The system matrix's factors and the contact rows' responses, kept
+        // while the servo and limit modes keep their kinds (the matrix is
+        // then the same: the mass matrix is held over the step).
+        let mut system: Option<Reduced> = None;
+        self.rows.reset(contacts.len());
         // Each substep starts from the modes the last one settled on (they
-        // seldom change, and then the system matrix and the contact
-        // responses stay the same).
+        // seldom change).
         let mut modes = self.modes;
         for sub in 0..inner {
             let q = self.state.angle;
@@ -516,42 +547,47 @@ impl Articulated {
             let mut solved = modes;
             for _ in 0..4 * MAX_JOINTS {
                 solved = modes;
-                let mut a = mass;
+                let kinds = Kinds::of(&modes, n);
+                if system.as_ref().is_none_or(|s| s.kinds != kinds) {
+                    let mut a = mass;
+                    for j in 0..n {
+                        if modes[j] == Mode::Tracking {
+                            let s = &self.tree.servo[j];
+                            a[(j, j)] += h * (h * s.stiffness + s.damping);
+                        }
+                    }
+                    system = Some(Reduced::new(&a, kinds, n, &self.tree.parent));
+                    self.rows.invalidate();
+                }
+                let system = system.as_ref().expect("just built");
                 let mut rhs = momentum;
-                let mut prescribed = [false; MAX_JOINTS];
                 for j in 0..n {
                     let s = &self.tree.servo[j];
                     match modes[j] {
                         Mode::Tracking => {
-                            a[(j, j)] += h * (h * s.stiffness + s.damping);
                             rhs[j] += h * (s.stiffness * (target(j) - q[j]) + s.damping * slew[j]);
                         }
                         Mode::Saturated(t) => rhs[j] += h * t,
-                        Mode::AtLimit(limit) => {
-                            prescribed[j] = true;
-                            velocity[j] = (limit - q[j]) / h;
-                        }
+                        Mode::AtLimit(limit) => velocity[j] = (limit - q[j]) / h,
                     }
                 }
-                let system = Reduced::new(&a, &prescribed, n);
                 for j in n..MAX_JOINTS {
                     velocity[j] = 0.0;
                 }
                 velocity = system.solve(&rhs, &velocity);
-                let mut contact_impulse = Vec8::zeros();
-                if !contacts.is_empty() {
-                    if cache
-                        .as_ref()
-                        .is_none_or(|c| c.a != a || c.prescribed != prescribed)
-                    {
-                        cache = Some(ContactCache::new(
-                            &system, a, prescribed, contacts, friction,
-                        ));
-                    }
-                    let cache = cache.as_ref().expect("just built");
-                    contact_impulse =
-                        solve_contacts(cache, h, &v0, &mut velocity, contacts, friction);
-                }
+                let contact_impulse = if contacts.is_empty() {
+                    Vec8::zeros()
+                } else {
+                    solve_contacts(
+                        &mut self.rows,
+                        system,
+                        h,
+                        &v0,
+                        &mut velocity,
+                        contacts,
+                        friction,
+                    )
+                };
                 // The joint torques the solution implies (contacts apart).
                 let implied = (mass * velocity - momentum - contact_impulse) / h;
                 let mut changed = false;
@@ -674,49 +710,54 @@ fn impedance(penetration: f64) -> f64 {
 /// system matrix: the joint-velocity change per unit impulse of each row,
 /// and each row's own effective inverse mass J·A⁻¹·Jᵀ. The rows of a
 /// point are the four edges of its friction pyramid, J = Jₙ ± μ·Jₜᵢ, as
-/// MuJoCo's pyramidal cones (the default of its MJCF).
-struct ContactCache {
-    a: Mat8,
-    prescribed: [bool; MAX_JOINTS],
+/// MuJoCo's pyramidal cones (the default of its MJCF). A point's responses
+/// are worked out the first time it touches under the current system
+/// matrix (most points found by the prediction distance never do). The
+/// buffers are kept from step to step: nothing is allocated once they have
+/// grown to the robot's count of contact points.
+#[derive(Clone, Debug, Default)]
+struct ContactRows {
     jacobian: Vec<Vec8>,
     response: Vec<Vec8>,
     diagonal: Vec<f64>,
+    /// Whether point i's rows are worked out under the current matrix.
+    ready: Vec<bool>,
 }
 
 /// Rows per contact point: the pyramid's edges.
 const EDGES: usize = 4;
 
-impl ContactCache {
-    fn new(
-        system: &Reduced,
-        a: Mat8,
-        prescribed: [bool; MAX_JOINTS],
-        contacts: &[Contact],
-        friction: f64,
-    ) -> ContactCache {
-        let mut jacobian = Vec::with_capacity(EDGES * contacts.len());
-        let mut response = Vec::with_capacity(EDGES * contacts.len());
-        for c in contacts {
-            let normal = system.response(&c.normal);
-            for t in 0..2 {
-                let tangent = system.response(&c.tangent[t]) * friction;
-                let row = c.tangent[t] * friction;
-                jacobian.extend([c.normal + row, c.normal - row]);
-                response.extend([normal + tangent, normal - tangent]);
-            }
+impl ContactRows {
+    /// Room for `points` contact points, none worked out.
+    fn reset(&mut self, points: usize) {
+        self.jacobian.resize(EDGES * points, Vec8::zeros());
+        self.response.resize(EDGES * points, Vec8::zeros());
+        self.diagonal.resize(EDGES * points, 0.0);
+        self.ready.clear();
+        self.ready.resize(points, false);
+    }
+
+    /// The system matrix changed: every point's responses are stale.
+    fn invalidate(&mut self) {
+        self.ready.iter_mut().for_each(|r| *r = false);
+    }
+
+    /// Works out point `i`'s rows under `system`.
+    fn prepare(&mut self, i: usize, c: &Contact, system: &Reduced, friction: f64) {
+        let normal = system.response(&c.normal);
+        for t in 0..2 {
+            let tangent = system.response(&c.tangent[t]) * friction;
+            let row = c.tangent[t] * friction;
+            let r = EDGES * i + 2 * t;
+            self.jacobian[r] = c.normal + row;
+            self.jacobian[r + 1] = c.normal - row;
+            self.response[r] = normal + tangent;
+            self.response[r + 1] = normal - tangent;
         }
-        let diagonal = jacobian
-            .iter()
-            .zip(&response)
-            .map(|(j, y)| j.dot(y))
-            .collect();
-        ContactCache {
-            a,
-            prescribed,
-            jacobian,
-            response,
-            diagonal,
+        for r in EDGES * i..EDGES * (i + 1) {
+            self.diagonal[r] = self.jacobian[r].dot(&self.response[r]);
         }
+        self.ready[i] = true;
     }
 }
 
@@ -735,23 +776,26 @@ impl ContactCache {
 /// masses ([`Tree`]'s `invweight`), as MuJoCo's for pyramid edges. A point
 /// not yet touching (r > 0) pushes nothing.
 fn solve_contacts(
-    cache: &ContactCache,
+    rows: &mut ContactRows,
+    system: &Reduced,
     h: f64,
     start: &Vec8,
     velocity: &mut Vec8,
     contacts: &mut [Contact],
     friction: f64,
 ) -> Vec8 {
-    let (jacobian, response, diagonal) = (&cache.jacobian, &cache.response, &cache.diagonal);
     let [timeconst, dampratio] = CONTACT_SOLREF;
     let high = CONTACT_SOLIMP[1];
     let damping = 2.0 / (high * timeconst);
-    let mut impulse = Vec8::zeros();
     for (i, c) in contacts.iter_mut().enumerate() {
         if c.gap > 0.0 {
             c.impulse = [0.0; EDGES];
             continue;
         }
+        if !rows.ready[i] {
+            rows.prepare(i, c, system, friction);
+        }
+        let (jacobian, response, diagonal) = (&rows.jacobian, &rows.response, &rows.diagonal);
         let d = impedance(-c.gap);
         let stiffness = d / (high * high * timeconst * timeconst * dampratio * dampratio);
         let regulariser = (1.0 - d) / d * (1.0 + friction * friction) / 2.0 * c.weight;
@@ -768,9 +812,9 @@ fn solve_contacts(
         // Start from the last substep's impulses.
         for (e, &l) in c.impulse.iter().enumerate() {
             *velocity += response[EDGES * i + e] * l;
-            impulse += jacobian[EDGES * i + e] * l;
         }
     }
+    let (jacobian, response) = (&rows.jacobian, &rows.response);
     for _ in 0..CONTACT_SWEEPS {
         // The sweep's largest impulse change and largest impulse.
         let (mut moved, mut largest) = (0.0f64, 0.0f64);
@@ -787,7 +831,6 @@ fn solve_contacts(
                 let change = new - lambda;
                 if change != 0.0 {
                     *velocity += response[r] * change;
-                    impulse += jacobian[r] * change;
                     c.impulse[e] = new;
                 }
                 moved = moved.max(change.abs());
@@ -798,58 +841,133 @@ fn solve_contacts(
             break;
         }
     }
+    // The joint impulse of the rows' impulses.
+    let mut impulse = Vec8::zeros();
+    for (i, c) in contacts.iter().enumerate() {
+        if c.gap <= 0.0 {
+            for (e, &l) in c.impulse.iter().enumerate() {
+                impulse += jacobian[EDGES * i + e] * l;
+            }
+        }
+    }
     impulse
 }
 
-/// a·v = rhs restricted to the joints not `prescribed` (the prescribed
-/// ones keep a given velocity; their rows' residual is the torque that
-/// holds them), factored once for many right-hand sides. Past `n`, the
-/// unused joints are pinned at 0.
+/// a·v = rhs restricted to the joints not pinned (joints at a limit keep a
+/// given velocity; their rows' residual is the torque that holds them),
+/// factored once for many right-hand sides. Past `n`, the unused joints
+/// are pinned at 0.
+///
+/// The factorisation is Featherstone's LTDL (Rigid Body Dynamics
+/// Algorithms, §6.5): a = Lᵀ·D·L with L unit lower-triangular and nonzero
+/// only where a column's joint is an ancestor of the row's, so it costs the
+/// sum over joints of their depth squared, not n³, and touches only the
+/// tree's joints (written here because no linear-algebra crate exploits a
+/// tree's sparsity; nalgebra's dense Cholesky on the padded 8 × 8 matrix
+/// was most of a step's cost).
 struct Reduced {
+    n: usize,
+    kinds: Kinds,
+    parent: [Option<usize>; MAX_JOINTS],
+    /// The matrix's entries in the pinned joints' columns (for moving their
+    /// prescribed velocities to the right-hand side).
     a: Mat8,
-    pinned: [bool; MAX_JOINTS],
-    factor: Option<nalgebra::Cholesky<f64, nalgebra::Const<MAX_JOINTS>>>,
+    /// L below the diagonal (row: the descendant), D on it.
+    factor: [[f64; MAX_JOINTS]; MAX_JOINTS],
+    /// False if a pivot was not positive: only for a non-finite state.
+    positive: bool,
 }
 
 impl Reduced {
-    fn new(a: &Mat8, prescribed: &[bool; MAX_JOINTS], n: usize) -> Reduced {
-        let mut pinned = *prescribed;
-        for p in pinned.iter_mut().skip(n) {
-            *p = true;
-        }
-        let mut reduced = *a;
-        for j in (0..MAX_JOINTS).filter(|&j| pinned[j]) {
-            for i in 0..MAX_JOINTS {
-                reduced[(i, j)] = 0.0;
-                reduced[(j, i)] = 0.0;
+    fn new(a: &Mat8, kinds: Kinds, n: usize, parent: &[Option<usize>; MAX_JOINTS]) -> Reduced {
+        let pinned = &kinds.pinned;
+        let mut f = [[0.0; MAX_JOINTS]; MAX_JOINTS];
+        for i in 0..n {
+            f[i][i] = if pinned[i] { 1.0 } else { a[(i, i)] };
+            let mut j = parent[i];
+            while let Some(p) = j {
+                f[i][p] = if pinned[i] || pinned[p] {
+                    0.0
+                } else {
+                    a[(i, p)]
+                };
+                j = parent[p];
             }
-            reduced[(j, j)] = 1.0;
+        }
+        let mut positive = true;
+        for k in (0..n).rev() {
+            let pivot = f[k][k];
+            // (Also false for a NaN.)
+            if pivot.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                positive = false;
+                break;
+            }
+            let mut i = parent[k];
+            while let Some(ii) = i {
+                let l = f[k][ii] / pivot;
+                let mut j = Some(ii);
+                while let Some(jj) = j {
+                    f[ii][jj] -= l * f[k][jj];
+                    j = parent[jj];
+                }
+                f[k][ii] = l;
+                i = parent[ii];
+            }
         }
         Reduced {
+            n,
+            kinds,
+            parent: *parent,
             a: *a,
-            pinned,
-            factor: reduced.cholesky(),
+            factor: f,
+            positive,
         }
     }
 
     /// The velocities, the pinned ones taken from `v`.
     fn solve(&self, rhs: &Vec8, v: &Vec8) -> Vec8 {
-        let mut b = *rhs;
-        for j in (0..MAX_JOINTS).filter(|&j| self.pinned[j]) {
-            for i in 0..MAX_JOINTS {
-                if i != j {
-                    b[i] -= self.a[(i, j)] * v[j];
+        if !self.positive {
+            return Vec8::from_element(f64::NAN);
+        }
+        let (n, pinned, f) = (self.n, &self.kinds.pinned, &self.factor);
+        let mut x = *rhs;
+        for j in (0..n).filter(|&j| pinned[j]) {
+            if v[j] != 0.0 {
+                for i in 0..n {
+                    if i != j {
+                        x[i] -= self.a[(i, j)] * v[j];
+                    }
                 }
             }
         }
-        for j in (0..MAX_JOINTS).filter(|&j| self.pinned[j]) {
-            b[j] = v[j];
+        for j in 0..n {
+            if pinned[j] {
+                x[j] = v[j];
+            }
         }
-        match &self.factor {
-            Some(c) => c.solve(&b),
-            // Not positive definite only if the state is already non-finite.
-            None => Vec8::from_element(f64::NAN),
+        for j in n..MAX_JOINTS {
+            x[j] = 0.0;
         }
+        // Lᵀ, leaves to root.
+        for i in (0..n).rev() {
+            let mut j = self.parent[i];
+            while let Some(p) = j {
+                x[p] -= f[i][p] * x[i];
+                j = self.parent[p];
+            }
+        }
+        for i in 0..n {
+            x[i] /= f[i][i];
+        }
+        // L, root to leaves.
+        for i in 0..n {
+            let mut j = self.parent[i];
+            while let Some(p) = j {
+                x[i] -= f[i][p] * x[p];
+                j = self.parent[p];
+            }
+        }
+        x
     }
 
     /// The velocity change of a joint impulse `j` (pinned joints keep theirs).
@@ -1079,4 +1197,79 @@ pub fn contact_points(
         Detector::new(plan, PREDICTION).find(&k.rotation, &k.origin, &mut out);
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    /// The tree factorisation solves what nalgebra's dense Cholesky solves,
+    /// pinned joints and all, on random trees with tree-sparse SPD matrices.
+    #[test]
+    fn the_tree_factorisation_matches_a_dense_solve() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(6);
+        for case in 0..500 {
+            let n = rng.random_range(1..=MAX_JOINTS);
+            let mut parent = [None; MAX_JOINTS];
+            for (j, p) in parent.iter_mut().enumerate().take(n).skip(1) {
+                *p = rng.random_bool(0.8).then(|| rng.random_range(0..j));
+            }
+            // a = Lᵀ·D·L with L unit lower-triangular on the tree's
+            // ancestors: symmetric positive definite with its sparsity.
+            let mut l = Mat8::identity();
+            for i in 0..n {
+                let mut j = parent[i];
+                while let Some(p) = j {
+                    l[(i, p)] = rng.random_range(-2.0..2.0);
+                    j = parent[p];
+                }
+            }
+            let d = Mat8::from_diagonal(&Vec8::from_fn(|_, _| rng.random_range(0.01..3.0)));
+            let a = l.transpose() * d * l;
+            let mut kinds = Kinds {
+                tracking: [false; MAX_JOINTS],
+                pinned: [true; MAX_JOINTS],
+            };
+            for p in kinds.pinned.iter_mut().take(n) {
+                *p = rng.random_bool(0.25);
+            }
+            let rhs = Vec8::from_fn(|i, _| {
+                if i < n {
+                    rng.random_range(-1.0..1.0)
+                } else {
+                    0.0
+                }
+            });
+            let given = Vec8::from_fn(|i, _| {
+                if i < n && kinds.pinned[i] {
+                    rng.random_range(-1.0..1.0)
+                } else {
+                    0.0
+                }
+            });
+            let ours = Reduced::new(&a, kinds, n, &parent).solve(&rhs, &given);
+            // The same system, dense: the free joints' rows with the pinned
+            // velocities moved to the right.
+            let mut dense = a;
+            let mut b = rhs - a * given;
+            for j in 0..MAX_JOINTS {
+                if kinds.pinned[j] {
+                    for i in 0..MAX_JOINTS {
+                        dense[(i, j)] = 0.0;
+                        dense[(j, i)] = 0.0;
+                    }
+                    dense[(j, j)] = 1.0;
+                    b[j] = given[j];
+                }
+            }
+            let expected = dense.cholesky().expect("positive definite").solve(&b);
+            let scale = expected.amax().max(1.0);
+            assert!(
+                (ours - expected).amax() <= 1e-9 * scale,
+                "case {case}: n {n}, parents {parent:?}, pinned {:?}: {ours} vs {expected}",
+                kinds.pinned
+            );
+        }
+    }
 }
