@@ -12,6 +12,16 @@
 //!   spheres come within the prediction distance. rapier's broad phase,
 //!   which rebuilds its tree for every moved body each step, costs more
 //!   than the whole rest of a contact-free step on these robots.
+//! - **Margins carried over steps**: a pair (or a box and the floor) found
+//!   apart by a margin is not looked at again until its segments could
+//!   have moved that far: each step, every segment's largest displacement
+//!   of any of its points is bounded (its sphere's centre moved, plus its
+//!   rotation's change times the sphere's radius) and taken off the
+//!   margins. The bound is conservative, so the points found are exactly
+//!   those of looking at every pair every step (a test holds them equal
+//!   over whole episodes). Margins are kept for the boxes of two segments
+//!   as a group (their segments' spheres), and for each pair in a group
+//!   whose spheres meet: most steps, most pairs cost nothing.
 //! - **Box on floor by hand**, in f64: the corners within the prediction
 //!   distance of the plane (a box's lowest points are corners), at the
 //!   midpoint between corner and plane, normal +z. This is what parry's
@@ -74,19 +84,22 @@ struct Pair {
     manifold: ContactManifold<(), ()>,
 }
 
-struct Obstacle {
-    rotation: Matrix3<f64>,
-    centre: Vector3<f64>,
-    cuboid: Cuboid,
-    radius: f64,
-}
-
 /// The pairs between one segment and another segment or an obstacle.
 struct Group {
     joint: usize,
     /// The other segment's joint, or `MAX_JOINTS` + the obstacle's index.
     other: usize,
     pairs: std::ops::Range<usize>,
+    /// As a pair's (`Detector::pair_margin`), for the two segments'
+    /// bounding spheres (or the segment's and the obstacle's).
+    margin: f64,
+}
+
+struct Obstacle {
+    rotation: Matrix3<f64>,
+    centre: Vector3<f64>,
+    cuboid: Cuboid,
+    radius: f64,
 }
 
 /// A segment's bounding sphere, in its frame.
@@ -101,12 +114,25 @@ pub struct Detector {
     /// Each moving segment's bounding sphere, by the joint that turns it.
     spheres: [Option<Sphere>; MAX_JOINTS],
     groups: Vec<Group>,
+    /// Each segment's frame at the last call (None: not seen yet).
+    last: [Option<(Matrix3<f64>, Vector3<f64>)>; MAX_JOINTS],
     boxes: Vec<RobotBox>,
     obstacles: Vec<Obstacle>,
     pairs: Vec<Pair>,
-    /// Each box's rotation and centre in the world this step.
-    placed: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    /// Each pair's margin: how far apart the two boxes' bounding spheres
+    /// are beyond the prediction distance, less what their segments may
+    /// have moved since (≤ 0: look). Apart from the pairs, so that passing
+    /// over a group's pairs reads one short run of memory.
+    pair_margin: Vec<f64>,
+    /// Each box's rotation and centre in the world, if placed this call.
+    placed: Vec<Option<(Matrix3<f64>, Vector3<f64>)>>,
+    /// Each box's height above the prediction distance, less what its
+    /// segment may have moved since (≤ 0: look).
+    floor_margin: Vec<f64>,
     prediction: f64,
+    /// False: every margin is dropped each call (every pair looked at every
+    /// step), for the test that holds the two ways equal.
+    carry_margins: bool,
 }
 
 /// Key of the floor in a contact's key.
@@ -177,7 +203,7 @@ impl Detector {
             }
         }
         // Pairs of the same two segments (or segment and obstacle) side by
-        // side, so that a group whose segments are apart is passed over whole.
+        // side: the order their points are reported in.
         let side = |pair: &Pair| {
             (
                 boxes[pair.first].joint,
@@ -197,6 +223,7 @@ impl Detector {
                     joint: a,
                     other: b,
                     pairs: i..i + 1,
+                    margin: 0.0,
                 }),
             }
         }
@@ -216,11 +243,24 @@ impl Detector {
         Detector {
             spheres,
             groups,
-            placed: vec![(Matrix3::identity(), Vector3::zeros()); boxes.len()],
+            last: [None; MAX_JOINTS],
+            placed: vec![None; boxes.len()],
+            floor_margin: vec![0.0; boxes.len()],
+            pair_margin: vec![0.0; pairs.len()],
+            carry_margins: true,
             boxes,
             obstacles,
             pairs,
             prediction,
+        }
+    }
+
+    /// The same detector looking at every pair at every call, its margins
+    /// not carried over: the reference the margins are tested against.
+    pub fn without_margins(plan: &BodyPlan, prediction: f64) -> Detector {
+        Detector {
+            carry_margins: false,
+            ..Detector::new(plan, prediction)
         }
     }
 
@@ -234,74 +274,96 @@ impl Detector {
     ) {
         out.clear();
         let prediction = self.prediction;
-        // Whole segments first: which can touch the floor, an obstacle, or
-        // each other (by their bounding spheres); only their boxes are
-        // placed and looked at.
-        let mut world = [None; MAX_JOINTS];
+        // How far any point of each segment may have moved since the last
+        // call (infinite on the first), with room for rounding.
+        let mut moved = [f64::INFINITY; MAX_JOINTS];
         for (j, sphere) in self.spheres.iter().enumerate() {
-            if let Some(s) = sphere {
-                world[j] = Some((origin[j] + rotation[j] * s.centre, s.radius));
+            let Some(s) = sphere else { continue };
+            if let Some((r, o)) = self.last[j].filter(|_| self.carry_margins) {
+                let centre = (origin[j] + rotation[j] * s.centre) - (o + r * s.centre);
+                let turn = (rotation[j] - r).norm();
+                moved[j] = (centre.norm() + turn * s.radius) * (1.0 + 1e-9) + 1e-12;
             }
+            self.last[j] = Some((rotation[j], origin[j]));
         }
-        let near = |a: (Vector3<f64>, f64), b: &Vector3<f64>, radius: f64| {
-            let reach = a.1 + radius + prediction;
-            (a.0 - b).norm_squared() <= reach * reach
-        };
-        let mut floor = [false; MAX_JOINTS];
-        let mut obstacle = [false; MAX_JOINTS];
-        let mut segments = [[false; MAX_JOINTS]; MAX_JOINTS];
-        for j in 0..MAX_JOINTS {
-            let Some(a) = world[j] else { continue };
-            floor[j] = a.0.z - a.1 <= prediction;
-            obstacle[j] = self.obstacles.iter().any(|o| near(a, &o.centre, o.radius));
-            for k in j + 1..MAX_JOINTS {
-                if let Some(b) = world[k] {
-                    segments[j][k] = near(a, &b.0, b.1);
-                    segments[k][j] = segments[j][k];
-                }
-            }
-        }
-        let wanted: [bool; MAX_JOINTS] =
-            std::array::from_fn(|j| floor[j] || obstacle[j] || segments[j].iter().any(|&x| x));
-        for (b, placed) in self.boxes.iter().zip(self.placed.iter_mut()) {
-            if wanted[b.joint] {
+        self.placed.iter_mut().for_each(|p| *p = None);
+        let boxes = &self.boxes;
+        let placed = &mut self.placed;
+        let mut place = |i: usize| -> (Matrix3<f64>, Vector3<f64>) {
+            *placed[i].get_or_insert_with(|| {
+                let b = &boxes[i];
                 let r = &rotation[b.joint];
-                *placed = (r * b.rotation, origin[b.joint] + r * b.centre);
+                (r * b.rotation, origin[b.joint] + r * b.centre)
+            })
+        };
+        for (i, b) in boxes.iter().enumerate() {
+            let margin = &mut self.floor_margin[i];
+            *margin -= moved[b.joint];
+            if *margin > 0.0 {
+                continue;
+            }
+            let pose = place(i);
+            // The box's lowest point: its centre less its extent along z.
+            let reach = (0..3)
+                .map(|a| pose.0[(2, a)].abs() * b.half[a])
+                .sum::<f64>();
+            *margin = pose.1.z - reach - prediction;
+            if *margin <= 0.0 {
+                floor_contacts(i as u32, b, &pose, prediction, out);
             }
         }
-        for (i, (b, placed)) in self.boxes.iter().zip(&self.placed).enumerate() {
-            if floor[b.joint] {
-                floor_contacts(i as u32, b, placed, prediction, out);
+        // Each segment's sphere where it is now.
+        let sphere =
+            |j: usize| self.spheres[j].map(|s| (origin[j] + rotation[j] * s.centre, s.radius));
+        for group in &mut self.groups {
+            let (a, b) = (group.joint, group.other);
+            let step = moved[a] + if b < MAX_JOINTS { moved[b] } else { 0.0 };
+            group.margin -= step;
+            if group.margin > 0.0 {
+                continue;
             }
-        }
-        for group in &self.groups {
-            let possible = if group.other >= MAX_JOINTS {
-                obstacle[group.joint]
+            let Some(first) = sphere(a) else { continue };
+            let second = if b < MAX_JOINTS {
+                sphere(b)
             } else {
-                segments[group.joint][group.other]
+                let o = &self.obstacles[b - MAX_JOINTS];
+                Some((o.centre, o.radius))
             };
-            for pair_index in group.pairs.clone() {
-                let pair = &mut self.pairs[pair_index];
-                if !possible {
+            let Some(second) = second else { continue };
+            group.margin = (first.0 - second.0).norm() - (first.1 + second.1 + prediction);
+            if group.margin > 0.0 {
+                // Apart: its pairs are looked at afresh once it is near.
+                self.pair_margin[group.pairs.clone()].fill(0.0);
+                for pair in &mut self.pairs[group.pairs.clone()] {
                     if !pair.manifold.points.is_empty() {
                         pair.manifold.clear();
                     }
+                }
+                continue;
+            }
+            for pair_index in group.pairs.clone() {
+                let margin = &mut self.pair_margin[pair_index];
+                *margin -= step;
+                if *margin > 0.0 {
                     continue;
                 }
-                let first = &self.boxes[pair.first];
-                let pose1 = &self.placed[pair.first];
-                let (pose2, cuboid2, radius2, joint2) = match pair.other {
+                let pair = &mut self.pairs[pair_index];
+                let first = &boxes[pair.first];
+                let (joint2, cuboid2, radius2) = match pair.other {
                     Other::Obstacle(o) => {
-                        let o = &self.obstacles[o];
-                        ((o.rotation, o.centre), &o.cuboid, o.radius, None)
+                        (None, &self.obstacles[o].cuboid, self.obstacles[o].radius)
                     }
-                    Other::Box(j) => {
-                        let b = &self.boxes[j];
-                        (self.placed[j], &b.cuboid, b.radius, Some(b.joint))
-                    }
+                    Other::Box(j) => (Some(boxes[j].joint), &boxes[j].cuboid, boxes[j].radius),
+                };
+                let pose1 = place(pair.first);
+                let pose2 = match pair.other {
+                    Other::Obstacle(o) => (self.obstacles[o].rotation, self.obstacles[o].centre),
+                    Other::Box(j) => place(j),
                 };
                 let reach = first.radius + radius2 + prediction;
-                if (pose1.1 - pose2.1).norm_squared() > reach * reach {
+                let distance = (pose1.1 - pose2.1).norm();
+                *margin = distance - reach;
+                if *margin > 0.0 {
                     if !pair.manifold.points.is_empty() {
                         pair.manifold.clear();
                     }
@@ -356,11 +418,6 @@ fn floor_contacts(
     prediction: f64,
     out: &mut Vec<ContactPoint>,
 ) {
-    // The box's lowest point: its centre less its extent along z.
-    let reach = (0..3).map(|a| r[(2, a)].abs() * b.half[a]).sum::<f64>();
-    if centre.z - reach > prediction {
-        return;
-    }
     for corner in 0..8u32 {
         let sign = |a: u32| if corner >> a & 1 == 1 { 1.0 } else { -1.0 };
         let offset = r * Vector3::new(sign(0) * b.half.x, sign(1) * b.half.y, sign(2) * b.half.z);

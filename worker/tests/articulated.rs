@@ -315,6 +315,66 @@ fn the_core_finds_the_contacts_rapier_finds() {
     assert!(compared > 300 && self_contacts > 20 && obstacle_contacts > 20);
 }
 
+/// The detector's margins carried over steps lose nothing: over whole
+/// episodes of random robots in every environment (their angles at every
+/// control step, and at nine points between, as the 5 ms physics steps
+/// see them), the detector reports exactly the points it reports when it
+/// looks at every pair at every step.
+#[test]
+fn margins_carried_over_steps_find_every_point() {
+    use pulvinus_worker::collide::Detector;
+    let settings = PhysicsSettings::default();
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(8);
+    let (mut robots, mut poses, mut points) = (0, 0, 0);
+    let environments = Environment::ALL;
+    while robots < 100 {
+        let environment = environments[robots % environments.len()];
+        let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        let plan = develop(&g, environment, &Caps::inventory()).unwrap();
+        if plan.joints.is_empty() || plan.joints.len() > 8 {
+            continue;
+        }
+        let scenario = Scenario {
+            environment,
+            ..Scenario::default()
+        };
+        let outcome =
+            pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
+        if !outcome.evaluation.status.is_ok() {
+            continue;
+        }
+        robots += 1;
+        let tree = Tree::new(&plan, |j| servo(&plan, j)).unwrap();
+        let mut kept = Detector::new(&plan, 0.002);
+        let mut every = Detector::without_margins(&plan, 0.002);
+        let (mut found, mut fresh) = (Vec::new(), Vec::new());
+        for pair in outcome.trace.steps.windows(2) {
+            for k in 0..10 {
+                let t = k as f64 / 10.0;
+                let mut state = State {
+                    angle: Vec8::zeros(),
+                    velocity: Vec8::zeros(),
+                };
+                for j in 0..plan.joints.len() {
+                    state.angle[j] = pair[0].angles[j] * (1.0 - t) + pair[1].angles[j] * t;
+                }
+                let kinematics = tree.kinematics(&state);
+                kept.find(&kinematics.rotation, &kinematics.origin, &mut found);
+                every.find(&kinematics.rotation, &kinematics.origin, &mut fresh);
+                assert_eq!(
+                    found, fresh,
+                    "{environment:?}, robot {robots}, pose {poses}"
+                );
+                poses += 1;
+                points += found.len();
+            }
+        }
+    }
+    eprintln!("{poses} poses of {robots} robots, {points} points, all alike");
+    assert!(points > 10_000);
+}
+
 /// No runaways on the default engine: 1 000 random genomes (their
 /// offspring, as a population mid-run has), in random environments, all
 /// end their 5 s episode `ok` (a non-finite state or a joint above the
