@@ -157,6 +157,24 @@ impl Obb {
         true
     }
 
+    /// False when the ray from `origin` along the unit `direction` surely
+    /// misses this box within `max_distance`: the segment passes outside
+    /// the box's bounding sphere (with room for rounding). A cheap test
+    /// before [`Obb::ray_hit`], which needs the box's frame: most of a
+    /// panel's rays pass far from most of the robot's boxes.
+    #[inline]
+    pub fn ray_may_hit(
+        &self,
+        origin: &Point3<f64>,
+        direction: &Vector3<f64>,
+        max_distance: f64,
+    ) -> bool {
+        let to_centre = self.pose.translation.vector - origin.coords;
+        let along = to_centre.dot(direction).clamp(0.0, max_distance);
+        let closest = to_centre - direction * along;
+        closest.norm_squared() <= self.half_extents.norm_squared() * (1.0 + 1e-8) + 1e-24
+    }
+
     /// Distance along a ray to where it enters this box, if it does within
     /// `max_distance` (slab method). A ray starting inside hits at 0.
     pub fn ray_hit(
@@ -310,6 +328,47 @@ mod tests {
         assert!((hit - 0.9).abs() < 1e-12);
         assert!(b.ray_hit(&Point3::new(0.2, 0.0, 0.0), &up, 10.0).is_none());
         assert!(b.ray_hit(&Point3::origin(), &up, 0.5).is_none());
+    }
+
+    /// The sphere test never rules out a ray the slab test finds a hit
+    /// for, and rules out most rays that miss, over random boxes and rays.
+    #[test]
+    fn the_sphere_test_keeps_every_hit() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let (mut hits, mut misses, mut ruled_out) = (0, 0, 0);
+        for _ in 0..200_000 {
+            let mut v = |scale: f64| {
+                Vector3::new(
+                    rng.random_range(-scale..scale),
+                    rng.random_range(-scale..scale),
+                    rng.random_range(-scale..scale),
+                )
+            };
+            let (centre, half, axis, origin) = (v(1.0), v(0.3).abs(), v(1.0), v(1.5));
+            // Roughly towards the box, so that hits and near misses abound.
+            let direction = (centre - origin + v(0.6)).normalize();
+            let b = Obb {
+                pose: pose([centre.x, centre.y, centre.z], axis, axis.norm() * 3.0),
+                half_extents: half,
+            };
+            let distance = rng.random_range(0.0..3.0);
+            let origin = Point3::from(origin);
+            let may = b.ray_may_hit(&origin, &direction, distance);
+            if b.ray_hit(&origin, &direction, distance).is_some() {
+                hits += 1;
+                assert!(may, "{b:?} {origin} {direction} {distance}");
+            } else {
+                misses += 1;
+                ruled_out += usize::from(!may);
+            }
+        }
+        eprintln!("{hits} hits, {ruled_out} of {misses} misses ruled out");
+        assert!(hits > 10_000, "{hits} hits");
+        assert!(
+            ruled_out * 2 > misses,
+            "{ruled_out} of {misses} misses ruled out"
+        );
     }
 
     #[test]

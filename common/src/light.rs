@@ -62,10 +62,10 @@ impl<'a> LightProbe<'a> {
                 if cos <= 0.0 {
                     continue;
                 }
-                let blocked = shapes
-                    .iter()
-                    .chain(&self.obstacles)
-                    .any(|b| b.ray_hit(&from, &direction, distance).is_some());
+                let blocked = shapes.iter().chain(&self.obstacles).any(|b| {
+                    b.ray_may_hit(&from, &direction, distance)
+                        && b.ray_hit(&from, &direction, distance).is_some()
+                });
                 if !blocked {
                     visible += 1;
                     sum += cos;

@@ -825,7 +825,7 @@ fn solve_contacts(
             for e in 0..EDGES {
                 let r = EDGES * i + e;
                 let [target, regulariser, gain] = c.soft[e];
-                let u = jacobian[r].dot(velocity);
+                let u = dot(&jacobian[r], velocity);
                 let lambda = c.impulse[e];
                 let new = (lambda - (u + regulariser * lambda - target) * gain).max(0.0);
                 let change = new - lambda;
@@ -851,6 +851,16 @@ fn solve_contacts(
         }
     }
     impulse
+}
+
+/// a · b, summed as a tree of pairs (in a fixed order: the same bits
+/// everywhere) rather than one running sum: the contact solve's inner loop
+/// is a chain of these, and a running sum's eight dependent additions were
+/// most of its time.
+#[inline]
+fn dot(a: &Vec8, b: &Vec8) -> f64 {
+    let p: [f64; MAX_JOINTS] = std::array::from_fn(|i| a[i] * b[i]);
+    ((p[0] + p[4]) + (p[2] + p[6])) + ((p[1] + p[5]) + (p[3] + p[7]))
 }
 
 /// a·v = rhs restricted to the joints not pinned (joints at a limit keep a
