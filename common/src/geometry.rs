@@ -169,10 +169,13 @@ impl Obb {
         direction: &Vector3<f64>,
         max_distance: f64,
     ) -> bool {
-        let to_centre = self.pose.translation.vector - origin.coords;
-        let along = to_centre.dot(direction).clamp(0.0, max_distance);
-        let closest = to_centre - direction * along;
-        closest.norm_squared() <= self.half_extents.norm_squared() * (1.0 + 1e-8) + 1e-24
+        ray_passes_sphere(
+            origin,
+            direction,
+            max_distance,
+            &Point3::from(self.pose.translation.vector),
+            self.half_extents.norm_squared(),
+        )
     }
 
     /// Distance along a ray to where it enters this box, if it does within
@@ -210,6 +213,23 @@ impl Obb {
         }
         Some(t_min)
     }
+}
+
+/// False when the segment from `origin` along the unit `direction`, of
+/// length `max_distance`, surely passes outside the sphere at `centre` of
+/// squared radius `radius2` (with room for rounding).
+#[inline]
+pub fn ray_passes_sphere(
+    origin: &Point3<f64>,
+    direction: &Vector3<f64>,
+    max_distance: f64,
+    centre: &Point3<f64>,
+    radius2: f64,
+) -> bool {
+    let to_centre = centre - origin;
+    let along = to_centre.dot(direction).clamp(0.0, max_distance);
+    let closest = to_centre - direction * along;
+    closest.norm_squared() <= radius2 * (1.0 + 1e-8) + 1e-24
 }
 
 /// Pose serialised as plain arrays, for files people open in pandas or

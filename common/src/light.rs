@@ -8,7 +8,7 @@
 //! simulated one, computed the same way.
 
 use crate::body::BodyPlan;
-use crate::geometry::Obb;
+use crate::geometry::{Obb, ray_passes_sphere};
 use crate::scenario::{Evaluation, LIGHT_FROM_SECONDS, Scenario, Status, Trace, TraceStep};
 use nalgebra::Point3;
 
@@ -25,13 +25,42 @@ pub struct Exposure {
 pub struct LightProbe<'a> {
     plan: &'a BodyPlan,
     obstacles: Vec<Obb>,
+    /// Each segment's boxes (indices into the plan's shapes) and a sphere
+    /// around them at rest (centre, squared radius): a ray that passes
+    /// outside a segment's sphere is not tested against its boxes. The
+    /// culling leaves every result as it was; it only skips tests that
+    /// would miss.
+    segments: Vec<(usize, Point3<f64>, f64, Vec<usize>)>,
 }
 
 impl<'a> LightProbe<'a> {
     pub fn new(plan: &'a BodyPlan) -> Self {
+        let mut segments = Vec::new();
+        for segment in 0..plan.segments.len() {
+            let shapes: Vec<usize> = (0..plan.shapes.len())
+                .filter(|&i| plan.shapes[i].segment == segment)
+                .collect();
+            if shapes.is_empty() {
+                continue;
+            }
+            let centre = shapes
+                .iter()
+                .map(|&i| plan.shapes[i].obb.pose.translation.vector)
+                .sum::<nalgebra::Vector3<f64>>()
+                / shapes.len() as f64;
+            let radius = shapes
+                .iter()
+                .map(|&i| {
+                    let obb = &plan.shapes[i].obb;
+                    (obb.pose.translation.vector - centre).norm() + obb.half_extents.norm()
+                })
+                .fold(0.0, f64::max);
+            segments.push((segment, Point3::from(centre), radius * radius, shapes));
+        }
         LightProbe {
             plan,
             obstacles: plan.environment.obstacles(),
+            segments,
         }
     }
 
@@ -41,6 +70,11 @@ impl<'a> LightProbe<'a> {
         let plan = self.plan;
         let poses = plan.segment_poses(angles);
         let shapes = plan.shapes_at(angles);
+        let spheres: Vec<(Point3<f64>, f64)> = self
+            .segments
+            .iter()
+            .map(|(s, centre, radius2, _)| (plan.displacement(&poses, *s) * centre, *radius2))
+            .collect();
         let mut exposure = Exposure {
             normals: Vec::with_capacity(plan.panels.len()),
             visible_rays: Vec::with_capacity(plan.panels.len()),
@@ -62,10 +96,14 @@ impl<'a> LightProbe<'a> {
                 if cos <= 0.0 {
                     continue;
                 }
-                let blocked = shapes.iter().chain(&self.obstacles).any(|b| {
+                let hits = |b: &Obb| {
                     b.ray_may_hit(&from, &direction, distance)
                         && b.ray_hit(&from, &direction, distance).is_some()
-                });
+                };
+                let blocked = self.segments.iter().zip(&spheres).any(|(s, sphere)| {
+                    ray_passes_sphere(&from, &direction, distance, &sphere.0, sphere.1)
+                        && s.3.iter().any(|&i| hits(&shapes[i]))
+                }) || self.obstacles.iter().any(hits);
                 if !blocked {
                     visible += 1;
                     sum += cos;
