@@ -21,8 +21,10 @@
 //!
 //! Light and energy are compared with MuJoCo's motion scored by the same
 //! code (`pulvinus_common::light::score_motion`, the hardware's scorer), so
-//! only the physics differs; "ρ light" is the Spearman rank correlation of
-//! light over the robots.
+//! only the physics differs; "ρ light" and "ρ fitness" are the Spearman
+//! rank correlations of light and of fitness over the robots (against
+//! MuJoCo's motion so scored), and SciPy's ρ of the same fitnesses is
+//! printed beside ours.
 //!
 //! `cargo bench -p pulvinus-worker --bench accuracy -- [--genomes N] [--seed S]
 //!  [--candidates SPEC;SPEC;...]`, a SPEC being the `key=value,...` form of
@@ -34,6 +36,8 @@ mod lagrangian;
 mod mujoco;
 #[path = "../tests/support/robots.rs"]
 mod robots;
+#[path = "../tests/support/stats.rs"]
+mod stats;
 
 use pulvinus_common::catalogue::Caps;
 use pulvinus_common::genome::DEFAULT_LAYOUT;
@@ -86,35 +90,6 @@ fn sorted(mut xs: Vec<f64>) -> Vec<f64> {
     xs
 }
 
-/// Ranks with ties averaged, for Spearman's ρ.
-fn ranks(xs: &[f64]) -> Vec<f64> {
-    let mut order: Vec<usize> = (0..xs.len()).collect();
-    order.sort_by(|&a, &b| xs[a].total_cmp(&xs[b]));
-    let mut out = vec![0.0; xs.len()];
-    let mut i = 0;
-    while i < order.len() {
-        let mut j = i;
-        while j + 1 < order.len() && xs[order[j + 1]] == xs[order[i]] {
-            j += 1;
-        }
-        for &k in &order[i..=j] {
-            out[k] = (i + j) as f64 / 2.0 + 1.0;
-        }
-        i = j + 1;
-    }
-    out
-}
-
-fn spearman(a: &[f64], b: &[f64]) -> f64 {
-    let (ra, rb) = (ranks(a), ranks(b));
-    let n = a.len() as f64;
-    let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
-    let cov: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - ma) * (y - mb)).sum();
-    let va: f64 = ra.iter().map(|x| (x - ma).powi(2)).sum();
-    let vb: f64 = rb.iter().map(|y| (y - mb).powi(2)).sum();
-    cov / (va * vb).sqrt()
-}
-
 fn angles(trace: &Trace) -> Vec<Vec<f64>> {
     trace.steps.iter().map(|s| s.angles.clone()).collect()
 }
@@ -148,6 +123,7 @@ struct Tally {
     light_rel: Vec<f64>,
     energy_rel: Vec<f64>,
     light: Vec<f64>,
+    fitness: Vec<f64>,
     unstable: usize,
 }
 
@@ -245,6 +221,7 @@ fn main() {
 
     let mut tallies: Vec<Tally> = settings.iter().map(|_| Tally::default()).collect();
     let mut mujoco_light = Vec::new();
+    let mut mujoco_fitness = Vec::new();
     // The two independent references against each other.
     let mut references_apart = Vec::new();
     let (mut contact_free, mut chaotic, mut lagrangian_robots) = (0, 0, 0);
@@ -265,6 +242,7 @@ fn main() {
             .collect();
         let (mujoco_scored, _) = score_motion(&robot.plan, &robot.scenario, &steps);
         mujoco_light.push(mujoco_scored.light);
+        mujoco_fitness.push(mujoco_scored.fitness);
         let lagrangian = (!touches && robot.plan.joints.len() <= 3).then(|| {
             let servo = lagrangian::Servo {
                 stiffness: PhysicsSettings::default().stiffness as f64,
@@ -283,6 +261,7 @@ fn main() {
             if !got.evaluation.status.is_ok() {
                 tally.unstable += 1;
                 tally.light.push(0.0);
+                tally.fitness.push(0.0);
                 continue;
             }
             let ours = angles(got.trace.as_ref().unwrap());
@@ -322,6 +301,7 @@ fn main() {
                 .energy_rel
                 .push(rel(scored.energy, mujoco_scored.energy));
             tally.light.push(scored.light);
+            tally.fitness.push(scored.fitness);
         }
     }
 
@@ -347,7 +327,7 @@ fn main() {
         "servo RMS in degrees; arm = the saturated two-servo arm against the Lagrangian model"
     );
     println!(
-        "{:<14} {:>14} {:>16} {:>16} {:>14} {:>13} {:>11} {:>11} {:>9} {:>9} {:>9} {:>8} {:>8}",
+        "{:<14} {:>14} {:>16} {:>16} {:>14} {:>13} {:>11} {:>11} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8}",
         "setting",
         "free p95/max",
         "not chaotic med/p95",
@@ -359,6 +339,7 @@ fn main() {
         "light p95",
         "energy p95",
         "ρ light",
+        "ρ fitness",
         "unstable",
         "ms/eval"
     );
@@ -374,7 +355,7 @@ fn main() {
         let ms = 1000.0 * robots.iter().map(|r| r.candidate_seconds[i]).sum::<f64>()
             / robots.len().max(1) as f64;
         println!(
-            "{:<14} {:>6.3}/{:<7.3} {:>7.3}/{:<8.3} {:>7.3}/{:<8.3} {:>6.3}/{:<7.3} {:>13.3} {:>10.2}° {:>10.3}° {:>8.2}% {:>8.2}% {:>9.4} {:>8} {:>8.2}",
+            "{:<14} {:>6.3}/{:<7.3} {:>7.3}/{:<8.3} {:>7.3}/{:<8.3} {:>6.3}/{:<7.3} {:>13.3} {:>10.2}° {:>10.3}° {:>8.2}% {:>8.2}% {:>9.4} {:>9.4} {:>8} {:>8.2}",
             name,
             percentile(&free, 0.95),
             free.last().copied().unwrap_or(f64::NAN),
@@ -389,10 +370,15 @@ fn main() {
             arm_rest,
             100.0 * percentile(&light_rel, 0.95),
             100.0 * percentile(&energy_rel, 0.95),
-            spearman(&tally.light, &mujoco_light),
+            stats::spearman(&tally.light, &mujoco_light),
+            stats::spearman(&tally.fitness, &mujoco_fitness),
             tally.unstable,
             ms
         );
+        match stats::scipy_spearman(&tally.fitness, &mujoco_fitness) {
+            Ok(rho) => println!("{:<14} SciPy's ρ fitness: {rho:.6}", ""),
+            Err(e) => println!("{:<14} SciPy's ρ fitness: not run ({e})", ""),
+        }
     }
 }
 

@@ -10,6 +10,8 @@ mod lagrangian;
 mod mujoco;
 #[path = "support/robots.rs"]
 mod robots;
+#[path = "support/stats.rs"]
+mod stats;
 
 use robots::saturated_arm;
 
@@ -448,4 +450,74 @@ fn the_evolved_robot_against_mujoco() {
     assert!(core_worst < 2.0, "{core_worst}°");
     assert!((core_e.light - truth.light).abs() < 0.01 * truth.light);
     assert!((core_e.energy - truth.energy).abs() < 0.05 * truth.energy);
+}
+
+/// The fitness ranks of random robots on the default engine follow
+/// MuJoCo's: robots with servos and panels at the paper's caps, in random
+/// environments, over 5 s episodes, each robot's MuJoCo motion scored by
+/// the same code. Spearman's ρ ≥ 0.998 (the speed issue's threshold; the
+/// accuracy bench gives it on 300 robots), and ours equals SciPy's.
+#[test]
+fn fitness_ranks_follow_mujoco() {
+    let settings = PhysicsSettings::default();
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(43);
+    let mut robots = Vec::new();
+    let mut i = 0;
+    while robots.len() < 60 {
+        let environment = Environment::ALL[i % 4];
+        i += 1;
+        let mut g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        let other = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        g = v.offspring(&g, &other, &mut rng);
+        let plan = develop(&g, environment, &Caps::inventory()).unwrap();
+        if plan.joints.is_empty() || plan.panels.is_empty() {
+            continue;
+        }
+        let scenario = Scenario {
+            environment,
+            ..Scenario::default()
+        };
+        let core = pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
+        assert!(
+            core.evaluation.status.is_ok(),
+            "{:?}",
+            core.evaluation.status
+        );
+        robots.push((plan, scenario, core));
+    }
+    let jobs = robots
+        .iter()
+        .map(|(plan, scenario, core)| {
+            mujoco::job(plan, &settings, scenario.control_period, &core.trace)
+        })
+        .collect();
+    let (_, runs) = mujoco::run(jobs);
+    let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+    for ((plan, scenario, core), reference) in robots.iter().zip(&runs) {
+        let steps: Vec<(Vec<f64>, Vec<f64>)> = core
+            .trace
+            .steps
+            .iter()
+            .zip(&reference.angles)
+            .map(|(s, a)| (s.targets.clone(), a.clone()))
+            .collect();
+        ours.push(core.evaluation.fitness);
+        theirs.push(
+            pulvinus_common::light::score_motion(plan, scenario, &steps)
+                .0
+                .fitness,
+        );
+    }
+    let rho = stats::spearman(&ours, &theirs);
+    let scipy = stats::scipy_spearman(&ours, &theirs)
+        .unwrap_or_else(|e| panic!("SciPy (deploy/ci/install-test-deps.sh installs it): {e}"));
+    let touching = robots.iter().filter(|r| r.2.contact_steps > 0).count();
+    eprintln!(
+        "fitness ranks of {} robots ({touching} in contact) against MuJoCo: ρ {rho:.5} (SciPy {scipy:.5})",
+        robots.len()
+    );
+    assert!((rho - scipy).abs() < 1e-12, "ours {rho} vs SciPy {scipy}");
+    assert!(touching >= 20, "{touching} robots in contact");
+    assert!(rho >= 0.998, "ρ {rho}");
 }

@@ -47,8 +47,28 @@ pub fn job(
     })
 }
 
-/// Runs jobs in one python process; the MuJoCo version and the runs.
+/// Runs jobs, split in order over one python process per core; the
+/// MuJoCo version and the runs, in the jobs' order.
 pub fn run(jobs: Vec<Value>) -> (String, Vec<MujocoRun>) {
+    let processes = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(jobs.len())
+        .max(1);
+    let chunk = jobs.len().div_ceil(processes).max(1);
+    let chunks: Vec<Vec<Value>> = jobs.chunks(chunk).map(|c| c.to_vec()).collect();
+    let answers: Vec<(String, Vec<MujocoRun>)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = chunks
+            .into_iter()
+            .map(|c| scope.spawn(move || run_in_one_process(c)))
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let version = answers.first().map_or("?".to_string(), |a| a.0.clone());
+    (version, answers.into_iter().flat_map(|a| a.1).collect())
+}
+
+/// Runs jobs in one python process.
+fn run_in_one_process(jobs: Vec<Value>) -> (String, Vec<MujocoRun>) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/mujoco_reference.py");
     let mut child = Command::new("python3")
         .arg(&script)
