@@ -2,25 +2,25 @@
 //!
 //! 1. Random genomes at the paper's caps (the lab inventory: up to 8
 //!    servos and 5 panels), in the moving-light scenario: evaluations per
-//!    second and where the time goes (world building, physics, rays,
-//!    controller).
+//!    second on the articulated core (the default engine) and on rapier,
+//!    and where the time goes on each (core: dynamics, contact solve,
+//!    collision detection, rays and scoring, controller, connection watch;
+//!    rapier: world building, physics, rays, controller).
 //! 2. A fixed 15-module robot (1 base, 1 cube, 8 servos, 5 solar panels,
-//!    found by a seeded search): seconds per 5 s evaluation, against
-//!    Revolve2 1.2.4's time for its 15-module, 8-hinge robot (`park_v1`, a
-//!    5 s episode at its standard parameters), measured live in the same run
-//!    by `benches/revolve2/time_revolve2.sh` (which installs Revolve2 from
-//!    PyPI into a venv under `target/` the first time; `--no-revolve2`
-//!    skips it, and no ratio is printed).
+//!    found by a seeded search): seconds per 5 s evaluation on rapier and
+//!    on the core, against Revolve2 1.2.4's time for its 15-module, 8-hinge
+//!    robot (`park_v1`, a 5 s episode at its standard parameters), measured
+//!    live in the same run by `benches/revolve2/time_revolve2.sh` (which
+//!    installs Revolve2 from PyPI into a venv under `target/` the first
+//!    time; `--no-revolve2` skips it, and no ratio is printed).
 //! 3. The same for an evolved 15-module robot (a fixture genome), which,
 //!    unlike the fixed one, leans on the floor: contacts cost.
-//! 4. For each, the ratio of a whole evaluation to bare `step()` calls on
-//!    the same world: the overhead outside physics (and, for a robot in
-//!    contact, the contacts, which a world whose motors rest does not make).
+//! 4. For each engine, the ratio of a whole evaluation to its bare steps
+//!    on the same robot (rapier's `step()` with the motors resting; the
+//!    core's step with the servos resting, no contacts): the cost outside
+//!    the bare step, contacts included for a robot in contact.
 //! 5. With `--genome FILE` (a genome, or a run's best.json), the same for
 //!    that robot.
-//! 6. The articulated core (`pulvinus_worker::articulated`, contact-free so
-//!    far) on the fixed robot, which touches nothing: its whole episode,
-//!    and the part of it spent scoring the motion (rays, normals).
 //!
 //! `cargo bench -p pulvinus-worker --bench evaluate -- [--genomes N] [--reps R]
 //! [--genome FILE] [--no-revolve2]`.
@@ -30,7 +30,7 @@ use pulvinus_common::catalogue::Caps;
 use pulvinus_common::genome::DEFAULT_LAYOUT;
 use pulvinus_common::scenario::Scenario;
 use pulvinus_common::{BodyPlan, Environment, Genome, SeededRng, Variation, develop};
-use pulvinus_worker::{PhysicsSettings, RunOptions, Timing, bare_physics, run};
+use pulvinus_worker::{PhysicsSettings, RunOptions, Timing, articulated, bare_physics, run};
 use rand::SeedableRng;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -157,10 +157,30 @@ fn main() {
         }
         core_rates.push(genomes as f64 / start.elapsed().as_secs_f64());
     }
+    let core_rate = median(core_rates);
+    let parts: Vec<articulated::CoreTiming> = plans
+        .iter()
+        .filter_map(|plan| {
+            articulated::timed_episode(plan, &scenario, &core, core.core_substeps())
+                .ok()
+                .map(|o| o.timing)
+        })
+        .collect();
+    let summed =
+        |f: fn(&articulated::CoreTiming) -> Duration| -> Duration { parts.iter().map(f).sum() };
+    let whole_run = articulated::CoreTiming {
+        control: summed(|p| p.control),
+        dynamics: summed(|p| p.dynamics),
+        detection: summed(|p| p.detection),
+        contacts: summed(|p| p.contacts),
+        watch: summed(|p| p.watch),
+        scoring: summed(|p| p.scoring),
+        total: summed(|p| p.total),
+    };
     println!(
-        "  the articulated core (the default): {:.1} evaluations/s on one core (median of {reps}; {:.2} ms each)",
-        median(core_rates.clone()),
-        1000.0 / median(core_rates)
+        "  the articulated core (the default): {core_rate:.1} evaluations/s on one core (median of {reps}; {:.2} ms each); {}",
+        1000.0 / core_rate,
+        where_the_time_goes(&[whole_run])
     );
     let mut rates = Vec::new();
     let mut timing = Timing::default();
@@ -176,7 +196,7 @@ fn main() {
     println!(
         "  rapier: {:.1} evaluations/s on one core (median of {reps}; {:.2} ms each): build {:.1}%, physics {:.1}%, rays {:.1}%, controller {:.2}%, other {:.1}%",
         median(rates.clone()),
-        1000.0 / median(rates),
+        1000.0 / median(rates.clone()),
         share(timing.build),
         share(timing.physics),
         share(timing.rays),
@@ -188,14 +208,15 @@ fn main() {
             - share(timing.control)
     );
     println!(
-        "  {} rays cast per evaluation on average",
-        timing.rays_cast / genomes as u64
+        "  {} rays cast per evaluation on average; the core {:.2}× rapier's evaluations/s",
+        timing.rays_cast / genomes as u64,
+        core_rate / median(rates)
     );
 
     println!("Revolve2 1.2.4, timed now on this machine:");
     let revolve2 = revolve2_seconds(reps);
     let (_genome, robot) = fifteen_module_robot();
-    time_robot(
+    let rapier_s = time_robot(
         "fixed 15-module robot",
         &robot,
         &scenario,
@@ -203,13 +224,13 @@ fn main() {
         reps,
         revolve2,
     );
-    time_articulated(&robot, &scenario, &core, reps, revolve2);
+    time_core(&robot, &scenario, &core, reps, revolve2, rapier_s);
     // The fixed robot never touches anything; evolved ones lean on the
     // floor, and contacts cost.
     let evolved = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
         .expect("the evolved robot's genome");
     let plan = develop(&evolved, scenario.environment, &caps).expect("valid");
-    time_robot(
+    let rapier_s = time_robot(
         &format!("evolved {}-module robot", plan.modules.len()),
         &plan,
         &scenario,
@@ -217,7 +238,7 @@ fn main() {
         reps,
         revolve2,
     );
-    time_articulated(&plan, &scenario, &core, reps, revolve2);
+    time_core(&plan, &scenario, &core, reps, revolve2, rapier_s);
     if let Some(seconds) = revolve2 {
         // Timed again after ours, so a change of the machine's load shows.
         let after = revolve2_seconds(reps).unwrap_or(seconds);
@@ -232,7 +253,7 @@ fn main() {
             Genome::load(Path::new(&path)).unwrap_or_else(|e| panic!("--genome {path}: {e}"));
         let plan = develop(&genome, scenario.environment, &caps)
             .unwrap_or_else(|e| panic!("--genome {path}: {e}"));
-        time_robot(
+        let rapier_s = time_robot(
             &format!("{path} ({} modules)", plan.modules.len()),
             &plan,
             &scenario,
@@ -240,6 +261,7 @@ fn main() {
             reps,
             revolve2,
         );
+        time_core(&plan, &scenario, &core, reps, revolve2, rapier_s);
     }
 }
 
@@ -253,7 +275,7 @@ fn time_robot(
     settings: &PhysicsSettings,
     reps: usize,
     revolve2: Option<f64>,
-) {
+) -> f64 {
     let mut per_eval = Vec::new();
     let mut bare = Vec::new();
     for _ in 0..reps.max(3) * 2 {
@@ -300,58 +322,83 @@ fn time_robot(
         ),
         None => println!(),
     }
+    eval_s
 }
 
-/// Times the articulated core's contact-free episode of `robot` (5 ms
-/// steps, 1 ms servo substeps), and within it the scoring of the motion.
-fn time_articulated(
+/// Times the articulated core (the default engine) on one robot: whole
+/// evaluations through the simulator's entry point (`run`), against
+/// rapier's (`rapier_s`, timed just before) and Revolve2's; bare core steps
+/// (no contacts, servos resting, nothing scored); and one timed episode
+/// taken apart, medians of each part.
+fn time_core(
     robot: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
     reps: usize,
     revolve2: Option<f64>,
+    rapier_s: f64,
 ) {
     let mut whole = Vec::new();
-    let mut scoring = Vec::new();
+    let mut bare = Vec::new();
+    let mut parts = Vec::new();
     for _ in 0..reps.max(3) * 2 {
         let start = Instant::now();
-        let (evaluation, trace) =
-            pulvinus_worker::articulated::contact_free_episode(robot, scenario, settings, 5)
-                .expect("at most 8 servos");
+        let outcome = run(robot, scenario, settings, RunOptions::default());
         whole.push(start.elapsed().as_secs_f64());
-        assert!(evaluation.status.is_ok(), "{:?}", evaluation.status);
-        let steps: Vec<(Vec<f64>, Vec<f64>)> = trace
-            .steps
-            .iter()
-            .map(|s| (s.targets.clone(), s.angles.clone()))
-            .collect();
-        let start = Instant::now();
-        let _ = pulvinus_common::light::score_motion(robot, scenario, &steps);
-        scoring.push(start.elapsed().as_secs_f64());
+        assert!(
+            outcome.evaluation.status.is_ok(),
+            "{:?}",
+            outcome.evaluation.status
+        );
+        bare.push(
+            articulated::bare_steps(robot, scenario, settings, settings.core_substeps())
+                .expect("at most 8 servos")
+                .as_secs_f64(),
+        );
+        parts.push(
+            articulated::timed_episode(robot, scenario, settings, settings.core_substeps())
+                .expect("at most 8 servos")
+                .timing,
+        );
     }
-    let mut with_contacts = Vec::new();
-    for _ in 0..reps.max(3) * 2 {
-        let start = Instant::now();
-        let outcome = pulvinus_worker::articulated::episode(robot, scenario, settings, 5)
-            .expect("at most 8 servos");
-        with_contacts.push(start.elapsed().as_secs_f64());
-        assert!(outcome.evaluation.status.is_ok());
-    }
-    let with_contacts = median(with_contacts);
-    let (whole, scoring) = (median(whole), median(scoring));
+    let (whole, bare) = (median(whole), median(bare));
     let steps = scenario.steps() as f64 * settings.substeps(scenario.control_period) as f64;
     let against = revolve2.map_or(String::new(), |r| {
         format!(", {:.1}× faster than Revolve2", r / whole)
     });
     println!(
-        "  articulated core, contact-free (5 ms steps, 5 servo substeps): {:.2} ms per evaluation{against}; dynamics {:.2} ms ({:.2} µs per 5 ms step), scoring the motion {:.2} ms",
+        "  the articulated core (the default): {:.2} ms per evaluation (median), {:.2}× faster than rapier{against}",
         whole * 1e3,
-        (whole - scoring) * 1e3,
-        (whole - scoring) * 1e6 / steps,
-        scoring * 1e3
+        rapier_s / whole
     );
     println!(
-        "  articulated core with contacts (its collision detection every step): {:.2} ms per evaluation",
-        with_contacts * 1e3
+        "  bare core steps on the same robot: {:.2} ms ({:.2} µs per 5 ms step); whole evaluation ÷ bare core steps = {:.2}",
+        bare * 1e3,
+        bare * 1e6 / steps,
+        whole / bare
     );
+    println!("  {}", where_the_time_goes(&parts));
+}
+
+/// The parts of timed core episodes as shares of their total (medians).
+fn where_the_time_goes(parts: &[articulated::CoreTiming]) -> String {
+    let part = |f: fn(&articulated::CoreTiming) -> Duration| {
+        median(parts.iter().map(|p| f(p).as_secs_f64()).collect())
+    };
+    let total = part(|p| p.total);
+    let share = |f: fn(&articulated::CoreTiming) -> Duration| 100.0 * part(f) / total;
+    let named = [
+        ("dynamics", share(|p| p.dynamics)),
+        ("contact solve", share(|p| p.contacts)),
+        ("collision detection", share(|p| p.detection)),
+        ("rays and scoring", share(|p| p.scoring)),
+        ("controller", share(|p| p.control)),
+        ("watch", share(|p| p.watch)),
+    ];
+    let listed: f64 = named.iter().map(|(_, x)| x).sum();
+    let mut text = String::from("where the time goes (timed episodes):");
+    for (name, x) in named {
+        text += &format!(" {name} {x:.1}%,");
+    }
+    text + &format!(" other {:.1}%", 100.0 - listed)
 }

@@ -54,6 +54,7 @@ use pulvinus_common::BodyPlan;
 use pulvinus_common::controller::Controller;
 use pulvinus_common::light::score_motion;
 use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace};
+use std::time::{Duration, Instant};
 
 /// The most hinges a tree may have (the lab's 8 servos).
 pub const MAX_JOINTS: usize = 8;
@@ -477,6 +478,9 @@ pub struct Articulated {
     modes: [Mode; MAX_JOINTS],
     /// The contact rows' buffers, reused from step to step.
     rows: ContactRows,
+    /// Whether to time the contact solve, and its time so far.
+    timed: bool,
+    contact_time: Duration,
 }
 
 impl Articulated {
@@ -490,6 +494,8 @@ impl Articulated {
             torque: Vec8::zeros(),
             modes: [Mode::Tracking; MAX_JOINTS],
             rows: ContactRows::default(),
+            timed: false,
+            contact_time: Duration::ZERO,
         }
     }
 
@@ -578,7 +584,8 @@ impl Articulated {
                 let contact_impulse = if contacts.is_empty() {
                     Vec8::zeros()
                 } else {
-                    solve_contacts(
+                    let clock = now(self.timed);
+                    let impulse = solve_contacts(
                         &mut self.rows,
                         system,
                         h,
@@ -586,7 +593,9 @@ impl Articulated {
                         &mut velocity,
                         contacts,
                         friction,
-                    )
+                    );
+                    lap(clock, &mut self.contact_time);
+                    impulse
                 };
                 // The joint torques the solution implies (contacts apart).
                 let implied = (mass * velocity - momentum - contact_impulse) / h;
@@ -1008,6 +1017,112 @@ pub struct CoreOutcome {
     pub trace: Trace,
     /// Physics steps that began with a contact point.
     pub contact_steps: u64,
+    /// Where the time went; zeros unless asked for ([`timed_episode`]).
+    pub timing: CoreTiming,
+}
+
+/// Where a core episode's time went.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CoreTiming {
+    /// The controllers' targets and the servo setpoints.
+    pub control: Duration,
+    /// Forward kinematics, the mass matrix and bias forces, and the servo
+    /// and limit solve of every substep (the contact solve apart).
+    pub dynamics: Duration,
+    /// The contact points found ([`crate::collide`]) and made rows.
+    pub detection: Duration,
+    /// The contact impulses solved (projected Gauss–Seidel).
+    pub contacts: Duration,
+    /// The connection watch and the instability checks.
+    pub watch: Duration,
+    /// Light, energy and movement from the angles (rays and normals).
+    pub scoring: Duration,
+    pub total: Duration,
+}
+
+/// A clock read only when timing is asked for.
+fn now(timed: bool) -> Option<Instant> {
+    timed.then(Instant::now)
+}
+
+/// Adds the time since `start` (if timed) to `to`.
+fn lap(start: Option<Instant>, to: &mut Duration) {
+    if let Some(t) = start {
+        *to += t.elapsed();
+    }
+}
+
+/// The connection watch (docs/model.md §1), as the rapier path keeps it:
+/// the load on each servo's connection is the momentum change of what
+/// hangs on it, Σ m·(a − g) over its subtree, with the moment of those
+/// forces about the hinge; on the base connection, the sum over the whole
+/// robot. A connection over [`crate::sim::BREAK_FORCE`] or
+/// [`crate::sim::BREAK_TORQUE`] for [`crate::sim::BREAK_STEPS`] physics
+/// steps in a row breaks.
+struct ConnectionWatch {
+    /// Each body's centre-of-mass velocity at the last step.
+    previous: Option<[Vector3<f64>; MAX_JOINTS]>,
+    /// Consecutive overloaded steps per servo connection, and the base's.
+    overload: [u32; MAX_JOINTS + 1],
+}
+
+impl ConnectionWatch {
+    fn new() -> ConnectionWatch {
+        ConnectionWatch {
+            previous: None,
+            overload: [0; MAX_JOINTS + 1],
+        }
+    }
+
+    /// Looks at the step that ended in `k`, `h` seconds long: a broken
+    /// connection's description, if one broke.
+    fn check(&mut self, tree: &Tree, k: &Kinematics, h: f64) -> Option<String> {
+        let n = tree.n;
+        let before = self.previous.replace(k.velocity)?;
+        let (limit_force, limit_torque) = (
+            crate::sim::BREAK_FORCE as f64,
+            crate::sim::BREAK_TORQUE as f64,
+        );
+        let steps = crate::sim::BREAK_STEPS;
+        // Each subtree's force and its moment about the world origin.
+        let mut force = [Vector3::zeros(); MAX_JOINTS];
+        let mut moment = [Vector3::zeros(); MAX_JOINTS];
+        for j in 0..n {
+            force[j] = ((k.velocity[j] - before[j]) / h - GRAVITY) * tree.mass[j];
+            moment[j] = k.centre[j].cross(&force[j]);
+        }
+        let mut whole = Vector3::zeros();
+        for j in (0..n).rev() {
+            if let Some(p) = tree.parent[j] {
+                let (f, m) = (force[j], moment[j]);
+                force[p] += f;
+                moment[p] += m;
+            } else {
+                whole += force[j];
+            }
+        }
+        for j in 0..n {
+            let torque = moment[j] - k.origin[j].cross(&force[j]);
+            let over = force[j].norm() > limit_force || torque.norm() > limit_torque;
+            self.overload[j] = if over { self.overload[j] + 1 } else { 0 };
+            if self.overload[j] >= steps {
+                return Some(format!(
+                    "servo {} connection overloaded for {steps} steps",
+                    j + 1
+                ));
+            }
+        }
+        let base = &mut self.overload[MAX_JOINTS];
+        *base = if whole.norm() > limit_force {
+            *base + 1
+        } else {
+            0
+        };
+        if *base >= steps {
+            return Some("base connection overloaded".into());
+        }
+        None
+    }
 }
 
 /// One episode on the core: the servo setpoints slewed per physics step
@@ -1025,10 +1140,35 @@ pub fn episode(
     settings: &PhysicsSettings,
     servo_substeps: usize,
 ) -> Result<CoreOutcome, TreeError> {
+    episode_with(plan, scenario, settings, servo_substeps, false)
+}
+
+/// [`episode`] with its time taken apart ([`CoreOutcome::timing`]): for
+/// the speed bench (reading the clocks costs a few per cent).
+pub fn timed_episode(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    servo_substeps: usize,
+) -> Result<CoreOutcome, TreeError> {
+    episode_with(plan, scenario, settings, servo_substeps, true)
+}
+
+fn episode_with(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    servo_substeps: usize,
+    timed: bool,
+) -> Result<CoreOutcome, TreeError> {
+    let whole = Instant::now();
+    let mut timing = CoreTiming::default();
     let n = plan.joints.len();
     let tree = Tree::new(plan, |j| ServoModel::of(plan, j, settings))?;
     let mut core = Articulated::new(tree);
+    core.timed = timed;
     let mut collisions = settings.contacts.then(|| Collisions::new(plan));
+    let mut watch = ConnectionWatch::new();
     let mut controllers: Vec<Controller> = plan
         .joints
         .iter()
@@ -1044,22 +1184,40 @@ pub fn episode(
     let mut contacts = Vec::new();
     let mut contact_steps = 0;
     'episode: for k in 0..scenario.steps() {
+        let clock = now(timed);
         let angles: Vec<f64> = core.state.angle.iter().take(n).copied().collect();
         let targets: Vec<f64> = controllers
             .iter_mut()
             .map(|c| Controller::target_angle(c.step()))
             .collect();
         steps.push((targets.clone(), angles));
+        lap(clock, &mut timing.control);
         for _ in 0..substeps {
+            let clock = now(timed);
             for j in 0..n {
                 let max_step = plan.joints[j].max_speed * outer;
                 slew[j] = (targets[j] - setpoint[j]).clamp(-max_step, max_step) / outer;
             }
+            lap(clock, &mut timing.control);
+            let clock = now(timed);
             let kinematics = core.tree.kinematics(&core.state);
+            lap(clock, &mut timing.dynamics);
+            let clock = now(timed);
+            if let Some(broken) = watch.check(&core.tree, &kinematics, outer) {
+                status = Status::Broken(format!(
+                    "{broken} at t = {:.2} s",
+                    k as f64 * scenario.control_period
+                ));
+                break 'episode;
+            }
+            lap(clock, &mut timing.watch);
+            let clock = now(timed);
             if let Some(collisions) = collisions.as_mut() {
                 collisions.find(&core.tree, &kinematics, &mut contacts);
                 contact_steps += u64::from(!contacts.is_empty());
             }
+            lap(clock, &mut timing.detection);
+            let clock = now(timed);
             core.step_from(
                 &kinematics,
                 outer / inner as f64,
@@ -1069,6 +1227,8 @@ pub fn episode(
                 &mut contacts,
                 settings.friction as f64,
             );
+            lap(clock, &mut timing.dynamics);
+            let clock = now(timed);
             for j in 0..n {
                 setpoint[j] += slew[j] * outer;
             }
@@ -1084,21 +1244,61 @@ pub fn episode(
                 ));
                 break 'episode;
             }
+            lap(clock, &mut timing.watch);
         }
     }
+    // The contact solve ran inside the steps: it is the contacts' share.
+    timing.contacts = core.contact_time;
+    timing.dynamics = timing.dynamics.saturating_sub(core.contact_time);
     if !status.is_ok() {
+        timing.total = whole.elapsed();
         return Ok(CoreOutcome {
             evaluation: Evaluation::failed(status),
             trace: Trace::default(),
             contact_steps,
+            timing,
         });
     }
+    let clock = now(timed);
     let (evaluation, trace) = score_motion(plan, scenario, &steps);
+    lap(clock, &mut timing.scoring);
+    timing.total = whole.elapsed();
     Ok(CoreOutcome {
         evaluation,
         trace,
         contact_steps,
+        timing,
     })
+}
+
+/// The bare cost of the core's step on `plan`: as many physics steps as an
+/// episode takes, the servos resting at 0, no contacts found or solved,
+/// nothing scored. The speed bench sets a whole evaluation against it.
+pub fn bare_steps(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    servo_substeps: usize,
+) -> Result<Duration, TreeError> {
+    let n = plan.joints.len();
+    let tree = Tree::new(plan, |j| ServoModel::of(plan, j, settings))?;
+    let mut core = Articulated::new(tree);
+    let substeps = settings.substeps(scenario.control_period) as usize;
+    let outer = scenario.control_period / substeps as f64;
+    let inner = servo_substeps.max(1);
+    let rest = [0.0; MAX_JOINTS];
+    let start = Instant::now();
+    for _ in 0..scenario.steps() * substeps {
+        core.step(
+            outer / inner as f64,
+            inner,
+            &rest[..n],
+            &rest[..n],
+            &mut [],
+            0.0,
+        );
+    }
+    Ok(start.elapsed())
 }
 
 /// The core's contacts: the detector's points as joint-space rows, with
@@ -1212,7 +1412,60 @@ pub fn contact_points(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use pulvinus_common::catalogue::Caps;
+    use pulvinus_common::genome::DEFAULT_LAYOUT;
+    use pulvinus_common::{Environment, SeededRng, Variation, develop};
     use rand::{RngExt, SeedableRng};
+
+    /// The connection watch breaks a connection shaken past the break
+    /// force for [`crate::sim::BREAK_STEPS`] steps in a row, and not a
+    /// robot at rest or one shaken for a step fewer.
+    #[test]
+    fn the_connection_watch_breaks_what_is_overloaded() {
+        let v = Variation::default();
+        let mut rng = SeededRng::seed_from_u64(5);
+        let plan = loop {
+            let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+            let plan = develop(&g, Environment::Stationary, &Caps::inventory()).unwrap();
+            if (2..=MAX_JOINTS).contains(&plan.joints.len()) {
+                break plan;
+            }
+        };
+        let settings = PhysicsSettings::default();
+        let tree = Tree::new(&plan, |j| ServoModel::of(&plan, j, &settings)).unwrap();
+        let rest = tree.kinematics(&State {
+            angle: Vec8::zeros(),
+            velocity: Vec8::zeros(),
+        });
+        let h = 0.005;
+        let mut watch = ConnectionWatch::new();
+        for _ in 0..1000 {
+            assert_eq!(watch.check(&tree, &rest, h), None);
+        }
+        // The last body's velocity flips by 2 · 1e4 m/s each step: an
+        // acceleration of 4e6 m/s², far past the break force.
+        let shaken = |step: u32| {
+            let mut k = rest;
+            let last = tree.joints() - 1;
+            k.velocity[last].z = if step.is_multiple_of(2) { 1e4 } else { -1e4 };
+            k
+        };
+        let steps = crate::sim::BREAK_STEPS;
+        let mut watch = ConnectionWatch::new();
+        watch.check(&tree, &rest, h);
+        for step in 0..steps - 1 {
+            assert_eq!(watch.check(&tree, &shaken(step), h), None, "step {step}");
+        }
+        // A step at the same velocity (no acceleration) resets the count.
+        assert_eq!(watch.check(&tree, &shaken(steps - 2), h), None, "a pause");
+        for step in steps - 1..2 * steps - 2 {
+            assert_eq!(watch.check(&tree, &shaken(step), h), None, "step {step}");
+        }
+        let broken = watch
+            .check(&tree, &shaken(2 * steps - 2), h)
+            .expect("broken");
+        assert!(broken.contains("overloaded"), "{broken}");
+    }
 
     /// The tree factorisation solves what nalgebra's dense Cholesky solves,
     /// pinned joints and all, on random trees with tree-sparse SPD matrices.
