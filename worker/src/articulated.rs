@@ -1079,16 +1079,18 @@ impl ConnectionWatch {
     fn check(&mut self, tree: &Tree, k: &Kinematics, h: f64) -> Option<String> {
         let n = tree.n;
         let before = self.previous.replace(k.velocity)?;
+        // Squared, to compare without square roots.
         let (limit_force, limit_torque) = (
-            crate::sim::BREAK_FORCE as f64,
-            crate::sim::BREAK_TORQUE as f64,
+            (crate::sim::BREAK_FORCE as f64).powi(2),
+            (crate::sim::BREAK_TORQUE as f64).powi(2),
         );
+        let per_second = 1.0 / h;
         let steps = crate::sim::BREAK_STEPS;
         // Each subtree's force and its moment about the world origin.
         let mut force = [Vector3::zeros(); MAX_JOINTS];
         let mut moment = [Vector3::zeros(); MAX_JOINTS];
         for j in 0..n {
-            force[j] = ((k.velocity[j] - before[j]) / h - GRAVITY) * tree.mass[j];
+            force[j] = ((k.velocity[j] - before[j]) * per_second - GRAVITY) * tree.mass[j];
             moment[j] = k.centre[j].cross(&force[j]);
         }
         let mut whole = Vector3::zeros();
@@ -1103,7 +1105,8 @@ impl ConnectionWatch {
         }
         for j in 0..n {
             let torque = moment[j] - k.origin[j].cross(&force[j]);
-            let over = force[j].norm() > limit_force || torque.norm() > limit_torque;
+            let over =
+                force[j].norm_squared() > limit_force || torque.norm_squared() > limit_torque;
             self.overload[j] = if over { self.overload[j] + 1 } else { 0 };
             if self.overload[j] >= steps {
                 return Some(format!(
@@ -1113,7 +1116,7 @@ impl ConnectionWatch {
             }
         }
         let base = &mut self.overload[MAX_JOINTS];
-        *base = if whole.norm() > limit_force {
+        *base = if whole.norm_squared() > limit_force {
             *base + 1
         } else {
             0
