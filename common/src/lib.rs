@@ -16,6 +16,7 @@
 //!   [`scenario`]: what an evaluation is asked and answers, and its trace.
 //! - [`geometry`]: poses and exact box tests; [`light`]: light and
 //!   fitness from joint angles alone (for motion measured on hardware).
+//! - [`text`]: counts with their nouns for the commands' messages.
 
 pub mod body;
 mod bounded;
@@ -28,6 +29,7 @@ pub mod geometry;
 pub mod light;
 pub mod proto;
 pub mod scenario;
+pub mod text;
 pub mod variation;
 
 pub use body::BodyPlan;

@@ -179,6 +179,13 @@ impl Experiment {
                 crate::ga::MAX_POPULATION
             );
         }
+        if self.evaluations < self.population as u64 {
+            bail!(
+                "evaluations = {} is less than population = {}: each run would end before its initial population is evaluated",
+                self.evaluations,
+                self.population
+            );
+        }
         Ok(())
     }
 
@@ -428,6 +435,11 @@ mod tests {
         assert!(e.contains("sunny"), "{e}");
         let e = bad("name='x'\nevaluations=10\nseeds=1\n").unwrap_err();
         assert!(e.contains("group"), "{e}");
+        let e = bad("name='x'\nevaluations=10\nseeds=1\n[[group]]\nname='g'\nenvironments=['moving']\nmax_solar=[1]\n").unwrap_err();
+        assert!(
+            e.contains("evaluations = 10 is less than population = 92"),
+            "{e}"
+        );
     }
 
     /// Found by review: a huge seed count aborted with an 8 TB allocation,

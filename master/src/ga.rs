@@ -103,6 +103,10 @@ pub enum GaError {
     #[error("population must be at least 1 and rounds at least 1 offspring")]
     Empty,
     #[error(
+        "a budget of {budget} evaluations is less than the population of {population}: the run would end before the initial population is evaluated; ask for at least {population} evaluations"
+    )]
+    BudgetBelowPopulation { budget: u64, population: usize },
+    #[error(
         "population {population} and round size {round_size}: each may be at most {MAX_POPULATION}"
     )]
     TooLarge {
@@ -115,6 +119,31 @@ pub enum GaError {
 /// small enough that a typo cannot ask for terabytes.
 pub const MAX_POPULATION: usize = 100_000;
 
+impl GaConfig {
+    /// The checks a run's GA configuration must pass, made before anything
+    /// starts (workers, files): a population and rounds of at least one,
+    /// at most [`MAX_POPULATION`], and a budget that covers the initial
+    /// population (a smaller one would end the run before any evolution).
+    pub fn validate(&self) -> Result<(), GaError> {
+        if self.population == 0 || self.round_size == 0 {
+            return Err(GaError::Empty);
+        }
+        if self.population > MAX_POPULATION || self.round_size > MAX_POPULATION {
+            return Err(GaError::TooLarge {
+                population: self.population,
+                round_size: self.round_size,
+            });
+        }
+        if self.budget < self.population as u64 {
+            return Err(GaError::BudgetBelowPopulation {
+                budget: self.budget,
+                population: self.population,
+            });
+        }
+        Ok(())
+    }
+}
+
 pub struct Ga {
     config: GaConfig,
     state: GaState,
@@ -124,15 +153,7 @@ pub struct Ga {
 impl Ga {
     /// A new run from `seed`.
     pub fn new(config: GaConfig, seed: u64) -> Result<Self, GaError> {
-        if config.population == 0 || config.round_size == 0 {
-            return Err(GaError::Empty);
-        }
-        if config.population > MAX_POPULATION || config.round_size > MAX_POPULATION {
-            return Err(GaError::TooLarge {
-                population: config.population,
-                round_size: config.round_size,
-            });
-        }
+        config.validate()?;
         let state = GaState {
             rng: SeededRng::seed_from_u64(seed),
             population: vec![],

@@ -21,6 +21,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use pulvinus_common::genome::DEFAULT_LAYOUT;
 use pulvinus_common::scenario::Scenario;
+use pulvinus_common::text::count;
 use pulvinus_common::{Caps, Environment, Genome, SeededRng, Variation, develop};
 use pulvinus_worker::{PhysicsSettings, RunOptions};
 use rand::SeedableRng;
@@ -375,9 +376,9 @@ impl Conditions {
             if self.env.is_none() || self.max_solar.is_none() {
                 let (env, caps) = self.fresh()?;
                 eprintln!(
-                    "note: {} is a bare genome: developing it in the {env} environment with up to {} panels (--env and --max-solar choose)",
+                    "note: {} is a bare genome: developing it in the {env} environment with up to {} (--env and --max-solar choose)",
                     path.display(),
-                    caps.solar
+                    count(caps.solar as u64, "panel")
                 );
             }
             return self.fresh();
@@ -397,8 +398,8 @@ impl Conditions {
         let caps = match self.max_solar {
             Some(k) if k != run.caps.solar => {
                 eprintln!(
-                    "note: --max-solar {k} overrides the run's {} panels",
-                    run.caps.solar
+                    "note: --max-solar {k} overrides the run's {}",
+                    count(run.caps.solar as u64, "panel")
                 );
                 Caps::with_max_solar(k).context("--max-solar")?
             }
@@ -416,11 +417,11 @@ fn summary(plan: &pulvinus_common::BodyPlan) -> String {
         .map(|(k, n)| format!("{n} {k}"))
         .collect();
     format!(
-        "{} modules ({}), {} servos, {} panels in the {} environment",
-        plan.modules.len(),
+        "{} ({}), {}, {} in the {} environment",
+        count(plan.modules.len() as u64, "module"),
         kinds.join(", "),
-        plan.joints.len(),
-        plan.panels.len(),
+        count(plan.joints.len() as u64, "servo"),
+        count(plan.panels.len() as u64, "panel"),
         plan.environment
     )
 }
@@ -649,6 +650,11 @@ fn run(cli: Cli) -> Result<()> {
                     .map_err(|e| anyhow::anyhow!("--physics: {e}"))?,
                 cache: !args.no_cache,
             };
+            // Before any worker starts.
+            config
+                .ga
+                .validate()
+                .map_err(|e| anyhow::anyhow!("--evaluations and --population: {e}"))?;
             anyhow::ensure!(
                 args.validate_on_hardware.is_none() || args.exec.listen.is_some(),
                 "--validate-on-hardware needs --listen: the hardware worker joins there"
@@ -966,11 +972,13 @@ fn main() -> std::process::ExitCode {
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
+        // Colour only for a terminal: a redirected log stays plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", pulvinus_worker::client::error_text(&e));
             std::process::ExitCode::FAILURE
         }
     }

@@ -18,6 +18,7 @@ use crate::ga::{Candidate, Ga, GaConfig};
 use crate::store::{EvaluationRow, RoundSummary, RunStore};
 use anyhow::{Context, Result};
 use pulvinus_common::scenario::{Evaluation, Scenario, Status};
+use pulvinus_common::text::count;
 use pulvinus_common::{BodyPlan, develop};
 use pulvinus_worker::PhysicsSettings;
 use serde::{Deserialize, Serialize};
@@ -56,8 +57,8 @@ pub enum Backend {
 impl Backend {
     fn describe(&self) -> String {
         match self {
-            Backend::Threads(n) => format!("{n} threads"),
-            Backend::Workers { scheduler, .. } => format!("{} workers", scheduler.workers()),
+            Backend::Threads(n) => count(*n as u64, "thread"),
+            Backend::Workers { scheduler, .. } => count(scheduler.workers() as u64, "worker"),
         }
     }
 }

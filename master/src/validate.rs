@@ -115,9 +115,9 @@ pub fn validate_with(
         );
     }
     eprintln!(
-        "validating evaluation {evaluation} ({} servos, {} panels): waiting for a hardware worker",
-        plan.servo_count(),
-        plan.panels.len(),
+        "validating evaluation {evaluation} ({}, {}): waiting for a hardware worker",
+        pulvinus_common::text::count(plan.servo_count() as u64, "servo"),
+        pulvinus_common::text::count(plan.panels.len() as u64, "panel"),
     );
     // Task IDs of a run count up from 0; this one cannot collide with them.
     let task_id = u64::MAX;

@@ -200,3 +200,146 @@ fn health_of_no_master_fails_naming_the_url() {
         "{err}"
     );
 }
+
+/// A budget that cannot evaluate the initial population (0, or below the
+/// population) is refused before any worker starts, naming both numbers;
+/// an experiment file with one is refused the same way.
+#[test]
+fn a_budget_below_the_population_is_refused_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    for (evaluations, population) in [("0", "92"), ("50", "92"), ("11", "12")] {
+        let out_dir = dir.path().join(format!("run-{evaluations}"));
+        let out = run(master()
+            .args([
+                "run",
+                "--evaluations",
+                evaluations,
+                "--population",
+                population,
+            ])
+            .arg("--out")
+            .arg(&out_dir));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{stderr}");
+        assert!(
+            stderr.contains(&format!(
+                "a budget of {evaluations} evaluations is less than the population of {population}"
+            )),
+            "{stderr}"
+        );
+        // Refused before the run began: no worker said a word, and
+        // nothing was written.
+        assert!(!stderr.contains("worker"), "{stderr}");
+        assert!(!out_dir.exists(), "{}", out_dir.display());
+    }
+    let file = dir.path().join("small.toml");
+    std::fs::write(
+        &file,
+        "name='x'\nevaluations=10\nseeds=1\n[[group]]\nname='g'\nenvironments=['moving']\nmax_solar=[1]\n",
+    )
+    .unwrap();
+    let out = run(master()
+        .arg("experiment")
+        .arg(&file)
+        .arg("--out")
+        .arg(dir.path().join("grid")));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("evaluations = 10 is less than population = 92"),
+        "{stderr}"
+    );
+}
+
+/// A log that goes to a file or a pipe is plain text (no colour codes),
+/// and counts take their noun's number ("1 worker", "1 panel").
+#[test]
+fn redirected_logs_are_plain_text_and_counts_read_right() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run(master()
+        .args([
+            "run",
+            "--evaluations",
+            "12",
+            "--population",
+            "12",
+            "--workers",
+            "1",
+            "--max-solar",
+            "1",
+        ])
+        .arg("--out")
+        .arg(dir.path().join("run")));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        !stderr.contains('\u{1b}'),
+        "colour codes in a piped log:\n{stderr}"
+    );
+    assert!(
+        stderr.contains("1 worker,") || stderr.contains("1 worker "),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("1 workers"), "{stderr}");
+    let developed = run_ok(
+        master()
+            .arg("develop")
+            .arg(dir.path().join("run/best.json"))
+            .arg("--summary"),
+    );
+    assert!(
+        !developed.contains(" 1 panels") && !developed.contains(" 1 servos"),
+        "{developed}"
+    );
+}
+
+/// A master address without a scheme is refused at once with what to
+/// write instead, not retried for a minute as a "lost" connection; and an
+/// error's causes are printed once each.
+#[test]
+fn a_master_address_without_a_scheme_is_refused_at_once() {
+    // (The binary is built first: the clock times the worker alone.)
+    let worker = pulvinus_tests::binary("worker");
+    let started = std::time::Instant::now();
+    let out = run(std::process::Command::new(&worker).args([
+        "--master",
+        "127.0.0.1:59999",
+        "--retry-seconds",
+        "60",
+    ]));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        started.elapsed().as_secs() < 30,
+        "took {:?}",
+        started.elapsed()
+    );
+    assert!(
+        stderr.contains("has no scheme: write http://127.0.0.1:59999"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("lost"), "{stderr}");
+    // Never connected: the retries say so.
+    let out = run(std::process::Command::new(&worker).args([
+        "--master",
+        "http://127.0.0.1:9",
+        "--retry-seconds",
+        "1",
+    ]));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("cannot reach http://127.0.0.1:9"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("lost"), "{stderr}");
+    for line in stderr.lines() {
+        let parts: Vec<&str> = line.split(": ").collect();
+        for (i, p) in parts.iter().enumerate() {
+            assert!(
+                p.len() < 12 || !parts[i + 1..].contains(p),
+                "{p:?} twice in {line:?}"
+            );
+        }
+    }
+}

@@ -369,7 +369,7 @@ fn listening_beyond_loopback_needs_a_token() {
             "--listen",
             "0.0.0.0:0",
             "--evaluations",
-            "10",
+            "100",
             "--out",
             "/tmp/never",
         ])

@@ -117,6 +117,35 @@ fn replay_prints_measured_beside_simulated_and_writes_traces() {
                 .contains(&format!("angle_{servos}"))
         );
     }
+    // The run's scenario is used (no note), a flag that differs from it
+    // is noted, and a bare genome says it takes the defaults.
+    let replayed = |genome: &Path, extra: &[&str]| {
+        let out = hardware_worker()
+            .arg("replay")
+            .arg(genome)
+            .args(["--port", bus.port(), "--episode-seconds", "1"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let noted = replayed(&genome, &["--env", "stationary"]);
+    assert!(
+        noted.contains("--env stationary overrides the run's moving environment"),
+        "{noted}"
+    );
+    assert!(!noted.contains("bare genome"), "{noted}");
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&genome).unwrap()).unwrap();
+    let bare = dir.path().join("bare.json");
+    std::fs::write(&bare, best["genome"].to_string()).unwrap();
+    let noted = replayed(&bare, &[]);
+    assert!(noted.contains("is a bare genome"), "{noted}");
     // A bus with one servo too few is refused, with the missing ID named.
     drop(bus);
     let small = VirtualBusProcess::start(servos as u32 - 1, &dir.path().join("small"), &[]);

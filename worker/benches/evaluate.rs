@@ -149,13 +149,26 @@ fn main() {
         servos as f64 / genomes as f64,
         panels as f64 / genomes as f64
     );
+    // The two engines in turn, rep by rep: the ratio is taken pair by pair
+    // (its median quoted), so a drift of the machine's speed during the
+    // bench moves both sides of a pair alike.
     let mut core_rates = Vec::new();
+    let mut rates = Vec::new();
+    let mut ratios = Vec::new();
+    let mut timing = Timing::default();
     for _ in 0..reps {
         let start = Instant::now();
         for plan in &plans {
             let _ = run(plan, &scenario, &core, RunOptions::default());
         }
         core_rates.push(genomes as f64 / start.elapsed().as_secs_f64());
+        timing = Timing::default();
+        let start = Instant::now();
+        for plan in &plans {
+            timing += run(plan, &scenario, &settings, RunOptions::default()).timing;
+        }
+        rates.push(genomes as f64 / start.elapsed().as_secs_f64());
+        ratios.push(core_rates[core_rates.len() - 1] / rates[rates.len() - 1]);
     }
     let core_rate = median(core_rates);
     let parts: Vec<articulated::CoreTiming> = plans
@@ -182,16 +195,6 @@ fn main() {
         1000.0 / core_rate,
         where_the_time_goes(&[whole_run])
     );
-    let mut rates = Vec::new();
-    let mut timing = Timing::default();
-    for _ in 0..reps {
-        timing = Timing::default();
-        let start = Instant::now();
-        for plan in &plans {
-            timing += run(plan, &scenario, &settings, RunOptions::default()).timing;
-        }
-        rates.push(genomes as f64 / start.elapsed().as_secs_f64());
-    }
     let share = |d: Duration| 100.0 * d.as_secs_f64() / timing.total.as_secs_f64();
     println!(
         "  rapier: {:.1} evaluations/s on one core (median of {reps}; {:.2} ms each): build {:.1}%, physics {:.1}%, rays {:.1}%, controller {:.2}%, other {:.1}%",
@@ -208,15 +211,15 @@ fn main() {
             - share(timing.control)
     );
     println!(
-        "  {} rays cast per evaluation on average; the core {:.2}× rapier's evaluations/s",
+        "  {} rays cast per evaluation on average; the core ÷ rapier, evaluations/s: {} pairs",
         timing.rays_cast / genomes as u64,
-        core_rate / median(rates)
+        spread(&ratios)
     );
 
     println!("Revolve2 1.2.4, timed now on this machine:");
     let revolve2 = revolve2_seconds(reps);
     let (_genome, robot) = fifteen_module_robot();
-    let rapier_s = time_robot(
+    time_robot(
         "fixed 15-module robot",
         &robot,
         &scenario,
@@ -224,13 +227,13 @@ fn main() {
         reps,
         revolve2,
     );
-    time_core(&robot, &scenario, &core, reps, revolve2, rapier_s);
+    time_core(&robot, &scenario, &core, reps, revolve2, &settings);
     // The fixed robot never touches anything; evolved ones lean on the
     // floor, and contacts cost.
     let evolved = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
         .expect("the evolved robot's genome");
     let plan = develop(&evolved, scenario.environment, &caps).expect("valid");
-    let rapier_s = time_robot(
+    time_robot(
         &format!("evolved {}-module robot", plan.modules.len()),
         &plan,
         &scenario,
@@ -238,7 +241,7 @@ fn main() {
         reps,
         revolve2,
     );
-    time_core(&plan, &scenario, &core, reps, revolve2, rapier_s);
+    time_core(&plan, &scenario, &core, reps, revolve2, &settings);
     if let Some(seconds) = revolve2 {
         // Timed again after ours, so a change of the machine's load shows.
         let after = revolve2_seconds(reps).unwrap_or(seconds);
@@ -253,7 +256,7 @@ fn main() {
             Genome::load(Path::new(&path)).unwrap_or_else(|e| panic!("--genome {path}: {e}"));
         let plan = develop(&genome, scenario.environment, &caps)
             .unwrap_or_else(|e| panic!("--genome {path}: {e}"));
-        let rapier_s = time_robot(
+        time_robot(
             &format!("{path} ({} modules)", plan.modules.len()),
             &plan,
             &scenario,
@@ -261,7 +264,7 @@ fn main() {
             reps,
             revolve2,
         );
-        time_core(&plan, &scenario, &core, reps, revolve2, rapier_s);
+        time_core(&plan, &scenario, &core, reps, revolve2, &settings);
     }
 }
 
@@ -275,7 +278,7 @@ fn time_robot(
     settings: &PhysicsSettings,
     reps: usize,
     revolve2: Option<f64>,
-) -> f64 {
+) {
     let mut per_eval = Vec::new();
     let mut bare = Vec::new();
     for _ in 0..reps.max(3) * 2 {
@@ -322,29 +325,34 @@ fn time_robot(
         ),
         None => println!(),
     }
-    eval_s
 }
 
 /// Times the articulated core (the default engine) on one robot: whole
-/// evaluations through the simulator's entry point (`run`), against
-/// rapier's (`rapier_s`, timed just before) and Revolve2's; bare core steps
-/// (no contacts, servos resting, nothing scored); and one timed episode
-/// taken apart, medians of each part.
+/// evaluations through the simulator's entry point (`run`), each right
+/// after one of rapier's (`rapier` settings), the speed-up being the median
+/// of the pairs' ratios; against Revolve2's; bare core steps (no contacts,
+/// servos resting, nothing scored); and timed episodes taken apart,
+/// medians of each part.
 fn time_core(
     robot: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
     reps: usize,
     revolve2: Option<f64>,
-    rapier_s: f64,
+    rapier: &PhysicsSettings,
 ) {
     let mut whole = Vec::new();
     let mut bare = Vec::new();
     let mut parts = Vec::new();
+    let mut ratios = Vec::new();
     for _ in 0..reps.max(3) * 2 {
+        let start = Instant::now();
+        let _ = run(robot, scenario, rapier, RunOptions::default());
+        let rapier_s = start.elapsed().as_secs_f64();
         let start = Instant::now();
         let outcome = run(robot, scenario, settings, RunOptions::default());
         whole.push(start.elapsed().as_secs_f64());
+        ratios.push(rapier_s / whole[whole.len() - 1]);
         assert!(
             outcome.evaluation.status.is_ok(),
             "{:?}",
@@ -367,9 +375,9 @@ fn time_core(
         format!(", {:.1}× faster than Revolve2", r / whole)
     });
     println!(
-        "  the articulated core (the default): {:.2} ms per evaluation (median), {:.2}× faster than rapier{against}",
+        "  the articulated core (the default): {:.2} ms per evaluation (median){against}; rapier ÷ core, evaluation by evaluation: {} pairs",
         whole * 1e3,
-        rapier_s / whole
+        spread(&ratios)
     );
     println!(
         "  bare core steps on the same robot: {:.2} ms ({:.2} µs per 5 ms step); whole evaluation ÷ bare core steps = {:.2}",
@@ -378,6 +386,17 @@ fn time_core(
         whole / bare
     );
     println!("  {}", where_the_time_goes(&parts));
+}
+
+/// "median (min–max) of N": a ratio's spread over its pairs.
+fn spread(ratios: &[f64]) -> String {
+    format!(
+        "{:.2} ({:.2}–{:.2}) of {}",
+        median(ratios.to_vec()),
+        ratios.iter().copied().fold(f64::INFINITY, f64::min),
+        ratios.iter().copied().fold(0.0, f64::max),
+        ratios.len()
+    )
 }
 
 /// The parts of timed core episodes as shares of their total (medians).

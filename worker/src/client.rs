@@ -222,6 +222,15 @@ impl ConnectArgs {
     /// The options for a worker with `slots` slots dialling `master`; the
     /// default name is `<host>:<pid>` followed by `name_suffix`.
     pub fn options(self, master: String, slots: u32, name_suffix: &str) -> Result<WorkerOptions> {
+        // A URL that can never connect is refused now, not retried.
+        if !(master.starts_with("http://") || master.starts_with("https://")) {
+            bail!(
+                "--master {master:?} has no scheme: write http://{master} (or https://{master} with --tls-ca)"
+            );
+        }
+        if let Err(e) = tonic::transport::Endpoint::from_shared(master.clone()) {
+            bail!("--master {master:?} is not a URL ({e}); expected http://host:port");
+        }
         if master.starts_with("https://") && self.tls_ca.is_none() {
             bail!("an https:// master needs --tls-ca: the CA certificate that signed the master's");
         }
@@ -244,6 +253,24 @@ impl ConnectArgs {
             watch_stdin: self.watch_stdin,
         })
     }
+}
+
+/// An error and its causes on one line, each cause once: some errors
+/// (tonic's transport errors) already print their source, which `{:#}`
+/// would print again.
+pub fn error_text(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let part = cause.to_string();
+        if text.contains(&part) {
+            continue;
+        }
+        if !text.is_empty() {
+            text += ": ";
+        }
+        text += &part;
+    }
+    text
 }
 
 /// Why a session ended.
@@ -318,6 +345,7 @@ async fn serve_until_shutdown(
 ) -> Result<()> {
     let mut backoff = Duration::from_millis(100);
     let mut failing_since: Option<Instant> = None;
+    let mut ever_connected = false;
     loop {
         // Each try, connecting included, ends by the retry deadline.
         let left = failing_since.map_or(options.retry_for, |since| {
@@ -327,6 +355,7 @@ async fn serve_until_shutdown(
         let within = left.max(Duration::from_millis(200));
         let outcome = session(options, evaluator.clone(), within, &mut welcomed).await;
         if welcomed {
+            ever_connected = true;
             // It was connected: a new failure starts a new retry period.
             failing_since = None;
             backoff = Duration::from_millis(100);
@@ -361,9 +390,15 @@ async fn serve_until_shutdown(
                     )));
                 }
                 let pause = backoff.min(left);
+                let what = if ever_connected {
+                    "connection to {} lost"
+                } else {
+                    "cannot reach {}"
+                };
                 tracing::warn!(
-                    "connection to {} lost: {e:#}; retrying in {pause:?}",
-                    options.master
+                    "{}: {}; retrying in {pause:?}",
+                    what.replace("{}", &options.master),
+                    error_text(&e)
                 );
                 tokio::time::sleep(pause).await;
                 backoff = (backoff * 2).min(Duration::from_secs(5));

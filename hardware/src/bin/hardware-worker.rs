@@ -136,19 +136,23 @@ struct ReplayArgs {
     genome: PathBuf,
     #[command(flatten)]
     bus: BusArgs,
-    /// The environment whose light the motion is scored under.
-    #[arg(long, default_value = "moving")]
-    environment: Environment,
-    /// Episode length, s.
-    #[arg(long, default_value_t = 5.0)]
-    episode_seconds: f64,
-    /// Control period, s.
-    #[arg(long, default_value_t = 0.05)]
-    control_period: f64,
-    /// Energy cost c of the score.
-    #[arg(long, default_value_t = 0.0)]
-    energy_cost: f64,
-    /// At most this many solar panels (as the run that evolved the genome).
+    /// The environment whose light the motion is scored under (default:
+    /// the run's, for a best.json; else moving). `--environment` is the
+    /// old name.
+    #[arg(long, alias = "environment")]
+    env: Option<Environment>,
+    /// Episode length, s (default: the run's, for a best.json; else 5).
+    #[arg(long)]
+    episode_seconds: Option<f64>,
+    /// Control period, s (default: the run's, for a best.json; else 0.05).
+    #[arg(long)]
+    control_period: Option<f64>,
+    /// Energy cost c of the score (default: the run's, for a best.json;
+    /// else 0).
+    #[arg(long)]
+    energy_cost: Option<f64>,
+    /// At most this many solar panels (default: the run's cap, for a
+    /// best.json; else the lab inventory's 5).
     #[arg(long)]
     max_solar: Option<u32>,
     /// Wall seconds per model second: 2 runs the controller at half speed.
@@ -200,6 +204,8 @@ fn main() -> std::process::ExitCode {
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
+        // Colour only for a terminal: a redirected log stays plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     let stop = Arc::new(AtomicBool::new(false));
@@ -217,7 +223,7 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", pulvinus_worker::client::error_text(&e));
             std::process::ExitCode::FAILURE
         }
     }
@@ -290,21 +296,84 @@ fn scan(args: &BusArgs, first: u8, last: u8) -> Result<()> {
     Ok(())
 }
 
+/// The scenario to replay under: a run's best.json carries its run's
+/// (environment, panel cap, episode, control period, energy cost), which
+/// the flags override with a note; a bare genome gets the defaults, and a
+/// note says so.
+fn replay_scenario(args: &ReplayArgs, text: &str) -> Result<Scenario> {
+    let stored = serde_json::from_str::<serde_json::Value>(text)
+        .ok()
+        .and_then(|v| v.get("scenario").cloned())
+        .map(serde_json::from_value::<Scenario>)
+        .transpose()
+        .with_context(|| format!("the scenario in {}", args.genome.display()))?;
+    let from_run = stored.is_some();
+    let mut scenario = stored.unwrap_or_default();
+    if !from_run {
+        eprintln!(
+            "note: {} is a bare genome: replaying it under the default scenario ({} environment, up to {} panels, {} s) unless flags say otherwise",
+            args.genome.display(),
+            scenario.environment,
+            scenario.caps.solar,
+            scenario.episode_seconds
+        );
+    }
+    let note = |what: &str, run: String| {
+        if from_run {
+            eprintln!("note: {what} overrides the run's {run}");
+        }
+    };
+    if let Some(e) = args.env.filter(|e| *e != scenario.environment) {
+        note(
+            &format!("--env {e}"),
+            format!("{} environment", scenario.environment),
+        );
+        scenario.environment = e;
+    }
+    if let Some(k) = args.max_solar.filter(|k| *k != scenario.caps.solar) {
+        note(
+            &format!("--max-solar {k}"),
+            format!("cap of {} panels", scenario.caps.solar),
+        );
+        scenario.caps = Caps::with_max_solar(k)?;
+    }
+    if let Some(s) = args
+        .episode_seconds
+        .filter(|s| *s != scenario.episode_seconds)
+    {
+        note(
+            &format!("--episode-seconds {s}"),
+            format!("{} s episode", scenario.episode_seconds),
+        );
+        scenario.episode_seconds = s;
+    }
+    if let Some(p) = args
+        .control_period
+        .filter(|p| *p != scenario.control_period)
+    {
+        note(
+            &format!("--control-period {p}"),
+            format!("{} s control period", scenario.control_period),
+        );
+        scenario.control_period = p;
+    }
+    if let Some(c) = args.energy_cost.filter(|c| *c != scenario.energy_cost) {
+        note(
+            &format!("--energy-cost {c}"),
+            format!("energy cost {}", scenario.energy_cost),
+        );
+        scenario.energy_cost = c;
+    }
+    scenario.validate()?;
+    Ok(scenario)
+}
+
 fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
     let genome =
         Genome::load(&args.genome).with_context(|| format!("loading {}", args.genome.display()))?;
-    let caps = match args.max_solar {
-        Some(k) => Caps::with_max_solar(k)?,
-        None => Caps::inventory(),
-    };
-    let scenario = Scenario {
-        environment: args.environment,
-        episode_seconds: args.episode_seconds,
-        control_period: args.control_period,
-        energy_cost: args.energy_cost,
-        caps,
-    };
-    scenario.validate()?;
+    let text = std::fs::read_to_string(&args.genome)
+        .with_context(|| format!("reading {}", args.genome.display()))?;
+    let scenario = replay_scenario(args, &text)?;
     let plan = pulvinus_common::develop(&genome, scenario.environment, &scenario.caps)
         .with_context(|| format!("developing {}", args.genome.display()))?;
     if plan.servo_count() == 0 {
@@ -313,10 +382,10 @@ fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
     let map = load_map(args.map.as_deref(), &plan)?;
     let mut bus = args.bus.open()?;
     eprintln!(
-        "replaying {} ({} servos, {} panels) on {} for {} s × {}",
+        "replaying {} ({}, {}) on {} for {} s × {}",
         args.genome.display(),
-        plan.servo_count(),
-        plan.panels.len(),
+        pulvinus_common::text::count(plan.servo_count() as u64, "servo"),
+        pulvinus_common::text::count(plan.panels.len() as u64, "panel"),
         args.bus.port,
         scenario.episode_seconds,
         args.time_scale
