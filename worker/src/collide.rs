@@ -380,6 +380,12 @@ impl Detector {
                     prediction as f32,
                     &mut pair.manifold,
                 );
+                if pair.manifold.points.is_empty() {
+                    // Apart, if nearer than their spheres say: the
+                    // separating-axis gap is a lower bound on the boxes'
+                    // distance (less room for parry's f32).
+                    *margin = margin.max(separation(&pos12, &first.cuboid, cuboid2) - prediction);
+                }
                 let n = pair.manifold.local_n1;
                 let normal = pose1.0 * Vector3::new(n.x as f64, n.y as f64, n.z as f64);
                 for point in &pair.manifold.points {
@@ -396,6 +402,21 @@ impl Detector {
             }
         }
     }
+}
+
+/// A lower bound on the distance between two boxes (`pos12`: the second
+/// in the first's frame), m: the largest gap along any separating axis
+/// (the faces' normals and the edges' cross products, as parry's SAT finds
+/// them), less a margin for its f32 arithmetic. Not positive when they
+/// touch.
+fn separation(pos12: &Pose, cuboid1: &Cuboid, cuboid2: &Cuboid) -> f64 {
+    use rapier3d::parry::query::sat;
+    let faces1 = sat::cuboid_cuboid_find_local_separating_normal_oneway(cuboid1, cuboid2, pos12).0;
+    let faces2 =
+        sat::cuboid_cuboid_find_local_separating_normal_oneway(cuboid2, cuboid1, &pos12.inverse())
+            .0;
+    let edges = sat::cuboid_cuboid_find_local_separating_edge_twoway(cuboid1, cuboid2, pos12).0;
+    faces1.max(faces2).max(edges) as f64 - 1e-5
 }
 
 /// A frame given by its rotation matrix and origin, as rapier's pose.
