@@ -238,6 +238,27 @@ fn engine_core_is_the_core_behind_the_simulator() {
     assert!(compared >= 3, "only {compared} robots harvested light");
 }
 
+/// A random robot with 1–8 servos in `environment` and its episode on
+/// the core, or None if it has no servos or its episode was not `ok`.
+fn random_episode(
+    v: &Variation,
+    rng: &mut SeededRng,
+    environment: Environment,
+    settings: &PhysicsSettings,
+) -> Option<(BodyPlan, pulvinus_worker::articulated::CoreOutcome)> {
+    let g = v.random_genome(&DEFAULT_LAYOUT, rng);
+    let plan = develop(&g, environment, &Caps::inventory()).unwrap();
+    if plan.joints.is_empty() || plan.joints.len() > 8 {
+        return None;
+    }
+    let scenario = Scenario {
+        environment,
+        ..Scenario::default()
+    };
+    let outcome = pulvinus_worker::articulated::episode(&plan, &scenario, settings, 5).unwrap();
+    outcome.evaluation.status.is_ok().then_some((plan, outcome))
+}
+
 /// The core's own collision detector finds the contact points rapier's
 /// pipeline finds (the simulator's filtered colliders on kinematic bodies),
 /// at the poses random robots take in their episodes, in every environment:
@@ -264,20 +285,9 @@ fn the_core_finds_the_contacts_rapier_finds() {
     let environments = Environment::ALL;
     while poses < 1000 {
         let environment = environments[poses % environments.len()];
-        let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
-        let plan = develop(&g, environment, &Caps::inventory()).unwrap();
-        if plan.joints.is_empty() || plan.joints.len() > 8 {
+        let Some((plan, outcome)) = random_episode(&v, &mut rng, environment, &settings) else {
             continue;
-        }
-        let scenario = Scenario {
-            environment,
-            ..Scenario::default()
         };
-        let outcome =
-            pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
-        if !outcome.evaluation.status.is_ok() {
-            continue;
-        }
         for step in outcome.trace.steps.iter().step_by(37) {
             poses += 1;
             let ours: Vec<_> = contact_points(&plan, &settings, &step.angles, false)
@@ -330,20 +340,9 @@ fn margins_carried_over_steps_find_every_point() {
     let environments = Environment::ALL;
     while robots < 100 {
         let environment = environments[robots % environments.len()];
-        let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
-        let plan = develop(&g, environment, &Caps::inventory()).unwrap();
-        if plan.joints.is_empty() || plan.joints.len() > 8 {
+        let Some((plan, outcome)) = random_episode(&v, &mut rng, environment, &settings) else {
             continue;
-        }
-        let scenario = Scenario {
-            environment,
-            ..Scenario::default()
         };
-        let outcome =
-            pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
-        if !outcome.evaluation.status.is_ok() {
-            continue;
-        }
         robots += 1;
         let tree = Tree::new(&plan, |j| servo(&plan, j)).unwrap();
         let mut kept = Detector::new(&plan, 0.002);

@@ -46,6 +46,39 @@ fn angles(outcome: &Outcome) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// The core's episode of `plan`, which must end `ok`.
+fn ok_on_core(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+) -> pulvinus_worker::articulated::CoreOutcome {
+    let core = pulvinus_worker::articulated::episode(plan, scenario, settings, 5).unwrap();
+    assert!(
+        core.evaluation.status.is_ok(),
+        "{:?}",
+        core.evaluation.status
+    );
+    core
+}
+
+/// MuJoCo's runs of robots the core ran, driven by the core's targets.
+fn on_mujoco(
+    robots: &[(
+        BodyPlan,
+        Scenario,
+        pulvinus_worker::articulated::CoreOutcome,
+    )],
+    settings: &PhysicsSettings,
+) -> Vec<mujoco::MujocoRun> {
+    let jobs = robots
+        .iter()
+        .map(|(plan, scenario, core)| {
+            mujoco::job(plan, settings, scenario.control_period, &core.trace)
+        })
+        .collect();
+    mujoco::run(jobs).1
+}
+
 /// The saturated arm against the Lagrangian reference under `settings`:
 /// the worst servo difference through the first 0.6 s, and at rest (the
 /// end of a 2 s episode), degrees.
@@ -337,23 +370,12 @@ fn the_articulated_core_with_contacts_follows_mujoco() {
             episode_seconds: 3.0,
             ..Scenario::default()
         };
-        let core = pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
-        assert!(
-            core.evaluation.status.is_ok(),
-            "{:?}",
-            core.evaluation.status
-        );
+        let core = ok_on_core(&plan, &scenario, &settings);
         if core.contact_steps > 0 {
             robots.push((plan, scenario, core));
         }
     }
-    let jobs = robots
-        .iter()
-        .map(|(plan, scenario, core)| {
-            mujoco::job(plan, &settings, scenario.control_period, &core.trace)
-        })
-        .collect();
-    let (_, runs) = mujoco::run(jobs);
+    let runs = on_mujoco(&robots, &settings);
     let fine = |solver_iterations| PhysicsSettings {
         solver_iterations,
         ..PhysicsSettings::reference()
@@ -478,21 +500,10 @@ fn fitness_ranks_follow_mujoco() {
             environment,
             ..Scenario::default()
         };
-        let core = pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
-        assert!(
-            core.evaluation.status.is_ok(),
-            "{:?}",
-            core.evaluation.status
-        );
+        let core = ok_on_core(&plan, &scenario, &settings);
         robots.push((plan, scenario, core));
     }
-    let jobs = robots
-        .iter()
-        .map(|(plan, scenario, core)| {
-            mujoco::job(plan, &settings, scenario.control_period, &core.trace)
-        })
-        .collect();
-    let (_, runs) = mujoco::run(jobs);
+    let runs = on_mujoco(&robots, &settings);
     let (mut ours, mut theirs) = (Vec::new(), Vec::new());
     for ((plan, scenario, core), reference) in robots.iter().zip(&runs) {
         let steps: Vec<(Vec<f64>, Vec<f64>)> = core
