@@ -409,6 +409,33 @@ impl Conditions {
     }
 }
 
+/// What a run is about to do, said before it starts (a bare `master` is a
+/// whole paper-length run).
+fn announce(config: &run::RunConfig, out: &std::path::Path, exec: &ExecArgs) -> String {
+    let on = match (exec.threads, exec.workers) {
+        (Some(t), _) => count(t as u64, "thread"),
+        (None, Some(0)) => "remote workers only".to_string(),
+        (None, Some(w)) => count(w as u64, "local worker"),
+        (None, None) => count(
+            std::thread::available_parallelism().map_or(1, |n| n.get()) as u64,
+            "local worker",
+        ),
+    };
+    let scenario = &config.scenario;
+    format!(
+        "starting a run of {} (population {}, seed {}) in the {} environment, up to {}, energy cost {}, on {}, into {}; Ctrl-C stops after the current round and `master resume {}` continues",
+        count(config.ga.budget, "evaluation"),
+        config.ga.population,
+        config.seed,
+        scenario.environment,
+        count(scenario.caps.solar as u64, "panel"),
+        scenario.energy_cost,
+        on,
+        out.display(),
+        out.display()
+    )
+}
+
 fn summary(plan: &pulvinus_common::BodyPlan) -> String {
     let kinds: Vec<String> = plan
         .counts
@@ -659,8 +686,18 @@ fn run(cli: Cli) -> Result<()> {
                 args.validate_on_hardware.is_none() || args.exec.listen.is_some(),
                 "--validate-on-hardware needs --listen: the hardware worker joins there"
             );
-            let evaluators = Evaluators::start(&args.exec)?;
             let existing = args.out.join(store::DATABASE).exists();
+            // Refused before any worker starts.
+            anyhow::ensure!(
+                !existing || args.resume_existing,
+                "{} already holds a run; continue it with `master resume {}` or choose another --out",
+                args.out.display(),
+                args.out.display()
+            );
+            if !existing {
+                eprintln!("{}", announce(&config, &args.out, &args.exec));
+            }
+            let evaluators = Evaluators::start(&args.exec)?;
             let result = if args.resume_existing && existing {
                 eprintln!("{} holds a run; resuming it", args.out.display());
                 run::resume(&args.out, &evaluators.execution)

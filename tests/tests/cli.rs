@@ -272,10 +272,27 @@ fn redirected_logs_are_plain_text_and_counts_read_right() {
         .arg(dir.path().join("run")));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
+    // It said what it was about to do, before anything else.
+    assert!(
+        stderr.lines().next().is_some_and(|l| l.starts_with(
+            "starting a run of 12 evaluations (population 12, seed 0) in the moving environment, up to 1 panel, energy cost 0, on 1 local worker"
+        )),
+        "{stderr}"
+    );
     assert!(
         !stderr.contains('\u{1b}'),
         "colour codes in a piped log:\n{stderr}"
     );
+    // A second run into the same directory is refused before any worker
+    // starts.
+    let again = run(master()
+        .args(["run", "--evaluations", "12", "--population", "12"])
+        .arg("--out")
+        .arg(dir.path().join("run")));
+    let refused = String::from_utf8_lossy(&again.stderr);
+    assert!(!again.status.success());
+    assert!(refused.contains("already holds a run"), "{refused}");
+    assert!(!refused.contains("worker"), "{refused}");
     assert!(
         stderr.contains("1 worker,") || stderr.contains("1 worker "),
         "{stderr}"

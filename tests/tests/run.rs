@@ -233,7 +233,11 @@ fn a_runs_best_robot_is_rebuilt_under_the_runs_own_scenario() {
     assert!(summary.contains("in the blocked environment"), "{summary}");
     let panels: u32 = summary
         .split(", ")
-        .find_map(|part| part.strip_suffix(" panels in the blocked environment\n"))
+        .find_map(|part| {
+            // "1 panel" or "0 panels".
+            part.strip_suffix(" panels in the blocked environment\n")
+                .or_else(|| part.strip_suffix(" panel in the blocked environment\n"))
+        })
         .and_then(|n| n.trim().parse().ok())
         .unwrap_or_else(|| panic!("{summary}"));
     assert!(panels <= 1, "{summary}");
