@@ -25,12 +25,20 @@ pub struct Exposure {
 pub struct LightProbe<'a> {
     plan: &'a BodyPlan,
     obstacles: Vec<Obb>,
-    /// Each segment's boxes (indices into the plan's shapes) and a sphere
-    /// around them at rest (centre, squared radius): a ray that passes
+    /// Each segment's boxes with a sphere around them: a ray that passes
     /// outside a segment's sphere is not tested against its boxes. The
     /// culling leaves every result as it was; it only skips tests that
     /// would miss.
-    segments: Vec<(usize, Point3<f64>, f64, Vec<usize>)>,
+    segments: Vec<SegmentBound>,
+}
+
+/// A segment's boxes and a sphere around them at rest.
+struct SegmentBound {
+    segment: usize,
+    centre: Point3<f64>,
+    radius2: f64,
+    /// Indices into the plan's shapes.
+    shapes: Vec<usize>,
 }
 
 impl<'a> LightProbe<'a> {
@@ -55,7 +63,12 @@ impl<'a> LightProbe<'a> {
                     (obb.pose.translation.vector - centre).norm() + obb.half_extents.norm()
                 })
                 .fold(0.0, f64::max);
-            segments.push((segment, Point3::from(centre), radius * radius, shapes));
+            segments.push(SegmentBound {
+                segment,
+                centre: Point3::from(centre),
+                radius2: radius * radius,
+                shapes,
+            });
         }
         LightProbe {
             plan,
@@ -73,7 +86,7 @@ impl<'a> LightProbe<'a> {
         let spheres: Vec<(Point3<f64>, f64)> = self
             .segments
             .iter()
-            .map(|(s, centre, radius2, _)| (plan.displacement(&poses, *s) * centre, *radius2))
+            .map(|s| (plan.displacement(&poses, s.segment) * s.centre, s.radius2))
             .collect();
         let mut exposure = Exposure {
             normals: Vec::with_capacity(plan.panels.len()),
@@ -102,7 +115,7 @@ impl<'a> LightProbe<'a> {
                 };
                 let blocked = self.segments.iter().zip(&spheres).any(|(s, sphere)| {
                     ray_passes_sphere(&from, &direction, distance, &sphere.0, sphere.1)
-                        && s.3.iter().any(|&i| hits(&shapes[i]))
+                        && s.shapes.iter().any(|&i| hits(&shapes[i]))
                 }) || self.obstacles.iter().any(hits);
                 if !blocked {
                     visible += 1;

@@ -412,14 +412,10 @@ impl Conditions {
 /// What a run is about to do, said before it starts (a bare `master` is a
 /// whole paper-length run).
 fn announce(config: &run::RunConfig, out: &std::path::Path, exec: &ExecArgs) -> String {
-    let on = match (exec.threads, exec.workers) {
+    let on = match (exec.threads, exec.local_workers()) {
         (Some(t), _) => count(t as u64, "thread"),
-        (None, Some(0)) => "remote workers only".to_string(),
-        (None, Some(w)) => count(w as u64, "local worker"),
-        (None, None) => count(
-            std::thread::available_parallelism().map_or(1, |n| n.get()) as u64,
-            "local worker",
-        ),
+        (None, 0) => "remote workers only".to_string(),
+        (None, w) => count(w as u64, "local worker"),
     };
     let scenario = &config.scenario;
     format!(
@@ -476,6 +472,14 @@ struct Evaluators {
     locals: Option<cluster::LocalWorkers>,
 }
 
+impl ExecArgs {
+    /// The local worker processes to start: `--workers`, or one per core.
+    fn local_workers(&self) -> usize {
+        self.workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+    }
+}
+
 impl Evaluators {
     fn start(args: &ExecArgs) -> Result<Self> {
         let mut execution = run::Execution::default();
@@ -505,8 +509,7 @@ impl Evaluators {
                 locals: None,
             });
         }
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let local = args.workers.unwrap_or(cores);
+        let local = args.local_workers();
         if let Some(listen) = args.listen
             && !listen.ip().is_loopback()
             && args.token.as_deref().unwrap_or("").is_empty()
@@ -688,12 +691,9 @@ fn run(cli: Cli) -> Result<()> {
             );
             let existing = args.out.join(store::DATABASE).exists();
             // Refused before any worker starts.
-            anyhow::ensure!(
-                !existing || args.resume_existing,
-                "{} already holds a run; continue it with `master resume {}` or choose another --out",
-                args.out.display(),
-                args.out.display()
-            );
+            if !args.resume_existing {
+                store::RunStore::refuse_existing(&args.out)?;
+            }
             if !existing {
                 eprintln!("{}", announce(&config, &args.out, &args.exec));
             }

@@ -201,19 +201,26 @@ impl RunStore {
         dir.join(DATABASE)
     }
 
-    /// Creates a new run store in `dir` with its configuration (JSON).
-    /// Refuses if the directory already holds a run.
-    pub fn create(dir: &Path, config_json: &str) -> Result<Self> {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating run directory {}", dir.display()))?;
-        let path = Self::path(dir);
-        if path.exists() {
+    /// Refuses a directory that already holds a run (before anything
+    /// starts, and again on creation).
+    pub fn refuse_existing(dir: &Path) -> Result<()> {
+        if Self::path(dir).exists() {
             bail!(
                 "{} already holds a run; continue it with `master resume {}` or choose another --out",
                 dir.display(),
                 dir.display()
             );
         }
+        Ok(())
+    }
+
+    /// Creates a new run store in `dir` with its configuration (JSON).
+    /// Refuses if the directory already holds a run.
+    pub fn create(dir: &Path, config_json: &str) -> Result<Self> {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating run directory {}", dir.display()))?;
+        Self::refuse_existing(dir)?;
+        let path = Self::path(dir);
         // Built under a temporary name and renamed into place once complete,
         // so a crash during creation never leaves a half-made run.db behind.
         let fresh = dir.join(format!("{DATABASE}.creating"));

@@ -136,7 +136,7 @@ fn replay_prints_measured_beside_simulated_and_writes_traces() {
     };
     let noted = replayed(&genome, &["--env", "stationary"]);
     assert!(
-        noted.contains("--env stationary overrides the run's moving environment"),
+        noted.contains("--env stationary overrides the run's environment (moving)"),
         "{noted}"
     );
     assert!(!noted.contains("bare genome"), "{noted}");

@@ -171,25 +171,12 @@ fn main() {
         ratios.push(core_rates[core_rates.len() - 1] / rates[rates.len() - 1]);
     }
     let core_rate = median(core_rates);
-    let parts: Vec<articulated::CoreTiming> = plans
-        .iter()
-        .filter_map(|plan| {
-            articulated::timed_episode(plan, &scenario, &core, core.core_substeps())
-                .ok()
-                .map(|o| o.timing)
-        })
-        .collect();
-    let summed =
-        |f: fn(&articulated::CoreTiming) -> Duration| -> Duration { parts.iter().map(f).sum() };
-    let whole_run = articulated::CoreTiming {
-        control: summed(|p| p.control),
-        dynamics: summed(|p| p.dynamics),
-        detection: summed(|p| p.detection),
-        contacts: summed(|p| p.contacts),
-        watch: summed(|p| p.watch),
-        scoring: summed(|p| p.scoring),
-        total: summed(|p| p.total),
-    };
+    let mut whole_run = articulated::CoreTiming::default();
+    for plan in &plans {
+        if let Ok(o) = articulated::timed_episode(plan, &scenario, &core, core.core_substeps()) {
+            whole_run += o.timing;
+        }
+    }
     println!(
         "  the articulated core (the default): {core_rate:.1} evaluations/s on one core (median of {reps}; {:.2} ms each); {}",
         1000.0 / core_rate,

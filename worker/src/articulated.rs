@@ -1040,6 +1040,18 @@ pub struct CoreTiming {
     pub total: Duration,
 }
 
+impl std::ops::AddAssign for CoreTiming {
+    fn add_assign(&mut self, o: CoreTiming) {
+        self.control += o.control;
+        self.dynamics += o.dynamics;
+        self.detection += o.detection;
+        self.contacts += o.contacts;
+        self.watch += o.watch;
+        self.scoring += o.scoring;
+        self.total += o.total;
+    }
+}
+
 /// A clock read only when timing is asked for.
 fn now(timed: bool) -> Option<Instant> {
     timed.then(Instant::now)

@@ -391,15 +391,11 @@ async fn serve_until_shutdown(
                 }
                 let pause = backoff.min(left);
                 let what = if ever_connected {
-                    "connection to {} lost"
+                    format!("connection to {} lost", options.master)
                 } else {
-                    "cannot reach {}"
+                    format!("cannot reach {}", options.master)
                 };
-                tracing::warn!(
-                    "{}: {}; retrying in {pause:?}",
-                    what.replace("{}", &options.master),
-                    error_text(&e)
-                );
+                tracing::warn!("{what}: {}; retrying in {pause:?}", error_text(&e));
                 tokio::time::sleep(pause).await;
                 backoff = (backoff * 2).min(Duration::from_secs(5));
             }

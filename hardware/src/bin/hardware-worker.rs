@@ -318,61 +318,70 @@ fn replay_scenario(args: &ReplayArgs, text: &str) -> Result<Scenario> {
             scenario.episode_seconds
         );
     }
-    let note = |what: &str, run: String| {
-        if from_run {
-            eprintln!("note: {what} overrides the run's {run}");
+    // A flag that differs from the run's value takes its place, noted.
+    fn take<T: PartialEq + std::fmt::Display + Copy>(
+        flag: Option<T>,
+        value: &mut T,
+        name: &str,
+        what: &str,
+        from_run: bool,
+    ) {
+        if let Some(v) = flag.filter(|v| v != value) {
+            if from_run {
+                eprintln!("note: --{name} {v} overrides the run's {what} ({value})");
+            }
+            *value = v;
         }
-    };
-    if let Some(e) = args.env.filter(|e| *e != scenario.environment) {
-        note(
-            &format!("--env {e}"),
-            format!("{} environment", scenario.environment),
-        );
-        scenario.environment = e;
     }
-    if let Some(k) = args.max_solar.filter(|k| *k != scenario.caps.solar) {
-        note(
-            &format!("--max-solar {k}"),
-            format!("cap of {} panels", scenario.caps.solar),
-        );
-        scenario.caps = Caps::with_max_solar(k)?;
-    }
-    if let Some(s) = args
-        .episode_seconds
-        .filter(|s| *s != scenario.episode_seconds)
-    {
-        note(
-            &format!("--episode-seconds {s}"),
-            format!("{} s episode", scenario.episode_seconds),
-        );
-        scenario.episode_seconds = s;
-    }
-    if let Some(p) = args
-        .control_period
-        .filter(|p| *p != scenario.control_period)
-    {
-        note(
-            &format!("--control-period {p}"),
-            format!("{} s control period", scenario.control_period),
-        );
-        scenario.control_period = p;
-    }
-    if let Some(c) = args.energy_cost.filter(|c| *c != scenario.energy_cost) {
-        note(
-            &format!("--energy-cost {c}"),
-            format!("energy cost {}", scenario.energy_cost),
-        );
-        scenario.energy_cost = c;
+    let mut solar = scenario.caps.solar;
+    take(
+        args.env,
+        &mut scenario.environment,
+        "env",
+        "environment",
+        from_run,
+    );
+    take(
+        args.max_solar,
+        &mut solar,
+        "max-solar",
+        "panel cap",
+        from_run,
+    );
+    take(
+        args.episode_seconds,
+        &mut scenario.episode_seconds,
+        "episode-seconds",
+        "episode length in s",
+        from_run,
+    );
+    take(
+        args.control_period,
+        &mut scenario.control_period,
+        "control-period",
+        "control period in s",
+        from_run,
+    );
+    take(
+        args.energy_cost,
+        &mut scenario.energy_cost,
+        "energy-cost",
+        "energy cost",
+        from_run,
+    );
+    if solar != scenario.caps.solar {
+        scenario.caps = Caps::with_max_solar(solar)?;
     }
     scenario.validate()?;
     Ok(scenario)
 }
 
 fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
-    let genome =
-        Genome::load(&args.genome).with_context(|| format!("loading {}", args.genome.display()))?;
-    let text = std::fs::read_to_string(&args.genome)
-        .with_context(|| format!("reading {}", args.genome.display()))?;
+    let text =
+        pulvinus_common::read_text_bounded(&args.genome, pulvinus_common::genome::MAX_GENOME_BYTES)
+            .with_context(|| format!("loading {}", args.genome.display()))?;
+    let genome = Genome::from_json_or_best(&text)
+        .with_context(|| format!("loading {}", args.genome.display()))?;
     let scenario = replay_scenario(args, &text)?;
     let plan = pulvinus_common::develop(&genome, scenario.environment, &scenario.caps)
         .with_context(|| format!("developing {}", args.genome.display()))?;
