@@ -82,12 +82,18 @@ impl<'a> LightProbe<'a> {
     pub fn expose(&self, angles: &[f64], light: &Point3<f64>) -> Exposure {
         let plan = self.plan;
         let poses = plan.segment_poses(angles);
-        let shapes = plan.shapes_at(angles);
+        let moves: Vec<_> = (0..plan.segments.len())
+            .map(|s| plan.displacement(&poses, s))
+            .collect();
         let spheres: Vec<(Point3<f64>, f64)> = self
             .segments
             .iter()
-            .map(|s| (plan.displacement(&poses, s.segment) * s.centre, s.radius2))
+            .map(|s| (moves[s.segment] * s.centre, s.radius2))
             .collect();
+        // The robot's boxes where `angles` put them, each moved the first
+        // time a ray comes near it (most never are): the same boxes as
+        // `BodyPlan::shapes_at`.
+        let mut shapes: Vec<Option<Obb>> = vec![None; plan.shapes.len()];
         let mut exposure = Exposure {
             normals: Vec::with_capacity(plan.panels.len()),
             visible_rays: Vec::with_capacity(plan.panels.len()),
@@ -115,7 +121,12 @@ impl<'a> LightProbe<'a> {
                 };
                 let blocked = self.segments.iter().zip(&spheres).any(|(s, sphere)| {
                     ray_passes_sphere(&from, &direction, distance, &sphere.0, sphere.1)
-                        && s.shapes.iter().any(|&i| hits(&shapes[i]))
+                        && s.shapes.iter().any(|&i| {
+                            let shape = &plan.shapes[i];
+                            hits(shapes[i].get_or_insert_with(|| {
+                                shape.obb.transformed(&moves[shape.segment])
+                            }))
+                        })
                 }) || self.obstacles.iter().any(hits);
                 if !blocked {
                     visible += 1;

@@ -141,6 +141,9 @@ pub struct Kinematics {
     /// Angular velocity, and the velocity of the centre of mass.
     pub angular_velocity: [Vector3<f64>; MAX_JOINTS],
     pub velocity: [Vector3<f64>; MAX_JOINTS],
+    /// The inertia about the centre of mass in world axes (R·I·Rᵀ), for
+    /// the mass matrix and the bias alike.
+    pub inertia: [Matrix3<f64>; MAX_JOINTS],
 }
 
 /// The state that moves: joint angles and velocities.
@@ -295,6 +298,7 @@ impl Tree {
             centre: [Vector3::zeros(); MAX_JOINTS],
             angular_velocity: [Vector3::zeros(); MAX_JOINTS],
             velocity: [Vector3::zeros(); MAX_JOINTS],
+            inertia: [Matrix3::zeros(); MAX_JOINTS],
         };
         for j in 0..self.n {
             let (parent_rotation, parent_origin, parent_omega, parent_centre, parent_velocity) =
@@ -319,6 +323,7 @@ impl Tree {
             k.rotation[j] = frame * rot_x(state.angle[j]);
             k.origin[j] = parent_origin + parent_rotation * self.rest_origin[j];
             k.centre[j] = k.origin[j] + k.rotation[j] * self.centre[j];
+            k.inertia[j] = k.rotation[j] * self.inertia[j] * k.rotation[j].transpose();
             k.angular_velocity[j] = parent_omega + k.axis[j] * state.velocity[j];
             // The hinge moves with the parent; the centre turns about it.
             let hinge_velocity =
@@ -334,19 +339,17 @@ impl Tree {
         // Composite of each subtree: mass, centre, inertia about that centre.
         let mut mass = [0.0; MAX_JOINTS];
         let mut centre = [Vector3::zeros(); MAX_JOINTS];
-        let mut inertia = [Matrix3::zeros(); MAX_JOINTS];
         for j in 0..self.n {
             mass[j] = self.mass[j];
             centre[j] = k.centre[j] * self.mass[j];
-            inertia[j] = k.rotation[j] * self.inertia[j] * k.rotation[j].transpose();
         }
         // First moments and inertias about the world origin, summed leaf to root.
         let about_origin = |m: f64, c: &Vector3<f64>, i: &Matrix3<f64>| {
             i + (Matrix3::identity() * c.dot(c) - c * c.transpose()) * m
         };
         let mut origin_inertia = [Matrix3::zeros(); MAX_JOINTS];
-        for j in 0..self.n {
-            origin_inertia[j] = about_origin(self.mass[j], &k.centre[j], &inertia[j]);
+        for (j, slot) in origin_inertia.iter_mut().enumerate().take(self.n) {
+            *slot = about_origin(self.mass[j], &k.centre[j], &k.inertia[j]);
         }
         for j in (0..self.n).rev() {
             if let Some(p) = self.parent[j] {
@@ -413,7 +416,7 @@ impl Tree {
                 + parent_omega.cross(&parent_omega.cross(&to_hinge));
             let arm = k.centre[j] - k.origin[j];
             accel[j] = hinge_accel + alpha[j].cross(&arm) + omega.cross(&omega.cross(&arm));
-            let inertia = k.rotation[j] * self.inertia[j] * k.rotation[j].transpose();
+            let inertia = k.inertia[j];
             force[j] = (accel[j] - GRAVITY) * self.mass[j];
             // Moment about the hinge point.
             moment[j] = inertia * alpha[j] + omega.cross(&(inertia * omega)) + arm.cross(&force[j]);
@@ -544,8 +547,14 @@ impl Articulated {
         for sub in 0..inner {
             let q = self.state.angle;
             let v0 = self.state.velocity;
-            // The setpoint at the end of this substep.
-            let target = |j: usize| setpoint[j] + slew[j] * h * (sub + 1) as f64;
+            // The setpoints at the end of this substep.
+            let target: [f64; MAX_JOINTS] = std::array::from_fn(|j| {
+                if j < n {
+                    setpoint[j] + slew[j] * h * (sub + 1) as f64
+                } else {
+                    0.0
+                }
+            });
             let momentum = mass * v0 - bias * h;
             let mut velocity = v0;
             // The modes the last solve was made under: if the iterations run
@@ -571,7 +580,7 @@ impl Articulated {
                     let s = &self.tree.servo[j];
                     match modes[j] {
                         Mode::Tracking => {
-                            rhs[j] += h * (s.stiffness * (target(j) - q[j]) + s.damping * slew[j]);
+                            rhs[j] += h * (s.stiffness * (target[j] - q[j]) + s.damping * slew[j]);
                         }
                         Mode::Saturated(t) => rhs[j] += h * t,
                         Mode::AtLimit(limit) => velocity[j] = (limit - q[j]) / h,
@@ -597,12 +606,18 @@ impl Articulated {
                     lap(clock, &mut self.contact_time);
                     impulse
                 };
-                // The joint torques the solution implies (contacts apart).
-                let implied = (mass * velocity - momentum - contact_impulse) / h;
+                // The joint torques the solution implies (contacts apart):
+                // only a joint at a limit needs them.
+                let implied = kinds
+                    .pinned
+                    .iter()
+                    .take(n)
+                    .any(|&p| p)
+                    .then(|| (mass * velocity - momentum - contact_impulse) / h);
                 let mut changed = false;
                 for j in 0..n {
                     let s = &self.tree.servo[j];
-                    let spring = s.stiffness * (target(j) - q[j] - h * velocity[j])
+                    let spring = s.stiffness * (target[j] - q[j] - h * velocity[j])
                         + s.damping * (slew[j] - velocity[j]);
                     let next = q[j] + h * velocity[j];
                     let mode = match modes[j] {
@@ -622,7 +637,7 @@ impl Articulated {
                             // The servo's torque plus the limit's must hold the
                             // joint; the limit can only push away from itself.
                             let servo = spring.clamp(-s.max_torque, s.max_torque);
-                            let stop = implied[j] - servo;
+                            let stop = implied.as_ref().map_or(0.0, |t| t[j]) - servo;
                             let pushes = if limit == s.upper {
                                 stop <= 0.0
                             } else {
@@ -646,7 +661,7 @@ impl Articulated {
                 let s = &self.tree.servo[j];
                 self.torque[j] = match modes[j] {
                     Mode::Saturated(t) => t,
-                    _ => (s.stiffness * (target(j) - q[j] - h * velocity[j])
+                    _ => (s.stiffness * (target[j] - q[j] - h * velocity[j])
                         + s.damping * (slew[j] - velocity[j]))
                         .clamp(-s.max_torque, s.max_torque),
                 };
@@ -895,6 +910,8 @@ struct Reduced {
     factor: [[f64; MAX_JOINTS]; MAX_JOINTS],
     /// False if a pivot was not positive: only for a non-finite state.
     positive: bool,
+    /// Whether any of the tree's joints is pinned (most solves have none).
+    any_pinned: bool,
 }
 
 impl Reduced {
@@ -940,6 +957,7 @@ impl Reduced {
             a: *a,
             factor: f,
             positive,
+            any_pinned: pinned.iter().take(n).any(|&p| p),
         }
     }
 
@@ -950,18 +968,20 @@ impl Reduced {
         }
         let (n, pinned, f) = (self.n, &self.kinds.pinned, &self.factor);
         let mut x = *rhs;
-        for j in (0..n).filter(|&j| pinned[j]) {
-            if v[j] != 0.0 {
-                for i in 0..n {
-                    if i != j {
-                        x[i] -= self.a[(i, j)] * v[j];
+        if self.any_pinned {
+            for j in (0..n).filter(|&j| pinned[j]) {
+                if v[j] != 0.0 {
+                    for i in 0..n {
+                        if i != j {
+                            x[i] -= self.a[(i, j)] * v[j];
+                        }
                     }
                 }
             }
-        }
-        for j in 0..n {
-            if pinned[j] {
-                x[j] = v[j];
+            for j in 0..n {
+                if pinned[j] {
+                    x[j] = v[j];
+                }
             }
         }
         for j in n..MAX_JOINTS {

@@ -313,8 +313,14 @@ impl Detector {
             }
         }
         // Each segment's sphere where it is now.
-        let sphere =
-            |j: usize| self.spheres[j].map(|s| (origin[j] + rotation[j] * s.centre, s.radius));
+        let spheres: [Option<(Vector3<f64>, f64)>; MAX_JOINTS] = std::array::from_fn(|j| {
+            self.spheres
+                .get(j)
+                .copied()
+                .flatten()
+                .map(|s| (origin[j] + rotation[j] * s.centre, s.radius))
+        });
+        let sphere = |j: usize| spheres[j];
         for group in &mut self.groups {
             let (a, b) = (group.joint, group.other);
             let step = moved[a] + if b < MAX_JOINTS { moved[b] } else { 0.0 };
