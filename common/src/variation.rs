@@ -51,6 +51,43 @@ impl Default for Variation {
     }
 }
 
+/// Variation rates that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VariationError {
+    #[error("{field} is {value}; expected a probability, 0 ≤ {field} ≤ 1")]
+    NotAProbability { field: &'static str, value: f64 },
+    #[error("nudge is {0}; expected 0 ≤ nudge ≤ 2 (the width of a parameter's range)")]
+    Nudge(f64),
+    #[error("initial_passes is {0}; expected at most {MAX_INITIAL_PASSES}")]
+    Passes(u32),
+}
+
+/// Most morphology passes a random genome may take (the paper's is 3).
+pub const MAX_INITIAL_PASSES: u32 = 1000;
+
+impl Variation {
+    /// Checks that every rate is a probability and the nudge at most the
+    /// width of a parameter's range.
+    pub fn validate(&self) -> Result<(), VariationError> {
+        for (field, value) in [
+            ("morphology_rate", self.morphology_rate),
+            ("control_rate", self.control_rate),
+            ("crossover_rate", self.crossover_rate),
+        ] {
+            if !(0.0..=1.0).contains(&value) {
+                return Err(VariationError::NotAProbability { field, value });
+            }
+        }
+        if !(0.0..=2.0).contains(&self.nudge) {
+            return Err(VariationError::Nudge(self.nudge));
+        }
+        if self.initial_passes > MAX_INITIAL_PASSES {
+            return Err(VariationError::Passes(self.initial_passes));
+        }
+        Ok(())
+    }
+}
+
 fn random_kind<R: Rng + ?Sized>(rng: &mut R) -> NeuronKind {
     if rng.random_bool(0.5) {
         NeuronKind::Sine {

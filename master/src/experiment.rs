@@ -6,12 +6,20 @@
 //! continues from its last committed round, missing cells start. A cell
 //! that two groups share (the moving light at cost 0 is in both of the
 //! paper's) is run once.
+//!
+//! The output directory remembers its grid (`experiment.json`): running a
+//! changed file into it is refused with the differences listed, so no cell
+//! is ever reported complete under a budget, population, episode or rates
+//! it was not run with. New cells (more seeds, another condition) are
+//! added only when asked (`--add-cells`). Each cell's own stored
+//! configuration is checked against the file too, before it is resumed.
 
 use crate::ga::GaConfig;
 use crate::run::{self, Execution, RunConfig};
 use anyhow::{Context, Result, bail};
 use pulvinus_common::scenario::Scenario;
-use pulvinus_common::{Caps, Environment};
+use pulvinus_common::text::count;
+use pulvinus_common::{Caps, Environment, Variation};
 use pulvinus_worker::PhysicsSettings;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -50,6 +58,18 @@ pub struct Experiment {
     pub evaluations: u64,
     #[serde(default = "paper_population")]
     pub population: usize,
+    /// Episode length T, s.
+    #[serde(default = "paper_episode")]
+    pub episode: f64,
+    /// The variation rates (docs/model.md §5).
+    #[serde(default = "paper_morphology_rate")]
+    pub morphology_rate: f64,
+    #[serde(default = "paper_control_rate")]
+    pub control_rate: f64,
+    #[serde(default = "paper_crossover_rate")]
+    pub crossover_rate: f64,
+    #[serde(default = "paper_nudge")]
+    pub nudge: f64,
     pub seeds: Seeds,
     #[serde(rename = "group")]
     pub groups: Vec<Group>,
@@ -57,6 +77,26 @@ pub struct Experiment {
 
 fn paper_population() -> usize {
     92
+}
+
+fn paper_episode() -> f64 {
+    Scenario::default().episode_seconds
+}
+
+fn paper_morphology_rate() -> f64 {
+    Variation::default().morphology_rate
+}
+
+fn paper_control_rate() -> f64 {
+    Variation::default().control_rate
+}
+
+fn paper_crossover_rate() -> f64 {
+    Variation::default().crossover_rate
+}
+
+fn paper_nudge() -> f64 {
+    Variation::default().nudge
 }
 
 /// One condition of the grid.
@@ -77,7 +117,7 @@ impl Condition {
 }
 
 /// One run of the grid.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Cell {
     pub condition: Condition,
     /// The groups this cell belongs to.
@@ -179,6 +219,13 @@ impl Experiment {
                 crate::ga::MAX_POPULATION
             );
         }
+        Scenario {
+            episode_seconds: self.episode,
+            ..Scenario::default()
+        }
+        .validate()
+        .context("episode")?;
+        self.variation().validate()?;
         if self.evaluations < self.population as u64 {
             bail!(
                 "evaluations = {} is less than population = {}: each run would end before its initial population is evaluated",
@@ -187,6 +234,17 @@ impl Experiment {
             );
         }
         Ok(())
+    }
+
+    /// The variation rates of every cell.
+    pub fn variation(&self) -> Variation {
+        Variation {
+            morphology_rate: self.morphology_rate,
+            control_rate: self.control_rate,
+            crossover_rate: self.crossover_rate,
+            nudge: self.nudge,
+            ..Variation::default()
+        }
     }
 
     pub fn seeds(&self) -> Vec<u64> {
@@ -242,12 +300,14 @@ impl Experiment {
                 environment: cell.condition.environment,
                 energy_cost: cell.condition.energy_cost,
                 caps: Caps::with_max_solar(cell.condition.max_solar)?,
+                episode_seconds: self.episode,
                 ..Scenario::default()
             },
             ga: GaConfig {
                 population: self.population,
                 round_size: self.population,
                 budget: self.evaluations,
+                variation: self.variation(),
                 ..GaConfig::default()
             },
             seed: cell.seed,
@@ -272,25 +332,244 @@ fn grid_physics(cells: &[Cell]) -> Result<PhysicsSettings> {
     }
 }
 
-/// `experiment.json`: what the grid is, for reports.
-#[derive(Serialize)]
-struct Manifest<'a> {
-    name: &'a str,
-    description: &'a str,
+/// `experiment.json`: what the grid is, for reports, and what a file run
+/// into the same directory later is held against. (The settings' keys are
+/// the experiment file's; a manifest written before the episode and rates
+/// could be set has the paper's.)
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Manifest {
+    name: String,
+    description: String,
     evaluations: u64,
     population: usize,
-    cells: &'a [Cell],
+    #[serde(default = "paper_episode")]
+    episode: f64,
+    #[serde(default = "paper_morphology_rate")]
+    morphology_rate: f64,
+    #[serde(default = "paper_control_rate")]
+    control_rate: f64,
+    #[serde(default = "paper_crossover_rate")]
+    crossover_rate: f64,
+    #[serde(default = "paper_nudge")]
+    nudge: f64,
+    cells: Vec<Cell>,
 }
 
-/// Runs (or resumes) every cell of the grid in order.
+/// Name of the grid's manifest in its output directory.
+pub const MANIFEST: &str = "experiment.json";
+
+/// Largest manifest read back: the largest grid's is a few tens of MB.
+const MAX_MANIFEST_BYTES: u64 = 256 << 20;
+
+impl Manifest {
+    fn of(experiment: &Experiment, cells: &[Cell]) -> Manifest {
+        Manifest {
+            name: experiment.name.clone(),
+            description: experiment.description.clone(),
+            evaluations: experiment.evaluations,
+            population: experiment.population,
+            episode: experiment.episode,
+            morphology_rate: experiment.morphology_rate,
+            control_rate: experiment.control_rate,
+            crossover_rate: experiment.crossover_rate,
+            nudge: experiment.nudge,
+            cells: cells.to_vec(),
+        }
+    }
+
+    fn load(path: &Path) -> Result<Manifest> {
+        let text = pulvinus_common::read_text_bounded(path, MAX_MANIFEST_BYTES)
+            .with_context(|| format!("reading {}", path.display()))?;
+        serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a grid's manifest", path.display()))
+    }
+
+    /// What running `new` over a directory made from `self` would change,
+    /// one line each; new cells count only when they are not to be added.
+    fn differences(&self, new: &Manifest, add_cells: bool) -> Vec<String> {
+        let mut out = Vec::new();
+        let mut setting = |key: &str, was: String, now: String| {
+            if was != now {
+                out.push(format!("{key}: {was} in the directory, {now} in the file"));
+            }
+        };
+        setting(
+            "evaluations",
+            self.evaluations.to_string(),
+            new.evaluations.to_string(),
+        );
+        setting(
+            "population",
+            self.population.to_string(),
+            new.population.to_string(),
+        );
+        setting("episode", self.episode.to_string(), new.episode.to_string());
+        setting(
+            "morphology_rate",
+            self.morphology_rate.to_string(),
+            new.morphology_rate.to_string(),
+        );
+        setting(
+            "control_rate",
+            self.control_rate.to_string(),
+            new.control_rate.to_string(),
+        );
+        setting(
+            "crossover_rate",
+            self.crossover_rate.to_string(),
+            new.crossover_rate.to_string(),
+        );
+        setting("nudge", self.nudge.to_string(), new.nudge.to_string());
+        let key = |c: &Cell| format!("{}/seed-{}", c.condition.label(), c.seed);
+        let missing = |from: &[Cell], to: &[Cell]| -> Vec<String> {
+            from.iter()
+                .filter(|c| {
+                    !to.iter()
+                        .any(|d| d.condition == c.condition && d.seed == c.seed)
+                })
+                .map(key)
+                .collect()
+        };
+        let cells = |list: &[String]| {
+            let shown: Vec<&str> = list.iter().take(3).map(String::as_str).collect();
+            let more = if list.len() > 3 { ", …" } else { "" };
+            format!(
+                "{} ({}{more})",
+                count(list.len() as u64, "cell"),
+                shown.join(", ")
+            )
+        };
+        let removed = missing(&self.cells, &new.cells);
+        if !removed.is_empty() {
+            out.push(format!(
+                "{} of the directory {} not in the file",
+                cells(&removed),
+                if removed.len() == 1 { "is" } else { "are" }
+            ));
+        }
+        let added = missing(&new.cells, &self.cells);
+        if !added.is_empty() && !add_cells {
+            out.push(format!(
+                "{} of the file {} new (--add-cells adds them)",
+                cells(&added),
+                if added.len() == 1 { "is" } else { "are" }
+            ));
+        }
+        out
+    }
+}
+
+/// Why a cell's stored run is not the one the file asks for, if it is not:
+/// the settings that differ, one per line.
+fn cell_differences(stored: &RunConfig, wanted: &RunConfig) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut setting = |key: &str, was: String, now: String| {
+        if was != now {
+            out.push(format!("{key}: {was} in its run, {now} in the file"));
+        }
+    };
+    let (s, w) = (&stored.scenario, &wanted.scenario);
+    setting(
+        "evaluations",
+        stored.ga.budget.to_string(),
+        wanted.ga.budget.to_string(),
+    );
+    setting(
+        "population",
+        stored.ga.population.to_string(),
+        wanted.ga.population.to_string(),
+    );
+    setting("seed", stored.seed.to_string(), wanted.seed.to_string());
+    setting(
+        "environment",
+        s.environment.to_string(),
+        w.environment.to_string(),
+    );
+    setting(
+        "max_solar",
+        s.caps.solar.to_string(),
+        w.caps.solar.to_string(),
+    );
+    setting(
+        "energy_cost",
+        s.energy_cost.to_string(),
+        w.energy_cost.to_string(),
+    );
+    setting(
+        "episode",
+        s.episode_seconds.to_string(),
+        w.episode_seconds.to_string(),
+    );
+    let (a, b) = (&stored.ga.variation, &wanted.ga.variation);
+    setting(
+        "morphology_rate",
+        a.morphology_rate.to_string(),
+        b.morphology_rate.to_string(),
+    );
+    setting(
+        "control_rate",
+        a.control_rate.to_string(),
+        b.control_rate.to_string(),
+    );
+    setting(
+        "crossover_rate",
+        a.crossover_rate.to_string(),
+        b.crossover_rate.to_string(),
+    );
+    setting("nudge", a.nudge.to_string(), b.nudge.to_string());
+    if out.is_empty() && (stored.scenario != wanted.scenario || stored.ga != wanted.ga) {
+        out.push("its stored scenario or GA settings differ from the file's".into());
+    }
+    out
+}
+
+/// Refuses to run `experiment` into `out` if `out` holds a grid made from
+/// another file (its manifest's settings or cells differ; new cells are
+/// welcome when `add_cells`), or a cell whose stored run has other
+/// settings than the file gives it. Called before any worker starts.
+pub fn check_directory(experiment: &Experiment, out: &Path, add_cells: bool) -> Result<()> {
+    let cells = experiment.cells(out);
+    let path = out.join(MANIFEST);
+    if path.exists() {
+        let stored = Manifest::load(&path)?;
+        let changes = stored.differences(&Manifest::of(experiment, &cells), add_cells);
+        if !changes.is_empty() {
+            bail!(
+                "{} holds the grid of another experiment file:\n  - {}\nrun this file into a new --out, or restore the file's values",
+                out.display(),
+                changes.join("\n  - ")
+            );
+        }
+    }
+    for cell in cells
+        .iter()
+        .filter(|c| c.dir.join(crate::store::DATABASE).exists())
+    {
+        let stored = run::stored_config(&cell.dir)
+            .with_context(|| format!("reading {}", cell.dir.display()))?;
+        let changes = cell_differences(&stored, &experiment.config(cell, stored.physics)?);
+        if !changes.is_empty() {
+            bail!(
+                "{} was run with other settings than the file gives it:\n  - {}\nrun this file into a new --out",
+                cell.dir.display(),
+                changes.join("\n  - ")
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Runs (or continues) the grid's cells, or only those at `only` (indices
 /// in `--dry-run` order: one SLURM array task per cell, say). Returns how
-/// many of the cells run are complete.
+/// many of the cells run are complete. A directory that holds another
+/// grid is refused (new cells are added when `add_cells`), before anything
+/// runs.
 pub fn run_grid(
     experiment: &Experiment,
     out: &Path,
     execution: &Execution,
     only: &[usize],
+    add_cells: bool,
 ) -> Result<usize> {
     let cells = experiment.cells(out);
     if let Some(&bad) = only.iter().find(|&&i| i >= cells.len()) {
@@ -299,17 +578,11 @@ pub fn run_grid(
             cells.len().saturating_sub(1)
         );
     }
+    check_directory(experiment, out, add_cells)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let manifest = Manifest {
-        name: &experiment.name,
-        description: &experiment.description,
-        evaluations: experiment.evaluations,
-        population: experiment.population,
-        cells: &cells,
-    };
     pulvinus_common::write_atomically(
-        &out.join("experiment.json"),
-        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+        &out.join(MANIFEST),
+        serde_json::to_string_pretty(&Manifest::of(experiment, &cells))?.as_bytes(),
     )?;
     let physics = grid_physics(&cells)?;
     let chosen: Vec<(usize, &Cell)> = cells

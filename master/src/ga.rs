@@ -102,6 +102,8 @@ pub enum GaError {
     NotFinite(u64),
     #[error("population must be at least 1 and rounds at least 1 offspring")]
     Empty,
+    #[error(transparent)]
+    Variation(#[from] pulvinus_common::variation::VariationError),
     #[error(
         "a budget of {budget} evaluations is less than the population of {population}: the run would end before the initial population is evaluated; ask for at least {population} evaluations"
     )]
@@ -140,6 +142,7 @@ impl GaConfig {
                 population: self.population,
             });
         }
+        self.variation.validate()?;
         Ok(())
     }
 }

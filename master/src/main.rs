@@ -81,6 +81,11 @@ enum Command {
         /// One SLURM array task per cell uses this.
         #[arg(long)]
         cell: Vec<usize>,
+        /// Let a changed file add cells (more seeds, new conditions) to the
+        /// grid already in --out. Without it a changed file is refused; a
+        /// changed budget, population, episode or rate always is.
+        #[arg(long)]
+        add_cells: bool,
         #[command(flatten)]
         exec: ExecArgs,
     },
@@ -288,6 +293,8 @@ struct RunArgs {
     /// Population size (and the size of each round of offspring).
     #[arg(long, default_value_t = 92)]
     population: usize,
+    #[command(flatten)]
+    evolution: EvolutionArgs,
     /// The run directory (must not hold a run yet).
     #[arg(long, default_value = "runs/run")]
     out: PathBuf,
@@ -314,6 +321,44 @@ struct RunArgs {
     /// validate` does; wait at most this many seconds for one.
     #[arg(long, value_name = "SECONDS")]
     validate_on_hardware: Option<u64>,
+}
+
+/// The episode length and the GA's variation rates (docs/model.md §5):
+/// the paper's by default. An experiment file has the same keys, with `_`
+/// for `-`.
+#[derive(Args, Debug, Clone)]
+struct EvolutionArgs {
+    /// Episode length T, s: how long each robot is simulated and scored.
+    #[arg(long, default_value_t = Scenario::default().episode_seconds)]
+    episode: f64,
+    /// Chance that each morphology gene (one face slot of one state) is
+    /// redrawn in an offspring.
+    #[arg(long, default_value_t = Variation::default().morphology_rate)]
+    morphology_rate: f64,
+    /// Chance of each structural operator of control mutation, and of each
+    /// controller parameter's change.
+    #[arg(long, default_value_t = Variation::default().control_rate)]
+    control_rate: f64,
+    /// Chance, at each state, that a segment copied from the second parent
+    /// starts there.
+    #[arg(long, default_value_t = Variation::default().crossover_rate)]
+    crossover_rate: f64,
+    /// Size of a parameter nudge (half of the parameter changes; the
+    /// others redraw it).
+    #[arg(long, default_value_t = Variation::default().nudge)]
+    nudge: f64,
+}
+
+impl EvolutionArgs {
+    fn variation(&self) -> Variation {
+        Variation {
+            morphology_rate: self.morphology_rate,
+            control_rate: self.control_rate,
+            crossover_rate: self.crossover_rate,
+            nudge: self.nudge,
+            ..Variation::default()
+        }
+    }
 }
 
 /// Where evaluations run.
@@ -418,14 +463,24 @@ fn announce(config: &run::RunConfig, out: &std::path::Path, exec: &ExecArgs) -> 
         (None, w) => count(w as u64, "local worker"),
     };
     let scenario = &config.scenario;
+    let v = &config.ga.variation;
+    let rates = if *v == Variation::default() {
+        String::new()
+    } else {
+        format!(
+            ", rates: morphology {}, control {}, crossover {}, nudge {}",
+            v.morphology_rate, v.control_rate, v.crossover_rate, v.nudge
+        )
+    };
     format!(
-        "starting a run of {} (population {}, seed {}) in the {} environment, up to {}, energy cost {}, on {}, into {}; Ctrl-C stops after the current round and `master resume {}` continues",
+        "starting a run of {} (population {}, seed {}) in the {} environment, up to {}, energy cost {}, {} s episodes{rates}, on {}, into {}; Ctrl-C stops after the current round and `master resume {}` continues",
         count(config.ga.budget, "evaluation"),
         config.ga.population,
         config.seed,
         scenario.environment,
         count(scenario.caps.solar as u64, "panel"),
         scenario.energy_cost,
+        scenario.episode_seconds,
         on,
         out.display(),
         out.display()
@@ -636,19 +691,26 @@ fn load_and_develop(
     Ok(develop(&genome, env, &caps)?)
 }
 
-fn print_validation((slot, v): &(PathBuf, validate::Validation)) {
-    println!("quantity,measured,simulated");
-    println!(
+fn print_validation((slot, v): &(PathBuf, validate::Validation)) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "quantity,measured,simulated")?;
+    writeln!(
+        out,
         "fitness,{:.4},{:.4}",
         v.measured.fitness, v.simulated.fitness
-    );
-    println!("light,{:.4},{:.4}", v.measured.light, v.simulated.light);
-    println!(
+    )?;
+    writeln!(
+        out,
+        "light,{:.4},{:.4}",
+        v.measured.light, v.simulated.light
+    )?;
+    writeln!(
+        out,
         "energy_rad,{:.4},{:.4}",
         v.measured.energy, v.simulated.energy
-    );
+    )?;
     for (j, rms) in v.rms_angle_deg.iter().enumerate() {
-        println!("rms_angle_deg_servo_{},{rms:.2},", j + 1);
+        writeln!(out, "rms_angle_deg_servo_{},{rms:.2},", j + 1)?;
     }
     eprintln!(
         "validated on {} in {:.1} s; traces and validation.json in {}",
@@ -656,6 +718,7 @@ fn print_validation((slot, v): &(PathBuf, validate::Validation)) {
         v.seconds,
         slot.display()
     );
+    Ok(())
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -667,12 +730,14 @@ fn run(cli: Cli) -> Result<()> {
                     environment,
                     energy_cost: args.energy_cost,
                     caps,
+                    episode_seconds: args.evolution.episode,
                     ..Scenario::default()
                 },
                 ga: ga::GaConfig {
                     population: args.population,
                     round_size: args.population,
                     budget: args.evaluations,
+                    variation: args.evolution.variation(),
                     ..ga::GaConfig::default()
                 },
                 seed: args.seed,
@@ -682,9 +747,14 @@ fn run(cli: Cli) -> Result<()> {
             };
             // Before any worker starts.
             config
-                .ga
+                .scenario
                 .validate()
-                .map_err(|e| anyhow::anyhow!("--evaluations and --population: {e}"))?;
+                .map_err(|e| anyhow::anyhow!("the scenario (--episode, --energy-cost): {e}"))?;
+            match config.ga.validate() {
+                Ok(()) => {}
+                Err(e @ ga::GaError::Variation(_)) => anyhow::bail!("the GA's rates: {e}"),
+                Err(e) => anyhow::bail!("--evaluations and --population: {e}"),
+            }
             anyhow::ensure!(
                 args.validate_on_hardware.is_none() || args.exec.listen.is_some(),
                 "--validate-on-hardware needs --listen: the hardware worker joins there"
@@ -724,7 +794,7 @@ fn run(cli: Cli) -> Result<()> {
             evaluators.stop();
             report(&result?, &args.out);
             if let Some(validation) = validation {
-                print_validation(&validation?);
+                print_validation(&validation?)?;
             }
         }
         Command::Experiment {
@@ -732,6 +802,7 @@ fn run(cli: Cli) -> Result<()> {
             out,
             dry_run,
             mut cell,
+            add_cells,
             exec,
         } => {
             cell.sort_unstable();
@@ -739,8 +810,9 @@ fn run(cli: Cli) -> Result<()> {
             let experiment = experiment::Experiment::load(&file)?;
             let cells = experiment.cells(&out);
             if dry_run {
+                let mut stdout = std::io::stdout().lock();
                 for c in &cells {
-                    println!("{}", c.dir.display());
+                    writeln!(stdout, "{}", c.dir.display())?;
                 }
                 eprintln!(
                     "{}: {} conditions × {} seeds = {} runs of {} evaluations",
@@ -752,8 +824,11 @@ fn run(cli: Cli) -> Result<()> {
                 );
                 return Ok(());
             }
+            // Before any worker starts.
+            experiment::check_directory(&experiment, &out, add_cells)?;
             let evaluators = Evaluators::start(&exec)?;
-            let result = experiment::run_grid(&experiment, &out, &evaluators.execution, &cell);
+            let result =
+                experiment::run_grid(&experiment, &out, &evaluators.execution, &cell, add_cells);
             evaluators.stop();
             let finished = result?;
             let wanted = if cell.is_empty() {
@@ -788,7 +863,7 @@ fn run(cli: Cli) -> Result<()> {
                 listen,
                 token,
                 std::time::Duration::from_secs(wait_seconds),
-            )?);
+            )?)?;
         }
         Command::Report { dirs, out } => {
             let r = report::report(&dirs, &out)?;
@@ -864,7 +939,11 @@ fn run(cli: Cli) -> Result<()> {
                     write_output(&out, sheet.as_bytes())?;
                     eprintln!("{} and {}", out.display(), picture.display());
                 }
-                None => print!("{}", build_sheet::build_sheet(&plan, &title, None)),
+                None => write!(
+                    std::io::stdout(),
+                    "{}",
+                    build_sheet::build_sheet(&plan, &title, None)
+                )?,
             }
         }
         Command::Health {
@@ -898,7 +977,7 @@ fn run(cli: Cli) -> Result<()> {
                 .with_context(|| format!("no master answering at {url}"))?;
             let serving = tonic_health::pb::health_check_response::ServingStatus::Serving as i32;
             anyhow::ensure!(status == serving, "{url} is not serving (status {status})");
-            println!("serving");
+            writeln!(std::io::stdout(), "serving")?;
         }
         Command::Resume { dir, exec } => {
             let evaluators = Evaluators::start(&exec)?;
@@ -1014,6 +1093,7 @@ fn main() -> std::process::ExitCode {
         .init();
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) if pulvinus_worker::client::is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", pulvinus_worker::client::error_text(&e));
             std::process::ExitCode::FAILURE

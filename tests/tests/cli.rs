@@ -275,7 +275,7 @@ fn redirected_logs_are_plain_text_and_counts_read_right() {
     // It said what it was about to do, before anything else.
     assert!(
         stderr.lines().next().is_some_and(|l| l.starts_with(
-            "starting a run of 12 evaluations (population 12, seed 0) in the moving environment, up to 1 panel, energy cost 0, on 1 local worker"
+            "starting a run of 12 evaluations (population 12, seed 0) in the moving environment, up to 1 panel, energy cost 0, 5 s episodes, on 1 local worker"
         )),
         "{stderr}"
     );
@@ -358,5 +358,122 @@ fn a_master_address_without_a_scheme_is_refused_at_once() {
                 "{p:?} twice in {line:?}"
             );
         }
+    }
+}
+
+/// A listing piped into a reader that has stopped reading (`master
+/// experiment --dry-run | head`) ends quietly and successfully, as Unix
+/// tools do, instead of panicking on the closed pipe.
+#[test]
+fn a_closed_pipe_ends_a_listing_quietly() {
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let paper =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/experiments/paper.toml");
+    let dir = tempfile::tempdir().unwrap();
+    let out = run(master()
+        .arg("experiment")
+        .arg(&paper)
+        .arg("--out")
+        .arg(dir.path())
+        .arg("--dry-run")
+        .stdout(writer));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!stderr.contains("error"), "{stderr}");
+}
+
+/// `scan` only reads the bus: it takes no --max-speed (it had one that did
+/// nothing), while replay, which moves servos, does.
+#[test]
+fn only_commands_that_move_servos_take_a_speed_limit() {
+    let hardware = || std::process::Command::new(pulvinus_tests::binary("hardware-worker"));
+    let scan = run(hardware().args(["scan", "--port", "/nonexistent", "--max-speed", "10"]));
+    let stderr = String::from_utf8_lossy(&scan.stderr);
+    assert!(!scan.status.success());
+    assert!(stderr.contains("--max-speed"), "{stderr}");
+    let help = run_ok(hardware().args(["replay", "--help"]));
+    assert!(
+        help.contains("--max-speed") && help.contains("--episode "),
+        "{help}"
+    );
+    let help = run_ok(hardware().args(["scan", "--help"]));
+    assert!(!help.contains("--max-speed"), "{help}");
+}
+
+/// The episode length and the GA's rates are flags: they are announced,
+/// reach the run (a stored episode of 1 s; other rates give another run),
+/// and a rate that is not a probability is refused before anything starts.
+#[test]
+fn the_episode_and_the_ga_rates_are_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let small = |name: &str, extra: &[&str]| {
+        let out = run(master()
+            .args([
+                "run",
+                "--evaluations",
+                "24",
+                "--population",
+                "12",
+                "--threads",
+                "1",
+                "--env",
+                "stationary",
+            ])
+            .args(extra)
+            .arg("--out")
+            .arg(dir.path().join(name)));
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).to_string(),
+        )
+    };
+    let (ok, stderr) = small("paper", &["--episode", "1"]);
+    assert!(ok, "{stderr}");
+    assert!(stderr.contains("1 s episodes, on 1 thread"), "{stderr}");
+    let (ok, stderr) = small(
+        "rated",
+        &[
+            "--episode",
+            "1",
+            "--morphology-rate",
+            "0.5",
+            "--nudge",
+            "0.1",
+        ],
+    );
+    assert!(ok, "{stderr}");
+    assert!(
+        stderr.contains("rates: morphology 0.5, control 0.1, crossover 0.2, nudge 0.1"),
+        "{stderr}"
+    );
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("rated/best.json")).unwrap())
+            .unwrap();
+    assert_eq!(best["scenario"]["episode_seconds"], 1.0, "{best}");
+    let csv = |name: &str| {
+        std::fs::read_to_string(dir.path().join(name).join("evaluations.csv")).unwrap()
+    };
+    let genomes = |text: String| -> Vec<String> {
+        // The offspring's fitness columns: other rates breed other robots.
+        text.lines()
+            .skip(13)
+            .map(|l| l.split(',').nth(8).unwrap().to_string())
+            .collect()
+    };
+    assert_ne!(genomes(csv("paper")), genomes(csv("rated")));
+    for (flag, value, says) in [
+        (
+            "--crossover-rate",
+            "1.5",
+            "crossover_rate is 1.5; expected a probability",
+        ),
+        ("--episode", "0", "episode_seconds is 0"),
+    ] {
+        let (ok, stderr) = small(&format!("bad{flag}"), &[flag, value]);
+        assert!(!ok);
+        assert!(stderr.contains(says), "{stderr}");
+        assert!(!dir.path().join(format!("bad{flag}")).exists());
     }
 }

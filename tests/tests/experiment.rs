@@ -181,3 +181,105 @@ fn a_bad_experiment_file_is_named() {
         "{err}"
     );
 }
+
+/// A grid's directory remembers its grid: a changed budget is refused with
+/// the difference listed, and nothing is reported complete under it; new
+/// cells are refused until --add-cells asks for them; and a cell whose own
+/// stored run has other settings than the file (a directory written before
+/// the grid was remembered) is refused naming the setting. All before a
+/// worker starts.
+#[test]
+fn a_changed_experiment_file_is_refused_with_its_differences() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("one.toml");
+    let grid = |evaluations: u32, seeds: u32, extra: &str| {
+        format!(
+            "name = \"one\"\nevaluations = {evaluations}\npopulation = 12\nseeds = {seeds}\nepisode = 1.0\n{extra}\n[[group]]\nname = \"g\"\nenvironments = [\"stationary\"]\nmax_solar = [1]\n"
+        )
+    };
+    let out = dir.path().join("out");
+    let experiment = |extra: &[&str]| {
+        let mut cmd = master();
+        cmd.arg("experiment")
+            .arg(&file)
+            .args(["--workers", "1", "--out"])
+            .arg(&out)
+            .args(extra);
+        pulvinus_tests::run(&mut cmd)
+    };
+    std::fs::write(&file, grid(24, 1, "")).unwrap();
+    let first = experiment(&[]);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let cell = out.join("stationary-solar1-cost0/seed-0");
+    let rows = cell_rows(&cell);
+    assert_eq!(rows.len(), 25);
+    // The episode key reached the cell's run.
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cell.join("best.json")).unwrap()).unwrap();
+    assert_eq!(best["scenario"]["episode_seconds"], 1.0, "{best}");
+
+    std::fs::write(&file, grid(36, 1, "")).unwrap();
+    let changed = experiment(&[]);
+    let stderr = String::from_utf8_lossy(&changed.stderr);
+    assert!(!changed.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("evaluations: 24 in the directory, 36 in the file"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains("worker") && !stderr.contains("complete"),
+        "{stderr}"
+    );
+    assert_eq!(cell_rows(&cell), rows);
+
+    std::fs::write(&file, grid(24, 2, "")).unwrap();
+    let more = experiment(&[]);
+    let stderr = String::from_utf8_lossy(&more.stderr);
+    assert!(!more.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(
+            "1 cell (stationary-solar1-cost0/seed-1) of the file is new (--add-cells adds them)"
+        ),
+        "{stderr}"
+    );
+    let added = experiment(&["--add-cells"]);
+    assert!(
+        added.status.success(),
+        "{}",
+        String::from_utf8_lossy(&added.stderr)
+    );
+    assert_eq!(
+        cell_rows(&out.join("stationary-solar1-cost0/seed-1")).len(),
+        25
+    );
+    assert_eq!(cell_rows(&cell), rows);
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("experiment.json")).unwrap())
+            .unwrap();
+    assert_eq!(manifest["cells"].as_array().unwrap().len(), 2);
+    assert_eq!(manifest["episode"], 1.0);
+
+    // Without the manifest, each cell's own run is checked.
+    std::fs::remove_file(out.join("experiment.json")).unwrap();
+    std::fs::write(&file, grid(24, 2, "morphology_rate = 0.3")).unwrap();
+    let rated = experiment(&[]);
+    let stderr = String::from_utf8_lossy(&rated.stderr);
+    assert!(!rated.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("seed-0 was run with other settings")
+            && stderr.contains("morphology_rate: 0.15 in its run, 0.3 in the file"),
+        "{stderr}"
+    );
+    std::fs::write(&file, grid(24, 2, "crossover_rate = 1.5")).unwrap();
+    let bad = experiment(&[]);
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success());
+    assert!(
+        stderr.contains("crossover_rate is 1.5; expected a probability"),
+        "{stderr}"
+    );
+}

@@ -97,7 +97,7 @@ fn replay_prints_measured_beside_simulated_and_writes_traces() {
         hardware_worker()
             .arg("replay")
             .arg(&genome)
-            .args(["--port", bus.port(), "--episode-seconds", "1", "--out"])
+            .args(["--port", bus.port(), "--episode", "1", "--out"])
             .arg(&measured)
             .arg("--sim-out")
             .arg(&simulated),
@@ -123,7 +123,7 @@ fn replay_prints_measured_beside_simulated_and_writes_traces() {
         let out = hardware_worker()
             .arg("replay")
             .arg(genome)
-            .args(["--port", bus.port(), "--episode-seconds", "1"])
+            .args(["--port", bus.port(), "--episode", "1"])
             .args(extra)
             .output()
             .unwrap();

@@ -273,6 +273,17 @@ pub fn error_text(e: &anyhow::Error) -> String {
     text
 }
 
+/// Whether `e` is a write to a closed pipe (`master experiment --dry-run |
+/// head`): the reader has all it wanted, so the command ends quietly, as
+/// Unix tools do.
+pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|cause| {
+        cause
+            .downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
 /// Why a session ended.
 enum SessionEnd {
     /// The master said goodbye.

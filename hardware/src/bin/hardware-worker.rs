@@ -15,6 +15,7 @@ use pulvinus_hardware::virtual_bus::{Faults, RunningBus, VirtualBus};
 use pulvinus_hardware::worker::HardwareEvaluator;
 use pulvinus_worker::client::{ConnectArgs, serve};
 use pulvinus_worker::{PhysicsSettings, RunOptions};
+use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -53,6 +54,8 @@ struct WorkerArgs {
     port: Option<String>,
     #[command(flatten)]
     bus: BusSettings,
+    #[command(flatten)]
+    motion: MotionSettings,
     #[command(flatten)]
     connect: ConnectArgs,
     /// Which bus ID plays which servo, when not IDs 1..N in development order (TOML).
@@ -102,31 +105,41 @@ struct BusSettings {
     /// Attempts per request before a servo counts as not answering.
     #[arg(long, default_value_t = 3)]
     attempts: u32,
+}
+
+/// How servos may move: for the commands that move them (`scan` only
+/// reads, so it has no such flag).
+#[derive(Args, Debug)]
+struct MotionSettings {
     /// The fastest any servo is told to move, °/s (the simulated servo's top speed is 300).
-    #[arg(long, default_value_t = 300.0)]
+    #[arg(long, default_value_t = MotionSettings::SIMULATED_TOP_SPEED)]
     max_speed: f64,
 }
 
+impl MotionSettings {
+    const SIMULATED_TOP_SPEED: f64 = 300.0;
+}
+
 impl BusSettings {
-    fn options(&self) -> Result<BusOptions> {
-        if !(self.max_speed.is_finite() && self.max_speed > 0.0) {
-            bail!(
-                "--max-speed is {}; it must be a positive number of °/s",
-                self.max_speed
-            );
+    /// The bus options, with servos moving at most `motion`'s speed (none:
+    /// the bus only reads, and the simulated servo's top speed stands).
+    fn options(&self, motion: Option<&MotionSettings>) -> Result<BusOptions> {
+        let max_speed = motion.map_or(MotionSettings::SIMULATED_TOP_SPEED, |m| m.max_speed);
+        if !(max_speed.is_finite() && max_speed > 0.0) {
+            bail!("--max-speed is {max_speed}; it must be a positive number of °/s");
         }
         Ok(BusOptions {
             baud: self.baud,
             timeout: Duration::from_millis(self.timeout_ms),
             attempts: self.attempts,
-            max_speed: self.max_speed.to_radians(),
+            max_speed: max_speed.to_radians(),
         })
     }
 }
 
 impl BusArgs {
-    fn open(&self) -> Result<Bus> {
-        Ok(Bus::open(&self.port, self.settings.options()?)?)
+    fn open(&self, motion: Option<&MotionSettings>) -> Result<Bus> {
+        Ok(Bus::open(&self.port, self.settings.options(motion)?)?)
     }
 }
 
@@ -136,14 +149,17 @@ struct ReplayArgs {
     genome: PathBuf,
     #[command(flatten)]
     bus: BusArgs,
+    #[command(flatten)]
+    motion: MotionSettings,
     /// The environment whose light the motion is scored under (default:
     /// the run's, for a best.json; else moving). `--environment` is the
     /// old name.
     #[arg(long, alias = "environment")]
     env: Option<Environment>,
-    /// Episode length, s (default: the run's, for a best.json; else 5).
-    #[arg(long)]
-    episode_seconds: Option<f64>,
+    /// Episode length T, s (default: the run's, for a best.json; else 5).
+    /// `--episode-seconds` is the old name.
+    #[arg(long, alias = "episode-seconds")]
+    episode: Option<f64>,
     /// Control period, s (default: the run's, for a best.json; else 0.05).
     #[arg(long)]
     control_period: Option<f64>,
@@ -222,6 +238,7 @@ fn main() -> std::process::ExitCode {
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) if pulvinus_worker::client::is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", pulvinus_worker::client::error_text(&e));
             std::process::ExitCode::FAILURE
@@ -242,7 +259,7 @@ fn serve_master(args: WorkerArgs, stop: Arc<AtomicBool>) -> Result<()> {
              a master as its hardware worker; see --help"
         );
     };
-    let bus_options = args.bus.options()?;
+    let bus_options = args.bus.options(Some(&args.motion))?;
     // Fail now, not at the first task, when the port cannot be opened.
     drop(Bus::open(&port, bus_options)?);
     let options = args.connect.options(master, 1, ":hardware")?;
@@ -270,22 +287,24 @@ fn scan(args: &BusArgs, first: u8, last: u8) -> Result<()> {
     if first == 0 || last > MAX_ID || first > last {
         bail!("IDs {first}..={last}: servo IDs run from 1 to {MAX_ID}");
     }
-    let mut bus = args.open()?;
+    let mut bus = args.open(None)?;
     let found = bus.scan(first..=last)?;
-    println!("id,model,name,position,angle_deg");
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "id,model,name,position,angle_deg")?;
     for s in &found {
         let name = if s.model == AX18A_MODEL {
             "AX-18A"
         } else {
             "other"
         };
-        println!(
+        writeln!(
+            out,
             "{},{},{name},{},{:.1}",
             s.id,
             s.model,
             s.position,
             s.angle().to_degrees()
-        );
+        )?;
     }
     eprintln!(
         "{} servo(s) answered on {} at {} baud (IDs {first}..={last} tried)",
@@ -349,9 +368,9 @@ fn replay_scenario(args: &ReplayArgs, text: &str) -> Result<Scenario> {
         from_run,
     );
     take(
-        args.episode_seconds,
+        args.episode,
         &mut scenario.episode_seconds,
-        "episode-seconds",
+        "episode",
         "episode length in s",
         from_run,
     );
@@ -389,7 +408,7 @@ fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
         bail!("the genome's robot has no servos: there is nothing to drive");
     }
     let map = load_map(args.map.as_deref(), &plan)?;
-    let mut bus = args.bus.open()?;
+    let mut bus = args.bus.open(Some(&args.motion))?;
     eprintln!(
         "replaying {} ({}, {}) on {} for {} s × {}",
         args.genome.display(),
@@ -420,17 +439,24 @@ fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
             .with_context(|| format!("writing {}", out.display()))?;
     }
     let (m, s) = (&measured.evaluation, &simulated.evaluation);
-    println!("quantity,measured,simulated");
-    println!("fitness,{:.4},{:.4}", m.fitness, s.fitness);
-    println!("light,{:.4},{:.4}", m.light, s.light);
-    println!("energy_rad,{:.4},{:.4}", m.energy, s.energy);
-    println!(
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "quantity,measured,simulated")?;
+    writeln!(out, "fitness,{:.4},{:.4}", m.fitness, s.fitness)?;
+    writeln!(out, "light,{:.4},{:.4}", m.light, s.light)?;
+    writeln!(out, "energy_rad,{:.4},{:.4}", m.energy, s.energy)?;
+    writeln!(
+        out,
         "angular_movement_rad,{:.4},{:.4}",
         m.angular_movement, s.angular_movement
-    );
+    )?;
     if let Some(trace) = &simulated.trace {
         for (j, rms) in trace.angle_rms(&measured.trace).iter().enumerate() {
-            println!("rms_angle_deg_servo_{},{:.2},", j + 1, rms.to_degrees());
+            writeln!(
+                out,
+                "rms_angle_deg_servo_{},{:.2},",
+                j + 1,
+                rms.to_degrees()
+            )?;
         }
     }
     eprintln!(
