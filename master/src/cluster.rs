@@ -307,14 +307,21 @@ impl LocalWorkers {
             tasks.push(tokio::spawn(async move {
                 let mut restarts = 0u32;
                 while !stop.load(std::sync::atomic::Ordering::SeqCst) {
-                    let child = tokio::process::Command::new(&binary)
+                    let mut command = tokio::process::Command::new(&binary);
+                    command
                         .args(["--master", &url, "--slots", "1", "--name", &format!("local-{i}"), "--retry-seconds", "10", "--watch-stdin"])
                         .env("PULVINUS_TOKEN", &token)
                         .kill_on_drop(true)
                         // Held open by this task, closed by the kernel if the
                         // master dies: the worker then leaves at once.
-                        .stdin(std::process::Stdio::piped())
-                        .spawn();
+                        .stdin(std::process::Stdio::piped());
+                    // Out of the terminal's process group: a Ctrl-C is the
+                    // master's to handle (it finishes the round, then lets
+                    // its workers go), not a signal that takes the workers
+                    // from under it.
+                    #[cfg(unix)]
+                    command.process_group(0);
+                    let child = command.spawn();
                     let (mut child, _lifeline) = match child {
                         Ok(mut c) => {
                             let lifeline = c.stdin.take();

@@ -591,17 +591,9 @@ pub fn run_grid(
         .filter(|(i, _)| only.is_empty() || only.contains(i))
         .collect();
     let total = chosen.len() as u64 * experiment.evaluations;
-    let bar = execution.progress_bar.then(|| {
-        let bar = indicatif::ProgressBar::new(total);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {pos}/{len} evaluations of the grid ({per_sec}, ETA {eta}) {msg}",
-            )
-            .expect("template")
-            .progress_chars("=> "),
-        );
-        bar
-    });
+    let bar = execution
+        .progress_bar
+        .then(|| crate::progress::Meter::new(total, "evaluations of the grid"));
     let mut finished = 0;
     for (i, cell) in chosen {
         if execution.stop.load(Ordering::SeqCst) {
@@ -639,7 +631,7 @@ pub fn run_grid(
         );
     }
     if let Some(bar) = &bar {
-        bar.finish();
+        bar.end(execution.stop.load(Ordering::SeqCst));
     }
     Ok(finished)
 }

@@ -9,6 +9,13 @@
 //! offspring order, never arrival order: an offspring replaces its drawn
 //! member when its fitness is at least as high. So a run is a pure function
 //! of (scenario, seed, budget), however and wherever its evaluations ran.
+//!
+//! Offspring are drawn one after another from one generator, so a last
+//! round cut short by the budget is the start of the whole round: the
+//! checkpoint keeps the population the round was drawn from
+//! ([`CutRound`]), and a larger budget given later finishes that round
+//! before starting the next, giving the run that had the larger budget
+//! from the start, bit for bit.
 
 use pulvinus_common::{Genome, ModuleKind, SeededRng, Variation};
 use rand::{RngExt, SeedableRng};
@@ -81,8 +88,20 @@ pub struct GaState {
     pub population: Vec<Member>,
     /// Evaluations asked and told so far.
     pub evaluations: u64,
-    /// Rounds completed (the initial population is round 0).
+    /// Rounds completed (the initial population is round 0; a round cut
+    /// short by the budget counts).
     pub rounds: u64,
+    /// The last round, when the budget cut it short.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cut: Option<CutRound>,
+}
+
+/// A round the budget cut short: how many of its offspring were drawn, and
+/// the population it drew them from, to finish it with if the budget grows.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CutRound {
+    pub drawn: usize,
+    pub parents: Vec<Member>,
 }
 
 /// What folding a round did.
@@ -162,6 +181,7 @@ impl Ga {
             population: vec![],
             evaluations: 0,
             rounds: 0,
+            cut: None,
         };
         Ok(Ga {
             config,
@@ -170,7 +190,8 @@ impl Ga {
         })
     }
 
-    /// A run continued from a checkpoint.
+    /// A run continued from a checkpoint (under a larger budget, say: a
+    /// round the old one cut short is finished first).
     pub fn resume(config: GaConfig, state: GaState) -> Self {
         Ga {
             config,
@@ -188,8 +209,9 @@ impl Ga {
     }
 
     /// The next batch: the initial population, then one round of offspring
-    /// (the last one cut to the budget). Empty when the budget is spent.
-    /// Asking again before telling returns the same batch.
+    /// (the last one cut to the budget; the rest of a cut round first, when
+    /// the budget has grown since). Empty when the budget is spent. Asking
+    /// again before telling returns the same batch.
     pub fn ask(&mut self) -> Vec<Candidate> {
         if let Some(p) = &self.pending {
             return p.clone();
@@ -212,16 +234,17 @@ impl Ga {
                 })
                 .collect()
         } else {
-            let n = self.state.population.len();
-            (0..self.config.round_size.min(remaining))
+            // A cut round's rest is drawn from the population it began with.
+            let (parents, drawn, round) = match &self.state.cut {
+                Some(cut) => (&cut.parents, cut.drawn, round.saturating_sub(1)),
+                None => (&self.state.population, 0, round),
+            };
+            let n = parents.len();
+            (0..self.config.round_size.saturating_sub(drawn).min(remaining))
                 .map(|k| {
                     let parent = rng.random_range(0..n);
                     let second = rng.random_range(0..n);
-                    let genome = v.offspring(
-                        &self.state.population[parent].genome,
-                        &self.state.population[second].genome,
-                        rng,
-                    );
+                    let genome = v.offspring(&parents[parent].genome, &parents[second].genome, rng);
                     let rival = rng.random_range(0..n);
                     Candidate {
                         id: first + k as u64,
@@ -261,6 +284,24 @@ impl Ga {
             }
         }
         let batch = self.pending.take().unwrap_or_default();
+        let offspring =
+            matches!(batch.first(), Some(c) if matches!(c.origin, Origin::Offspring { .. }));
+        // What the round's offspring were drawn from, kept if the budget
+        // cuts this round short.
+        let (cut, counts_as_round) = match self.state.cut.take() {
+            Some(mut cut) => {
+                cut.drawn += batch.len();
+                ((cut.drawn < self.config.round_size).then_some(cut), false)
+            }
+            None if offspring && batch.len() < self.config.round_size => (
+                Some(CutRound {
+                    drawn: batch.len(),
+                    parents: self.state.population.clone(),
+                }),
+                true,
+            ),
+            None => (None, true),
+        };
         let mut accepted = Vec::with_capacity(batch.len());
         for (c, &(_, fitness)) in batch.into_iter().zip(results) {
             let member = Member {
@@ -283,7 +324,10 @@ impl Ga {
             }
             self.state.evaluations += 1;
         }
-        self.state.rounds += 1;
+        if counts_as_round {
+            self.state.rounds += 1;
+        }
+        self.state.cut = cut;
         Ok(Folded { accepted })
     }
 }
@@ -386,6 +430,44 @@ mod tests {
             first.extend(r);
         }
         assert_eq!(first, whole);
+    }
+
+    /// A run whose budget is raised after it ended (mid-round, at a round's
+    /// end, twice over) continues into the run that had the larger budget
+    /// from the start: the same evaluations, the same final state.
+    #[test]
+    fn a_larger_budget_given_later_gives_the_run_that_had_it_from_the_start() {
+        let with = |budget| GaConfig { budget, ..small() };
+        // 10 initial, then rounds of 7: a budget of 45 ends the 5th round,
+        // 50 cuts the 6th after 5 offspring, 59 ends the 7th, 60 cuts the
+        // 8th after 1, 12 to 17 cut the first one offspring apart, and 200
+        // cuts the 28th after 1.
+        for steps in [
+            vec![45, 200],
+            vec![45, 50, 59, 200],
+            vec![59, 60, 200],
+            vec![12, 13, 14, 15, 16, 17, 200],
+        ] {
+            let (whole, whole_state) = run(4, with(200));
+            let mut ga = Ga::new(with(steps[0]), 4).unwrap();
+            let mut all = vec![];
+            for &budget in &steps {
+                let text = serde_json::to_string(ga.state()).unwrap();
+                ga = Ga::resume(with(budget), serde_json::from_str(&text).unwrap());
+                while !ga.is_done() {
+                    let batch = ga.ask();
+                    let r: Vec<_> = batch
+                        .iter()
+                        .map(|c| (c.id, toy_fitness(&c.genome)))
+                        .collect();
+                    ga.tell(&r).unwrap();
+                    all.extend(r);
+                }
+                assert_eq!(ga.state().evaluations, budget);
+            }
+            assert_eq!(all, whole, "{steps:?}");
+            assert_eq!(ga.state(), &whole_state, "{steps:?}");
+        }
     }
 
     #[test]

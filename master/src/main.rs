@@ -7,6 +7,7 @@ mod build_sheet;
 mod cluster;
 mod experiment;
 mod ga;
+mod progress;
 mod render;
 mod report;
 mod result_check;
@@ -96,6 +97,11 @@ enum Command {
     Resume {
         /// The run directory.
         dir: PathBuf,
+        /// A new budget for the whole run, evaluations (at least those it
+        /// has made): the continued run is then bit for bit the run that
+        /// had this budget from the start. Stored with the run.
+        #[arg(long)]
+        evaluations: Option<u64>,
         #[command(flatten)]
         exec: ExecArgs,
     },
@@ -645,8 +651,11 @@ impl Evaluators {
     }
 }
 
-fn report(summary: &run::Summary, dir: &std::path::Path) {
-    eprintln!(
+/// The run's outcome, on stdout (the result; logs and progress go to
+/// stderr), and how to continue a run that did not finish.
+fn report(summary: &run::Summary, dir: &std::path::Path) -> Result<()> {
+    writeln!(
+        std::io::stdout(),
         "{}: {} of {} evaluations, best fitness {:.4} (evaluation {}), {} cache hits, {:.1} evaluations/s",
         summary.status,
         summary.evaluations,
@@ -655,10 +664,11 @@ fn report(summary: &run::Summary, dir: &std::path::Path) {
         summary.best_evaluation,
         summary.cache_hits,
         summary.evaluations_per_second
-    );
+    )?;
     if summary.status != "complete" {
         eprintln!("continue with: master resume {}", dir.display());
     }
+    Ok(())
 }
 
 /// Writes an output file atomically, making its directory if needed.
@@ -792,7 +802,7 @@ fn run(cli: Cli) -> Result<()> {
                 _ => None,
             };
             evaluators.stop();
-            report(&result?, &args.out);
+            report(&result?, &args.out)?;
             if let Some(validation) = validation {
                 print_validation(&validation?)?;
             }
@@ -979,11 +989,22 @@ fn run(cli: Cli) -> Result<()> {
             anyhow::ensure!(status == serving, "{url} is not serving (status {status})");
             writeln!(std::io::stdout(), "serving")?;
         }
-        Command::Resume { dir, exec } => {
+        Command::Resume {
+            dir,
+            evaluations,
+            exec,
+        } => {
+            // Before any worker starts.
+            let config = run::resumed_config(&dir, evaluations)?;
+            eprintln!(
+                "resuming the run in {} ({} in all)",
+                dir.display(),
+                count(config.ga.budget, "evaluation")
+            );
             let evaluators = Evaluators::start(&exec)?;
-            let result = run::resume(&dir, &evaluators.execution);
+            let result = run::resume_with_budget(&dir, &evaluators.execution, evaluations);
             evaluators.stop();
-            report(&result?, &dir);
+            report(&result?, &dir)?;
         }
         Command::Genome(GenomeCommand::Random {
             seed,

@@ -73,7 +73,7 @@ pub struct Execution {
     pub stop: Arc<AtomicBool>,
     /// A bar shared by several runs (an experiment grid): each run adds its
     /// evaluations to it instead of drawing its own.
-    pub progress: Option<indicatif::ProgressBar>,
+    pub progress: Option<crate::progress::Meter>,
 }
 
 impl Default for Execution {
@@ -332,6 +332,14 @@ fn parse_config(store: &RunStore) -> Result<RunConfig> {
 }
 
 pub fn resume(dir: &Path, execution: &Execution) -> Result<Summary> {
+    resume_with_budget(dir, execution, None)
+}
+
+/// The configuration the run in `dir` continues under: its own, with the
+/// budget `budget` when given (checked: a run cannot be cut below what it
+/// has evaluated, nor below its population). Reads and checks only, so
+/// `master resume` calls it before any worker starts.
+pub fn resumed_config(dir: &Path, budget: Option<u64>) -> Result<RunConfig> {
     if !dir.join(crate::store::DATABASE).exists() {
         // Checked first, so a mistyped path is not created by the lock.
         anyhow::bail!(
@@ -340,9 +348,44 @@ pub fn resume(dir: &Path, execution: &Execution) -> Result<Summary> {
             crate::store::DATABASE
         );
     }
-    let _lock = crate::store::RunLock::acquire(dir)?;
     let store = RunStore::open(dir)?;
-    let config = parse_config(&store)?;
+    let mut config = parse_config(&store)?;
+    if let Some(budget) = budget {
+        let done = store.checkpoint()?.map_or(0, |s| s.evaluations);
+        anyhow::ensure!(
+            budget >= done,
+            "--evaluations {budget}: the run has made {done} evaluations already"
+        );
+        config.ga.budget = budget;
+        config
+            .ga
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--evaluations {budget}: {e}"))?;
+    }
+    Ok(config)
+}
+
+/// Continues the run in `dir`, under the budget `budget` when given: the
+/// run then is, bit for bit, the run that had that budget from the start
+/// (a last round the old budget cut short is finished first).
+pub fn resume_with_budget(
+    dir: &Path,
+    execution: &Execution,
+    budget: Option<u64>,
+) -> Result<Summary> {
+    let config = resumed_config(dir, budget)?;
+    let _lock = crate::store::RunLock::acquire(dir)?;
+    let mut store = RunStore::open(dir)?;
+    let stored = parse_config(&store)?;
+    if stored.ga.budget != config.ga.budget {
+        store.set_config_json(&serde_json::to_string_pretty(&config)?)?;
+        tracing::info!(
+            dir = %dir.display(),
+            "the run's budget is now {} evaluations (it was {})",
+            config.ga.budget,
+            stored.ga.budget
+        );
+    }
     let ga = match store.checkpoint()? {
         Some(state) => Ga::resume(config.ga.clone(), state),
         None => Ga::new(config.ga.clone(), config.seed)?,
@@ -364,29 +407,24 @@ pub fn resume(dir: &Path, execution: &Execution) -> Result<Summary> {
 }
 
 struct Progress {
-    bar: Option<indicatif::ProgressBar>,
-    shared: Option<indicatif::ProgressBar>,
+    bar: Option<crate::progress::Meter>,
+    shared: Option<crate::progress::Meter>,
     shown: u64,
     last_log: Instant,
 }
 
 impl Progress {
+    /// Progress of a run `done` of whose `budget` evaluations were made
+    /// before (they move the bar but count for no rate).
     fn new(execution: &Execution, done: u64, budget: u64) -> Self {
         let bar = execution.progress_bar.then(|| {
-            let bar = indicatif::ProgressBar::new(budget);
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{elapsed_precise} [{bar:30}] {pos}/{len} evaluations ({per_sec}, ETA {eta}) {msg}",
-                )
-                .expect("template")
-                .progress_chars("=> "),
-            );
-            bar.set_position(done);
+            let bar = crate::progress::Meter::new(budget, "evaluations");
+            bar.carry(done);
             bar
         });
         let shared = execution.progress.clone();
         if let Some(shared) = &shared {
-            shared.inc(done);
+            shared.carry(done);
         }
         Progress {
             bar,
@@ -399,13 +437,14 @@ impl Progress {
     fn update(&mut self, done: u64, budget: u64, best: f64, rate: f64, evaluators: &str) {
         let message = format!("best fitness {best:.4}, {evaluators}");
         if let Some(shared) = &self.shared {
-            shared.inc(done.saturating_sub(self.shown));
+            shared.advance(done.saturating_sub(self.shown));
             self.shown = done;
             return;
         }
         match &self.bar {
             Some(bar) => {
-                bar.set_position(done);
+                bar.advance(done.saturating_sub(self.shown));
+                self.shown = done;
                 bar.set_message(message);
             }
             None if self.last_log.elapsed().as_secs() >= 10 || done >= budget => {
@@ -423,9 +462,10 @@ impl Progress {
         }
     }
 
-    fn finish(&self) {
+    /// Ends the bar: where it is if the run was stopped.
+    fn finish(&self, stopped: bool) {
         if let Some(bar) = &self.bar {
-            bar.finish();
+            bar.end(stopped);
         }
     }
 }
@@ -530,7 +570,7 @@ fn drive(
             ),
         )?;
     }
-    progress.finish();
+    progress.finish(status == "stopped");
     let elapsed = started.elapsed().as_secs_f64();
     let rate = (ga.state().evaluations - done_at_start) as f64 / elapsed.max(1e-9);
     let summary = summary_of(

@@ -333,6 +333,18 @@ impl RunStore {
             .context("the run database has no configuration")
     }
 
+    /// Replaces the run's stored configuration (`master resume
+    /// --evaluations N` raises its budget).
+    pub fn set_config_json(&mut self, config_json: &str) -> Result<()> {
+        self.conn
+            .execute(
+                "UPDATE meta SET value = ?1 WHERE key = 'config'",
+                params![config_json],
+            )
+            .context("storing the run's new configuration")?;
+        Ok(())
+    }
+
     /// The checkpoint of the last committed round, if any round was committed.
     pub fn checkpoint(&self) -> Result<Option<GaState>> {
         let text: Option<String> = self
@@ -408,8 +420,13 @@ impl RunStore {
                     r.seconds,
                 ])?;
             }
+            // A round the budget cut short, finished under a larger budget,
+            // is committed again whole.
             tx.execute(
-                "INSERT INTO rounds (round, evaluations, best_fitness, mean_fitness, population) VALUES (?1, ?2, ?3, ?4, ?5)",
+                "INSERT INTO rounds (round, evaluations, best_fitness, mean_fitness, population) VALUES (?1, ?2, ?3, ?4, ?5)
+                 ON CONFLICT (round) DO UPDATE SET evaluations = excluded.evaluations,
+                    best_fitness = excluded.best_fitness, mean_fitness = excluded.mean_fitness,
+                    population = excluded.population",
                 params![
                     summary.round as i64,
                     summary.evaluations as i64,
@@ -573,6 +590,7 @@ mod tests {
             population: vec![],
             evaluations: 2,
             rounds: 1,
+            cut: None,
         }
     }
 

@@ -179,6 +179,87 @@ fn a_run_directory_is_never_overwritten() {
     assert_eq!(deterministic(&a, true), rows);
 }
 
+/// `resume --evaluations N` extends a finished run into the run that had N
+/// from the start, bit for bit, even when the old budget cut its last
+/// round short (100 of population 15: the sixth round after 10 of its 15
+/// offspring), and twice over; a budget below what was made is refused
+/// before any worker starts, and nothing changes.
+#[test]
+fn resume_with_more_evaluations_gives_the_run_that_had_them_from_the_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, grown) = (dir.path().join("whole"), dir.path().join("grown"));
+    small_run(&whole, &["--threads", "1"]);
+    let short = |out: &Path| {
+        let mut cmd = master();
+        cmd.args([
+            "run",
+            "--env",
+            "stationary",
+            "--evaluations",
+            "100",
+            "--population",
+            "15",
+            "--seed",
+            "4",
+            "--threads",
+            "1",
+            "--out",
+        ])
+        .arg(out);
+        run_ok(&mut cmd)
+    };
+    let said = short(&grown);
+    assert!(
+        said.starts_with("complete: 100 of 100 evaluations"),
+        "{said}"
+    );
+    let before = std::fs::read(grown.join("run.db")).unwrap();
+    let refused =
+        run(master()
+            .arg("resume")
+            .arg(&grown)
+            .args(["--evaluations", "99", "--workers", "1"]));
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success());
+    assert!(
+        stderr.contains("--evaluations 99: the run has made 100 evaluations already"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("worker"), "{stderr}");
+    assert_eq!(std::fs::read(grown.join("run.db")).unwrap(), before);
+    for budget in ["112", "150"] {
+        let said = run_ok(master().arg("resume").arg(&grown).args([
+            "--evaluations",
+            budget,
+            "--threads",
+            "2",
+        ]));
+        assert!(
+            said.starts_with(&format!("complete: {budget} of {budget}")),
+            "{said}"
+        );
+    }
+    assert_eq!(deterministic(&grown, true), deterministic(&whole, true));
+    let summary = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap()
+    };
+    let (a, b) = (summary(&whole), summary(&grown));
+    for key in [
+        "status",
+        "evaluations",
+        "budget",
+        "rounds",
+        "best_fitness",
+        "best_evaluation",
+    ] {
+        assert_eq!(a[key], b[key], "{key}");
+    }
+    assert_eq!(a["ga"], b["ga"]);
+    // Resumed with nothing to add, it stays as it is.
+    run_ok(master().arg("resume").arg(&grown).args(["--threads", "1"]));
+    assert_eq!(deterministic(&grown, true), deterministic(&whole, true));
+}
+
 #[test]
 fn a_foreign_database_is_refused() {
     let dir = tempfile::tempdir().unwrap();
@@ -271,4 +352,51 @@ fn a_runs_best_robot_is_rebuilt_under_the_runs_own_scenario() {
         "{}",
         String::from_utf8_lossy(&plain.stderr)
     );
+}
+
+/// Ctrl-C (SIGINT to the terminal's whole process group) stops a run after
+/// its round, quietly: the local workers are not in that group, so none is
+/// "lost" or "restarting", and the outcome goes to stdout.
+#[test]
+fn ctrl_c_stops_a_run_quietly() {
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let child = master()
+        .args([
+            "run",
+            "--evaluations",
+            "100000",
+            "--population",
+            "20",
+            "--workers",
+            "2",
+            "--out",
+        ])
+        .arg(&out)
+        .process_group(0)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while std::fs::read_to_string(out.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .is_none_or(|v| v["rounds"].as_u64().unwrap_or(0) < 2)
+    {
+        assert!(Instant::now() < deadline, "no round committed");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let group = format!("-{}", child.id());
+    run_ok(std::process::Command::new("kill").args(["-INT", "--", &group]));
+    let output = child.wait_with_output().unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr),
+    );
+    assert!(output.status.success(), "{stderr}");
+    assert!(stdout.starts_with("stopped: "), "{stdout}");
+    assert!(!stderr.contains("WARN"), "{stderr}");
+    assert!(!stderr.contains("restarting"), "{stderr}");
 }
