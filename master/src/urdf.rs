@@ -36,13 +36,37 @@ fn rpy(rotation: &nalgebra::UnitQuaternion<f64>) -> (f64, f64, f64) {
     }
 }
 
+/// A number as the URDF shows it: rounding noise below 1e-12 (sums that
+/// should be 0, like -2.2e-37) as 0, small and large magnitudes with an
+/// exponent, the rest as the shortest decimal that reads back the same.
+/// (Rust's `{}` never writes an exponent: 2.2e-37 came out as 0.0…02188.)
+struct N(f64);
+
+impl std::fmt::Display for N {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let x = self.0;
+        if x.abs() < 1e-12 {
+            write!(f, "0")
+        } else if x.abs() < 1e-3 || x.abs() >= 1e7 {
+            write!(f, "{x:e}")
+        } else {
+            write!(f, "{x}")
+        }
+    }
+}
+
 /// `xyz="…" rpy="…"` of a pose.
 fn origin(pose: &Pose) -> String {
     let t = pose.translation.vector;
     let (roll, pitch, yaw) = rpy(&pose.rotation);
     format!(
         "xyz=\"{} {} {}\" rpy=\"{} {} {}\"",
-        t.x, t.y, t.z, roll, pitch, yaw
+        N(t.x),
+        N(t.y),
+        N(t.z),
+        N(roll),
+        N(pitch),
+        N(yaw)
     )
 }
 
@@ -86,9 +110,9 @@ pub fn urdf(plan: &BodyPlan, name: &str) -> String {
         let _ = writeln!(
             out,
             "  <material name=\"state_{state}\"><color rgba=\"{} {} {} 1\"/></material>",
-            colour[0] as f64 / 255.0,
-            colour[1] as f64 / 255.0,
-            colour[2] as f64 / 255.0
+            N(colour[0] as f64 / 255.0),
+            N(colour[1] as f64 / 255.0),
+            N(colour[2] as f64 / 255.0)
         );
     }
     let _ = writeln!(out, "  <link name=\"world\"/>");
@@ -132,16 +156,17 @@ pub fn urdf(plan: &BodyPlan, name: &str) -> String {
         let _ = writeln!(out, "  <link name=\"{}\">", link_name(s));
         let _ = writeln!(
             out,
-            "    <inertial>\n      <origin xyz=\"{} {} {}\" rpy=\"0 0 0\"/>\n      <mass value=\"{mass}\"/>\n      <inertia ixx=\"{}\" ixy=\"{}\" ixz=\"{}\" iyy=\"{}\" iyz=\"{}\" izz=\"{}\"/>\n    </inertial>",
-            com.x,
-            com.y,
-            com.z,
-            inertia[(0, 0)],
-            inertia[(0, 1)],
-            inertia[(0, 2)],
-            inertia[(1, 1)],
-            inertia[(1, 2)],
-            inertia[(2, 2)]
+            "    <inertial>\n      <origin xyz=\"{} {} {}\" rpy=\"0 0 0\"/>\n      <mass value=\"{}\"/>\n      <inertia ixx=\"{}\" ixy=\"{}\" ixz=\"{}\" iyy=\"{}\" iyz=\"{}\" izz=\"{}\"/>\n    </inertial>",
+            N(com.x),
+            N(com.y),
+            N(com.z),
+            N(mass),
+            N(inertia[(0, 0)]),
+            N(inertia[(0, 1)]),
+            N(inertia[(0, 2)]),
+            N(inertia[(1, 1)]),
+            N(inertia[(1, 2)]),
+            N(inertia[(2, 2)])
         );
         for x in &shapes {
             let pose = origin(&(to_link * x.obb.pose));
@@ -149,7 +174,9 @@ pub fn urdf(plan: &BodyPlan, name: &str) -> String {
             let module = &plan.modules[x.module];
             let geometry = format!(
                 "<geometry><box size=\"{} {} {}\"/></geometry>",
-                size.x, size.y, size.z
+                N(size.x),
+                N(size.y),
+                N(size.z)
             );
             let _ = writeln!(
                 out,
@@ -175,10 +202,10 @@ pub fn urdf(plan: &BodyPlan, name: &str) -> String {
             link_name(joint.parent_segment),
             link_name(joint.child_segment),
             origin(&relative),
-            joint.lower_limit,
-            joint.upper_limit,
-            joint.max_torque,
-            joint.max_speed
+            N(joint.lower_limit),
+            N(joint.upper_limit),
+            N(joint.max_torque),
+            N(joint.max_speed)
         );
     }
     let _ = writeln!(out, "</robot>");
@@ -244,6 +271,30 @@ mod tests {
                 "{r} {p} {y}: {}",
                 back.angle_to(&q)
             );
+        }
+    }
+
+    #[test]
+    fn numbers_read_as_a_person_would_write_them() {
+        assert_eq!(N(-2.188e-37).to_string(), "0");
+        assert_eq!(N(1.5e-5).to_string(), "1.5e-5");
+        assert_eq!(N(0.025).to_string(), "0.025");
+        assert_eq!(N(-1.5707963267948966).to_string(), "-1.5707963267948966");
+        // Every number of every exported robot is short and reads back.
+        for plan in robots() {
+            let text = urdf(&plan, "robot");
+            let doc = roxmltree::Document::parse(&text).unwrap();
+            for node in doc.descendants().filter(|n| n.is_element()) {
+                for attribute in node.attributes() {
+                    if matches!(attribute.name(), "name" | "link" | "type" | "version") {
+                        continue;
+                    }
+                    for word in attribute.value().split_whitespace() {
+                        assert!(word.len() <= 24, "{}: {word}", attribute.name());
+                        assert!(word.parse::<f64>().is_ok(), "{}: {word}", attribute.name());
+                    }
+                }
+            }
         }
     }
 
