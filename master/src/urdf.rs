@@ -279,7 +279,10 @@ mod tests {
         assert_eq!(N(-2.188e-37).to_string(), "0");
         assert_eq!(N(1.5e-5).to_string(), "1.5e-5");
         assert_eq!(N(0.025).to_string(), "0.025");
-        assert_eq!(N(-1.5707963267948966).to_string(), "-1.5707963267948966");
+        assert_eq!(
+            N(-std::f64::consts::FRAC_PI_2).to_string(),
+            "-1.5707963267948966"
+        );
         // Every number of every exported robot is short and reads back.
         for plan in robots() {
             let text = urdf(&plan, "robot");

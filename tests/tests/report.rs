@@ -263,3 +263,48 @@ fn an_exported_mjcf_loads_in_mujoco_with_one_actuator_per_servo() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--timestep"));
 }
+
+/// `examples/analyse.py`, as the README gives it, on a real run: it loads
+/// run.db into pandas, decodes the movement traces (and checks them
+/// against the stored angular movement), and draws the fitness curve.
+#[test]
+fn the_analysis_example_reads_a_run_and_plots_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    run_ok(
+        master()
+            .args([
+                "run",
+                "--env",
+                "stationary",
+                "--evaluations",
+                "40",
+                "--population",
+                "10",
+                "--threads",
+                "2",
+                "--out",
+            ])
+            .arg(&out),
+    );
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/analyse.py");
+    let plot = dir.path().join("curve.png");
+    let said = run_ok(
+        std::process::Command::new("python3")
+            .arg(&script)
+            .arg(&out)
+            .arg("--out")
+            .arg(&plot),
+    );
+    assert!(said.starts_with("40 evaluations in 4 rounds"), "{said}");
+    assert!(said.contains("over 100 steps"), "{said}");
+    let png = std::fs::read(&plot).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(png.len() > 10_000, "{} bytes", png.len());
+    // A directory without a run is named.
+    let missing = run(std::process::Command::new("python3")
+        .arg(&script)
+        .arg(dir.path()));
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("holds no run"));
+}

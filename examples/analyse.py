@@ -1,0 +1,103 @@
+#!/usr/bin/env python3
+"""Reads a pulvinus run into pandas and plots its fitness curve.
+
+    python3 examples/analyse.py runs/first              # writes runs/first/fitness.png
+    python3 examples/analyse.py runs/first --out f.png
+
+It loads every evaluation of DIR/run.db (SQLite; its schema is in
+docs/data.md) into a DataFrame, decodes each angular-movement trace (a BLOB
+of little-endian f64, one value per control step), checks the traces
+against the stored angular movement (the paper's measure is their sum),
+and draws the best fitness so far, evaluation by evaluation, with each
+round's population mean and best from the `rounds` table. It prints a
+short summary. Needs pandas, numpy and matplotlib.
+"""
+
+import argparse
+import json
+import sqlite3
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only: no display needed
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+
+def load(run_dir: Path):
+    """The run's evaluations, its rounds and its configuration."""
+    path = run_dir / "run.db"
+    if not path.exists():
+        sys.exit(f"error: {run_dir} holds no run (no run.db)")
+    # Read-only: a run that is still going is not disturbed.
+    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        evaluations = pd.read_sql(
+            "SELECT id, round, origin, accepted, status, fitness, light, energy, "
+            "angular_movement, movement_trace, modules, servos, panels "
+            "FROM evaluations ORDER BY id",
+            db,
+        )
+        rounds = pd.read_sql(
+            "SELECT round, evaluations, best_fitness, mean_fitness FROM rounds ORDER BY round",
+            db,
+        )
+        (config,) = db.execute("SELECT value FROM meta WHERE key = 'config'").fetchone()
+    finally:
+        db.close()
+    evaluations["movement"] = evaluations["movement_trace"].map(
+        lambda blob: np.frombuffer(blob, dtype="<f8")
+    )
+    return evaluations.drop(columns="movement_trace"), rounds, json.loads(config)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("run", type=Path, help="a run directory (master run --out DIR)")
+    parser.add_argument("--out", type=Path, help="the plot (default: DIR/fitness.png)")
+    args = parser.parse_args()
+    evaluations, rounds, config = load(args.run)
+    if evaluations.empty:
+        sys.exit(f"error: {args.run} has no evaluations yet")
+
+    # The trace is the movement step by step; the stored measure is its sum.
+    scored = evaluations[evaluations["status"] == "ok"]
+    sums = scored["movement"].map(np.sum)
+    worst = float(np.max(np.abs(sums - scored["angular_movement"]))) if len(scored) else 0.0
+    if worst > 1e-9:
+        sys.exit(f"error: a movement trace does not sum to its angular movement ({worst:.3g} rad off)")
+
+    evaluations["best_so_far"] = evaluations["fitness"].cummax()
+    figure, axes = plt.subplots(figsize=(7, 4))
+    axes.plot(evaluations["id"], evaluations["best_so_far"], label="best so far")
+    axes.plot(rounds["evaluations"], rounds["mean_fitness"], label="population mean (per round)")
+    axes.scatter(evaluations["id"], evaluations["fitness"], s=2, alpha=0.2, label="each evaluation")
+    scenario = config["scenario"]
+    axes.set_title(
+        f"{args.run.name}: {scenario['environment']} light, up to {scenario['caps']['solar']} panels, "
+        f"energy cost {scenario['energy_cost']}"
+    )
+    axes.set_xlabel("evaluation")
+    axes.set_ylabel("fitness")
+    axes.legend(loc="lower right")
+    figure.tight_layout()
+    out = args.out or args.run / "fitness.png"
+    figure.savefig(out, dpi=120)
+
+    best = evaluations.loc[evaluations["fitness"].idxmax()]
+    steps = len(best["movement"])
+    print(
+        f"{len(evaluations)} evaluations in {len(rounds)} rounds; "
+        f"{(evaluations['status'] == 'ok').mean():.0%} scored ok; "
+        f"best fitness {best['fitness']:.4f} (evaluation {best['id']}, "
+        f"{best['modules']} modules, {best['panels']} panels, "
+        f"angular movement {best['angular_movement']:.3f} rad over {steps} steps); "
+        f"plot in {out}"
+    )
+
+
+if __name__ == "__main__":
+    main()
