@@ -3,10 +3,85 @@
 //! IDs to set before fitting (the hardware worker expects IDs 1..N in
 //! development order), and the assembly steps in development order: which
 //! module goes on which face of which module, turned how far, each with
-//! its genome state and colour, and a picture of the finished robot.
+//! its genome state and colour. With pictures: the finished robot with
+//! its modules numbered, a diagram of each module kind's faces (numbers,
+//! names, the reference arrow orientations are counted from), and one
+//! picture per step with the module it adds outlined. The parts the model
+//! adds to the paper's modules (the base's pedestal, the servos' U
+//! brackets) are flagged with their sizes.
 
+use nalgebra::Vector3;
+use pulvinus_common::catalogue::Part;
 use pulvinus_common::{BodyPlan, ModuleKind};
 use std::fmt::Write;
+
+/// The pictures a sheet shows, as paths relative to it.
+#[derive(Clone, Debug, Default)]
+pub struct Pictures {
+    /// The finished robot, modules numbered.
+    pub robot: Option<String>,
+    /// Step k's picture (module k added, outlined) at index k − 1.
+    pub steps: Vec<String>,
+    /// The face diagram of each module kind the robot uses.
+    pub faces: Vec<(ModuleKind, String)>,
+}
+
+/// A direction in a module's frame in words: an axis, or its components.
+fn direction(v: &Vector3<f64>) -> String {
+    for (axis, name) in [
+        (Vector3::x(), "x"),
+        (Vector3::y(), "y"),
+        (Vector3::z(), "z"),
+    ] {
+        let d = v.dot(&axis);
+        if d > 1.0 - 1e-9 {
+            return format!("+{name}");
+        }
+        if d < -1.0 + 1e-9 {
+            return format!("−{name}");
+        }
+    }
+    format!("({:.2}, {:.2}, {:.2})", v.x, v.y, v.z)
+}
+
+/// The part the model adds to a kind's module, if any: its name, its
+/// boxes' sizes in words (mm, from the catalogue), and what it is for.
+fn model_part(kind: ModuleKind) -> Option<(&'static str, String, &'static str)> {
+    let (name, prefix, what) = match kind {
+        ModuleKind::Base => (
+            "pedestal",
+            "pedestal",
+            "under site 1, so that modules on the tilted sites clear the base",
+        ),
+        ModuleKind::Servo => (
+            "U bracket",
+            "bracket",
+            "on the servo horn; it turns with the shaft, and the servo's top, left and right faces are its faces",
+        ),
+        _ => return None,
+    };
+    let sizes: Vec<String> = kind
+        .spec()
+        .shapes
+        .iter()
+        .filter(|s| s.name.starts_with(prefix))
+        .map(|s| {
+            let h = s.local.half_extents * 2000.0;
+            let part = s
+                .name
+                .strip_prefix(prefix)
+                .unwrap_or("")
+                .trim_start_matches('_');
+            let part = if part.is_empty() {
+                String::new()
+            } else {
+                format!("{} ", part.replace('_', " "))
+            };
+            format!("{part}{:.1} × {:.1} × {:.1}", h.x, h.y, h.z)
+        })
+        .collect();
+    Some((name, sizes.join("; "), what))
+}
 
 /// `#rrggbb` of a colour.
 fn hex([r, g, b]: [u8; 3]) -> String {
@@ -15,7 +90,7 @@ fn hex([r, g, b]: [u8; 3]) -> String {
 
 /// The build sheet. `title` names the genome; `picture` is a path (relative
 /// to the sheet) of a rendered image to show, if any.
-pub fn build_sheet(plan: &BodyPlan, title: &str, picture: Option<&str>) -> String {
+pub fn build_sheet(plan: &BodyPlan, title: &str, pictures: &Pictures) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "# Build sheet: {title}\n");
     let _ = writeln!(
@@ -27,8 +102,11 @@ pub fn build_sheet(plan: &BodyPlan, title: &str, picture: Option<&str>) -> Strin
         plan.panels.len(),
         plan.environment
     );
-    if let Some(picture) = picture {
-        let _ = writeln!(out, "![The finished robot]({picture})\n");
+    if let Some(picture) = &pictures.robot {
+        let _ = writeln!(
+            out,
+            "![The finished robot, each module's number on it]({picture})\n"
+        );
     }
 
     let _ = writeln!(out, "## Bill of modules\n");
@@ -56,6 +134,76 @@ pub fn build_sheet(plan: &BodyPlan, title: &str, picture: Option<&str>) -> Strin
             "\n**The lab does not have enough: {}.**\n",
             names.join(", ")
         );
+    }
+
+    let kinds: Vec<ModuleKind> = ModuleKind::ALL
+        .into_iter()
+        .filter(|&k| plan.count(k) > 0)
+        .collect();
+    let added: Vec<(ModuleKind, u32)> = kinds
+        .iter()
+        .filter(|&&k| model_part(k).is_some())
+        .map(|&k| (k, plan.count(k)))
+        .collect();
+    if !added.is_empty() {
+        let _ = writeln!(out, "## Parts the model adds (make these)\n");
+        let _ = writeln!(
+            out,
+            "The paper's modules do not give these parts; the simulated robot has them, so \
+             the real one needs them, made to these outer sizes (mm; x along a servo's hinge \
+             axis):\n"
+        );
+        let _ = writeln!(out, "| part | of | needed | boxes, x × y × z mm | where |");
+        let _ = writeln!(out, "|---|---|---:|---|---|");
+        for (kind, n) in added {
+            if let Some((name, sizes, what)) = model_part(kind) {
+                let _ = writeln!(
+                    out,
+                    "| **{name}** (model) | {kind} | {n} | {sizes} | {what} |"
+                );
+            }
+        }
+        let _ = writeln!(out);
+    }
+
+    let _ = writeln!(out, "## Faces of each module\n");
+    let _ = writeln!(
+        out,
+        "A module goes on a **female face** of its parent, its own **mounting face** (M) \
+         flat against it. Each female face has a reference arrow; \"turned k·90°\" means \
+         the child's own arrow (M's) points along the face's arrow turned k·90° \
+         **counter-clockwise, seen from outside the face** (0° = the two arrows together). \
+         Directions are in the module's own frame: +z from its mounting face into it, and \
+         for a servo x along the hinge axis.\n"
+    );
+    for kind in &kinds {
+        let spec = kind.spec();
+        let _ = writeln!(out, "### {kind}\n");
+        if let Some((_, picture)) = pictures.faces.iter().find(|(k, _)| k == kind) {
+            let _ = writeln!(out, "![The faces of the {kind} module]({picture})\n");
+        }
+        let _ = writeln!(
+            out,
+            "| face | name | moves with | outward | reference arrow |"
+        );
+        let _ = writeln!(out, "|---:|---|---|---|---|");
+        for (i, f) in spec.faces.iter().enumerate() {
+            let moves = match f.part {
+                Part::Fixed => "the module",
+                Part::Bracket => "the servo's bracket (turns)",
+            };
+            let _ = writeln!(
+                out,
+                "| {i} | {} | {moves} | {} | {} |",
+                f.name,
+                direction(&(f.frame.rotation * Vector3::z())),
+                direction(&(f.frame.rotation * Vector3::x())),
+            );
+        }
+        if *kind != ModuleKind::Base {
+            let _ = writeln!(out, "| M | mounting face | the module | −z | +x |");
+        }
+        let _ = writeln!(out);
     }
 
     if !plan.joints.is_empty() {
@@ -115,6 +263,13 @@ pub fn build_sheet(plan: &BodyPlan, title: &str, picture: Option<&str>) -> Strin
             parent.kind,
             m.orientation * 90
         );
+        if let Some(picture) = pictures.steps.get(m.id - 1) {
+            let _ = writeln!(
+                out,
+                "\n   ![Step {}: module {} added, outlined]({picture})\n",
+                m.id, m.id
+            );
+        }
     }
     let _ = writeln!(
         out,
@@ -141,8 +296,40 @@ mod tests {
             })
             .find(|p| p.joints.len() >= 2 && p.modules.len() >= 5)
             .unwrap();
-        let sheet = build_sheet(&plan, "g.json", Some("robot.svg"));
-        assert!(sheet.contains("![The finished robot](robot.svg)"));
+        let pictures = Pictures {
+            robot: Some("robot.svg".into()),
+            steps: (1..plan.modules.len())
+                .map(|k| format!("robot-step-{k}.svg"))
+                .collect(),
+            faces: vec![(ModuleKind::Servo, "robot-faces-servo.svg".into())],
+        };
+        let sheet = build_sheet(&plan, "g.json", &pictures);
+        assert!(sheet.contains("![The finished robot, each module's number on it](robot.svg)"));
+        for k in 1..plan.modules.len() {
+            assert!(
+                sheet.contains(&format!(
+                    "![Step {k}: module {k} added, outlined](robot-step-{k}.svg)"
+                )),
+                "step {k}"
+            );
+        }
+        // Each kind's faces are listed, with the servo's diagram, and the
+        // model's own parts flagged with their sizes.
+        assert!(sheet.contains("![The faces of the servo module](robot-faces-servo.svg)"));
+        assert!(
+            sheet.contains("| 2 | right | the servo's bracket (turns) | +x | +z |"),
+            "{sheet}"
+        );
+        assert!(sheet.contains("| M | mounting face | the module | −z | +x |"));
+        assert!(
+            sheet.contains("| **pedestal** (model) | base | 1 | 35.0 × 35.0 × 41.2 |"),
+            "{sheet}"
+        );
+        assert!(sheet.contains(&format!(
+            "| **U bracket** (model) | servo | {} | top 55.0 × 55.0 × 3.0; leg right 3.0 × 36.0 × 47.0; leg left 3.0 × 36.0 × 47.0 |",
+            plan.joints.len()
+        )), "{sheet}");
+        assert!(sheet.contains("counter-clockwise, seen from outside the face"));
         let steps: Vec<&str> = sheet.lines().filter(|l| l.starts_with("1. ")).collect();
         assert_eq!(steps.len(), plan.modules.len(), "the base and each module");
         for (m, step) in plan.modules.iter().zip(&steps).skip(1) {

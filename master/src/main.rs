@@ -941,18 +941,60 @@ fn run(cli: Cli) -> Result<()> {
             let title = genome.display().to_string();
             match out {
                 Some(out) => {
-                    let picture = out.with_extension("svg");
-                    let svg = render::render(&plan, &[], 2.5, 5.0).svg;
-                    write_output(&picture, svg.as_bytes())?;
-                    let name = picture.file_name().and_then(|n| n.to_str());
-                    let sheet = build_sheet::build_sheet(&plan, &title, name);
+                    // The pictures go beside the sheet, named after it.
+                    let stem = out
+                        .file_stem()
+                        .and_then(|s| s.to_str())
+                        .unwrap_or("robot")
+                        .to_string();
+                    let mut pictures = build_sheet::Pictures::default();
+                    let mut written = 0u64;
+                    let mut write_picture = |name: String, svg: String| -> Result<String> {
+                        write_output(&out.with_file_name(&name), svg.as_bytes())?;
+                        written += 1;
+                        Ok(name)
+                    };
+                    let numbered = render::Annotations {
+                        upto: None,
+                        numbers: true,
+                    };
+                    pictures.robot = Some(write_picture(
+                        format!("{stem}.svg"),
+                        render::render_with(&plan, &[], 2.5, 5.0, &numbered).svg,
+                    )?);
+                    for m in plan.modules.iter().skip(1) {
+                        let step = render::Annotations {
+                            upto: Some(m.id),
+                            numbers: true,
+                        };
+                        pictures.steps.push(write_picture(
+                            format!("{stem}-step-{}.svg", m.id),
+                            render::render_with(&plan, &[], 2.5, 5.0, &step).svg,
+                        )?);
+                    }
+                    for kind in pulvinus_common::ModuleKind::ALL {
+                        if plan.count(kind) > 0 {
+                            pictures.faces.push((
+                                kind,
+                                write_picture(
+                                    format!("{stem}-faces-{kind}.svg"),
+                                    render::face_diagram(kind),
+                                )?,
+                            ));
+                        }
+                    }
+                    let sheet = build_sheet::build_sheet(&plan, &title, &pictures);
                     write_output(&out, sheet.as_bytes())?;
-                    eprintln!("{} and {}", out.display(), picture.display());
+                    eprintln!(
+                        "{} and {} beside it ({stem}*.svg)",
+                        out.display(),
+                        count(written, "picture")
+                    );
                 }
                 None => write!(
                     std::io::stdout(),
                     "{}",
-                    build_sheet::build_sheet(&plan, &title, None)
+                    build_sheet::build_sheet(&plan, &title, &build_sheet::Pictures::default())
                 )?,
             }
         }

@@ -80,6 +80,8 @@ struct Face {
     fill: [u8; 3],
     opacity: f64,
     panel_grid: bool,
+    /// Outlined as the module an assembly step adds.
+    outlined: bool,
 }
 
 /// The faces of a box: corners in order around each face, outward normals.
@@ -121,6 +123,31 @@ fn rgb(c: [u8; 3]) -> String {
 /// Draws `plan` with its joints at `angles`, the light where it is at
 /// `light_time` of an episode of `episode` s.
 pub fn render(plan: &BodyPlan, angles: &[f64], light_time: f64, episode: f64) -> Picture {
+    render_with(plan, angles, light_time, episode, &Annotations::default())
+}
+
+/// What a picture adds to the robot: for build sheets.
+#[derive(Clone, Debug, Default)]
+pub struct Annotations {
+    /// Draw only modules 0..=n (an assembly step), module n outlined in
+    /// [`NEW_MODULE`].
+    pub upto: Option<usize>,
+    /// Each module's number (development order) on it.
+    pub numbers: bool,
+}
+
+/// The outline of the module an assembly step adds.
+pub const NEW_MODULE: [u8; 3] = [230, 90, 0];
+
+/// [`render`] with annotations.
+pub fn render_with(
+    plan: &BodyPlan,
+    angles: &[f64],
+    light_time: f64,
+    episode: f64,
+    annotations: &Annotations,
+) -> Picture {
+    let shown = |module: usize| annotations.upto.is_none_or(|n| module <= n);
     let camera = Camera::fixed();
     let (width, height) = (800u32, 800u32);
     let margin = 50.0;
@@ -142,7 +169,7 @@ pub fn render(plan: &BodyPlan, angles: &[f64], light_time: f64, episode: f64) ->
     let floor = Obb::aligned([0.0, 0.0, -0.001], [reach + 0.05, reach + 0.05, 0.001]);
 
     let mut polygons: Vec<Face> = vec![];
-    let mut add = |obb: &Obb, fill: [u8; 3], opacity: f64, panel: bool| {
+    let mut add = |obb: &Obb, fill: [u8; 3], opacity: f64, panel: bool, outlined: bool| {
         let before = polygons.len();
         for (corners, normal) in faces(obb) {
             if normal.dot(&camera.forward) >= -1e-9 {
@@ -159,21 +186,31 @@ pub fn render(plan: &BodyPlan, angles: &[f64], light_time: f64, episode: f64) ->
                 fill: shade(fill, &normal),
                 opacity,
                 panel_grid: panel && top,
+                outlined,
             });
         }
         polygons.len() - before
     };
-    let floor_faces = add(&floor, [225, 225, 225], 1.0, false);
+    let floor_faces = add(&floor, [225, 225, 225], 1.0, false, false);
     for (shape, obb) in plan.shapes.iter().zip(&shapes) {
+        if !shown(shape.module) {
+            continue;
+        }
         let colour = if shape.is_panel {
             PANEL_COLOUR
         } else {
             plan.modules[shape.module].colour
         };
-        add(obb, colour, 1.0, shape.is_panel);
+        add(
+            obb,
+            colour,
+            1.0,
+            shape.is_panel,
+            annotations.upto == Some(shape.module),
+        );
     }
     for o in &obstacles {
-        add(o, [150, 150, 150], 0.45, false);
+        add(o, [150, 150, 150], 0.45, false, false);
     }
     // The floor is always painted first; then far to near (a stable sort
     // keeps each box's faces together).
@@ -220,9 +257,14 @@ pub fn render(plan: &BodyPlan, angles: &[f64], light_time: f64, episode: f64) ->
                 format!("{x:.2},{y:.2}")
             })
             .collect();
+        let (stroke, stroke_width) = if f.outlined {
+            (rgb(NEW_MODULE), 3.0)
+        } else {
+            ("#2b2b2b".to_string(), 0.8)
+        };
         let _ = writeln!(
             svg,
-            "<polygon points=\"{}\" fill=\"{}\" fill-opacity=\"{}\" stroke=\"#2b2b2b\" stroke-width=\"0.8\" stroke-linejoin=\"round\"/>",
+            "<polygon points=\"{}\" fill=\"{}\" fill-opacity=\"{}\" stroke=\"{stroke}\" stroke-width=\"{stroke_width}\" stroke-linejoin=\"round\"/>",
             points.join(" "),
             rgb(f.fill),
             f.opacity
@@ -327,6 +369,35 @@ pub fn render(plan: &BodyPlan, angles: &[f64], light_time: f64, episode: f64) ->
         sun.1,
         rgb(SUN_COLOUR)
     );
+    if annotations.numbers {
+        // Each module's number at the mean of its boxes' centres.
+        for module in plan.modules.iter().filter(|m| shown(m.id)) {
+            let centres: Vec<Point3<f64>> = plan
+                .shapes
+                .iter()
+                .zip(&shapes)
+                .filter(|(s, _)| s.module == module.id)
+                .map(|(_, obb)| obb.centre())
+                .collect();
+            if centres.is_empty() {
+                continue;
+            }
+            let mean =
+                centres.iter().map(|c| c.coords).sum::<Vector3<f64>>() / centres.len() as f64;
+            let (x, y) = to_px(&Point3::from(mean));
+            let ring = if annotations.upto == Some(module.id) {
+                rgb(NEW_MODULE)
+            } else {
+                "#2b2b2b".to_string()
+            };
+            let _ = writeln!(
+                svg,
+                "<circle cx=\"{x:.2}\" cy=\"{y:.2}\" r=\"12\" fill=\"white\" fill-opacity=\"0.9\" stroke=\"{ring}\" stroke-width=\"2\"/><text x=\"{x:.2}\" y=\"{:.2}\" font-family=\"sans-serif\" font-size=\"14\" font-weight=\"bold\" text-anchor=\"middle\" fill=\"#111\">{}</text>",
+                y + 5.0,
+                module.id
+            );
+        }
+    }
     let _ = writeln!(svg, "</svg>");
     landmarks.sun = sun;
     landmarks.sun_in_frame = in_frame;
@@ -360,6 +431,140 @@ pub fn raster(picture: &Picture) -> anyhow::Result<resvg::tiny_skia::Pixmap> {
 /// Rasterises a picture to PNG bytes.
 pub fn png(picture: &Picture) -> anyhow::Result<Vec<u8>> {
     Ok(raster(picture)?.encode_png()?)
+}
+
+/// A face's mark on a diagram: its label, the face centre, the tip of its
+/// reference arrow, and where the label goes.
+type Mark = (String, Point3<f64>, Point3<f64>, Point3<f64>);
+
+/// A diagram of one module kind for the build sheet, in the module's own
+/// frame (as it sits on a face pointing up): its boxes, and on each female
+/// face its number and name and an arrow along the face's reference
+/// direction (where a child's own arrow points at 0°); the mounting face
+/// (the module frame's origin, where it meets its parent) marked M with the
+/// module's own arrow. A child turned k·90° has its arrow turned k·90°
+/// counter-clockwise from the face's, seen from outside the face.
+pub fn face_diagram(kind: pulvinus_common::ModuleKind) -> String {
+    let spec = kind.spec();
+    let camera = Camera::fixed();
+    let (width, height, margin) = (520.0, 420.0, 70.0);
+    let mut polygons: Vec<([Point3<f64>; 4], [u8; 3], f64)> = vec![];
+    for shape in &spec.shapes {
+        let colour = if shape.is_panel {
+            PANEL_COLOUR
+        } else if shape.part == pulvinus_common::catalogue::Part::Bracket
+            || shape.name == "pedestal"
+        {
+            // The parts the model adds (the build sheet's "make these").
+            [196, 168, 120]
+        } else {
+            [205, 205, 205]
+        };
+        for (corners, normal) in faces(&shape.local) {
+            if normal.dot(&camera.forward) < -1e-9 {
+                let depth = camera.project(&shape.local.centre()).2;
+                polygons.push((corners, shade(colour, &normal), depth));
+            }
+        }
+    }
+    polygons.sort_by(|a, b| b.2.total_cmp(&a.2));
+    // Marks: each face's centre, arrow tip and label position.
+    let size = spec
+        .shapes
+        .iter()
+        .map(|s| s.local.half_extents.norm())
+        .fold(0.0, f64::max);
+    let arrow = 0.45 * size;
+    let mut marks: Vec<Mark> = spec
+        .faces
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let at = Point3::from(f.frame.translation.vector);
+            let x = f.frame.rotation * Vector3::x();
+            let n = f.frame.rotation * Vector3::z();
+            (
+                format!("{i} {}", f.name),
+                at,
+                at + x * arrow,
+                at + n * (0.6 * size),
+            )
+        })
+        .collect();
+    if kind != pulvinus_common::ModuleKind::Base {
+        let at = Point3::origin();
+        marks.push((
+            "M".to_string(),
+            at,
+            at + Vector3::x() * arrow,
+            at - Vector3::z() * (0.35 * size),
+        ));
+    }
+    let mut points: Vec<Point3<f64>> = polygons.iter().flat_map(|p| p.0).collect();
+    for (_, a, b, c) in &marks {
+        points.extend([*a, *b, *c]);
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in &points {
+        let (x, y, _) = camera.project(p);
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    let scale = ((width - 2.0 * margin) / (x1 - x0)).min((height - 2.0 * margin) / (y1 - y0));
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let to_px = |p: &Point3<f64>| {
+        let (x, y, _) = camera.project(p);
+        (
+            width / 2.0 + (x - cx) * scale,
+            height / 2.0 - (y - cy) * scale,
+        )
+    };
+    let mut svg = String::new();
+    let _ = writeln!(
+        svg,
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width}\" height=\"{height}\" viewBox=\"0 0 {width} {height}\">\n<defs><marker id=\"tip\" viewBox=\"0 0 10 10\" refX=\"9\" refY=\"5\" markerWidth=\"7\" markerHeight=\"7\" orient=\"auto\"><path d=\"M0,0 L10,5 L0,10 z\" fill=\"#c0392b\"/></marker></defs>\n<rect width=\"{width}\" height=\"{height}\" fill=\"white\"/>\n<text x=\"12\" y=\"24\" font-family=\"sans-serif\" font-size=\"17\" font-weight=\"bold\">{kind}: faces and reference arrows</text>"
+    );
+    for (corners, fill, _) in &polygons {
+        let pts: Vec<String> = corners
+            .iter()
+            .map(|c| {
+                let (x, y) = to_px(c);
+                format!("{x:.1},{y:.1}")
+            })
+            .collect();
+        let _ = writeln!(
+            svg,
+            "<polygon points=\"{}\" fill=\"{}\" fill-opacity=\"0.75\" stroke=\"#333\" stroke-width=\"0.8\"/>",
+            pts.join(" "),
+            rgb(*fill)
+        );
+    }
+    for (label, at, tip, text) in &marks {
+        let (a, b, t) = (to_px(at), to_px(tip), to_px(text));
+        let colour = if label == "M" { "#1f6fb2" } else { "#c0392b" };
+        let _ = writeln!(
+            svg,
+            "<line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"{colour}\" stroke-width=\"2.5\" marker-end=\"url(#tip)\"/>\n<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"4\" fill=\"{colour}\"/>\n<line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"{colour}\" stroke-width=\"0.8\" stroke-dasharray=\"3 3\"/>\n<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"14\" font-weight=\"bold\" text-anchor=\"middle\" fill=\"{colour}\" stroke=\"white\" stroke-width=\"3\" paint-order=\"stroke\">{label}</text>",
+            a.0,
+            a.1,
+            b.0,
+            b.1,
+            a.0,
+            a.1,
+            a.0,
+            a.1,
+            t.0,
+            t.1,
+            t.0,
+            t.1 + 5.0
+        );
+    }
+    let _ = writeln!(
+        svg,
+        "<text x=\"12\" y=\"{:.0}\" font-family=\"sans-serif\" font-size=\"12\" fill=\"#333\">Red: female faces (number, name) and the arrow a child lines up with at 0°.</text>\n<text x=\"12\" y=\"{:.0}\" font-family=\"sans-serif\" font-size=\"12\" fill=\"#333\">Blue M: this module's mounting face and its own arrow. Tan: parts the model adds.</text>\n</svg>",
+        height - 30.0,
+        height - 12.0
+    );
+    svg
 }
 
 #[cfg(test)]

@@ -163,8 +163,25 @@ fn render_urdf_and_build_sheet_from_the_command_line() {
             .arg(&sheet),
     );
     let md = std::fs::read_to_string(&sheet).unwrap();
-    assert!(md.contains("## Bill of modules") && md.contains("![The finished robot](robot.svg)"));
-    assert!(dir.path().join("sheet/robot.svg").exists());
+    assert!(
+        md.contains("## Bill of modules")
+            && md.contains("![The finished robot, each module's number on it](robot.svg)"),
+        "{md}"
+    );
+    // Every picture the sheet shows is beside it and is SVG: the robot,
+    // one per assembly step, one per module kind's faces.
+    let shown: Vec<&str> = md
+        .lines()
+        .filter_map(|l| l.trim().split("](").nth(1))
+        .map(|rest| rest.trim_end_matches(')'))
+        .collect();
+    let steps = md.lines().filter(|l| l.starts_with("1. Module ")).count();
+    assert_eq!(shown.iter().filter(|p| p.contains("-step-")).count(), steps);
+    assert!(shown.iter().any(|p| p.ends_with("-faces-base.svg")));
+    for picture in shown {
+        let svg = std::fs::read_to_string(dir.path().join("sheet").join(picture)).unwrap();
+        assert!(roxmltree::Document::parse(&svg).is_ok(), "{picture}");
+    }
 }
 
 #[test]
