@@ -273,6 +273,14 @@ fn a_foreign_database_is_refused() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("not a pulvinus run database"), "{err}");
     assert!(!err.contains("panicked"));
+    // Refused before any worker started, as is a directory with no run.
+    assert!(!err.contains("worker"), "{err}");
+    let empty = tempfile::tempdir().unwrap();
+    let out = run(master().arg("resume").arg(empty.path()));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("holds no run (no run.db)"), "{err}");
+    assert!(!err.contains("worker"), "{err}");
 }
 
 /// Found by review: commands reading a run's best.json rebuilt its robot
