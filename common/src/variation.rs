@@ -66,6 +66,23 @@ pub enum VariationError {
 pub const MAX_INITIAL_PASSES: u32 = 1000;
 
 impl Variation {
+    /// The paper's operators with these rates and nudge (the initial
+    /// passes as the paper's).
+    pub fn with_rates(
+        morphology_rate: f64,
+        control_rate: f64,
+        crossover_rate: f64,
+        nudge: f64,
+    ) -> Variation {
+        Variation {
+            morphology_rate,
+            control_rate,
+            crossover_rate,
+            nudge,
+            ..Variation::default()
+        }
+    }
+
     /// Checks that every rate is a probability and the nudge at most the
     /// width of a parameter's range.
     pub fn validate(&self) -> Result<(), VariationError> {

@@ -238,13 +238,12 @@ impl Experiment {
 
     /// The variation rates of every cell.
     pub fn variation(&self) -> Variation {
-        Variation {
-            morphology_rate: self.morphology_rate,
-            control_rate: self.control_rate,
-            crossover_rate: self.crossover_rate,
-            nudge: self.nudge,
-            ..Variation::default()
-        }
+        Variation::with_rates(
+            self.morphology_rate,
+            self.control_rate,
+            self.crossover_rate,
+            self.nudge,
+        )
     }
 
     pub fn seeds(&self) -> Vec<u64> {
@@ -377,6 +376,19 @@ impl Manifest {
         }
     }
 
+    /// The settings every cell shares, as the file's keys and values.
+    fn settings(&self) -> Vec<(&'static str, String)> {
+        vec![
+            ("evaluations", self.evaluations.to_string()),
+            ("population", self.population.to_string()),
+            ("episode", self.episode.to_string()),
+            ("morphology_rate", self.morphology_rate.to_string()),
+            ("control_rate", self.control_rate.to_string()),
+            ("crossover_rate", self.crossover_rate.to_string()),
+            ("nudge", self.nudge.to_string()),
+        ]
+    }
+
     fn load(path: &Path) -> Result<Manifest> {
         let text = pulvinus_common::read_text_bounded(path, MAX_MANIFEST_BYTES)
             .with_context(|| format!("reading {}", path.display()))?;
@@ -387,39 +399,7 @@ impl Manifest {
     /// What running `new` over a directory made from `self` would change,
     /// one line each; new cells count only when they are not to be added.
     fn differences(&self, new: &Manifest, add_cells: bool) -> Vec<String> {
-        let mut out = Vec::new();
-        let mut setting = |key: &str, was: String, now: String| {
-            if was != now {
-                out.push(format!("{key}: {was} in the directory, {now} in the file"));
-            }
-        };
-        setting(
-            "evaluations",
-            self.evaluations.to_string(),
-            new.evaluations.to_string(),
-        );
-        setting(
-            "population",
-            self.population.to_string(),
-            new.population.to_string(),
-        );
-        setting("episode", self.episode.to_string(), new.episode.to_string());
-        setting(
-            "morphology_rate",
-            self.morphology_rate.to_string(),
-            new.morphology_rate.to_string(),
-        );
-        setting(
-            "control_rate",
-            self.control_rate.to_string(),
-            new.control_rate.to_string(),
-        );
-        setting(
-            "crossover_rate",
-            self.crossover_rate.to_string(),
-            new.crossover_rate.to_string(),
-        );
-        setting("nudge", self.nudge.to_string(), new.nudge.to_string());
+        let mut out = changed(&self.settings(), &new.settings(), "the directory");
         let key = |c: &Cell| format!("{}/seed-{}", c.condition.label(), c.seed);
         let missing = |from: &[Cell], to: &[Cell]| -> Vec<String> {
             from.iter()
@@ -459,64 +439,38 @@ impl Manifest {
     }
 }
 
+/// The lines naming each setting whose value differs between `was` (in
+/// `place`) and `now` (in the file).
+fn changed(was: &[(&str, String)], now: &[(&str, String)], place: &str) -> Vec<String> {
+    was.iter()
+        .zip(now)
+        .filter(|((_, a), (_, b))| a != b)
+        .map(|((key, a), (_, b))| format!("{key}: {a} in {place}, {b} in the file"))
+        .collect()
+}
+
+/// A run's settings under the experiment file's keys.
+fn run_settings(c: &RunConfig) -> Vec<(&'static str, String)> {
+    let (s, v) = (&c.scenario, &c.ga.variation);
+    vec![
+        ("evaluations", c.ga.budget.to_string()),
+        ("population", c.ga.population.to_string()),
+        ("seed", c.seed.to_string()),
+        ("environment", s.environment.to_string()),
+        ("max_solar", s.caps.solar.to_string()),
+        ("energy_cost", s.energy_cost.to_string()),
+        ("episode", s.episode_seconds.to_string()),
+        ("morphology_rate", v.morphology_rate.to_string()),
+        ("control_rate", v.control_rate.to_string()),
+        ("crossover_rate", v.crossover_rate.to_string()),
+        ("nudge", v.nudge.to_string()),
+    ]
+}
+
 /// Why a cell's stored run is not the one the file asks for, if it is not:
 /// the settings that differ, one per line.
 fn cell_differences(stored: &RunConfig, wanted: &RunConfig) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut setting = |key: &str, was: String, now: String| {
-        if was != now {
-            out.push(format!("{key}: {was} in its run, {now} in the file"));
-        }
-    };
-    let (s, w) = (&stored.scenario, &wanted.scenario);
-    setting(
-        "evaluations",
-        stored.ga.budget.to_string(),
-        wanted.ga.budget.to_string(),
-    );
-    setting(
-        "population",
-        stored.ga.population.to_string(),
-        wanted.ga.population.to_string(),
-    );
-    setting("seed", stored.seed.to_string(), wanted.seed.to_string());
-    setting(
-        "environment",
-        s.environment.to_string(),
-        w.environment.to_string(),
-    );
-    setting(
-        "max_solar",
-        s.caps.solar.to_string(),
-        w.caps.solar.to_string(),
-    );
-    setting(
-        "energy_cost",
-        s.energy_cost.to_string(),
-        w.energy_cost.to_string(),
-    );
-    setting(
-        "episode",
-        s.episode_seconds.to_string(),
-        w.episode_seconds.to_string(),
-    );
-    let (a, b) = (&stored.ga.variation, &wanted.ga.variation);
-    setting(
-        "morphology_rate",
-        a.morphology_rate.to_string(),
-        b.morphology_rate.to_string(),
-    );
-    setting(
-        "control_rate",
-        a.control_rate.to_string(),
-        b.control_rate.to_string(),
-    );
-    setting(
-        "crossover_rate",
-        a.crossover_rate.to_string(),
-        b.crossover_rate.to_string(),
-    );
-    setting("nudge", a.nudge.to_string(), b.nudge.to_string());
+    let mut out = changed(&run_settings(stored), &run_settings(wanted), "its run");
     if out.is_empty() && (stored.scenario != wanted.scenario || stored.ga != wanted.ga) {
         out.push("its stored scenario or GA settings differ from the file's".into());
     }

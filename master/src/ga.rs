@@ -341,9 +341,8 @@ mod tests {
         g.states.iter().map(|s| s.rules.len()).sum::<usize>() as f64
     }
 
-    fn run(seed: u64, config: GaConfig) -> (Vec<(u64, f64)>, GaState) {
-        let mut ga = Ga::new(config, seed).unwrap();
-        let mut all = vec![];
+    /// Runs `ga` to its budget on the toy fitness, adding what it told to `all`.
+    fn finish(ga: &mut Ga, all: &mut Vec<(u64, f64)>) {
         while !ga.is_done() {
             let batch = ga.ask();
             let results: Vec<(u64, f64)> = batch
@@ -353,6 +352,12 @@ mod tests {
             ga.tell(&results).unwrap();
             all.extend(results);
         }
+    }
+
+    fn run(seed: u64, config: GaConfig) -> (Vec<(u64, f64)>, GaState) {
+        let mut ga = Ga::new(config, seed).unwrap();
+        let mut all = vec![];
+        finish(&mut ga, &mut all);
         (all, ga.state().clone())
     }
 
@@ -420,15 +425,7 @@ mod tests {
         // Serialise the checkpoint as a store would, and continue from it.
         let text = serde_json::to_string(ga.state()).unwrap();
         let mut resumed = Ga::resume(small(), serde_json::from_str(&text).unwrap());
-        while !resumed.is_done() {
-            let batch = resumed.ask();
-            let r: Vec<_> = batch
-                .iter()
-                .map(|c| (c.id, toy_fitness(&c.genome)))
-                .collect();
-            resumed.tell(&r).unwrap();
-            first.extend(r);
-        }
+        finish(&mut resumed, &mut first);
         assert_eq!(first, whole);
     }
 
@@ -454,15 +451,7 @@ mod tests {
             for &budget in &steps {
                 let text = serde_json::to_string(ga.state()).unwrap();
                 ga = Ga::resume(with(budget), serde_json::from_str(&text).unwrap());
-                while !ga.is_done() {
-                    let batch = ga.ask();
-                    let r: Vec<_> = batch
-                        .iter()
-                        .map(|c| (c.id, toy_fitness(&c.genome)))
-                        .collect();
-                    ga.tell(&r).unwrap();
-                    all.extend(r);
-                }
+                finish(&mut ga, &mut all);
                 assert_eq!(ga.state().evaluations, budget);
             }
             assert_eq!(all, whole, "{steps:?}");

@@ -357,13 +357,12 @@ struct EvolutionArgs {
 
 impl EvolutionArgs {
     fn variation(&self) -> Variation {
-        Variation {
-            morphology_rate: self.morphology_rate,
-            control_rate: self.control_rate,
-            crossover_rate: self.crossover_rate,
-            nudge: self.nudge,
-            ..Variation::default()
-        }
+        Variation::with_rates(
+            self.morphology_rate,
+            self.control_rate,
+            self.crossover_rate,
+            self.nudge,
+        )
     }
 }
 
