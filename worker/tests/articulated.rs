@@ -411,3 +411,76 @@ fn a_thousand_random_genomes_run_without_a_runaway() {
     assert!(with_servos > 400, "{with_servos} robots with servos");
     assert!(bad.is_empty(), "{} of 1000 not ok: {bad:?}", bad.len());
 }
+
+/// The simulator's two scorers agree: rapier's evaluation (light from
+/// rapier's own ray casts on its bodies, movement from its bodies' panel
+/// normals) and `light::score_motion` (the core's and the hardware's:
+/// forward kinematics of the measured angles, rays against the analytic
+/// boxes) on the same motion, for random robots with servos and panels in
+/// every environment. Energy is the same sum of the same angles (to the
+/// f32 rounding of rapier's), light and movement differ only by rapier's
+/// f32 geometry.
+#[test]
+fn rapier_s_scoring_and_the_shared_scorer_agree() {
+    use pulvinus_worker::{RunOptions, run};
+    let v = Variation::default();
+    let mut rng = SeededRng::seed_from_u64(31);
+    let (mut compared, mut lit) = (0, 0);
+    let (mut worst_light, mut worst_movement) = (0.0f64, 0.0f64);
+    while compared < 24 {
+        let environment = Environment::ALL[compared % Environment::ALL.len()];
+        let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+        let plan = develop(&g, environment, &Caps::inventory()).unwrap();
+        if plan.joints.is_empty() || plan.panels.is_empty() {
+            continue;
+        }
+        let scenario = Scenario {
+            environment,
+            energy_cost: 0.5,
+            ..Scenario::default()
+        };
+        let outcome = run(
+            &plan,
+            &scenario,
+            &PhysicsSettings::rapier(),
+            RunOptions { trace: true },
+        );
+        if !outcome.evaluation.status.is_ok() {
+            continue;
+        }
+        let trace = outcome.trace.expect("asked for");
+        let steps: Vec<(Vec<f64>, Vec<f64>)> = trace
+            .steps
+            .iter()
+            .map(|s| (s.targets.clone(), s.angles.clone()))
+            .collect();
+        let (shared, _) = pulvinus_common::light::score_motion(&plan, &scenario, &steps);
+        let e = &outcome.evaluation;
+        assert!(
+            (shared.energy - e.energy).abs() <= 1e-6 * e.energy.max(1.0),
+            "energy {} vs {}",
+            shared.energy,
+            e.energy
+        );
+        worst_light = worst_light.max((shared.light - e.light).abs() / e.light.max(1e-3));
+        // Relative, with room for the f32 rounding of rapier's normals over
+        // the steps: 1e-3 of (movement + 0.1 rad), 1e-4 rad for a robot
+        // that hardly moves.
+        worst_movement = worst_movement
+            .max((shared.angular_movement - e.angular_movement).abs() / (e.angular_movement + 0.1));
+        assert!(
+            (shared.fitness - e.fitness).abs() <= 0.01 * e.fitness.abs().max(0.1),
+            "fitness {} vs {}",
+            shared.fitness,
+            e.fitness
+        );
+        lit += usize::from(e.light > 0.0);
+        compared += 1;
+    }
+    eprintln!(
+        "rapier's scorer against the shared one on {compared} robots: light within {worst_light:.2e}, movement within {worst_movement:.2e} (of it + 0.1 rad)"
+    );
+    assert!(lit >= compared / 2, "{lit} of {compared} robots lit");
+    assert!(worst_light <= 0.01, "light {worst_light}");
+    assert!(worst_movement <= 1e-3, "movement {worst_movement}");
+}
