@@ -208,6 +208,17 @@ impl Ga {
         self.state.evaluations >= self.config.budget
     }
 
+    /// Whether a checkpoint `state` of a run with `config` ends in a round
+    /// cut short that it kept no record of (one written before cut rounds
+    /// were kept): such a run, given a larger budget, would start a fresh
+    /// round where the run planned with that budget finishes the cut one.
+    pub fn cut_unrecorded(config: &GaConfig, state: &GaState) -> bool {
+        let offspring = state.evaluations.saturating_sub(config.population as u64);
+        state.cut.is_none()
+            && state.evaluations > config.population as u64
+            && !offspring.is_multiple_of(config.round_size as u64)
+    }
+
     /// The next batch: the initial population, then one round of offspring
     /// (the last one cut to the budget; the rest of a cut round first, when
     /// the budget has grown since). Empty when the budget is spent. Asking
@@ -457,6 +468,23 @@ mod tests {
             assert_eq!(all, whole, "{steps:?}");
             assert_eq!(ga.state(), &whole_state, "{steps:?}");
         }
+    }
+
+    /// A checkpoint that ends in a cut round without its record (as one
+    /// written before the record was kept) is told apart from one that
+    /// ends on a whole round or keeps its record.
+    #[test]
+    fn a_cut_round_without_its_record_is_recognised() {
+        let cut_at = |budget| {
+            let mut ga = Ga::new(GaConfig { budget, ..small() }, 2).unwrap();
+            finish(&mut ga, &mut vec![]);
+            ga.state().clone()
+        };
+        let (whole, cut) = (cut_at(45), cut_at(50));
+        assert!(!Ga::cut_unrecorded(&small(), &whole));
+        assert!(!Ga::cut_unrecorded(&small(), &cut));
+        let old = GaState { cut: None, ..cut };
+        assert!(Ga::cut_unrecorded(&small(), &old));
     }
 
     #[test]

@@ -351,11 +351,21 @@ pub fn resumed_config(dir: &Path, budget: Option<u64>) -> Result<RunConfig> {
     let store = RunStore::open(dir)?;
     let mut config = parse_config(&store)?;
     if let Some(budget) = budget {
-        let done = store.checkpoint()?.map_or(0, |s| s.evaluations);
+        let state = store.checkpoint()?;
+        let done = state.as_ref().map_or(0, |s| s.evaluations);
         anyhow::ensure!(
             budget >= done,
             "--evaluations {budget}: the run has made {done} evaluations already"
         );
+        if let Some(state) = &state
+            && budget > done
+            && Ga::cut_unrecorded(&config.ga, state)
+        {
+            anyhow::bail!(
+                "--evaluations {budget}: the run's last round was cut short by its budget of {} in a version that kept no record of it, so extended it would not be the run planned with {budget} from the start; start that run afresh",
+                config.ga.budget
+            );
+        }
         config.ga.budget = budget;
         config
             .ga
