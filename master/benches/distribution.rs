@@ -42,10 +42,9 @@ fn run(dir: &Path, evaluations: u64, extra: &[&str]) -> serde_json::Value {
             .expect("json");
     // How busy the two evaluation slots were: the evaluation seconds each
     // task reported, over 2 × the wall time.
-    let db = rusqlite::Connection::open(dir.join("run.db")).expect("run.db");
-    let busy: f64 = db
-        .query_row("SELECT total(seconds) FROM evaluations", [], |r| r.get(0))
-        .expect("evaluation seconds");
+    let busy = pulvinus_master::store::RunStore::open(dir)
+        .and_then(|store| store.evaluation_seconds())
+        .expect("the run's evaluation seconds");
     let wall = summary["wall_seconds"].as_f64().unwrap();
     summary["busy_share"] = (busy / (2.0 * wall)).into();
     summary["evaluation_seconds"] = busy.into();

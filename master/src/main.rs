@@ -3,20 +3,9 @@
 //! their reports, sends robots to the hardware worker, and turns genomes
 //! into body plans, single evaluations, pictures, URDF and build sheets.
 
-mod build_sheet;
-mod cluster;
-mod experiment;
-mod ga;
-mod progress;
-mod render;
-mod report;
-mod result_check;
-mod run;
-mod scheduler;
-mod stats;
-mod store;
-mod urdf;
-mod validate;
+use pulvinus_master::{
+    build_sheet, cluster, experiment, ga, render, report, run, store, urdf, validate,
+};
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};

@@ -508,6 +508,14 @@ impl RunStore {
         )?)
     }
 
+    /// The seconds the stored evaluations took on their workers, summed
+    /// (how busy the evaluation slots were).
+    pub fn evaluation_seconds(&self) -> Result<f64> {
+        Ok(self
+            .conn
+            .query_row("SELECT total(seconds) FROM evaluations", [], |r| r.get(0))?)
+    }
+
     /// Rewrites `evaluations.csv` from the database (after a resume, so the
     /// export matches exactly what was committed).
     pub fn export_csv(&self) -> Result<()> {
