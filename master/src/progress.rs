@@ -27,6 +27,15 @@ pub fn rate(position: u64, carried: u64, seconds: f64) -> f64 {
     if seconds > 0.0 { made / seconds } else { 0.0 }
 }
 
+/// The rate a bar's state shows, `carried` of its position made before.
+fn state_rate(s: &ProgressState, carried: &AtomicU64) -> f64 {
+    rate(
+        s.pos(),
+        carried.load(Ordering::Relaxed),
+        s.elapsed().as_secs_f64(),
+    )
+}
+
 /// Seconds left for `length − position` evaluations at `rate`, if known.
 pub fn eta(position: u64, length: u64, rate: f64) -> Option<f64> {
     (rate > 0.0).then(|| length.saturating_sub(position) as f64 / rate)
@@ -50,22 +59,13 @@ impl Meter {
         .with_key(
             "rate",
             move |s: &ProgressState, w: &mut dyn std::fmt::Write| {
-                let r = rate(
-                    s.pos(),
-                    for_rate.load(Ordering::Relaxed),
-                    s.elapsed().as_secs_f64(),
-                );
-                let _ = write!(w, "{r:.1}/s");
+                let _ = write!(w, "{:.1}/s", state_rate(s, &for_rate));
             },
         )
         .with_key(
             "left",
             move |s: &ProgressState, w: &mut dyn std::fmt::Write| {
-                let r = rate(
-                    s.pos(),
-                    for_eta.load(Ordering::Relaxed),
-                    s.elapsed().as_secs_f64(),
-                );
+                let r = state_rate(s, &for_eta);
                 let _ = match eta(s.pos(), s.len().unwrap_or(0), r) {
                     Some(left) => write!(w, "{}", clock(left)),
                     None => write!(w, "-"),
