@@ -1,30 +1,20 @@
-//! The pulvinus master as a library, its rooms by concern, so that tests,
-//! benches and other programs can drive evolution in-process instead of
-//! through the `master` binary:
-//! - evolution: [`ga`] (the steady-state GA as ask/tell), [`run`] (a run
-//!   driven to its budget, stored and resumed), [`experiment`] (grids of
-//!   conditions × seeds);
-//! - distribution: [`scheduler`] (leases, failures, stragglers),
-//!   [`cluster`] (the gRPC service, TLS, local worker supervision),
-//!   [`result_check`] (what a worker's answer must satisfy);
-//! - the store: [`store`] (run.db and its lock), [`progress`];
-//! - analysis: [`report`], [`stats`];
-//! - body-plan exports and the real robot: [`render`], [`urdf`],
-//!   [`build_sheet`], [`validate`].
+//! The pulvinus master as a library, so that tests, benches and other
+//! programs drive evolution in-process instead of through the `master`
+//! binary. Its rooms, by concern:
+//! - [`evolve`]: the GA, runs, experiment grids, progress;
+//! - [`cluster`]: distribution to worker processes over gRPC (scheduler,
+//!   service, server, local worker supervision);
+//! - [`store`]: a run's files (run.db, evaluations.csv, best.json,
+//!   summary.json) and its lock;
+//! - [`analysis`]: reports and statistics;
+//! - [`export`]: pictures, URDF and build sheets of a developed robot;
+//! - [`validate`]: the run's best robot on the real robot.
 //!
 //! `src/main.rs` is the command line over these.
 
-pub mod build_sheet;
+pub mod analysis;
 pub mod cluster;
-pub mod experiment;
-pub mod ga;
-pub mod progress;
-pub mod render;
-pub mod report;
-pub mod result_check;
-pub mod run;
-pub mod scheduler;
-pub mod stats;
+pub mod evolve;
+pub mod export;
 pub mod store;
-pub mod urdf;
 pub mod validate;

@@ -3,9 +3,10 @@
 //! their reports, sends robots to the hardware worker, and turns genomes
 //! into body plans, single evaluations, pictures, URDF and build sheets.
 
-use pulvinus_master::{
-    build_sheet, cluster, experiment, ga, render, report, run, store, urdf, validate,
-};
+use pulvinus_master::analysis::report;
+use pulvinus_master::evolve::{experiment, ga, run};
+use pulvinus_master::export::{build_sheet, render, urdf};
+use pulvinus_master::{cluster, store, validate};
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};

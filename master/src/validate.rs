@@ -10,7 +10,7 @@
 //! leaves; the task waits for the next one.
 
 use crate::cluster;
-use crate::run::RunConfig;
+use crate::evolve::run::RunConfig;
 use crate::store::RunStore;
 use anyhow::{Context, Result, bail};
 use pulvinus_common::Genome;

@@ -17,7 +17,7 @@
 //! so; nothing stored is ever overwritten: creating a run where one exists
 //! is refused, and a resumed run only appends.
 
-use crate::ga::{GaState, Origin};
+use crate::evolve::ga::{GaState, Origin};
 use anyhow::{Context, Result, bail};
 use pulvinus_common::scenario::{Evaluation, Status};
 use rusqlite::{Connection, OptionalExtension, params};

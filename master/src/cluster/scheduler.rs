@@ -1,7 +1,7 @@
 //! The scheduler: which worker runs which task, and what happens when a
 //! worker dies, stalls or lies. A plain state object behind a std mutex
 //! that is never held across an `.await`; the gRPC handler in
-//! [`crate::cluster`] only converts messages and calls it.
+//! [`super::service`] only converts messages and calls it.
 //!
 //! **Invariant** (checked after every event in the unit tests): every task
 //! is either queued, leased to at least one connected worker, or answered.
@@ -9,7 +9,7 @@
 //! - A worker whose stream ends or whose heartbeats stop (a sweep every
 //!   second) is dropped; the task it was running is charged to it, and all
 //!   its tasks go back to the front of the queue.
-//! - A result is checked against its task ([`crate::result_check`]). A
+//! - A result is checked against its task ([`crate::cluster::result_check`]). A
 //!   refused result is charged to its task like a crash, its sender is
 //!   dropped, and its tasks are requeued at once.
 //! - A result for a task the worker was never given (or a second one) is a
@@ -25,7 +25,7 @@
 //!   stall a round. The first valid answer wins; a late copy keeps its
 //!   worker's slot until its own answer comes.
 
-use crate::result_check::{self, Expected};
+use crate::cluster::result_check::{self, Expected};
 use pulvinus_common::proto::v1 as wire;
 use pulvinus_common::scenario::{Evaluation, Status, Trace};
 use std::collections::{HashMap, HashSet, VecDeque};

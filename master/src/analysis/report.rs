@@ -14,9 +14,9 @@
 //!   best-fitness comparisons between environments;
 //! - a picture of each condition's final best robot (Figures 6, 8, 9).
 
-use crate::render;
-use crate::run::RunConfig;
-use crate::stats::{MannWhitney, mann_whitney};
+use crate::export::render;
+use crate::evolve::run::RunConfig;
+use crate::analysis::stats::{MannWhitney, mann_whitney};
 use crate::store::{DATABASE, RunStore};
 use anyhow::{Context, Result};
 use pulvinus_common::{Environment, Genome};

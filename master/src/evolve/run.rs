@@ -14,7 +14,7 @@
 //! controllers, panels, segments), and recorded as cache hits. Results are
 //! identical with the cache on and off; only the time differs.
 
-use crate::ga::{Candidate, Ga, GaConfig};
+use crate::evolve::ga::{Candidate, Ga, GaConfig};
 use crate::store::{EvaluationRow, RoundSummary, RunStore};
 use anyhow::{Context, Result};
 use pulvinus_common::scenario::{Evaluation, Scenario, Status};
@@ -73,7 +73,7 @@ pub struct Execution {
     pub stop: Arc<AtomicBool>,
     /// A bar shared by several runs (an experiment grid): each run adds its
     /// evaluations to it instead of drawing its own.
-    pub progress: Option<crate::progress::Meter>,
+    pub progress: Option<crate::evolve::progress::Meter>,
 }
 
 impl Default for Execution {
@@ -417,8 +417,8 @@ pub fn resume_with_budget(
 }
 
 struct Progress {
-    bar: Option<crate::progress::Meter>,
-    shared: Option<crate::progress::Meter>,
+    bar: Option<crate::evolve::progress::Meter>,
+    shared: Option<crate::evolve::progress::Meter>,
     shown: u64,
     last_log: Instant,
 }
@@ -428,7 +428,7 @@ impl Progress {
     /// before (they move the bar but count for no rate).
     fn new(execution: &Execution, done: u64, budget: u64) -> Self {
         let bar = execution.progress_bar.then(|| {
-            let bar = crate::progress::Meter::new(budget, "evaluations");
+            let bar = crate::evolve::progress::Meter::new(budget, "evaluations");
             bar.carry(done);
             bar
         });

@@ -14,8 +14,8 @@
 //! added only when asked (`--add-cells`). Each cell's own stored
 //! configuration is checked against the file too, before it is resumed.
 
-use crate::ga::GaConfig;
-use crate::run::{self, Execution, RunConfig};
+use crate::evolve::ga::GaConfig;
+use crate::evolve::run::{self, Execution, RunConfig};
 use anyhow::{Context, Result, bail};
 use pulvinus_common::scenario::Scenario;
 use pulvinus_common::text::count;
@@ -212,11 +212,11 @@ impl Experiment {
                 "{conditions} conditions × {seeds} seeds is {cells} runs; a grid may hold at most {MAX_CELLS}"
             );
         }
-        if self.population > crate::ga::MAX_POPULATION {
+        if self.population > crate::evolve::ga::MAX_POPULATION {
             bail!(
                 "population {} is more than {}",
                 self.population,
-                crate::ga::MAX_POPULATION
+                crate::evolve::ga::MAX_POPULATION
             );
         }
         Scenario {
@@ -547,7 +547,7 @@ pub fn run_grid(
     let total = chosen.len() as u64 * experiment.evaluations;
     let bar = execution
         .progress_bar
-        .then(|| crate::progress::Meter::new(total, "evaluations of the grid"));
+        .then(|| crate::evolve::progress::Meter::new(total, "evaluations of the grid"));
     let mut finished = 0;
     for (i, cell) in chosen {
         if execution.stop.load(Ordering::SeqCst) {

@@ -1,0 +1,128 @@
+//! The gRPC `Master` service: a thin handler in front of the
+//! [`Scheduler`]. It checks the hello (token, protocol version), converts
+//! messages at the edge and hands them to the scheduler. A stream that
+//! breaks (an oversized message, say) is ended with its error status, so
+//! the worker learns why.
+
+use super::scheduler::{HEARTBEAT_INTERVAL, HEARTBEAT_TIMEOUT, Scheduler};
+use anyhow::Result;
+use pulvinus_common::proto::v1 as wire;
+use pulvinus_proto::PROTOCOL_VERSION;
+use pulvinus_proto::v1::master_server::Master;
+use std::pin::Pin;
+use std::sync::Arc;
+use tokio::sync::mpsc;
+use tokio_stream::Stream;
+use tonic::{Request, Response, Status as RpcStatus, Streaming};
+
+/// The `Work` service: the token it demands and the scheduler behind it.
+#[derive(Clone)]
+pub(super) struct WorkService {
+    pub(super) scheduler: Scheduler,
+    pub(super) token: Arc<String>,
+}
+
+fn task_message(m: wire::master_message::Message) -> wire::MasterMessage {
+    wire::MasterMessage { message: Some(m) }
+}
+
+type OutStream = Pin<Box<dyn Stream<Item = Result<wire::MasterMessage, RpcStatus>> + Send>>;
+
+#[tonic::async_trait]
+impl Master for WorkService {
+    type WorkStream = OutStream;
+
+    async fn work(
+        &self,
+        request: Request<Streaming<wire::WorkerMessage>>,
+    ) -> Result<Response<OutStream>, RpcStatus> {
+        let peer = request.remote_addr();
+        let mut inbound = request.into_inner();
+        let first = tokio::time::timeout(HEARTBEAT_TIMEOUT, inbound.message())
+            .await
+            .map_err(|_| RpcStatus::deadline_exceeded("no hello"))??
+            .and_then(|m| m.message);
+        let Some(wire::worker_message::Message::Hello(hello)) = first else {
+            return Err(RpcStatus::invalid_argument(
+                "the first message must be a hello",
+            ));
+        };
+        if hello.protocol_version != PROTOCOL_VERSION {
+            return Err(RpcStatus::failed_precondition(format!(
+                "this worker speaks protocol version {}; the master speaks {PROTOCOL_VERSION}: run matching pulvinus builds",
+                hello.protocol_version
+            )));
+        }
+        if !constant_time_eq(hello.token.as_bytes(), self.token.as_bytes()) {
+            return Err(RpcStatus::unauthenticated(
+                "wrong token: give the master's with --token or PULVINUS_TOKEN",
+            ));
+        }
+        let kind = match wire::WorkerKind::try_from(hello.kind) {
+            Ok(k @ (wire::WorkerKind::Simulation | wire::WorkerKind::Hardware)) => k,
+            _ => {
+                return Err(RpcStatus::failed_precondition(format!(
+                    "unknown worker kind {}: expected simulation or hardware",
+                    hello.kind
+                )));
+            }
+        };
+        let (tx, rx) = mpsc::channel(1024);
+        let name = if hello.name.is_empty() {
+            None
+        } else {
+            Some(hello.name.chars().take(200).collect::<String>())
+        };
+        // Failures are counted per worker: by name, or by address if unnamed
+        // (so one unnamed client reconnecting is still one worker).
+        let identity = name
+            .clone()
+            .or(peer.map(|a| a.ip().to_string()))
+            .unwrap_or_else(|| "unnamed".into());
+        let w = self.scheduler.join(
+            name.unwrap_or_else(|| format!("worker-{}", identity)),
+            identity,
+            kind,
+            hello.slots,
+            tx.clone(),
+        );
+        let _ = tx
+            .send(Ok(task_message(wire::master_message::Message::Welcome(
+                wire::Welcome {
+                    protocol_version: PROTOCOL_VERSION,
+                    heartbeat_millis: HEARTBEAT_INTERVAL.as_millis() as u32,
+                },
+            ))))
+            .await;
+        let scheduler = self.scheduler.clone();
+        tokio::spawn(async move {
+            let why = loop {
+                match inbound.message().await {
+                    Ok(Some(wire::WorkerMessage { message: Some(m) })) => {
+                        if let Err(status) = scheduler.on_message(w, m) {
+                            let _ = tx.send(Err(status.clone())).await;
+                            break format!("sent a bad message: {}", status.message());
+                        }
+                    }
+                    Ok(Some(_)) => {}
+                    Ok(None) => break "closed its stream".to_string(),
+                    Err(e) => {
+                        // An oversized or undecodable message: say so, rather
+                        // than end the stream as if all were well.
+                        let _ = tx.send(Err(e.clone())).await;
+                        break format!("stream error: {}", e.message());
+                    }
+                }
+            };
+            scheduler.lose_worker(w, &why);
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+

@@ -1,0 +1,12 @@
+//! Evolution: the search and the runs made of it.
+//! - [`ga`]: the paper's steady-state GA as ask/tell, with its state for
+//!   bit-for-bit resume;
+//! - [`run`]: a run driven to its budget, its evaluations stored round by
+//!   round, resumed from its last round;
+//! - [`experiment`]: grids of conditions × seeds, each cell a run;
+//! - [`progress`]: the bar (or log lines) a run or grid shows meanwhile.
+
+pub mod experiment;
+pub mod ga;
+pub mod progress;
+pub mod run;

@@ -1,0 +1,9 @@
+//! Body-plan exports: what a developed robot looks like outside the
+//! simulator.
+//! - [`render`]: pictures (SVG, and PNG through resvg);
+//! - [`urdf`]: the robot as URDF for ROS tools;
+//! - [`build_sheet`]: the parts list and assembly steps for the lab.
+
+pub mod build_sheet;
+pub mod render;
+pub mod urdf;
