@@ -66,6 +66,29 @@ pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result
     std::fs::rename(&tmp, path)
 }
 
+/// A file that could not be written, named.
+#[derive(Debug, thiserror::Error)]
+#[error("writing {}: {source}", path.display())]
+pub struct WriteError {
+    pub path: std::path::PathBuf,
+    #[source]
+    pub source: std::io::Error,
+}
+
+/// Writes an output file atomically ([`write_atomically`]), making its
+/// directory first if needed; the error names the file. The one way the
+/// commands write what they produce.
+pub fn write_file(path: &std::path::Path, bytes: &[u8]) -> Result<(), WriteError> {
+    let named = |source| WriteError {
+        path: path.to_owned(),
+        source,
+    };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(named)?;
+    }
+    write_atomically(path, bytes).map_err(named)
+}
+
 /// Reads a UTF-8 text file of at most `limit` bytes. The size is counted
 /// as the file is read, not taken from its metadata, so a device or a FIFO
 /// (`/dev/zero`, whose size reads as 0) is refused at the limit instead of

@@ -6,6 +6,7 @@
 use pulvinus_master::analysis::report;
 use pulvinus_master::evolve::{experiment, ga, run};
 use pulvinus_master::export::{build_sheet, render, urdf};
+use pulvinus_master::store::files::{RunStatus, Summary};
 use pulvinus_master::{cluster, store, validate};
 
 use anyhow::{Context, Result};
@@ -642,7 +643,7 @@ impl Evaluators {
 
 /// The run's outcome, on stdout (the result; logs and progress go to
 /// stderr), and how to continue a run that did not finish.
-fn report(summary: &run::Summary, dir: &std::path::Path) -> Result<()> {
+fn report(summary: &Summary, dir: &std::path::Path) -> Result<()> {
     writeln!(
         std::io::stdout(),
         "{}: {} of {} evaluations, best fitness {:.4} (evaluation {}), {} cache hits, {:.1} evaluations/s",
@@ -654,19 +655,10 @@ fn report(summary: &run::Summary, dir: &std::path::Path) -> Result<()> {
         summary.cache_hits,
         summary.evaluations_per_second
     )?;
-    if summary.status != "complete" {
+    if summary.status != RunStatus::Complete {
         eprintln!("continue with: master resume {}", dir.display());
     }
     Ok(())
-}
-
-/// Writes an output file atomically, making its directory if needed.
-fn write_output(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    pulvinus_common::write_atomically(path, bytes)
-        .with_context(|| format!("writing {}", path.display()))
 }
 
 /// A genome file, or a run's best.json, with the file named on error.
@@ -779,7 +771,7 @@ fn run(cli: Cli) -> Result<()> {
                 &evaluators.execution.backend,
             ) {
                 (Ok(summary), Some(wait), run::Backend::Workers { runtime, scheduler })
-                    if summary.status == "complete" =>
+                    if summary.status == RunStatus::Complete =>
                 {
                     Some(validate::validate_with(
                         runtime,
@@ -887,7 +879,7 @@ fn run(cli: Cli) -> Result<()> {
                 Some("png") => render::png(&picture)?,
                 _ => anyhow::bail!("{}: give a .svg or .png file", out.display()),
             };
-            write_output(&out, &bytes)?;
+            pulvinus_common::write_file(&out, &bytes)?;
             eprintln!("{}: {}", out.display(), summary(&plan));
         }
         Command::ExportUrdf {
@@ -900,7 +892,7 @@ fn run(cli: Cli) -> Result<()> {
                 .file_stem()
                 .and_then(|s| s.to_str())
                 .unwrap_or("robot");
-            write_output(&out, urdf::urdf(&plan, name).as_bytes())?;
+            pulvinus_common::write_file(&out, urdf::urdf(&plan, name).as_bytes())?;
             eprintln!("{}: {}", out.display(), summary(&plan));
         }
         Command::ExportMjcf {
@@ -918,7 +910,7 @@ fn run(cli: Cli) -> Result<()> {
             let plan = develop(&loaded, env, &caps)?;
             let physics = stored.map_or_else(PhysicsSettings::default, |s| s.physics);
             let mjcf = pulvinus_worker::mjcf::mjcf(&plan, &physics, timestep);
-            write_output(&out, mjcf.as_bytes())?;
+            pulvinus_common::write_file(&out, mjcf.as_bytes())?;
             eprintln!("{}: {}", out.display(), summary(&plan));
         }
         Command::BuildSheet {
@@ -939,7 +931,7 @@ fn run(cli: Cli) -> Result<()> {
                     let mut pictures = build_sheet::Pictures::default();
                     let mut written = 0u64;
                     let mut write_picture = |name: String, svg: String| -> Result<String> {
-                        write_output(&out.with_file_name(&name), svg.as_bytes())?;
+                        pulvinus_common::write_file(&out.with_file_name(&name), svg.as_bytes())?;
                         written += 1;
                         Ok(name)
                     };
@@ -973,7 +965,7 @@ fn run(cli: Cli) -> Result<()> {
                         }
                     }
                     let sheet = build_sheet::build_sheet(&plan, &title, &pictures);
-                    write_output(&out, sheet.as_bytes())?;
+                    pulvinus_common::write_file(&out, sheet.as_bytes())?;
                     eprintln!(
                         "{} and {} beside it ({stem}*.svg)",
                         out.display(),
@@ -1097,8 +1089,7 @@ fn run(cli: Cli) -> Result<()> {
                 },
             );
             if let (Some(file), Some(t)) = (&trace, &outcome.trace) {
-                pulvinus_common::write_atomically(file, t.to_csv().as_bytes())
-                    .with_context(|| format!("writing {}", file.display()))?;
+                pulvinus_common::write_file(file, t.to_csv().as_bytes())?;
             }
             let report = serde_json::json!({
                 "genome": path,
@@ -1135,20 +1126,6 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        // Colour only for a terminal: a redirected log stays plain text.
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
-    match run(Cli::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) if pulvinus_worker::client::is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {}", pulvinus_worker::client::error_text(&e));
-            std::process::ExitCode::FAILURE
-        }
-    }
+    pulvinus_worker::cli::init_logging();
+    pulvinus_worker::cli::exit_code(run(Cli::parse()))
 }

@@ -38,22 +38,8 @@ pub struct Validation {
 
 /// The best genome of a run, from its best.json.
 fn best_genome(dir: &Path) -> Result<(u64, Genome)> {
-    let path = dir.join("best.json");
-    let text = std::fs::read_to_string(&path).with_context(|| {
-        format!(
-            "reading {}: is {} a run directory with at least one round?",
-            path.display(),
-            dir.display()
-        )
-    })?;
-    let best: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-    let evaluation = best["evaluation"]
-        .as_u64()
-        .with_context(|| format!("{}: no evaluation number", path.display()))?;
-    let genome =
-        Genome::from_json_or_best(&text).with_context(|| format!("{}: genome", path.display()))?;
-    Ok((evaluation, genome))
+    let best = crate::store::files::BestFile::read(dir)?;
+    Ok((best.evaluation, best.genome))
 }
 
 /// The next free `DIR/validation/<n>`.
@@ -167,11 +153,7 @@ pub fn validate_with(
     };
     let slot = next_slot(dir);
     std::fs::create_dir_all(&slot).with_context(|| format!("creating {}", slot.display()))?;
-    let write = |name: &str, bytes: &[u8]| {
-        let path = slot.join(name);
-        pulvinus_common::write_atomically(&path, bytes)
-            .with_context(|| format!("writing {}", path.display()))
-    };
+    let write = |name: &str, bytes: &[u8]| pulvinus_common::write_file(&slot.join(name), bytes);
     write("measured.csv", measured_trace.to_csv().as_bytes())?;
     write("simulated.csv", simulated_trace.to_csv().as_bytes())?;
     write(

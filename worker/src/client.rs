@@ -255,35 +255,6 @@ impl ConnectArgs {
     }
 }
 
-/// An error and its causes on one line, each cause once: some errors
-/// (tonic's transport errors) already print their source, which `{:#}`
-/// would print again.
-pub fn error_text(e: &anyhow::Error) -> String {
-    let mut text = String::new();
-    for cause in e.chain() {
-        let part = cause.to_string();
-        if text.contains(&part) {
-            continue;
-        }
-        if !text.is_empty() {
-            text += ": ";
-        }
-        text += &part;
-    }
-    text
-}
-
-/// Whether `e` is a write to a closed pipe (`master experiment --dry-run |
-/// head`): the reader has all it wanted, so the command ends quietly, as
-/// Unix tools do.
-pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
-    e.chain().any(|cause| {
-        cause
-            .downcast_ref::<std::io::Error>()
-            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
-    })
-}
-
 /// Why a session ended.
 enum SessionEnd {
     /// The master said goodbye.
@@ -406,7 +377,10 @@ async fn serve_until_shutdown(
                 } else {
                     format!("cannot reach {}", options.master)
                 };
-                tracing::warn!("{what}: {}; retrying in {pause:?}", error_text(&e));
+                tracing::warn!(
+                    "{what}: {}; retrying in {pause:?}",
+                    crate::cli::error_text(&e)
+                );
                 tokio::time::sleep(pause).await;
                 backoff = (backoff * 2).min(Duration::from_secs(5));
             }

@@ -13,6 +13,7 @@
 //! `worker` binary runs it with the simulator.
 
 pub mod articulated;
+pub mod cli;
 pub mod client;
 pub mod collide;
 pub mod mjcf;

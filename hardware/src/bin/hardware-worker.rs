@@ -215,14 +215,7 @@ fn parse_silent(text: &str) -> Result<(u8, u64), String> {
 }
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        // Colour only for a terminal: a redirected log stays plain text.
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    pulvinus_worker::cli::init_logging();
     let cli = Cli::parse();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
@@ -236,14 +229,7 @@ fn main() -> std::process::ExitCode {
         Some(Command::VirtualBus(args)) => virtual_bus(&args, &stop),
         None => serve_master(cli.worker, stop),
     };
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) if pulvinus_worker::client::is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {}", pulvinus_worker::client::error_text(&e));
-            std::process::ExitCode::FAILURE
-        }
-    }
+    pulvinus_worker::cli::exit_code(result)
 }
 
 fn serve_master(args: WorkerArgs, stop: Arc<AtomicBool>) -> Result<()> {
@@ -320,12 +306,16 @@ fn scan(args: &BusArgs, first: u8, last: u8) -> Result<()> {
 /// the flags override with a note; a bare genome gets the defaults, and a
 /// note says so.
 fn replay_scenario(args: &ReplayArgs, text: &str) -> Result<Scenario> {
-    let stored = serde_json::from_str::<serde_json::Value>(text)
-        .ok()
-        .and_then(|v| v.get("scenario").cloned())
-        .map(serde_json::from_value::<Scenario>)
-        .transpose()
-        .with_context(|| format!("the scenario in {}", args.genome.display()))?;
+    /// The part of a run's best.json (or of a bare genome, which has none)
+    /// that replay reads beside the genome.
+    #[derive(serde::Deserialize)]
+    struct RunContext {
+        #[serde(default)]
+        scenario: Option<Scenario>,
+    }
+    let stored = serde_json::from_str::<RunContext>(text)
+        .with_context(|| format!("the scenario in {}", args.genome.display()))?
+        .scenario;
     let from_run = stored.is_some();
     let mut scenario = stored.unwrap_or_default();
     if !from_run {
@@ -425,8 +415,7 @@ fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
     };
     let measured = replay(&mut bus, &plan, &scenario, &map, &options)?;
     if let Some(out) = &args.out {
-        pulvinus_common::write_atomically(out, measured.trace.to_csv().as_bytes())
-            .with_context(|| format!("writing {}", out.display()))?;
+        pulvinus_common::write_file(out, measured.trace.to_csv().as_bytes())?;
     }
     let simulated = pulvinus_worker::run(
         &plan,
@@ -435,8 +424,7 @@ fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
         RunOptions { trace: true },
     );
     if let (Some(out), Some(trace)) = (&args.sim_out, &simulated.trace) {
-        pulvinus_common::write_atomically(out, trace.to_csv().as_bytes())
-            .with_context(|| format!("writing {}", out.display()))?;
+        pulvinus_common::write_file(out, trace.to_csv().as_bytes())?;
     }
     let (m, s) = (&measured.evaluation, &simulated.evaluation);
     let mut out = std::io::stdout().lock();

@@ -14,9 +14,11 @@
 //!   best-fitness comparisons between environments;
 //! - a picture of each condition's final best robot (Figures 6, 8, 9).
 
-use crate::export::render;
-use crate::evolve::run::RunConfig;
 use crate::analysis::stats::{MannWhitney, mann_whitney};
+use crate::evolve::experiment::Condition;
+use crate::evolve::run::RunConfig;
+use crate::export::render;
+use crate::store::files::{BestFile, RunStatus, Summary};
 use crate::store::{DATABASE, RunStore};
 use anyhow::{Context, Result};
 use pulvinus_common::{Environment, Genome};
@@ -28,41 +30,6 @@ use std::path::{Path, PathBuf};
 const PALETTE: [&str; 8] = [
     "#0072b2", "#e69f00", "#009e73", "#d55e00", "#cc79a7", "#56b4e9", "#f0e442", "#000000",
 ];
-
-/// The condition of a run.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Condition {
-    environment: Environment,
-    max_solar: u32,
-    energy_cost: f64,
-}
-
-impl Condition {
-    fn label(&self) -> String {
-        format!(
-            "{}, ≤{} panel{}, cost {}",
-            self.environment,
-            self.max_solar,
-            if self.max_solar == 1 { "" } else { "s" },
-            self.energy_cost
-        )
-    }
-
-    fn slug(&self) -> String {
-        format!(
-            "{}-solar{}-cost{}",
-            self.environment, self.max_solar, self.energy_cost
-        )
-    }
-
-    fn key(&self) -> (usize, u32, u64) {
-        let env = Environment::ALL
-            .iter()
-            .position(|e| *e == self.environment)
-            .unwrap_or(0);
-        (env, self.max_solar, (self.energy_cost * 1e6).round() as u64)
-    }
-}
 
 /// What the report reads of one run.
 struct RunData {
@@ -98,65 +65,34 @@ fn find_runs(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
     Ok(())
 }
 
+/// What the report needs of the run in `dir`, from its store (the
+/// configuration and every fitness), its best.json and its summary.json.
 fn load_run(dir: &Path) -> Result<RunData> {
-    let config: RunConfig = {
-        let store = RunStore::open(dir)?;
-        serde_json::from_str(&store.config_json()?)
-            .with_context(|| format!("{}: configuration", dir.display()))?
-    };
-    let csv = dir.join("evaluations.csv");
-    let text =
-        std::fs::read_to_string(&csv).with_context(|| format!("reading {}", csv.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let column = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .with_context(|| format!("{}: no column {name}", csv.display()))
-    };
-    let (fitness_at, evaluation_at) = (column("fitness")?, column("evaluation")?);
+    let store = RunStore::open(dir)?;
+    let config: RunConfig = serde_json::from_str(&store.config_json()?)
+        .with_context(|| format!("{}: configuration", dir.display()))?;
     let mut best = f64::NEG_INFINITY;
-    let mut best_so_far = vec![];
-    for (i, line) in lines.enumerate() {
-        let fields: Vec<&str> = line.split(',').collect();
-        let parse = |at: usize| {
-            fields
-                .get(at)
-                .and_then(|v| v.parse::<f64>().ok())
-                .with_context(|| format!("{} line {}: bad number", csv.display(), i + 2))
-        };
-        let evaluation = parse(evaluation_at)? as u64;
-        best = best.max(parse(fitness_at)?);
-        best_so_far.push((evaluation + 1, best));
-    }
-    let best_json = dir.join("best.json");
-    let best_text = std::fs::read_to_string(&best_json)
-        .with_context(|| format!("reading {}", best_json.display()))?;
-    let value: serde_json::Value = serde_json::from_str(&best_text)
-        .with_context(|| format!("{} is not JSON", best_json.display()))?;
-    let genome = Genome::from_json_or_best(&best_text)
-        .with_context(|| format!("{}: genome", best_json.display()))?;
-    let summary: serde_json::Value = std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or_default();
+    let best_so_far = store
+        .fitnesses()?
+        .into_iter()
+        .map(|(evaluation, fitness)| {
+            best = best.max(fitness);
+            (evaluation + 1, best)
+        })
+        .collect();
+    let best_file = BestFile::read(dir)?;
+    // A run killed before its first summary counts as unfinished.
+    let complete = Summary::read(dir).is_ok_and(|s| s.status == RunStatus::Complete);
     Ok(RunData {
         dir: dir.to_path_buf(),
-        condition: Condition {
-            environment: config.scenario.environment,
-            max_solar: config.scenario.caps.solar,
-            energy_cost: config.scenario.energy_cost,
-        },
+        condition: Condition::of(&config.scenario),
         seed: config.seed,
         budget: config.ga.budget,
         best_so_far,
-        final_fitness: value["fitness"].as_f64().unwrap_or(f64::NAN),
-        movement: value["result"]["angular_movement"]
-            .as_f64()
-            .unwrap_or(f64::NAN),
-        genome,
-        complete: summary["status"] == "complete",
+        final_fitness: best_file.fitness,
+        movement: best_file.result.angular_movement,
+        genome: best_file.genome,
+        complete,
     })
 }
 
@@ -496,17 +432,13 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Report> {
         runs.push(load_run(p).with_context(|| format!("reading the run in {}", p.display()))?);
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let write = |name: &str, bytes: &[u8]| -> Result<()> {
-        let path = out.join(name);
-        pulvinus_common::write_atomically(&path, bytes)
-            .with_context(|| format!("writing {}", path.display()))
-    };
+    let write = |name: &str, bytes: &[u8]| pulvinus_common::write_file(&out.join(name), bytes);
 
     // Group by condition, in a stable order.
     let mut by_condition: BTreeMap<(usize, u32, u64), (Condition, Vec<&RunData>)> = BTreeMap::new();
     for r in &runs {
         by_condition
-            .entry(r.condition.key())
+            .entry(r.condition.order())
             .or_insert((r.condition, vec![]))
             .1
             .push(r);
@@ -661,11 +593,10 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Report> {
             box_chart("Angular movement by energy cost", "energy cost", &groups, &series),
         ));
     }
-    let mut fonts = resvg::usvg::Options::default();
-    fonts.fontdb_mut().load_system_fonts();
+    let fonts = crate::export::png::Rasteriser::with_system_fonts();
     for (stem, _, svg) in &figures {
         write(&format!("{stem}.svg"), svg.as_bytes())?;
-        write(&format!("{stem}.png"), &svg_png(svg, &fonts)?)?;
+        write(&format!("{stem}.png"), &fonts.png(svg)?)?;
     }
 
     // Statistics.
@@ -807,10 +738,16 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Report> {
             continue;
         };
         let picture = render::render(&plan, &[], 2.5, 5.0);
-        let stem = format!("robot-{}", c.slug());
+        let stem = format!("robot-{}", c.label());
         write(&format!("{stem}.svg"), picture.svg.as_bytes())?;
         write(&format!("{stem}.png"), &render::png(&picture)?)?;
-        robots.push((c.label(), best.seed, best.final_fitness, stem, picture.svg));
+        robots.push((
+            c.describe(),
+            best.seed,
+            best.final_fitness,
+            stem,
+            picture.svg,
+        ));
     }
 
     // The page.
@@ -881,17 +818,4 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Report> {
         conditions: by_condition.len(),
         comparisons: comparisons.len(),
     })
-}
-
-fn svg_png(svg: &str, options: &resvg::usvg::Options) -> Result<Vec<u8>> {
-    let tree = resvg::usvg::Tree::from_str(svg, options)?;
-    let size = tree.size().to_int_size();
-    let mut pixmap = resvg::tiny_skia::Pixmap::new(size.width(), size.height())
-        .context("allocating an image")?;
-    resvg::render(
-        &tree,
-        resvg::tiny_skia::Transform::default(),
-        &mut pixmap.as_mut(),
-    );
-    Ok(pixmap.encode_png()?)
 }

@@ -16,6 +16,7 @@
 
 use crate::evolve::ga::GaConfig;
 use crate::evolve::run::{self, Execution, RunConfig};
+use crate::store::files::RunStatus;
 use anyhow::{Context, Result, bail};
 use pulvinus_common::scenario::Scenario;
 use pulvinus_common::text::count;
@@ -108,11 +109,42 @@ pub struct Condition {
 }
 
 impl Condition {
+    /// The condition a scenario runs under.
+    pub fn of(scenario: &pulvinus_common::scenario::Scenario) -> Condition {
+        Condition {
+            environment: scenario.environment,
+            max_solar: scenario.caps.solar,
+            energy_cost: scenario.energy_cost,
+        }
+    }
+
+    /// Its directory name in a grid (and file stem in a report):
+    /// `moving-solar2-cost8`.
     pub fn label(&self) -> String {
         format!(
             "{}-solar{}-cost{}",
             self.environment, self.max_solar, self.energy_cost
         )
+    }
+
+    /// For people: `moving, ≤2 panels, cost 8`.
+    pub fn describe(&self) -> String {
+        format!(
+            "{}, ≤{}, cost {}",
+            self.environment,
+            pulvinus_common::text::count(self.max_solar as u64, "panel"),
+            self.energy_cost
+        )
+    }
+
+    /// The order reports list conditions in: environment as in
+    /// [`Environment::ALL`], then panel cap, then cost.
+    pub fn order(&self) -> (usize, u32, u64) {
+        let env = Environment::ALL
+            .iter()
+            .position(|e| *e == self.environment)
+            .unwrap_or(0);
+        (env, self.max_solar, (self.energy_cost * 1e6).round() as u64)
     }
 }
 
@@ -534,10 +566,7 @@ pub fn run_grid(
     }
     check_directory(experiment, out, add_cells)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    pulvinus_common::write_atomically(
-        &out.join(MANIFEST),
-        serde_json::to_string_pretty(&Manifest::of(experiment, &cells))?.as_bytes(),
-    )?;
+    crate::store::files::write_json(&out.join(MANIFEST), &Manifest::of(experiment, &cells))?;
     let physics = grid_physics(&cells)?;
     let chosen: Vec<(usize, &Cell)> = cells
         .iter()
@@ -574,7 +603,7 @@ pub fn run_grid(
             run::start(&cell.dir, experiment.config(cell, physics)?, &inner)
                 .with_context(|| format!("starting {label}"))?
         };
-        if summary.status == "complete" {
+        if summary.status == RunStatus::Complete {
             finished += 1;
         }
         tracing::info!(

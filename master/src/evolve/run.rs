@@ -15,6 +15,8 @@
 //! identical with the cache on and off; only the time differs.
 
 use crate::evolve::ga::{Candidate, Ga, GaConfig};
+pub use crate::store::files::StoredContext;
+use crate::store::files::{BestFile, RunStatus, Summary};
 use crate::store::{EvaluationRow, RoundSummary, RunStore};
 use anyhow::{Context, Result};
 use pulvinus_common::scenario::{Evaluation, Scenario, Status};
@@ -84,62 +86,6 @@ impl Default for Execution {
             stop: Arc::new(AtomicBool::new(false)),
             progress: None,
         }
-    }
-}
-
-/// `summary.json`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Summary {
-    pub status: String,
-    pub evaluations: u64,
-    pub budget: u64,
-    pub rounds: u64,
-    pub best_fitness: f64,
-    pub best_evaluation: u64,
-    pub cache_hits: u64,
-    /// Wall time of this process's part of the run.
-    pub wall_seconds: f64,
-    pub evaluations_per_second: f64,
-    pub seed: u64,
-    /// Where evaluations ran, e.g. "2 workers".
-    pub evaluators: String,
-    pub scenario: Scenario,
-    pub ga: GaConfig,
-    /// The physics settings every evaluation ran with (the engine among them).
-    /// A summary from before they were written comes from a rapier run.
-    #[serde(default = "PhysicsSettings::rapier")]
-    pub physics: PhysicsSettings,
-}
-
-/// `best.json`.
-#[derive(Serialize)]
-struct Best<'a> {
-    evaluation: u64,
-    fitness: f64,
-    genome: &'a pulvinus_common::Genome,
-    result: &'a Evaluation,
-    body_plan: &'a BodyPlan,
-    /// What the robot was developed and scored under, so commands that
-    /// read this file rebuild the same robot.
-    scenario: &'a Scenario,
-    physics: &'a PhysicsSettings,
-}
-
-/// The run context a `best.json` carries (files from before it did have
-/// none: commands then fall back to the defaults, and say so).
-#[derive(Clone, Debug, Deserialize)]
-pub struct StoredContext {
-    pub scenario: Scenario,
-    /// A best.json from before its physics was written comes from a run
-    /// on rapier, the only engine then.
-    #[serde(default = "PhysicsSettings::rapier")]
-    pub physics: PhysicsSettings,
-}
-
-impl StoredContext {
-    /// The context in a genome file's text, if it is a `best.json` that has one.
-    pub fn of(text: &str) -> Option<StoredContext> {
-        serde_json::from_str(text).ok()
     }
 }
 
@@ -302,12 +248,6 @@ fn evaluate_batch(
         });
     }
     out
-}
-
-fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
-    let text = serde_json::to_string_pretty(value)?;
-    pulvinus_common::write_atomically(path, text.as_bytes())
-        .with_context(|| format!("writing {}", path.display()))
 }
 
 /// Starts a new run in `dir`.
@@ -495,10 +435,10 @@ fn drive(
     let done_at_start = ga.state().evaluations;
     let mut progress = Progress::new(execution, done_at_start, config.ga.budget);
     let mut best: Option<(u64, f64)> = store.best()?;
-    let mut status = "complete";
+    let mut status = RunStatus::Complete;
     while !ga.is_done() {
         if execution.stop.load(Ordering::SeqCst) {
-            status = "stopped";
+            status = RunStatus::Stopped;
             break;
         }
         let batch = ga.ask();
@@ -551,18 +491,16 @@ fn drive(
         if let Some((c, r)) = new_best
             && let Some(plan) = &r.plan
         {
-            write_json(
-                &dir.join("best.json"),
-                &Best {
-                    evaluation: c.id,
-                    fitness: r.evaluation.fitness,
-                    genome: &c.genome,
-                    result: &r.evaluation,
-                    body_plan: plan,
-                    scenario: &config.scenario,
-                    physics: &config.physics,
-                },
-            )?;
+            BestFile {
+                evaluation: c.id,
+                fitness: r.evaluation.fitness,
+                genome: c.genome.clone(),
+                result: r.evaluation.clone(),
+                body_plan: plan.clone(),
+                scenario: Some(config.scenario),
+                physics: Some(config.physics),
+            }
+            .write(&dir)?;
         }
         let elapsed = started.elapsed().as_secs_f64();
         let rate = (ga.state().evaluations - done_at_start) as f64 / elapsed.max(1e-9);
@@ -573,22 +511,27 @@ fn drive(
             rate,
             &execution.backend.describe(),
         );
-        write_json(
-            &dir.join("summary.json"),
-            &summary_of(
-                &ga, &config, best, cache_hits, elapsed, rate, "running", execution,
-            ),
-        )?;
+        summary_of(
+            &ga,
+            &config,
+            best,
+            cache_hits,
+            elapsed,
+            rate,
+            RunStatus::Running,
+            execution,
+        )
+        .write(&dir)?;
     }
-    progress.finish(status == "stopped");
+    progress.finish(status == RunStatus::Stopped);
     let elapsed = started.elapsed().as_secs_f64();
     let rate = (ga.state().evaluations - done_at_start) as f64 / elapsed.max(1e-9);
     let summary = summary_of(
         &ga, &config, best, cache_hits, elapsed, rate, status, execution,
     );
-    write_json(&dir.join("summary.json"), &summary)?;
+    summary.write(&dir)?;
     tracing::info!(
-        status,
+        %status,
         evaluations = summary.evaluations,
         best_fitness = summary.best_fitness,
         cache_hits,
@@ -606,11 +549,11 @@ fn summary_of(
     cache_hits: u64,
     elapsed: f64,
     rate: f64,
-    status: &str,
+    status: RunStatus,
     execution: &Execution,
 ) -> Summary {
     Summary {
-        status: status.into(),
+        status,
         evaluations: ga.state().evaluations,
         budget: config.ga.budget,
         rounds: ga.state().rounds,
@@ -624,30 +567,5 @@ fn summary_of(
         scenario: config.scenario,
         ga: config.ga.clone(),
         physics: config.physics,
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A best.json or summary.json written before the physics was stored
-    /// came from a rapier run, and is read back as one, not as the default.
-    #[test]
-    fn files_without_physics_are_from_rapier_runs() {
-        let scenario = serde_json::to_value(Scenario::default()).unwrap();
-        let old = serde_json::json!({ "scenario": scenario, "fitness": 0.5 }).to_string();
-        let context = StoredContext::of(&old).expect("a context");
-        assert_eq!(context.physics, PhysicsSettings::rapier());
-        assert_ne!(context.physics, PhysicsSettings::default());
-        let with = serde_json::json!({
-            "scenario": scenario,
-            "physics": PhysicsSettings::default(),
-        })
-        .to_string();
-        assert_eq!(
-            StoredContext::of(&with).unwrap().physics,
-            PhysicsSettings::default()
-        );
     }
 }

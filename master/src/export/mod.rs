@@ -1,9 +1,10 @@
 //! Body-plan exports: what a developed robot looks like outside the
 //! simulator.
-//! - [`render`]: pictures (SVG, and PNG through resvg);
+//! - [`render`]: pictures of robots (SVG); [`png`]: SVG to PNG;
 //! - [`urdf`]: the robot as URDF for ROS tools;
 //! - [`build_sheet`]: the parts list and assembly steps for the lab.
 
 pub mod build_sheet;
+pub mod png;
 pub mod render;
 pub mod urdf;

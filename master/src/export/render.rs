@@ -411,26 +411,12 @@ pub fn render_with(
 
 /// Rasterises a picture.
 pub fn raster(picture: &Picture) -> anyhow::Result<resvg::tiny_skia::Pixmap> {
-    let tree = resvg::usvg::Tree::from_str(&picture.svg, &resvg::usvg::Options::default())?;
-    let mut pixmap =
-        resvg::tiny_skia::Pixmap::new(picture.width, picture.height).ok_or_else(|| {
-            anyhow::anyhow!(
-                "cannot allocate a {}×{} image",
-                picture.width,
-                picture.height
-            )
-        })?;
-    resvg::render(
-        &tree,
-        resvg::tiny_skia::Transform::default(),
-        &mut pixmap.as_mut(),
-    );
-    Ok(pixmap)
+    super::png::Rasteriser::plain().pixmap(&picture.svg)
 }
 
 /// Rasterises a picture to PNG bytes.
 pub fn png(picture: &Picture) -> anyhow::Result<Vec<u8>> {
-    Ok(raster(picture)?.encode_png()?)
+    super::png::Rasteriser::plain().png(&picture.svg)
 }
 
 /// A face's mark on a diagram: its label, the face centre, the tip of its

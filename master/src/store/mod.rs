@@ -17,6 +17,9 @@
 //! so; nothing stored is ever overwritten: creating a run where one exists
 //! is refused, and a resumed run only appends.
 
+pub mod csv;
+pub mod files;
+
 use crate::evolve::ga::{GaState, Origin};
 use anyhow::{Context, Result, bail};
 use pulvinus_common::scenario::{Evaluation, Status};
@@ -95,7 +98,7 @@ impl RunLock {
         }
     }
 }
-pub const EVALUATIONS_CSV: &str = "evaluations.csv";
+pub use csv::EVALUATIONS_CSV;
 
 /// One evaluation as stored.
 #[derive(Clone, Debug, PartialEq)]
@@ -130,49 +133,20 @@ pub struct RunStore {
     dir: PathBuf,
 }
 
-const CSV_HEADER: &str = "evaluation,round,origin,parent,second_parent,rival,accepted,status,fitness,light,energy,angular_movement,modules,servos,panels,cache_hit,worker,seconds,reason\n";
-
-fn csv_field(text: &str) -> String {
-    if text.contains([',', '"', '\n']) {
-        format!("\"{}\"", text.replace('"', "\"\""))
-    } else {
-        text.to_owned()
-    }
-}
-
-fn csv_row(r: &EvaluationRow) -> String {
-    let (origin, parent, second, rival) = match r.origin {
-        Origin::Initial { index } => ("initial", index.to_string(), String::new(), String::new()),
+/// An origin as the store's columns: its kind, and (parent, second
+/// parent, rival), an initial genome's index standing as its parent.
+pub(crate) fn origin_columns(origin: &Origin) -> (&'static str, [Option<u64>; 3]) {
+    match *origin {
+        Origin::Initial { index } => ("initial", [Some(index as u64), None, None]),
         Origin::Offspring {
             parent,
             second,
             rival,
         } => (
             "offspring",
-            parent.to_string(),
-            second.to_string(),
-            rival.to_string(),
+            [Some(parent as u64), Some(second as u64), Some(rival as u64)],
         ),
-    };
-    let e = &r.evaluation;
-    format!(
-        "{},{},{origin},{parent},{second},{rival},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-        r.id,
-        r.round,
-        r.accepted as u8,
-        e.status.name(),
-        e.fitness,
-        e.light,
-        e.energy,
-        e.angular_movement,
-        r.modules,
-        r.servos,
-        r.panels,
-        r.cache_hit as u8,
-        csv_field(&r.worker),
-        r.seconds,
-        csv_field(e.status.reason().unwrap_or("")),
-    )
+    }
 }
 
 fn trace_bytes(trace: &[f64]) -> Vec<u8> {
@@ -266,7 +240,7 @@ impl RunStore {
             params![config_json],
         )?;
         drop(conn);
-        std::fs::write(dir.join(EVALUATIONS_CSV), CSV_HEADER)
+        std::fs::write(dir.join(EVALUATIONS_CSV), csv::HEADER)
             .with_context(|| format!("writing {}", dir.join(EVALUATIONS_CSV).display()))?;
         std::fs::File::open(&fresh)?.sync_all()?;
         std::fs::rename(&fresh, &path).with_context(|| format!("creating {}", path.display()))?;
@@ -381,27 +355,15 @@ impl RunStore {
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22)",
             )?;
             for r in rows {
-                let (origin, parent, second, rival) = match r.origin {
-                    Origin::Initial { index } => ("initial", Some(index as i64), None, None),
-                    Origin::Offspring {
-                        parent,
-                        second,
-                        rival,
-                    } => (
-                        "offspring",
-                        Some(parent as i64),
-                        Some(second as i64),
-                        Some(rival as i64),
-                    ),
-                };
+                let (origin, [parent, second, rival]) = origin_columns(&r.origin);
                 let e = &r.evaluation;
                 insert.execute(params![
                     r.id as i64,
                     r.round as i64,
                     origin,
-                    parent,
-                    second,
-                    rival,
+                    parent.map(|v| v as i64),
+                    second.map(|v| v as i64),
+                    rival.map(|v| v as i64),
                     r.accepted,
                     e.status.name(),
                     e.status.reason(),
@@ -446,7 +408,10 @@ impl RunStore {
         let mut csv = std::fs::OpenOptions::new()
             .append(true)
             .open(self.dir.join(EVALUATIONS_CSV))?;
-        let text: String = rows.iter().map(csv_row).collect();
+        let mut text = String::new();
+        for r in rows {
+            csv::Line::of(r).push_to(&mut text);
+        }
         csv.write_all(text.as_bytes())?;
         Ok(())
     }
@@ -499,6 +464,18 @@ impl RunStore {
             .optional()?)
     }
 
+    /// Every stored evaluation's number and fitness, in evaluation order
+    /// (the fitness curves of a report).
+    pub fn fitnesses(&self) -> Result<Vec<(u64, f64)>> {
+        let mut stmt = self
+            .conn
+            .prepare("SELECT id, fitness FROM evaluations ORDER BY id")?;
+        let rows = stmt.query_map([], |r| {
+            Ok((r.get::<_, i64>(0)? as u64, r.get::<_, f64>(1)?))
+        })?;
+        Ok(rows.collect::<rusqlite::Result<_>>()?)
+    }
+
     /// Counts of evaluations and cache hits stored.
     pub fn counts(&self) -> Result<(u64, u64)> {
         Ok(self.conn.query_row(
@@ -524,37 +501,35 @@ impl RunStore {
                     angular_movement, modules, servos, panels, cache_hit, worker, seconds
              FROM evaluations ORDER BY id",
         )?;
-        let mut text = String::from(CSV_HEADER);
+        let mut text = String::from(csv::HEADER);
         let mut rows = stmt.query([])?;
         while let Some(r) = rows.next()? {
-            let origin: String = r.get(2)?;
-            let opt = |i: usize| -> rusqlite::Result<String> {
-                Ok(r.get::<_, Option<i64>>(i)?
-                    .map(|v| v.to_string())
-                    .unwrap_or_default())
-            };
+            let (origin, status, worker): (String, String, String) =
+                (r.get(2)?, r.get(7)?, r.get(17)?);
             let reason: Option<String> = r.get(8)?;
-            text.push_str(&format!(
-                "{},{},{origin},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-                r.get::<_, i64>(0)?,
-                r.get::<_, i64>(1)?,
-                opt(3)?,
-                opt(4)?,
-                opt(5)?,
-                r.get::<_, i64>(6)?,
-                r.get::<_, String>(7)?,
-                r.get::<_, f64>(9)?,
-                r.get::<_, f64>(10)?,
-                r.get::<_, f64>(11)?,
-                r.get::<_, f64>(12)?,
-                r.get::<_, i64>(13)?,
-                r.get::<_, i64>(14)?,
-                r.get::<_, i64>(15)?,
-                r.get::<_, i64>(16)?,
-                csv_field(&r.get::<_, String>(17)?),
-                r.get::<_, f64>(18)?,
-                csv_field(reason.as_deref().unwrap_or("")),
-            ));
+            let id = |i: usize| -> rusqlite::Result<Option<u64>> {
+                Ok(r.get::<_, Option<i64>>(i)?.map(|v| v as u64))
+            };
+            csv::Line {
+                id: r.get::<_, i64>(0)? as u64,
+                round: r.get::<_, i64>(1)? as u64,
+                origin: &origin,
+                parents: [id(3)?, id(4)?, id(5)?],
+                accepted: r.get(6)?,
+                status: &status,
+                fitness: r.get(9)?,
+                light: r.get(10)?,
+                energy: r.get(11)?,
+                angular_movement: r.get(12)?,
+                modules: r.get(13)?,
+                servos: r.get(14)?,
+                panels: r.get(15)?,
+                cache_hit: r.get(16)?,
+                worker: &worker,
+                seconds: r.get(18)?,
+                reason: reason.as_deref().unwrap_or(""),
+            }
+            .push_to(&mut text);
         }
         pulvinus_common::write_atomically(&self.dir.join(EVALUATIONS_CSV), text.as_bytes())?;
         Ok(())
@@ -606,7 +581,13 @@ mod tests {
     fn a_round_round_trips_bit_for_bit() {
         let dir = tempfile::tempdir().unwrap();
         let mut store = RunStore::create(dir.path(), "{\"x\":1}").unwrap();
-        let rows = vec![row(0), row(1)];
+        let mut offspring = row(1);
+        offspring.origin = Origin::Offspring {
+            parent: 0,
+            second: 1,
+            rival: 0,
+        };
+        let rows = vec![row(0), offspring];
         let summary = RoundSummary {
             round: 0,
             evaluations: 2,
@@ -629,6 +610,8 @@ mod tests {
             csv
         );
         assert!(csv.contains("\"spun, fast\""));
+        assert!(csv.contains("\n1,0,offspring,0,1,0,1,unstable,"), "{csv}");
+        assert!(csv.contains("\n0,0,initial,0,,,1,unstable,"), "{csv}");
     }
 
     #[test]

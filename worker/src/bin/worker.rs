@@ -32,22 +32,9 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        // Colour only for a terminal: a redirected log stays plain text.
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    pulvinus_worker::cli::init_logging();
     let args = Args::parse();
-    match run(args) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {}", pulvinus_worker::client::error_text(&e));
-            std::process::ExitCode::FAILURE
-        }
-    }
+    pulvinus_worker::cli::exit_code(run(args))
 }
 
 fn run(args: Args) -> Result<()> {
