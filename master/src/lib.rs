@@ -14,6 +14,7 @@
 
 pub mod analysis;
 pub mod cluster;
+pub mod commands;
 pub mod evolve;
 pub mod export;
 pub mod store;

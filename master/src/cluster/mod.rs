@@ -4,8 +4,10 @@
 //! - [`result_check`]: what a worker's answer must satisfy to be taken;
 //! - [`service`]: the thin tonic handler in front of the scheduler;
 //! - [`server`]: TLS, the listening ports and health checking;
-//! - [`local`]: the supervisor of this machine's worker processes.
+//! - [`local`]: the supervisor of this machine's worker processes;
+//! - [`health`]: the health check, asked as a client.
 
+pub mod health;
 pub mod local;
 pub mod result_check;
 pub mod scheduler;

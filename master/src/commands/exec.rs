@@ -1,0 +1,178 @@
+//! Where a command's evaluations run: the flags (`--workers`, `--listen`,
+//! `--threads`, TLS, the token) and the machinery they start: threads, or
+//! the gRPC service with local worker processes.
+
+use crate::cluster;
+use crate::evolve::run;
+use anyhow::{Context, Result};
+use clap::Args;
+use std::path::PathBuf;
+
+/// Where evaluations run.
+#[derive(Args, Debug, Clone)]
+pub struct ExecArgs {
+    /// Local worker processes to start (default: one per core). They run
+    /// the `worker` binary beside this one, on the loopback address, and
+    /// are restarted if they die. 0: only remote workers (needs --listen).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Also serve remote workers here, e.g. 0.0.0.0:50051. Anything but a
+    /// loopback address needs --token.
+    #[arg(long)]
+    pub listen: Option<std::net::SocketAddr>,
+    /// Shared secret workers must present (default for a loopback-only
+    /// master: a random one given to the local workers).
+    #[arg(long, env = "PULVINUS_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// Serve remote workers over TLS with this certificate (PEM); needs --tls-key.
+    #[arg(long, requires = "tls_key", requires = "listen")]
+    pub tls_cert: Option<PathBuf>,
+    /// The private key (PEM) of --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Evaluate on this many threads of the master instead of worker processes.
+    #[arg(long, conflicts_with_all = ["workers", "listen"])]
+    pub threads: Option<usize>,
+}
+
+/// A fresh random token for a master that serves only its own local workers.
+fn random_token() -> String {
+    use rand::TryRng;
+    let mut bytes = [0u8; 16];
+    rand::rngs::SysRng.try_fill_bytes(&mut bytes).ok();
+    if bytes == [0u8; 16] {
+        // No OS randomness: fall back to time and process id (local use only).
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_nanos();
+        bytes[..16].copy_from_slice(&(t ^ std::process::id() as u128).to_le_bytes());
+    }
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The evaluation machinery of a run: threads, or a service with workers.
+pub struct Evaluators {
+    pub execution: run::Execution,
+    runtime: Option<tokio::runtime::Runtime>,
+    service: Option<cluster::Service>,
+    locals: Option<cluster::LocalWorkers>,
+}
+
+impl ExecArgs {
+    /// The local worker processes to start: `--workers`, or one per core.
+    pub fn local_workers(&self) -> usize {
+        self.workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+    }
+}
+
+impl Evaluators {
+    pub fn start(args: &ExecArgs) -> Result<Self> {
+        let mut execution = run::Execution::default();
+        let stop = execution.stop.clone();
+        // A second signal quits at once, unless it comes within 2 s of the
+        // first: schedulers (SLURM's scancel, systemd) signal the master
+        // and its job script together, and the script passes it on.
+        let first = std::sync::OnceLock::<std::time::Instant>::new();
+        ctrlc::set_handler(move || {
+            let since = *first.get_or_init(std::time::Instant::now);
+            if stop.swap(true, std::sync::atomic::Ordering::SeqCst) {
+                if since.elapsed() > std::time::Duration::from_secs(2) {
+                    std::process::exit(130);
+                }
+                return;
+            }
+            eprintln!("\nstopping after this round (press again to quit at once)");
+        })
+        .context("installing the Ctrl-C / SIGTERM handler")?;
+        if let Some(t) = args.threads {
+            anyhow::ensure!(t >= 1, "--threads must be at least 1");
+            execution.backend = run::Backend::Threads(t);
+            return Ok(Evaluators {
+                execution,
+                runtime: None,
+                service: None,
+                locals: None,
+            });
+        }
+        let local = args.local_workers();
+        if let Some(listen) = args.listen
+            && !listen.ip().is_loopback()
+            && args.token.as_deref().unwrap_or("").is_empty()
+        {
+            anyhow::bail!(
+                "refusing to serve {listen} without a token: anyone who can reach it could join the run. \
+                 Give --token (or PULVINUS_TOKEN) and pass the same to the workers"
+            );
+        }
+        anyhow::ensure!(
+            local > 0 || args.listen.is_some(),
+            "--workers 0 needs --listen, or nothing will evaluate"
+        );
+        let token = args
+            .token
+            .clone()
+            .filter(|t| !t.is_empty())
+            .unwrap_or_else(random_token);
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()?;
+        let listen = cluster::Listen {
+            public: args.listen,
+            tls: args
+                .tls_cert
+                .clone()
+                .zip(args.tls_key.clone())
+                .map(|(cert, key)| cluster::TlsFiles { cert, key }),
+        };
+        let service = runtime.block_on(cluster::serve(listen, token.clone()))?;
+        let url = format!("http://{}", service.local_address);
+        let locals = if local > 0 {
+            let _guard = runtime.enter();
+            Some(cluster::LocalWorkers::start(local, &url, &token)?)
+        } else {
+            None
+        };
+        if let Some(address) = service.public_address {
+            let tls = args.tls_cert.is_some();
+            eprintln!(
+                "serving workers at {address} (worker --master {}://<this host>:{} --token …{})",
+                if tls { "https" } else { "http" },
+                address.port(),
+                if tls {
+                    " --tls-ca <the certificate's CA>"
+                } else {
+                    ""
+                }
+            );
+        }
+        execution.backend = run::Backend::Workers {
+            runtime: runtime.handle().clone(),
+            scheduler: service.scheduler.clone(),
+        };
+        Ok(Evaluators {
+            execution,
+            runtime: Some(runtime),
+            service: Some(service),
+            locals,
+        })
+    }
+
+    pub fn stop(self) {
+        if let Some(runtime) = self.runtime {
+            runtime.block_on(async {
+                if let Some(locals) = &self.locals {
+                    locals.begin_stop();
+                }
+                if let Some(service) = self.service {
+                    service.stop().await;
+                }
+                if let Some(locals) = self.locals {
+                    locals.stop().await;
+                }
+            });
+        }
+    }
+}

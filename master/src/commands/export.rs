@@ -1,0 +1,192 @@
+//! The commands that export a robot: `render` (SVG/PNG), `export-urdf`,
+//! `export-mjcf` and `build-sheet`.
+
+use super::robot::{Conditions, load_and_develop, load_genome, summary};
+use crate::export::{build_sheet, render, urdf};
+use anyhow::Result;
+use clap::Args;
+use pulvinus_common::develop;
+use pulvinus_common::text::count;
+use pulvinus_worker::PhysicsSettings;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// The flags of `master render`.
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    /// The genome (JSON): a genome file, or a run's best.json.
+    pub genome: PathBuf,
+    /// The picture to write: robot.svg or robot.png.
+    #[arg(long, short)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub conditions: Conditions,
+    /// Show the light where it is at this time of the 5 s episode, s
+    /// (the moving light crosses the sky; the others stay put).
+    #[arg(long, default_value_t = 2.5)]
+    pub light_time: f64,
+}
+
+pub fn render(args: RenderArgs) -> Result<()> {
+    let RenderArgs {
+        genome,
+        out,
+        conditions,
+        light_time,
+    } = args;
+    let plan = load_and_develop(&genome, &conditions)?;
+    let picture = render::render(&plan, &[], light_time, 5.0);
+    let bytes = match out.extension().and_then(|e| e.to_str()) {
+        Some("svg") => picture.svg.into_bytes(),
+        Some("png") => render::png(&picture)?,
+        _ => anyhow::bail!("{}: give a .svg or .png file", out.display()),
+    };
+    pulvinus_common::write_file(&out, &bytes)?;
+    eprintln!("{}: {}", out.display(), summary(&plan));
+    Ok(())
+}
+
+/// The flags of `master export-urdf`.
+#[derive(Args, Debug)]
+pub struct ExportUrdfArgs {
+    /// The genome (JSON): a genome file, or a run's best.json.
+    pub genome: PathBuf,
+    /// The URDF file to write.
+    #[arg(long, short)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub conditions: Conditions,
+}
+
+pub fn export_urdf(args: ExportUrdfArgs) -> Result<()> {
+    let ExportUrdfArgs {
+        genome,
+        out,
+        conditions,
+    } = args;
+    let plan = load_and_develop(&genome, &conditions)?;
+    let name = genome
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("robot");
+    pulvinus_common::write_file(&out, urdf::urdf(&plan, name).as_bytes())?;
+    eprintln!("{}: {}", out.display(), summary(&plan));
+    Ok(())
+}
+
+/// The flags of `master export-mjcf`.
+#[derive(Args, Debug)]
+pub struct ExportMjcfArgs {
+    /// The genome (JSON): a genome file, or a run's best.json.
+    pub genome: PathBuf,
+    /// The MJCF file to write.
+    #[arg(long, short)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub conditions: Conditions,
+    /// MuJoCo's time step, s.
+    #[arg(long, default_value_t = 1e-4, allow_negative_numbers = true)]
+    pub timestep: f64,
+}
+
+pub fn export_mjcf(args: ExportMjcfArgs) -> Result<()> {
+    let ExportMjcfArgs {
+        genome,
+        out,
+        conditions,
+        timestep,
+    } = args;
+    anyhow::ensure!(
+        timestep.is_finite() && timestep > 0.0 && timestep <= 0.05,
+        "--timestep {timestep}: expected 0 < s ≤ 0.05"
+    );
+    let (loaded, stored) = load_genome(&genome)?;
+    let (env, caps) = conditions.for_genome(&genome, stored.as_ref())?;
+    let plan = develop(&loaded, env, &caps)?;
+    let physics = stored.map_or_else(PhysicsSettings::default, |s| s.physics);
+    let mjcf = pulvinus_worker::mjcf::mjcf(&plan, &physics, timestep);
+    pulvinus_common::write_file(&out, mjcf.as_bytes())?;
+    eprintln!("{}: {}", out.display(), summary(&plan));
+    Ok(())
+}
+
+/// The flags of `master build-sheet`.
+#[derive(Args, Debug)]
+pub struct BuildSheetArgs {
+    /// The genome (JSON): a genome file, or a run's best.json.
+    pub genome: PathBuf,
+    /// The sheet to write (default: stdout, without the picture).
+    #[arg(long, short)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub conditions: Conditions,
+}
+
+pub fn build_sheet(args: BuildSheetArgs) -> Result<()> {
+    let BuildSheetArgs {
+        genome,
+        out,
+        conditions,
+    } = args;
+    let plan = load_and_develop(&genome, &conditions)?;
+    let title = genome.display().to_string();
+    match out {
+        Some(out) => {
+            // The pictures go beside the sheet, named after it.
+            let stem = out
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("robot")
+                .to_string();
+            let mut pictures = build_sheet::Pictures::default();
+            let mut written = 0u64;
+            let mut write_picture = |name: String, svg: String| -> Result<String> {
+                pulvinus_common::write_file(&out.with_file_name(&name), svg.as_bytes())?;
+                written += 1;
+                Ok(name)
+            };
+            let numbered = render::Annotations {
+                upto: None,
+                numbers: true,
+            };
+            pictures.robot = Some(write_picture(
+                format!("{stem}.svg"),
+                render::render_with(&plan, &[], 2.5, 5.0, &numbered).svg,
+            )?);
+            for m in plan.modules.iter().skip(1) {
+                let step = render::Annotations {
+                    upto: Some(m.id),
+                    numbers: true,
+                };
+                pictures.steps.push(write_picture(
+                    format!("{stem}-step-{}.svg", m.id),
+                    render::render_with(&plan, &[], 2.5, 5.0, &step).svg,
+                )?);
+            }
+            for kind in pulvinus_common::ModuleKind::ALL {
+                if plan.count(kind) > 0 {
+                    pictures.faces.push((
+                        kind,
+                        write_picture(
+                            format!("{stem}-faces-{kind}.svg"),
+                            render::face_diagram(kind),
+                        )?,
+                    ));
+                }
+            }
+            let sheet = build_sheet::build_sheet(&plan, &title, &pictures);
+            pulvinus_common::write_file(&out, sheet.as_bytes())?;
+            eprintln!(
+                "{} and {} beside it ({stem}*.svg)",
+                out.display(),
+                count(written, "picture")
+            );
+        }
+        None => write!(
+            std::io::stdout(),
+            "{}",
+            build_sheet::build_sheet(&plan, &title, &build_sheet::Pictures::default())
+        )?,
+    }
+    Ok(())
+}
