@@ -107,13 +107,12 @@ pub fn validate_with(
     );
     // Task IDs of a run count up from 0; this one cannot collide with them.
     let task_id = u64::MAX;
-    let task = wire::Task {
-        task_id,
-        genome: Some(wire::Genome::from(&genome)),
-        scenario: Some(wire::Scenario::from(&config.scenario)),
-        physics: Some(wire::PhysicsSettings::from(&config.physics)),
-    };
-    scheduler.submit_for(wire::WorkerKind::Hardware, vec![task]);
+    scheduler.submit_for(
+        wire::WorkerKind::Hardware,
+        &config.scenario,
+        &config.physics,
+        [(task_id, &genome)],
+    );
     let answer =
         runtime.block_on(async { tokio::time::timeout(wait, scheduler.collect(&[task_id])).await });
     let Ok(mut answers) = answer else {

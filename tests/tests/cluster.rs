@@ -427,14 +427,27 @@ async fn rogue_session(port: u16, behaviour: Rogue) -> Option<(u64, Option<tonic
         })),
     };
     tx.send(request).await.unwrap();
-    let Ok(Some(wire::MasterMessage {
-        message: Some(wire::master_message::Message::Task(task)),
-    })) = tokio::time::timeout(Duration::from_secs(10), inbound.message())
-        .await
-        .unwrap_or(Ok(None))
-    else {
-        return None;
+    // The run's context comes once, before the first task that names it.
+    let mut context = None;
+    let task = loop {
+        match tokio::time::timeout(Duration::from_secs(10), inbound.message())
+            .await
+            .unwrap_or(Ok(None))
+        {
+            Ok(Some(wire::MasterMessage {
+                message: Some(wire::master_message::Message::Context(c)),
+            })) => context = Some(c.context_id),
+            Ok(Some(wire::MasterMessage {
+                message: Some(wire::master_message::Message::Task(task)),
+            })) => break task,
+            _ => return None,
+        }
     };
+    assert_eq!(
+        context,
+        Some(task.context_id),
+        "the task's run context was sent before it"
+    );
     let id = task.task_id;
     let good = wire::Evaluation {
         status: wire::Status::Ok as i32,

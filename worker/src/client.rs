@@ -140,28 +140,61 @@ impl TryFrom<&wire::PhysicsSettings> for PhysicsSettings {
     }
 }
 
-/// Decodes a task message, naming what is wrong.
-pub fn decode_task(task: &wire::Task) -> Result<TaskSpec> {
+/// What a run's tasks are evaluated under, decoded and checked once per
+/// connection from the master's `RunContext`.
+#[derive(Clone, Debug)]
+pub struct RunSettings {
+    pub scenario: Scenario,
+    pub physics: PhysicsSettings,
+}
+
+/// Most run contexts one connection keeps (a grid of 288 runs sends 288;
+/// each is a few hundred bytes).
+pub const MAX_CONTEXTS: usize = 4096;
+
+/// Decodes a run context, naming what is wrong.
+pub fn decode_context(context: &wire::RunContext) -> Result<RunSettings> {
+    let id = context.context_id;
+    let scenario = context
+        .scenario
+        .as_ref()
+        .ok_or_else(|| anyhow!("run context {id} has no scenario"))?;
+    let physics = context
+        .physics
+        .as_ref()
+        .ok_or_else(|| anyhow!("run context {id} has no physics settings"))?;
+    Ok(RunSettings {
+        scenario: Scenario::try_from(scenario)
+            .with_context(|| format!("run context {id}: scenario"))?,
+        physics: PhysicsSettings::try_from(physics).with_context(|| format!("run context {id}"))?,
+    })
+}
+
+/// Decodes a task message under its run's context (`None` if the master
+/// never sent the context it names), naming what is wrong.
+pub fn decode_task(
+    task: &wire::Task,
+    context: Option<&Result<RunSettings, String>>,
+) -> Result<TaskSpec> {
     let genome = task
         .genome
         .as_ref()
         .ok_or_else(|| anyhow!("task {} has no genome", task.task_id))?;
-    let scenario = task
-        .scenario
-        .as_ref()
-        .ok_or_else(|| anyhow!("task {} has no scenario", task.task_id))?;
-    let physics = task
-        .physics
-        .as_ref()
-        .ok_or_else(|| anyhow!("task {} has no physics settings", task.task_id))?;
+    let settings = match context {
+        None => bail!(
+            "task {} names run context {}, which the master never sent",
+            task.task_id,
+            task.context_id
+        ),
+        Some(Err(e)) => bail!("task {}: {e}", task.task_id),
+        Some(Ok(settings)) => settings,
+    };
     Ok(TaskSpec {
         id: task.task_id,
         genome: Genome::try_from(genome)
             .with_context(|| format!("task {}: genome", task.task_id))?,
-        scenario: Scenario::try_from(scenario)
-            .with_context(|| format!("task {}: scenario", task.task_id))?,
-        physics: PhysicsSettings::try_from(physics)
-            .with_context(|| format!("task {}", task.task_id))?,
+        scenario: settings.scenario,
+        physics: settings.physics,
     })
 }
 
@@ -388,8 +421,12 @@ async fn serve_until_shutdown(
     }
 }
 
+/// The run contexts a connection was sent, by id: decoded, or why not.
+type Contexts = std::collections::HashMap<u64, Arc<Result<RunSettings, String>>>;
+
 type Job = (
     wire::Task,
+    Option<Arc<Result<RunSettings, String>>>,
     mpsc::Sender<Result<wire::TaskResult, EvaluatorFailed>>,
 );
 
@@ -406,9 +443,11 @@ fn evaluation_threads(slots: u32, evaluator: Arc<dyn Evaluator>) -> std::sync::m
             .spawn(move || {
                 loop {
                     let job = rx.lock().map(|r| r.recv());
-                    let Ok(Ok((task, done))) = job else { return };
+                    let Ok(Ok((task, context, done))) = job else {
+                        return;
+                    };
                     let start = Instant::now();
-                    let outcome = match decode_task(&task) {
+                    let outcome = match decode_task(&task, context.as_deref()) {
                         Ok(spec) => evaluator.evaluate(&spec),
                         Err(e) => Ok(TaskOutcome {
                             evaluation: Evaluation::failed(Status::Failed(format!("{e:#}"))),
@@ -484,6 +523,7 @@ async fn session(
     let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
     let (done_tx, mut done_rx) = mpsc::channel::<Result<wire::TaskResult, EvaluatorFailed>>(64);
     let jobs = evaluation_threads(options.slots, evaluator.clone());
+    let mut contexts = Contexts::new();
     loop {
         tokio::select! {
             message = inbound.message() => {
@@ -500,8 +540,16 @@ async fn session(
                             tx.send(send(wire::worker_message::Message::Request(wire::WorkRequest { free_slots: options.slots + options.prefetch }))).await?;
                         }
                     }
+                    wire::master_message::Message::Context(context) => {
+                        if contexts.len() >= MAX_CONTEXTS && !contexts.contains_key(&context.context_id) {
+                            bail!("the master sent more than {MAX_CONTEXTS} run contexts on one connection");
+                        }
+                        let decoded = decode_context(&context).map_err(|e| format!("{e:#}"));
+                        contexts.insert(context.context_id, Arc::new(decoded));
+                    }
                     wire::master_message::Message::Task(task) => {
-                        if jobs.send((task, done_tx.clone())).is_err() {
+                        let context = contexts.get(&task.context_id).cloned();
+                        if jobs.send((task, context, done_tx.clone())).is_err() {
                             bail!("the evaluation threads are gone");
                         }
                     }
@@ -519,5 +567,53 @@ async fn session(
                 tx.send(send(wire::worker_message::Message::Heartbeat(wire::Heartbeat {}))).await?;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn task(context_id: u64) -> wire::Task {
+        let genome = pulvinus_common::Variation::default().random_genome(
+            &pulvinus_common::genome::DEFAULT_LAYOUT,
+            &mut <pulvinus_common::SeededRng as rand::SeedableRng>::seed_from_u64(1),
+        );
+        wire::Task {
+            task_id: 4,
+            genome: Some(wire::Genome::from(&genome)),
+            context_id,
+        }
+    }
+
+    /// A task takes its scenario and physics from the run context it
+    /// names; one that names a context never sent, or a bad one, is
+    /// refused with the reason.
+    #[test]
+    fn tasks_are_decoded_under_their_run_context() {
+        let context = wire::RunContext {
+            context_id: 2,
+            scenario: Some(wire::Scenario::from(&Scenario {
+                energy_cost: 8.0,
+                ..Scenario::default()
+            })),
+            physics: Some(wire::PhysicsSettings::from(&PhysicsSettings::default())),
+        };
+        let settings = decode_context(&context).map_err(|e| e.to_string());
+        let spec = decode_task(&task(2), Some(&settings)).unwrap();
+        assert_eq!(spec.scenario.energy_cost, 8.0);
+        assert_eq!(spec.physics, PhysicsSettings::default());
+        let e = decode_task(&task(3), None).unwrap_err().to_string();
+        assert!(
+            e.contains("run context 3") && e.contains("never sent"),
+            "{e}"
+        );
+        let no_physics = wire::RunContext {
+            physics: None,
+            ..context
+        };
+        let bad = decode_context(&no_physics).map_err(|e| e.to_string());
+        let e = decode_task(&task(2), Some(&bad)).unwrap_err().to_string();
+        assert!(e.contains("no physics settings"), "{e}");
     }
 }

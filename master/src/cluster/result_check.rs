@@ -26,19 +26,16 @@ pub struct Expected {
 }
 
 impl Expected {
-    /// Works out the expectations of a task the master made; `None` if
-    /// the task itself does not decode (it then cannot be checked).
-    pub fn of(task: &wire::Task) -> Option<Expected> {
-        let scenario = Scenario::try_from(task.scenario.as_ref()?).ok()?;
-        let genome = Genome::try_from(task.genome.as_ref()?).ok()?;
-        let body = develop(&genome, scenario.environment, &scenario.caps)
+    /// Works out what an answer may be for `genome` under `scenario`.
+    pub fn of(genome: &Genome, scenario: &Scenario) -> Expected {
+        let body = develop(genome, scenario.environment, &scenario.caps)
             .ok()
             .map(|plan| (plan.joints.len(), plan.panels.len()));
-        Some(Expected {
+        Expected {
             steps: scenario.steps(),
-            scenario,
+            scenario: *scenario,
             body,
-        })
+        }
     }
 }
 
@@ -182,7 +179,7 @@ mod tests {
     use pulvinus_common::SeededRng;
     use rand::SeedableRng;
 
-    fn task() -> (wire::Task, Evaluation) {
+    fn task() -> (Expected, Evaluation) {
         let mut rng = SeededRng::seed_from_u64(5);
         let scenario = Scenario::default();
         let (genome, plan) = loop {
@@ -200,13 +197,7 @@ mod tests {
             })
             .collect();
         let (evaluation, _) = pulvinus_common::light::score_motion(&plan, &scenario, &steps);
-        let task = wire::Task {
-            task_id: 1,
-            genome: Some(wire::Genome::from(&genome)),
-            scenario: Some(wire::Scenario::from(&scenario)),
-            physics: None,
-        };
-        (task, evaluation)
+        (Expected::of(&genome, &scenario), evaluation)
     }
 
     fn result(e: &Evaluation) -> wire::TaskResult {
@@ -220,8 +211,7 @@ mod tests {
 
     #[test]
     fn an_honest_answer_passes() {
-        let (task, evaluation) = task();
-        let expected = Expected::of(&task).unwrap();
+        let (expected, evaluation) = task();
         let (got, _) = check(Some(&expected), &result(&evaluation)).unwrap();
         assert_eq!(got, evaluation);
         let failed = Evaluation::failed(Status::Broken("servo 2 overloaded".into()));
@@ -230,8 +220,7 @@ mod tests {
 
     #[test]
     fn lies_are_named() {
-        let (task, honest) = task();
-        let expected = Expected::of(&task).unwrap();
+        let (expected, honest) = task();
         let refuse = |e: Evaluation, says: &str| {
             let why = check(Some(&expected), &result(&e)).unwrap_err();
             assert!(why.contains(says), "{why:?} should say {says:?}");

@@ -26,8 +26,10 @@
 //!   worker's slot until its own answer comes.
 
 use crate::cluster::result_check::{self, Expected};
+use pulvinus_common::Genome;
 use pulvinus_common::proto::v1 as wire;
-use pulvinus_common::scenario::{Evaluation, Status, Trace};
+use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace};
+use pulvinus_worker::PhysicsSettings;
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -65,8 +67,8 @@ pub type Outbound = mpsc::Sender<Result<wire::MasterMessage, RpcStatus>>;
 
 struct TaskEntry {
     message: wire::Task,
-    /// What a valid answer may be (`None` if the task cannot be checked).
-    expected: Option<Expected>,
+    /// What a valid answer may be.
+    expected: Expected,
     /// The kind of worker that may run it.
     kind: wire::WorkerKind,
     /// Workers currently holding it, and since when.
@@ -91,6 +93,8 @@ struct WorkerEntry {
     /// order of sending. A copy another worker answered first stays here
     /// until its own late result comes back: it still occupies a slot.
     leased: HashMap<u64, u64>,
+    /// The run contexts it was sent (each goes once, before its first task).
+    contexts: HashSet<u64>,
     last_seen: Instant,
 }
 
@@ -104,6 +108,29 @@ struct State {
     /// Tasks sent so far, to number each lease.
     sent: u64,
     answers: Vec<Answer>,
+    /// Every run context tasks were submitted under, its id its place + 1.
+    contexts: Vec<wire::RunContext>,
+}
+
+impl State {
+    /// The id of the run context of `scenario` and `physics`, made if new.
+    fn context_id(&mut self, scenario: &Scenario, physics: &PhysicsSettings) -> u64 {
+        let wanted = wire::RunContext {
+            context_id: self.contexts.len() as u64 + 1,
+            scenario: Some(wire::Scenario::from(scenario)),
+            physics: Some(wire::PhysicsSettings::from(physics)),
+        };
+        let same =
+            |c: &wire::RunContext| c.scenario == wanted.scenario && c.physics == wanted.physics;
+        match self.contexts.iter().find(|c| same(c)) {
+            Some(c) => c.context_id,
+            None => {
+                let id = wanted.context_id;
+                self.contexts.push(wanted);
+                id
+            }
+        }
+    }
 }
 
 /// Which of a dropped worker's tasks are charged for its loss.
@@ -167,20 +194,37 @@ impl Scheduler {
             .count()
     }
 
-    /// Queues tasks for simulation workers.
-    pub fn submit(&self, tasks: Vec<wire::Task>) {
-        self.submit_for(wire::WorkerKind::Simulation, tasks);
+    /// Queues tasks for simulation workers: each a task id and a genome,
+    /// all evaluated under `scenario` and `physics` (a run's context, sent
+    /// to each worker once).
+    pub fn submit<'g>(
+        &self,
+        scenario: &Scenario,
+        physics: &PhysicsSettings,
+        tasks: impl IntoIterator<Item = (u64, &'g Genome)>,
+    ) {
+        self.submit_for(wire::WorkerKind::Simulation, scenario, physics, tasks);
     }
 
     /// Queues tasks for workers of one kind: a hardware task goes only to
     /// a hardware worker, and is never run twice at once.
-    pub fn submit_for(&self, kind: wire::WorkerKind, tasks: Vec<wire::Task>) {
+    pub fn submit_for<'g>(
+        &self,
+        kind: wire::WorkerKind,
+        scenario: &Scenario,
+        physics: &PhysicsSettings,
+        tasks: impl IntoIterator<Item = (u64, &'g Genome)>,
+    ) {
         // Worked out before taking the lock: it develops each genome.
-        let entries: Vec<TaskEntry> = tasks
+        let mut entries: Vec<TaskEntry> = tasks
             .into_iter()
-            .map(|message| TaskEntry {
-                expected: Expected::of(&message),
-                message,
+            .map(|(task_id, genome)| TaskEntry {
+                expected: Expected::of(genome, scenario),
+                message: wire::Task {
+                    task_id,
+                    genome: Some(wire::Genome::from(genome)),
+                    context_id: 0,
+                },
                 kind,
                 leases: vec![],
                 failures: 0,
@@ -188,7 +232,9 @@ impl Scheduler {
             })
             .collect();
         let mut state = self.lock();
-        for entry in entries {
+        let context = state.context_id(scenario, physics);
+        for mut entry in entries.drain(..) {
+            entry.message.context_id = context;
             state.queue.push_back(entry.message.task_id);
             state.tasks.insert(entry.message.task_id, entry);
         }
@@ -245,6 +291,7 @@ impl Scheduler {
                 slots: slots.max(1) as usize,
                 free: 0,
                 leased: HashMap::new(),
+                contexts: HashSet::new(),
                 last_seen: Instant::now(),
             },
         );
@@ -332,8 +379,20 @@ impl Scheduler {
                     );
                 }
                 let task = message(wire::master_message::Message::Task(entry.message.clone()));
+                let context_id = entry.message.context_id;
                 let worker = state.workers.get_mut(&w).expect("present");
-                if worker.sender.try_send(Ok(task)).is_err() {
+                let context_sent = worker.contexts.contains(&context_id) || {
+                    let context = state.contexts[context_id as usize - 1];
+                    let sent = worker
+                        .sender
+                        .try_send(Ok(message(wire::master_message::Message::Context(context))))
+                        .is_ok();
+                    if sent {
+                        worker.contexts.insert(context_id);
+                    }
+                    sent
+                };
+                if !context_sent || worker.sender.try_send(Ok(task)).is_err() {
                     // The stream is gone or full; the sweep will clean it up.
                     // (A straggler copy is still running elsewhere.)
                     if entry.leases.is_empty() {
@@ -521,7 +580,7 @@ impl Scheduler {
                     return Ok(());
                 }
                 let entry = &state.tasks[&task_id];
-                let (evaluation, trace) = match result_check::check(entry.expected.as_ref(), &r) {
+                let (evaluation, trace) = match result_check::check(Some(&entry.expected), &r) {
                     Ok(checked) => checked,
                     Err(why) => {
                         let why = format!("sent an invalid result for task {task_id}: {why}");
@@ -603,18 +662,24 @@ mod tests {
         }
     }
 
-    fn tasks(ids: std::ops::Range<u64>) -> Vec<wire::Task> {
+    fn tasks(ids: std::ops::Range<u64>) -> Vec<(u64, Genome)> {
         let mut rng = SeededRng::seed_from_u64(9);
-        let scenario = wire::Scenario::from(&Scenario::default());
-        ids.map(|task_id| wire::Task {
-            task_id,
-            genome: Some(wire::Genome::from(
-                &Variation::default().random_genome(&DEFAULT_LAYOUT, &mut rng),
-            )),
-            scenario: Some(scenario),
-            physics: None,
+        ids.map(|task_id| {
+            (
+                task_id,
+                Variation::default().random_genome(&DEFAULT_LAYOUT, &mut rng),
+            )
         })
         .collect()
+    }
+
+    /// Queues tasks under the default scenario and physics.
+    fn submit(scheduler: &Scheduler, tasks: Vec<(u64, Genome)>) {
+        scheduler.submit(
+            &Scenario::default(),
+            &PhysicsSettings::default(),
+            tasks.iter().map(|(id, g)| (*id, g)),
+        );
     }
 
     type Inbox = mpsc::Receiver<Result<wire::MasterMessage, RpcStatus>>;
@@ -667,13 +732,68 @@ mod tests {
         held.into_iter().map(|(_, t)| t).collect()
     }
 
+    /// What a worker's inbox holds: `C<id>` for a run context, `T<id>@<context>` for a task.
+    fn received(inbox: &mut Inbox) -> Vec<String> {
+        let mut got = vec![];
+        while let Ok(Ok(m)) = inbox.try_recv() {
+            match m.message {
+                Some(wire::master_message::Message::Context(c)) => {
+                    got.push(format!("C{}", c.context_id))
+                }
+                Some(wire::master_message::Message::Task(t)) => {
+                    got.push(format!("T{}@{}", t.task_id, t.context_id))
+                }
+                _ => {}
+            }
+        }
+        got
+    }
+
+    /// A run's scenario and physics go to each worker once, before the
+    /// first task under them; tasks carry only their genome.
+    #[test]
+    fn each_worker_is_sent_a_run_context_once() {
+        let scheduler = Scheduler::new();
+        let (a, mut ia) = join(&scheduler, "a", 3);
+        submit(&scheduler, tasks(0..3));
+        request(&scheduler, a, 3).unwrap();
+        assert_eq!(received(&mut ia), ["C1", "T0@1", "T1@1", "T2@1"]);
+        // Another run's tasks (another energy cost): its context, once.
+        let other = Scenario {
+            energy_cost: 8.0,
+            ..Scenario::default()
+        };
+        let genomes = tasks(3..5);
+        scheduler.submit(
+            &other,
+            &PhysicsSettings::default(),
+            genomes.iter().map(|(id, g)| (*id, g)),
+        );
+        for t in 0..3 {
+            send(&scheduler, a, honest(t)).unwrap();
+        }
+        request(&scheduler, a, 2).unwrap();
+        assert_eq!(received(&mut ia), ["C2", "T3@2", "T4@2"]);
+        // The first run's settings again: the same context, not resent.
+        submit(&scheduler, tasks(5..6));
+        send(&scheduler, a, honest(3)).unwrap();
+        request(&scheduler, a, 1).unwrap();
+        assert_eq!(received(&mut ia), ["T5@1"]);
+        // A worker that joins later is sent what its tasks need.
+        let (b, mut ib) = join(&scheduler, "b", 1);
+        submit(&scheduler, tasks(6..7));
+        request(&scheduler, b, 1).unwrap();
+        assert_eq!(received(&mut ib), ["C1", "T6@1"]);
+        check_invariant(&scheduler.lock());
+    }
+
     /// Each one-slot worker asks for two tasks (one to run, one held ready).
     #[test]
     fn ready_tasks_go_out_while_the_queue_is_long() {
         let scheduler = Scheduler::new();
         let (a, _ia) = join(&scheduler, "a", 1);
         let (b, _ib) = join(&scheduler, "b", 1);
-        scheduler.submit(tasks(0..10));
+        submit(&scheduler, tasks(0..10));
         request(&scheduler, a, 2).unwrap();
         request(&scheduler, b, 2).unwrap();
         assert_eq!(held(&scheduler, a).len(), 2);
@@ -691,7 +811,7 @@ mod tests {
         let (b, _ib) = join(&scheduler, "b", 1);
         scheduler.lock().workers.get_mut(&a).unwrap().free = 2;
         scheduler.lock().workers.get_mut(&b).unwrap().free = 2;
-        scheduler.submit(tasks(0..3));
+        submit(&scheduler, tasks(0..3));
         // Worker a takes one to run and, with 2 left for 2 slots, no more;
         // worker b takes one to run; the last waits for whoever frees first.
         assert_eq!(held(&scheduler, a).len(), 1);
@@ -707,7 +827,7 @@ mod tests {
     fn only_the_running_task_is_charged_for_a_lost_worker() {
         let scheduler = Scheduler::new();
         let (a, _ia) = join(&scheduler, "a", 1);
-        scheduler.submit(tasks(0..10));
+        submit(&scheduler, tasks(0..10));
         request(&scheduler, a, 2).unwrap();
         scheduler.lose_worker(a, "killed");
         let state = scheduler.lock();
@@ -727,7 +847,7 @@ mod tests {
         let scheduler = Scheduler::new();
         let (a, _ia) = join(&scheduler, "a", 1);
         let (b, _ib) = join(&scheduler, "b", 1);
-        scheduler.submit(tasks(0..1));
+        submit(&scheduler, tasks(0..1));
         request(&scheduler, a, 1).unwrap();
         {
             // Worker b got a copy of task 0 (as a straggler re-issue would).
@@ -745,7 +865,7 @@ mod tests {
         assert!(held(&scheduler, b).is_empty());
         // Worker a asks for a ready task; with the queue short it gets none,
         // because its slot is still taken by the late copy.
-        scheduler.submit(tasks(1..2));
+        submit(&scheduler, tasks(1..2));
         request(&scheduler, a, 1).unwrap();
         assert_eq!(held(&scheduler, a), [0]);
         // Its late result frees the slot (and is otherwise dropped).
@@ -762,7 +882,7 @@ mod tests {
     fn a_refused_result_requeues_its_task_at_once() {
         let scheduler = Scheduler::new();
         let (honest_worker, _ih) = join(&scheduler, "honest", 1);
-        scheduler.submit(tasks(0..2));
+        submit(&scheduler, tasks(0..2));
         for attempt in 0..5 {
             let (rogue, _ir) = join(&scheduler, "rogue", 1);
             request(&scheduler, rogue, 1).unwrap();
@@ -791,7 +911,7 @@ mod tests {
     fn a_task_that_takes_down_three_distinct_workers_fails() {
         let scheduler = Scheduler::new();
         let (_stays, _is) = join(&scheduler, "bystander", 1);
-        scheduler.submit(tasks(0..1));
+        submit(&scheduler, tasks(0..1));
         for name in ["x", "y", "z"] {
             let (w, _i) = join(&scheduler, name, 1);
             request(&scheduler, w, 1).unwrap();
@@ -810,7 +930,7 @@ mod tests {
     #[test]
     fn a_lone_worker_crashing_three_times_fails_the_task() {
         let scheduler = Scheduler::new();
-        scheduler.submit(tasks(0..2));
+        submit(&scheduler, tasks(0..2));
         for crash in 0..3 {
             assert!(scheduler.lock().answers.is_empty(), "crash {crash}");
             let (w, _i) = join(&scheduler, "local-0", 1);
@@ -834,7 +954,7 @@ mod tests {
             let (honest_worker, _ih) = join(&scheduler, "honest", 2);
             let mut inboxes = vec![];
             let mut rogues: Vec<u64> = vec![];
-            scheduler.submit(tasks(0..12));
+            submit(&scheduler, tasks(0..12));
             for _ in 0..300 {
                 match rng.random_range(0..9) {
                     0 => {

@@ -88,7 +88,7 @@ impl Evaluators {
         .context("installing the Ctrl-C / SIGTERM handler")?;
         if let Some(t) = args.threads {
             anyhow::ensure!(t >= 1, "--threads must be at least 1");
-            execution.backend = run::Backend::Threads(t);
+            execution.backend = std::sync::Arc::new(crate::evolve::backend::Threads(t));
             return Ok(Evaluators {
                 execution,
                 runtime: None,
@@ -148,10 +148,10 @@ impl Evaluators {
                 }
             );
         }
-        execution.backend = run::Backend::Workers {
+        execution.backend = std::sync::Arc::new(crate::evolve::backend::Cluster {
             runtime: runtime.handle().clone(),
             scheduler: service.scheduler.clone(),
-        };
+        });
         Ok(Evaluators {
             execution,
             runtime: Some(runtime),

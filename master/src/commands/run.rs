@@ -206,14 +206,12 @@ pub fn run(args: RunArgs) -> Result<()> {
     let validation = match (
         &result,
         args.validate_on_hardware,
-        &evaluators.execution.backend,
+        evaluators.execution.backend.cluster(),
     ) {
-        (Ok(summary), Some(wait), run::Backend::Workers { runtime, scheduler })
-            if summary.status == RunStatus::Complete =>
-        {
+        (Ok(summary), Some(wait), Some(cluster)) if summary.status == RunStatus::Complete => {
             Some(validate::validate_with(
-                runtime,
-                scheduler,
+                &cluster.runtime,
+                &cluster.scheduler,
                 &args.out,
                 std::time::Duration::from_secs(wait),
             ))

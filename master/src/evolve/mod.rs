@@ -3,9 +3,12 @@
 //!   bit-for-bit resume;
 //! - [`run`]: a run driven to its budget, its evaluations stored round by
 //!   round, resumed from its last round;
+//! - [`backend`]: where simulations run (threads, the cluster, a stand-in
+//!   for tests), behind one trait;
 //! - [`experiment`]: grids of conditions × seeds, each cell a run;
 //! - [`progress`]: the bar (or log lines) a run or grid shows meanwhile.
 
+pub mod backend;
 pub mod experiment;
 pub mod ga;
 pub mod progress;

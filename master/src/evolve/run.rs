@@ -14,13 +14,13 @@
 //! controllers, panels, segments), and recorded as cache hits. Results are
 //! identical with the cache on and off; only the time differs.
 
+use crate::evolve::backend::{Backend, Done, Job, Threads};
 use crate::evolve::ga::{Candidate, Ga, GaConfig};
 pub use crate::store::files::StoredContext;
 use crate::store::files::{BestFile, RunStatus, Summary};
 use crate::store::{EvaluationRow, RoundSummary, RunStore};
 use anyhow::{Context, Result};
 use pulvinus_common::scenario::{Evaluation, Scenario, Status};
-use pulvinus_common::text::count;
 use pulvinus_common::{BodyPlan, develop};
 use pulvinus_worker::PhysicsSettings;
 use serde::{Deserialize, Serialize};
@@ -29,7 +29,7 @@ use std::collections::HashMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// Everything a run is a function of.
@@ -44,31 +44,11 @@ pub struct RunConfig {
     pub cache: bool,
 }
 
-/// Where evaluations run.
-#[derive(Clone)]
-pub enum Backend {
-    /// Threads of this process.
-    Threads(usize),
-    /// Worker processes over gRPC, through the scheduler.
-    Workers {
-        runtime: tokio::runtime::Handle,
-        scheduler: crate::cluster::Scheduler,
-    },
-}
-
-impl Backend {
-    fn describe(&self) -> String {
-        match self {
-            Backend::Threads(n) => count(*n as u64, "thread"),
-            Backend::Workers { scheduler, .. } => count(scheduler.workers() as u64, "worker"),
-        }
-    }
-}
-
 /// How to run (not part of the result).
 #[derive(Clone)]
 pub struct Execution {
-    pub backend: Backend,
+    /// Where evaluations run.
+    pub backend: Arc<dyn Backend>,
     /// Draw a progress bar (on a terminal) instead of periodic log lines.
     pub progress_bar: bool,
     /// Set to stop after the current round (Ctrl-C, SIGTERM).
@@ -81,7 +61,9 @@ pub struct Execution {
 impl Default for Execution {
     fn default() -> Self {
         Execution {
-            backend: Backend::Threads(std::thread::available_parallelism().map_or(1, |n| n.get())),
+            backend: Arc::new(Threads(
+                std::thread::available_parallelism().map_or(1, |n| n.get()),
+            )),
             progress_bar: std::io::stderr().is_terminal(),
             stop: Arc::new(AtomicBool::new(false)),
             progress: None,
@@ -131,7 +113,7 @@ fn evaluate_batch(
     batch: &[Candidate],
     config: &RunConfig,
     cache: &mut HashMap<[u8; 32], Evaluation>,
-    backend: &Backend,
+    backend: &dyn Backend,
 ) -> Vec<Evaluated> {
     let plans: Vec<Result<BodyPlan, String>> = batch
         .iter()
@@ -165,52 +147,20 @@ fn evaluate_batch(
             to_simulate.push(i);
         }
     }
-    // Per candidate: the evaluation, its seconds and the worker that ran it.
-    type Slot = Option<(Evaluation, f64, String)>;
-    let mut simulated: Vec<Slot> = vec![None; batch.len()];
-    match backend {
-        Backend::Threads(threads) => {
-            let next = AtomicUsize::new(0);
-            let slots: Vec<std::sync::Mutex<&mut Slot>> =
-                simulated.iter_mut().map(std::sync::Mutex::new).collect();
-            std::thread::scope(|scope| {
-                for _ in 0..(*threads).max(1).min(to_simulate.len().max(1)) {
-                    scope.spawn(|| {
-                        loop {
-                            let k = next.fetch_add(1, Ordering::Relaxed);
-                            let Some(&i) = to_simulate.get(k) else { break };
-                            let Ok(plan) = &plans[i] else { continue };
-                            let start = Instant::now();
-                            let evaluation =
-                                pulvinus_worker::evaluate(plan, &config.scenario, &config.physics);
-                            **slots[i].lock().expect("slot") =
-                                Some((evaluation, start.elapsed().as_secs_f64(), "local".into()));
-                        }
-                    });
-                }
-            });
-        }
-        Backend::Workers { runtime, scheduler } => {
-            let scenario = pulvinus_common::proto::v1::Scenario::from(&config.scenario);
-            let physics = pulvinus_common::proto::v1::PhysicsSettings::from(&config.physics);
-            let tasks: Vec<_> = to_simulate
-                .iter()
-                .map(|&i| pulvinus_common::proto::v1::Task {
-                    task_id: batch[i].id,
-                    genome: Some(pulvinus_common::proto::v1::Genome::from(&batch[i].genome)),
-                    scenario: Some(scenario),
-                    physics: Some(physics),
-                })
-                .collect();
-            let ids: Vec<u64> = tasks.iter().map(|t| t.task_id).collect();
-            scheduler.submit(tasks);
-            let mut answers = runtime.block_on(scheduler.collect(&ids));
-            for &i in &to_simulate {
-                if let Some(a) = answers.remove(&batch[i].id) {
-                    simulated[i] = Some((a.evaluation, a.seconds, a.worker));
-                }
-            }
-        }
+    let jobs: Vec<Job<'_>> = to_simulate
+        .iter()
+        .filter_map(|&i| {
+            let plan = plans[i].as_ref().ok()?;
+            Some(Job {
+                id: batch[i].id,
+                genome: &batch[i].genome,
+                plan,
+            })
+        })
+        .collect();
+    let mut simulated: Vec<Option<Done>> = vec![None; batch.len()];
+    for (&i, done) in to_simulate.iter().zip(backend.evaluate(config, &jobs)) {
+        simulated[i] = Some(done);
     }
     let mut out = Vec::with_capacity(batch.len());
     for (i, plan) in plans.into_iter().enumerate() {
@@ -222,11 +172,11 @@ fn evaluate_batch(
                 0.0,
                 "master".to_string(),
             ),
-            (Ok(_), Some((e, s, w))) => {
+            (Ok(_), Some(done)) => {
                 if config.cache {
-                    cache.insert(key, e.clone());
+                    cache.insert(key, done.evaluation.clone());
                 }
-                (e, false, s, w)
+                (done.evaluation, false, done.seconds, done.worker)
             }
             (Ok(_), None) => (
                 cache
@@ -442,7 +392,7 @@ fn drive(
             break;
         }
         let batch = ga.ask();
-        let results = evaluate_batch(&batch, &config, &mut cache, &execution.backend);
+        let results = evaluate_batch(&batch, &config, &mut cache, execution.backend.as_ref());
         let told: Vec<(u64, f64)> = batch
             .iter()
             .zip(&results)
@@ -567,5 +517,91 @@ fn summary_of(
         scenario: config.scenario,
         ga: config.ga.clone(),
         physics: config.physics,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::evolve::backend::StandIn;
+    use std::sync::atomic::AtomicUsize;
+
+    fn config(budget: u64) -> RunConfig {
+        RunConfig {
+            scenario: Scenario::default(),
+            ga: GaConfig {
+                population: 12,
+                round_size: 12,
+                budget,
+                ..GaConfig::default()
+            },
+            seed: 7,
+            physics: PhysicsSettings::default(),
+            cache: true,
+        }
+    }
+
+    fn on(backend: Arc<dyn Backend>) -> Execution {
+        Execution {
+            backend,
+            progress_bar: false,
+            ..Execution::default()
+        }
+    }
+
+    /// The stand-in, which asks the run to stop after `rounds` rounds.
+    struct StopsAfter {
+        inner: StandIn,
+        rounds: AtomicUsize,
+        stop: Arc<AtomicBool>,
+    }
+
+    impl Backend for StopsAfter {
+        fn evaluate(&self, config: &RunConfig, jobs: &[Job<'_>]) -> Vec<Done> {
+            if self.rounds.fetch_sub(1, Ordering::SeqCst) == 1 {
+                self.stop.store(true, Ordering::SeqCst);
+            }
+            self.inner.evaluate(config, jobs)
+        }
+
+        fn describe(&self) -> String {
+            "a stand-in that stops".into()
+        }
+    }
+
+    /// A run stopped after 3 rounds and resumed writes, byte for byte, the
+    /// evaluations and best robot of the run never stopped; the phenotype
+    /// cache answers repeats without the backend.
+    #[test]
+    fn a_stopped_and_resumed_run_is_the_run_never_stopped() {
+        let whole = tempfile::tempdir().unwrap();
+        let stand_in = Arc::new(StandIn::default());
+        let summary = start(whole.path(), config(120), &on(stand_in.clone())).unwrap();
+        assert_eq!(summary.status, RunStatus::Complete);
+        assert_eq!(summary.evaluations, 120);
+        let simulated = stand_in.evaluated.load(Ordering::SeqCst) as u64;
+        assert_eq!(simulated + summary.cache_hits, 120);
+
+        let parts = tempfile::tempdir().unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let stopping = Arc::new(StopsAfter {
+            inner: StandIn::default(),
+            rounds: AtomicUsize::new(3),
+            stop: stop.clone(),
+        });
+        let mut first = on(stopping);
+        first.stop = stop;
+        let stopped = start(parts.path(), config(120), &first).unwrap();
+        assert_eq!(stopped.status, RunStatus::Stopped);
+        assert_eq!(stopped.evaluations, 36);
+        let resumed = resume(parts.path(), &on(Arc::new(StandIn::default()))).unwrap();
+        assert_eq!(resumed.status, RunStatus::Complete);
+        for file in [crate::store::EVALUATIONS_CSV, "best.json"] {
+            assert_eq!(
+                std::fs::read(whole.path().join(file)).unwrap(),
+                std::fs::read(parts.path().join(file)).unwrap(),
+                "{file}"
+            );
+        }
     }
 }
