@@ -787,6 +787,67 @@ mod tests {
         check_invariant(&scheduler.lock());
     }
 
+    /// On a paused clock: a task is re-issued to an idle worker only once
+    /// it has run for STRAGGLER_AFTER, and never to a third.
+    #[tokio::test(start_paused = true)]
+    async fn a_straggler_is_reissued_after_its_time_and_once() {
+        let scheduler = Scheduler::new();
+        let (a, _ia) = join(&scheduler, "a", 1);
+        submit(&scheduler, tasks(0..1));
+        request(&scheduler, a, 1).unwrap();
+        let (b, _ib) = join(&scheduler, "b", 1);
+        let (c, _ic) = join(&scheduler, "c", 1);
+        tokio::time::advance(STRAGGLER_AFTER - Duration::from_millis(10)).await;
+        request(&scheduler, b, 1).unwrap();
+        assert!(held(&scheduler, b).is_empty(), "too early to re-issue");
+        tokio::time::advance(Duration::from_millis(20)).await;
+        request(&scheduler, b, 0).unwrap();
+        assert_eq!(held(&scheduler, b), [0], "re-issued once it ran too long");
+        tokio::time::advance(STRAGGLER_AFTER).await;
+        request(&scheduler, c, 1).unwrap();
+        assert!(
+            held(&scheduler, c).is_empty(),
+            "at most {MAX_LEASES} leases"
+        );
+        // The first answer wins; the straggler's late one only frees its slot.
+        send(&scheduler, b, honest(0)).unwrap();
+        send(&scheduler, a, honest(0)).unwrap();
+        let answers = scheduler.collect(&[0]).await;
+        assert_eq!(answers[&0].worker, "b");
+        check_invariant(&scheduler.lock());
+    }
+
+    /// On a paused clock: a worker that stops sending anything is dropped
+    /// by the first sweep after HEARTBEAT_TIMEOUT, not before; a heartbeat
+    /// keeps it; its task goes to the next worker.
+    #[tokio::test(start_paused = true)]
+    async fn a_silent_worker_is_dropped_at_its_heartbeat_timeout() {
+        let scheduler = Scheduler::new();
+        let (a, _ia) = join(&scheduler, "a", 1);
+        submit(&scheduler, tasks(0..1));
+        request(&scheduler, a, 1).unwrap();
+        tokio::time::advance(HEARTBEAT_TIMEOUT - Duration::from_secs(1)).await;
+        scheduler.sweep();
+        assert_eq!(scheduler.workers(), 1);
+        scheduler
+            .on_message(
+                a,
+                wire::worker_message::Message::Heartbeat(wire::Heartbeat {}),
+            )
+            .unwrap();
+        tokio::time::advance(HEARTBEAT_TIMEOUT - Duration::from_secs(1)).await;
+        scheduler.sweep();
+        assert_eq!(scheduler.workers(), 1, "its heartbeat kept it");
+        tokio::time::advance(Duration::from_secs(2)).await;
+        scheduler.sweep();
+        assert_eq!(scheduler.workers(), 0, "silent for longer than the timeout");
+        assert_eq!(scheduler.lock().queue, [0], "its task is queued again");
+        let (b, _ib) = join(&scheduler, "b", 1);
+        request(&scheduler, b, 1).unwrap();
+        assert_eq!(held(&scheduler, b), [0]);
+        check_invariant(&scheduler.lock());
+    }
+
     /// Each one-slot worker asks for two tasks (one to run, one held ready).
     #[test]
     fn ready_tasks_go_out_while_the_queue_is_long() {
