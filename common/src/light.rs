@@ -141,74 +141,132 @@ impl<'a> LightProbe<'a> {
     }
 }
 
+/// The fitness of docs/model.md §6, accumulated control step by control
+/// step from what was measured, however it was: both simulators and the
+/// hardware score through it, so the formula lives in one place. Per step
+/// k (t = k·dt) it takes the measured joint angles, the panel normals and
+/// each panel's harvest (the mean over its rays of visible · max(0, cos)):
+/// light counts from t = 0.2 s, energy is Σ|Δθ| of the angles, the angular
+/// movement is how far the panel normals turn.
+pub struct Scorer {
+    dt: f64,
+    episode: f64,
+    energy_cost: f64,
+    light: f64,
+    energy: f64,
+    movement_per_panel: Vec<f64>,
+    movement_trace: Vec<f64>,
+    /// The angles and normals of the step before, once there was one.
+    previous: Option<(Vec<f64>, Vec<[f64; 3]>)>,
+}
+
+impl Scorer {
+    /// A scorer for a robot with `panels` panels in `scenario`.
+    pub fn new(scenario: &Scenario, panels: usize) -> Self {
+        Scorer {
+            dt: scenario.control_period,
+            episode: scenario.episode_seconds,
+            energy_cost: scenario.energy_cost,
+            light: 0.0,
+            energy: 0.0,
+            movement_per_panel: vec![0.0; panels],
+            movement_trace: Vec::with_capacity(scenario.steps()),
+            previous: None,
+        }
+    }
+
+    /// Whether the light of step `k` counts (it does from t = 0.2 s).
+    pub fn counts_light(&self, k: usize) -> bool {
+        k as f64 * self.dt >= LIGHT_FROM_SECONDS - 1e-9
+    }
+
+    /// Adds control step `k`.
+    pub fn step(&mut self, k: usize, angles: &[f64], normals: &[[f64; 3]], harvest: &[f64]) {
+        if self.counts_light(k) {
+            self.light += (self.dt / self.episode) * harvest.iter().sum::<f64>();
+        }
+        let panels = self.movement_per_panel.len();
+        let mut step_movement = 0.0;
+        if let Some((previous_angles, previous_normals)) = &mut self.previous {
+            self.energy += angles
+                .iter()
+                .zip(previous_angles.iter())
+                .map(|(a, b)| (a - b).abs())
+                .sum::<f64>();
+            for (p, (n, m)) in normals.iter().zip(previous_normals.iter()).enumerate() {
+                let turned = crate::geometry::angle_between(&(*n).into(), &(*m).into());
+                self.movement_per_panel[p] += turned;
+                step_movement += turned;
+            }
+            previous_angles.clear();
+            previous_angles.extend_from_slice(angles);
+            previous_normals.clear();
+            previous_normals.extend_from_slice(normals);
+        } else {
+            self.previous = Some((angles.to_vec(), normals.to_vec()));
+        }
+        self.movement_trace.push(if panels > 0 {
+            step_movement / panels as f64
+        } else {
+            0.0
+        });
+    }
+
+    /// The evaluation of the steps added, ended with `status`: a run that
+    /// did not end ok keeps its parts but scores 0.
+    pub fn finish(self, status: Status) -> Evaluation {
+        let panels = self.movement_per_panel.len();
+        let angular_movement = if panels > 0 {
+            self.movement_per_panel.iter().sum::<f64>() / panels as f64
+        } else {
+            0.0
+        };
+        let fitness = if status.is_ok() {
+            self.light - self.energy_cost * self.energy / self.episode
+        } else {
+            0.0
+        };
+        Evaluation {
+            status,
+            fitness,
+            light: self.light,
+            energy: self.energy,
+            angular_movement,
+            movement_trace: self.movement_trace,
+        }
+    }
+}
+
 /// Scores a motion given as joint targets and measured angles per control
-/// step (step k at t = k·dt), exactly as the simulator scores its own:
-/// light from t = 0.2 s, energy as Σ|Δθ| of the measured angles, angular
-/// movement of the panel normals. Returns the evaluation and the trace.
+/// step (step k at t = k·dt) through the [`Scorer`], the panels' exposure
+/// found by forward kinematics and exact ray tests ([`LightProbe`]).
+/// Returns the evaluation and the trace.
 pub fn score_motion(
     plan: &BodyPlan,
     scenario: &Scenario,
     steps: &[(Vec<f64>, Vec<f64>)],
 ) -> (Evaluation, Trace) {
     let probe = LightProbe::new(plan);
-    let dt = scenario.control_period;
-    let episode = scenario.episode_seconds;
-    let panels = plan.panels.len();
-    let (mut light, mut energy) = (0.0, 0.0);
-    let mut movement_per_panel = vec![0.0; panels];
-    let mut movement_trace = Vec::with_capacity(steps.len());
+    let mut scorer = Scorer::new(scenario, plan.panels.len());
     let mut trace = Trace::default();
-    let mut previous: Option<(&Vec<f64>, Vec<[f64; 3]>)> = None;
     for (k, (targets, angles)) in steps.iter().enumerate() {
-        let t = k as f64 * dt;
-        let lamp = scenario.environment.light_position(t, episode);
+        let t = k as f64 * scenario.control_period;
+        let lamp = scenario
+            .environment
+            .light_position(t, scenario.episode_seconds);
         let exposure = probe.expose(angles, &lamp);
-        if t >= LIGHT_FROM_SECONDS - 1e-9 {
-            light += (dt / episode) * exposure.harvest.iter().sum::<f64>();
-        }
-        let mut step_movement = 0.0;
-        if let Some((previous_angles, previous_normals)) = &previous {
-            energy += angles
-                .iter()
-                .zip(previous_angles.iter())
-                .map(|(a, b)| (a - b).abs())
-                .sum::<f64>();
-            for (p, (n, m)) in exposure.normals.iter().zip(previous_normals).enumerate() {
-                let turned = crate::geometry::angle_between(&(*n).into(), &(*m).into());
-                movement_per_panel[p] += turned;
-                step_movement += turned;
-            }
-        }
-        movement_trace.push(if panels > 0 {
-            step_movement / panels as f64
-        } else {
-            0.0
-        });
+        scorer.step(k, angles, &exposure.normals, &exposure.harvest);
         trace.steps.push(TraceStep {
             step: k,
             time: t,
             light_position: [lamp.x, lamp.y, lamp.z],
             targets: targets.clone(),
             angles: angles.clone(),
-            panel_normals: exposure.normals.clone(),
+            panel_normals: exposure.normals,
             visible_rays: exposure.visible_rays,
         });
-        previous = Some((angles, exposure.normals));
     }
-    let angular_movement = if panels > 0 {
-        movement_per_panel.iter().sum::<f64>() / panels as f64
-    } else {
-        0.0
-    };
-    let evaluation = Evaluation {
-        status: Status::Ok,
-        fitness: light - scenario.energy_cost * energy / episode,
-        light,
-        energy,
-        angular_movement,
-        movement_trace,
-    };
-    (evaluation, trace)
+    (scorer.finish(Status::Ok), trace)
 }
 
 #[cfg(test)]

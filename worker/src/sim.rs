@@ -16,13 +16,11 @@
 
 use crate::settings::{Engine, PhysicsSettings};
 use crate::world::{ColliderLayout, MultibodyLayout, RobotWorld, point3};
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Point3, Quaternion, UnitQuaternion};
 use pulvinus_common::BodyPlan;
 use pulvinus_common::controller::Controller;
-use pulvinus_common::geometry::angle_between;
-use pulvinus_common::scenario::{
-    Evaluation, LIGHT_FROM_SECONDS, Scenario, Status, Trace, TraceStep,
-};
+use pulvinus_common::light::Scorer;
+use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace, TraceStep};
 use rapier3d::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -217,6 +215,13 @@ pub fn bare_physics(plan: &BodyPlan, scenario: &Scenario, settings: &PhysicsSett
     start.elapsed()
 }
 
+/// A rapier episode in its stages, like rapier's own pipeline: each control
+/// step k [`measure`](Episode::measure)s the robot, casts its panels' rays
+/// toward the light ([`expose`](Episode::expose)), scores what was measured
+/// (the shared [`Scorer`]), steps the controllers
+/// ([`control`](Episode::control)) and advances the physics one control
+/// period in substeps, watching for instability and overload
+/// ([`advance`](Episode::advance)).
 struct Episode<'a> {
     plan: &'a BodyPlan,
     scenario: &'a Scenario,
@@ -230,6 +235,33 @@ struct Episode<'a> {
     subtrees: Vec<Vec<usize>>,
     forces: Vec<Vector>,
     centres: Vec<Vector>,
+    /// Physics substeps per control step, and their length h, s.
+    substeps: u32,
+    h: f32,
+    /// Per servo: the furthest its setpoint moves in one substep.
+    max_step: Vec<f32>,
+    /// Per servo: the servo model's setpoint, chasing the target at most
+    /// `max_step` a substep.
+    setpoints: Vec<f32>,
+    /// The segments' velocities before and after the last substep.
+    previous_velocities: Vec<(Vector, Vector)>,
+    velocities: Vec<(Vector, Vector)>,
+    /// Per connection (servos, then the base), consecutive overloaded steps.
+    overload: Vec<u32>,
+    max_gap: f32,
+    contact_steps: u64,
+}
+
+/// What one control step measures of the robot.
+struct Measurement {
+    /// Joint angles, rad, as the servos would report them.
+    angles: Vec<f64>,
+    /// Each segment's pose.
+    poses: Vec<Pose>,
+    /// Each panel's normal, for its rays.
+    normals: Vec<Vector>,
+    /// The same normals in f64, for the angular movement and the trace.
+    normals_f64: Vec<[f64; 3]>,
 }
 
 impl<'a> Episode<'a> {
@@ -261,7 +293,9 @@ impl<'a> Episode<'a> {
         };
         let gravity = robot.world.gravity;
         let n = plan.segments.len();
-        Episode {
+        let h = physics_dt as f32;
+        let servos = plan.joints.len();
+        let mut episode = Episode {
             plan,
             scenario,
             settings,
@@ -278,169 +312,196 @@ impl<'a> Episode<'a> {
             subtrees: subtrees(plan),
             forces: vec![Vector::ZERO; n],
             centres: vec![Vector::ZERO; n],
-        }
+            substeps,
+            h,
+            max_step: plan.joints.iter().map(|j| j.max_speed as f32 * h).collect(),
+            setpoints: vec![0.0; servos],
+            previous_velocities: Vec::new(),
+            velocities: Vec::new(),
+            overload: vec![0; servos + 1],
+            max_gap: 0.0,
+            contact_steps: 0,
+        };
+        let mut at_rest = Vec::new();
+        episode.read_velocities(&mut at_rest);
+        episode.previous_velocities = at_rest;
+        episode
     }
 
     fn run(mut self) -> Outcome {
         let start = Instant::now();
         let scenario = self.scenario;
         let steps = scenario.steps();
-        let dt = scenario.control_period;
-        let episode = scenario.episode_seconds;
-        let substeps = self.settings.substeps(dt);
-        let h = (dt / substeps as f64) as f32;
         let servos = self.plan.joints.len();
-        let panels = self.robot.panels.len();
-        let max_step = self
-            .plan
-            .joints
-            .iter()
-            .map(|j| j.max_speed as f32 * h)
-            .collect::<Vec<_>>();
-
-        let mut setpoints = vec![0.0f32; servos];
+        let mut scorer = Scorer::new(scenario, self.robot.panels.len());
         let mut targets = vec![0.0f32; servos];
-        let mut previous_angles = vec![0.0f32; servos];
-        let mut previous_normals: Vec<Vector3<f64>> = vec![Vector3::zeros(); panels];
-        let mut light = 0.0f64;
-        let mut energy = 0.0f64;
-        let mut movement_per_panel = vec![0.0f64; panels];
-        let mut movement_trace = Vec::with_capacity(steps);
         let mut trace = self.options.trace.then(|| Trace {
             steps: Vec::with_capacity(steps),
         });
-        let mut max_gap = 0.0f32;
-        let mut contact_steps = 0u64;
-        let mut overload = vec![0u32; servos + 1];
-        let mut previous_velocities = Vec::new();
-        self.velocities(&mut previous_velocities);
-        let mut velocities = Vec::new();
         let mut status = Status::Ok;
-
-        'episode: for k in 0..steps {
-            let t = k as f64 * dt;
-            // Measure.
-            let angles: Vec<f32> = (0..servos).map(|j| self.robot.angle(j)).collect();
-            if let Some(j) = angles.iter().position(|a| !a.is_finite()) {
-                status = Status::Unstable(format!(
-                    "servo {} angle is not finite at t = {t:.2} s",
-                    j + 1
-                ));
-                break;
-            }
-            for j in 0..servos {
-                max_gap = max_gap.max(self.robot.joint_gap(j));
-            }
-            let poses: Vec<Pose> = (0..self.robot.bodies.len())
-                .map(|s| self.robot.body_pose(s))
-                .collect();
-            let normals: Vec<Vector> = self
-                .robot
-                .panels
-                .iter()
-                .map(|p| poses[p.segment].rotation * p.normal)
-                .collect();
-            // The same normals in f64, for the angular movement and the trace.
-            let normals_f64: Vec<Vector3<f64>> = self
-                .robot
-                .panels
-                .iter()
-                .map(|p| rotation_f64(&poses[p.segment]) * p.normal_f64)
-                .collect();
-            if k > 0 {
-                energy += angles
-                    .iter()
-                    .zip(&previous_angles)
-                    .map(|(a, b)| (a - b).abs() as f64)
-                    .sum::<f64>();
-                let mut step_movement = 0.0;
-                for (p, (n, m)) in normals_f64.iter().zip(&previous_normals).enumerate() {
-                    let turned = angle_between(n, m);
-                    movement_per_panel[p] += turned;
-                    step_movement += turned;
+        for k in 0..steps {
+            let t = k as f64 * scenario.control_period;
+            let measured = match self.measure(t) {
+                Ok(m) => m,
+                Err(why) => {
+                    status = why;
+                    break;
                 }
-                movement_trace.push(if panels > 0 {
-                    step_movement / panels as f64
-                } else {
-                    0.0
-                });
-            } else {
-                movement_trace.push(0.0);
-            }
-            let light_position = scenario.environment.light_position(t, episode);
-            let counts_light = t >= LIGHT_FROM_SECONDS - 1e-9;
-            let ray_start = Instant::now();
-            let mut visible_rays = vec![0u8; panels];
-            if counts_light || trace.is_some() {
-                let lamp = point3(&light_position);
-                let pipeline = self.robot.world.query_pipeline_with_filter(
-                    QueryFilter::default().exclude_collider(self.robot.floor),
-                );
-                for (p, panel) in self.robot.panels.iter().enumerate() {
-                    let pose = &poses[panel.segment];
-                    let normal = normals[p];
-                    let mut sum = 0.0f64;
-                    for origin in &panel.ray_origins {
-                        let from = pose.transform_point(*origin);
-                        let to_light = lamp - from;
-                        let distance = to_light.length();
-                        let direction = to_light / distance;
-                        let cos = normal.dot(direction);
-                        if cos <= 0.0 || distance <= 0.0 {
-                            continue;
-                        }
-                        self.timing.rays_cast += 1;
-                        if pipeline
-                            .cast_ray(&Ray::new(from, direction), distance, true)
-                            .is_none()
-                        {
-                            visible_rays[p] += 1;
-                            sum += cos as f64;
-                        }
-                    }
-                    if counts_light {
-                        light += (dt / episode) * sum / panel.ray_origins.len() as f64;
-                    }
-                }
-            }
-            self.timing.rays += ray_start.elapsed();
-
-            // Control.
-            let control_start = Instant::now();
-            for (j, c) in self.controllers.iter_mut().enumerate() {
-                targets[j] = Controller::target_angle(c.step()) as f32;
-            }
-            self.timing.control += control_start.elapsed();
+            };
+            let light_position = scenario
+                .environment
+                .light_position(t, scenario.episode_seconds);
+            let cast = scorer.counts_light(k) || trace.is_some();
+            let (visible_rays, harvest) = self.expose(&measured, &light_position, cast);
+            scorer.step(k, &measured.angles, &measured.normals_f64, &harvest);
+            self.control(&mut targets);
             if let Some(trace) = trace.as_mut() {
                 trace.steps.push(TraceStep {
                     step: k,
                     time: t,
                     light_position: [light_position.x, light_position.y, light_position.z],
                     targets: targets.iter().map(|&x| x as f64).collect(),
-                    angles: angles.iter().map(|&x| x as f64).collect(),
-                    panel_normals: normals_f64.iter().map(|n| [n.x, n.y, n.z]).collect(),
-                    visible_rays: visible_rays.clone(),
+                    angles: measured.angles,
+                    panel_normals: measured.normals_f64,
+                    visible_rays,
                 });
             }
-            previous_angles = angles;
-            previous_normals = normals_f64;
+            if let Err(why) = self.advance(t, &targets, trace.is_some()) {
+                status = why;
+                break;
+            }
+        }
+        self.timing.total = self.timing.build + start.elapsed();
+        Outcome {
+            evaluation: scorer.finish(status),
+            trace,
+            timing: self.timing,
+            max_joint_gap: self.max_gap,
+            contact_steps: self.contact_steps,
+        }
+    }
 
-            // Physics.
-            let physics_start = Instant::now();
-            for _ in 0..substeps {
-                for j in 0..servos {
+    /// Measures the robot at time `t`: its joint angles, segment poses and
+    /// panel normals. A non-finite angle is `unstable`.
+    fn measure(&mut self, t: f64) -> Result<Measurement, Status> {
+        let servos = self.plan.joints.len();
+        let angles: Vec<f32> = (0..servos).map(|j| self.robot.angle(j)).collect();
+        if let Some(j) = angles.iter().position(|a| !a.is_finite()) {
+            return Err(Status::Unstable(format!(
+                "servo {} angle is not finite at t = {t:.2} s",
+                j + 1
+            )));
+        }
+        for j in 0..servos {
+            self.max_gap = self.max_gap.max(self.robot.joint_gap(j));
+        }
+        let poses: Vec<Pose> = (0..self.robot.bodies.len())
+            .map(|s| self.robot.body_pose(s))
+            .collect();
+        let normals = self
+            .robot
+            .panels
+            .iter()
+            .map(|p| poses[p.segment].rotation * p.normal)
+            .collect();
+        let normals_f64 = self
+            .robot
+            .panels
+            .iter()
+            .map(|p| {
+                let n = rotation_f64(&poses[p.segment]) * p.normal_f64;
+                [n.x, n.y, n.z]
+            })
+            .collect();
+        Ok(Measurement {
+            angles: angles.iter().map(|&a| a as f64).collect(),
+            poses,
+            normals,
+            normals_f64,
+        })
+    }
+
+    /// Casts each panel's rays toward the light at `light_position` (when
+    /// `cast`; otherwise nothing is seen): per panel, the rays that reach
+    /// it and its harvest, the mean over its rays of visible · cos.
+    fn expose(
+        &mut self,
+        measured: &Measurement,
+        light_position: &Point3<f64>,
+        cast: bool,
+    ) -> (Vec<u8>, Vec<f64>) {
+        let panels = self.robot.panels.len();
+        let mut visible_rays = vec![0u8; panels];
+        let mut harvest = vec![0.0f64; panels];
+        if !cast {
+            return (visible_rays, harvest);
+        }
+        let ray_start = Instant::now();
+        let lamp = point3(light_position);
+        let pipeline = self
+            .robot
+            .world
+            .query_pipeline_with_filter(QueryFilter::default().exclude_collider(self.robot.floor));
+        for (p, panel) in self.robot.panels.iter().enumerate() {
+            let pose = &measured.poses[panel.segment];
+            let normal = measured.normals[p];
+            let mut sum = 0.0f64;
+            for origin in &panel.ray_origins {
+                let from = pose.transform_point(*origin);
+                let to_light = lamp - from;
+                let distance = to_light.length();
+                let direction = to_light / distance;
+                let cos = normal.dot(direction);
+                if cos <= 0.0 || distance <= 0.0 {
+                    continue;
+                }
+                self.timing.rays_cast += 1;
+                if pipeline
+                    .cast_ray(&Ray::new(from, direction), distance, true)
+                    .is_none()
+                {
+                    visible_rays[p] += 1;
+                    sum += cos as f64;
+                }
+            }
+            harvest[p] = sum / panel.ray_origins.len() as f64;
+        }
+        self.timing.rays += ray_start.elapsed();
+        (visible_rays, harvest)
+    }
+
+    /// Steps every servo's controller: the new joint targets.
+    fn control(&mut self, targets: &mut [f32]) {
+        let control_start = Instant::now();
+        for (j, c) in self.controllers.iter_mut().enumerate() {
+            targets[j] = Controller::target_angle(c.step()) as f32;
+        }
+        self.timing.control += control_start.elapsed();
+    }
+
+    /// Advances the physics one control period from `t` toward `targets`,
+    /// in substeps: each moves the servos' setpoints (the servo model),
+    /// steps the world and watches it. A body gone non-finite or too fast
+    /// is `unstable`, an overloaded connection `broken`. With `count_contacts`
+    /// the substeps with a contact are counted.
+    fn advance(&mut self, t: f64, targets: &[f32], count_contacts: bool) -> Result<(), Status> {
+        let physics_start = Instant::now();
+        let h = self.h;
+        let result = (|| {
+            for _ in 0..self.substeps {
+                for (j, &target) in targets.iter().enumerate() {
+                    let setpoint = self.setpoints[j];
                     let next =
-                        setpoints[j] + (targets[j] - setpoints[j]).clamp(-max_step[j], max_step[j]);
-                    let velocity = (next - setpoints[j]) / h;
+                        setpoint + (target - setpoint).clamp(-self.max_step[j], self.max_step[j]);
+                    let velocity = (next - setpoint) / h;
                     // rapier's force-based motor is implicit: it pulls the
                     // end-of-step angle toward position + h·velocity. So it
                     // is handed the setpoint at the start of the step, and
                     // aims at `next`, where the setpoint is at the step's end
                     // (handed `next`, it ran one step, ~1.5° at full speed,
                     // ahead of the servo model).
-                    self.robot
-                        .set_motor(j, setpoints[j], velocity, self.settings);
-                    setpoints[j] = next;
+                    self.robot.set_motor(j, setpoint, velocity, self.settings);
+                    self.setpoints[j] = next;
                     if self.limits_only_near {
                         self.robot.arm_limit(j, velocity, h);
                     }
@@ -448,71 +509,40 @@ impl<'a> Episode<'a> {
                 self.robot.world.step();
                 self.robot.resync_multibody_poses();
                 self.timing.physics_steps += 1;
-                if trace.is_some()
+                if count_contacts
                     && self
                         .robot
                         .world
                         .contact_pairs()
                         .any(|pair| pair.has_any_active_contact())
                 {
-                    contact_steps += 1;
+                    self.contact_steps += 1;
                 }
                 if !self.robot.world.quarantine().is_empty() {
-                    status = Status::Unstable(format!("a body went non-finite at t = {t:.2} s"));
-                    break 'episode;
+                    return Err(Status::Unstable(format!(
+                        "a body went non-finite at t = {t:.2} s"
+                    )));
                 }
                 if let Some(problem) = self.speed_problem() {
-                    status = Status::Unstable(format!("{problem} at t = {t:.2} s"));
-                    break 'episode;
+                    return Err(Status::Unstable(format!("{problem} at t = {t:.2} s")));
                 }
-                self.velocities(&mut velocities);
-                if let Some(broken) =
-                    self.watch_connections(&previous_velocities, &velocities, h, &mut overload)
-                {
-                    status = Status::Broken(format!("{broken} at t = {t:.2} s"));
-                    break 'episode;
+                let mut velocities = std::mem::take(&mut self.velocities);
+                self.read_velocities(&mut velocities);
+                let previous = std::mem::take(&mut self.previous_velocities);
+                let broken = self.watch_connections(&previous, &velocities, h);
+                self.previous_velocities = velocities;
+                self.velocities = previous;
+                if let Some(broken) = broken {
+                    return Err(Status::Broken(format!("{broken} at t = {t:.2} s")));
                 }
-                std::mem::swap(&mut previous_velocities, &mut velocities);
             }
-            self.timing.physics += physics_start.elapsed();
-        }
-
-        let angular_movement = if panels > 0 {
-            movement_per_panel.iter().sum::<f64>() / panels as f64
-        } else {
-            0.0
-        };
-        let evaluation = if status.is_ok() {
-            let fitness = light - scenario.energy_cost * energy / episode;
-            Evaluation {
-                status,
-                fitness,
-                light,
-                energy,
-                angular_movement,
-                movement_trace,
-            }
-        } else {
-            Evaluation {
-                status,
-                fitness: 0.0,
-                light,
-                energy,
-                angular_movement,
-                movement_trace,
-            }
-        };
-        self.timing.total = self.timing.build + start.elapsed();
-        Outcome {
-            evaluation,
-            trace,
-            timing: self.timing,
-            max_joint_gap: max_gap,
-            contact_steps,
-        }
+            Ok(())
+        })();
+        self.timing.physics += physics_start.elapsed();
+        result
     }
 
-    fn velocities(&self, out: &mut Vec<(Vector, Vector)>) {
+    fn read_velocities(&self, out: &mut Vec<(Vector, Vector)>) {
         out.clear();
         out.extend(self.robot.bodies.iter().map(|&b| {
             let body = &self.robot.world.bodies[b];
@@ -546,8 +576,8 @@ impl<'a> Episode<'a> {
         before: &[(Vector, Vector)],
         after: &[(Vector, Vector)],
         h: f32,
-        overload: &mut [u32],
     ) -> Option<String> {
+        let overload = &mut self.overload;
         let n = self.robot.bodies.len();
         for s in 1..n {
             let body = &self.robot.world.bodies[self.robot.bodies[s]];
