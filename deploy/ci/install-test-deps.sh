@@ -28,7 +28,7 @@ fi
 
 # ROBOTIS's DynamixelSDK (the virtual bus is checked against it), MuJoCo
 # (exported URDF and MJCF are loaded and stepped in it; it is the
-# simulator's reference in worker/tests/references.rs), SciPy (our rank
+# simulator's reference in worker/tests/simulation/references.rs), SciPy (our rank
 # correlation against MuJoCo's is held against scipy.stats'), and pandas
 # with matplotlib (examples/analyse.py, which a test runs on a real run).
 # Debian's own python3 refuses pip installs outside a venv (PEP 668); the tests run

@@ -72,7 +72,7 @@ impl Engine {
 /// (10 substeps of the 50 ms control step, as V-REP ran the paper's), one
 /// solver iteration. Freely moving robots are within a fraction of a degree
 /// of MuJoCo and fitness ranks agree with it; a servo thrown past its
-/// torque cap (the two-servo arm of `tests/references.rs`) is off by
+/// torque cap (the two-servo arm of `tests/simulation/references.rs`) is off by
 /// several degrees for a few tenths of a second, the error of a
 /// first-order step, which only 1 ms steps bring under 2°. Friction is
 /// 0.5, a plausible value for printed plastic on a table. `length_unit`

@@ -2,8 +2,7 @@
 //! plain geometry, independent of rapier), plus determinism and failure
 //! handling.
 
-#[path = "support/robots.rs"]
-mod robots;
+use crate::robots;
 
 use robots::state;
 
@@ -428,7 +427,7 @@ fn bad_scenario_is_a_failed_evaluation() {
 /// physics step; the simulator puts it back, so no hinge ever opens.
 #[test]
 fn hinges_stay_closed_on_the_stray_link_robot() {
-    let genome = Genome::from_json_or_best(include_str!("data/stray-link-robot.json")).unwrap();
+    let genome = Genome::from_json_or_best(include_str!("../data/stray-link-robot.json")).unwrap();
     let plan = develop(&genome, Environment::Blocked, &Caps::inventory()).unwrap();
     assert_eq!(plan.joints.len(), 8);
     let out = run(

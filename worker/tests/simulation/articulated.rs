@@ -3,10 +3,8 @@
 //! it: the same accelerations at random states, and the same motion of the
 //! torque-saturated arm and of random contact-free robots.
 
-#[path = "support/lagrangian.rs"]
-mod lagrangian;
-#[path = "support/robots.rs"]
-mod robots;
+use crate::lagrangian;
+use crate::robots;
 
 use nalgebra::DVector;
 use pulvinus_common::catalogue::Caps;

@@ -4,14 +4,10 @@
 //! with the same servo model (`tools/mujoco_reference.py`; needs `python3`
 //! with `mujoco`, which the test script installs).
 
-#[path = "support/lagrangian.rs"]
-mod lagrangian;
-#[path = "support/mujoco.rs"]
-mod mujoco;
-#[path = "support/robots.rs"]
-mod robots;
-#[path = "support/stats.rs"]
-mod stats;
+use crate::lagrangian;
+use crate::mujoco;
+use crate::robots;
+use crate::stats;
 
 use robots::saturated_arm;
 

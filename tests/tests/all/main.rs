@@ -1,0 +1,16 @@
+//! The cross-process tests, as one test binary (one link, one startup,
+//! shared fixtures from the `pulvinus_tests` library): the real binaries
+//! run on loopback as a user runs them.
+//! - [`cli`]: flags, help, bad input, the commands on one genome;
+//! - [`run`]: runs, resume, determinism across workers and faults;
+//! - [`cluster`]: remote workers, TLS, tokens, rogue and stalled workers;
+//! - [`experiment`]: grids, their manifest, resume;
+//! - [`report`]: reports and the pandas example;
+//! - [`hardware`]: the hardware worker on a virtual bus, validation.
+
+mod cli;
+mod cluster;
+mod experiment;
+mod hardware;
+mod report;
+mod run;
