@@ -199,7 +199,9 @@ impl<'g> Growth<'g> {
         Some(id)
     }
 
-    /// Adds a module, its shapes, panels, and (for a servo) its joint and segment.
+    /// Adds a module, its shapes, panels, and (for a servo) its joint and
+    /// segment. Long because a module's parts are placed together, from
+    /// the one pose worked out for it, so they cannot disagree.
     fn commit(
         &mut self,
         kind: ModuleKind,

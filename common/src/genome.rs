@@ -183,7 +183,9 @@ impl Genome {
         self.states.iter().map(|s| s.module).collect()
     }
 
-    /// Checks every invariant the rest of the system relies on.
+    /// Checks every invariant the rest of the system relies on. Long
+    /// because it is the list of those checks, each with the error that
+    /// names what is wrong, in the order a genome is read.
     pub fn validate(&self) -> Result<(), GenomeError> {
         if self.states.is_empty() {
             return Err(invalid(

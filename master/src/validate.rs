@@ -10,8 +10,6 @@
 //! leaves; the task waits for the next one.
 
 use crate::cluster;
-use crate::evolve::run::RunConfig;
-use crate::store::RunStore;
 use anyhow::{Context, Result, bail};
 use pulvinus_common::Genome;
 use pulvinus_common::proto::v1 as wire;
@@ -87,10 +85,7 @@ pub fn validate_with(
     dir: &Path,
     wait: Duration,
 ) -> Result<(PathBuf, Validation)> {
-    let config: RunConfig = {
-        let store = RunStore::open(dir)?;
-        serde_json::from_str(&store.config_json()?).context("the run's configuration")?
-    };
+    let config = crate::evolve::run::stored_config(dir)?;
     let (evaluation, genome) = best_genome(dir)?;
     let plan =
         pulvinus_common::develop(&genome, config.scenario.environment, &config.scenario.caps)?;

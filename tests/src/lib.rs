@@ -109,3 +109,23 @@ pub fn spawn_announcing(cmd: &mut Command, marker: &str) -> (std::process::Child
         .unwrap_or_else(|| panic!("{cmd:?} did not announce '{marker}ADDRESS:PORT'"));
     (child, port, log)
 }
+
+/// Waits until a line of `log` satisfies `wanted`, for at most `within`;
+/// whether one did. For tests that must act once a process has reached a
+/// point (a worker has joined), not after a guessed sleep.
+pub fn wait_for_line(
+    log: &Log,
+    within: std::time::Duration,
+    wanted: impl Fn(&str) -> bool,
+) -> bool {
+    let deadline = std::time::Instant::now() + within;
+    loop {
+        if log.lock().unwrap().iter().any(|l| wanted(l)) {
+            return true;
+        }
+        if std::time::Instant::now() >= deadline {
+            return false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}

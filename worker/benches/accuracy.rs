@@ -127,6 +127,9 @@ struct Tally {
     unstable: usize,
 }
 
+/// The whole bench, in its stages: the settings to compare; random robots
+/// run under each and under rapier's fine settings; MuJoCo on every robot;
+/// each setting's differences tallied; the table.
 fn main() {
     let args = args();
     // "core" is the articulated core (5 ms steps, 5 servo substeps) at the
@@ -144,6 +147,39 @@ fn main() {
         })
         .collect();
     let is_core: Vec<bool> = args.candidates.iter().map(|c| c == "core").collect();
+    let (robots, reference_unstable) = sample(&args, &settings, &is_core);
+    let jobs = robots
+        .iter()
+        .map(|r| {
+            mujoco::job(
+                &r.plan,
+                &PhysicsSettings::default(),
+                r.scenario.control_period,
+                r.fine.trace.as_ref().unwrap(),
+            )
+        })
+        .collect();
+    let mujoco_start = Instant::now();
+    let (version, references) = mujoco::run(jobs);
+    let mujoco_seconds = mujoco_start.elapsed().as_secs_f64();
+
+    let tallied = tally(&robots, &references, settings.len());
+    report(
+        &args,
+        &settings,
+        &is_core,
+        &robots,
+        tallied,
+        reference_unstable,
+        (&version, mujoco_seconds),
+    );
+}
+
+/// `args.genomes` random robots with a servo (mutated and crossed over a
+/// few times, in random environments), each run under rapier's fine
+/// settings, their check (16 iterations) and every candidate setting;
+/// robots unstable in the fine settings are counted, not kept.
+fn sample(args: &Args, settings: &[PhysicsSettings], is_core: &[bool]) -> (Vec<Robot>, usize) {
     let fine = PhysicsSettings::reference();
     let check = PhysicsSettings {
         solver_iterations: 16,
@@ -182,7 +218,7 @@ fn main() {
         );
         let mut candidates = Vec::new();
         let mut candidate_seconds = Vec::new();
-        for (s, &core) in settings.iter().zip(&is_core) {
+        for (s, &core) in settings.iter().zip(is_core) {
             let t = Instant::now();
             candidates.push(if core {
                 on_core(&plan, &scenario, s)
@@ -204,29 +240,32 @@ fn main() {
         "rapier runs done in {:.0} s; MuJoCo next",
         start.elapsed().as_secs_f64()
     );
-    let jobs = robots
-        .iter()
-        .map(|r| {
-            mujoco::job(
-                &r.plan,
-                &PhysicsSettings::default(),
-                r.scenario.control_period,
-                r.fine.trace.as_ref().unwrap(),
-            )
-        })
-        .collect();
-    let mujoco_start = Instant::now();
-    let (version, references) = mujoco::run(jobs);
-    let mujoco_seconds = mujoco_start.elapsed().as_secs_f64();
+    (robots, reference_unstable)
+}
 
-    let mut tallies: Vec<Tally> = settings.iter().map(|_| Tally::default()).collect();
+/// What the candidates are measured by, over all robots.
+struct Tallied {
+    tallies: Vec<Tally>,
+    mujoco_light: Vec<f64>,
+    mujoco_fitness: Vec<f64>,
+    /// The two independent references against each other.
+    references_apart: Vec<f64>,
+    contact_free: usize,
+    chaotic: usize,
+    lagrangian_robots: usize,
+}
+
+/// Each candidate setting's differences from MuJoCo (and, where it
+/// applies, the Lagrangian model and rapier's fine settings), robot by
+/// robot, the motions all scored by `score_motion`.
+fn tally(robots: &[Robot], references: &[mujoco::MujocoRun], candidates: usize) -> Tallied {
+    let mut tallies: Vec<Tally> = (0..candidates).map(|_| Tally::default()).collect();
     let mut mujoco_light = Vec::new();
     let mut mujoco_fitness = Vec::new();
     // The two independent references against each other.
     let mut references_apart = Vec::new();
     let (mut contact_free, mut chaotic, mut lagrangian_robots) = (0, 0, 0);
-    let servos: usize = robots.iter().map(|r| r.plan.joints.len()).sum();
-    for (robot, reference) in robots.iter().zip(&references) {
+    for (robot, reference) in robots.iter().zip(references) {
         let touches = reference.contact_steps > 0;
         contact_free += usize::from(!touches);
         chaotic += usize::from(robot.chaotic);
@@ -305,6 +344,38 @@ fn main() {
         }
     }
 
+    Tallied {
+        tallies,
+        mujoco_light,
+        mujoco_fitness,
+        references_apart,
+        contact_free,
+        chaotic,
+        lagrangian_robots,
+    }
+}
+
+/// The table: how the robots came out, the references against each
+/// other, then a row per candidate setting.
+fn report(
+    args: &Args,
+    settings: &[PhysicsSettings],
+    is_core: &[bool],
+    robots: &[Robot],
+    tallied: Tallied,
+    reference_unstable: usize,
+    (version, mujoco_seconds): (&str, f64),
+) {
+    let Tallied {
+        tallies,
+        mujoco_light,
+        mujoco_fitness,
+        references_apart,
+        contact_free,
+        chaotic,
+        lagrangian_robots,
+    } = tallied;
+    let servos: usize = robots.iter().map(|r| r.plan.joints.len()).sum();
     println!(
         "{} random robots ({servos} servos) at the paper's caps, random environments, 5 s episodes; {reference_unstable} more were unstable in rapier's fine settings",
         robots.len()

@@ -114,6 +114,8 @@ fn fifteen_module_robot() -> (Genome, BodyPlan) {
     );
 }
 
+/// The bench in its parts: random genomes on both engines, then the fixed
+/// and the evolved 15-module robots (and `--genome`'s) against Revolve2.
 fn main() {
     let genomes = arg("--genomes", 200);
     let reps = arg("--reps", 5);
@@ -121,8 +123,15 @@ fn main() {
     let core = PhysicsSettings::default();
     let settings = PhysicsSettings::rapier();
     let scenario = Scenario::default();
-    let caps = Caps::inventory();
+    let plans = random_robots(genomes, &scenario);
+    time_random(&plans, &scenario, &core, &settings, reps);
+    time_robots(&scenario, &core, &settings, reps);
+}
 
+/// `genomes` random genomes at the paper's caps, through three rounds of
+/// offspring so the sample looks like a population mid-run, developed.
+fn random_robots(genomes: usize, scenario: &Scenario) -> Vec<BodyPlan> {
+    let caps = Caps::inventory();
     let v = Variation::default();
     let mut rng = SeededRng::seed_from_u64(2017);
     let mut population: Vec<Genome> = (0..genomes)
@@ -139,6 +148,20 @@ fn main() {
         .iter()
         .map(|g| develop(g, scenario.environment, &caps).expect("valid"))
         .collect();
+    plans
+}
+
+/// Both engines on the random robots, in turn rep by rep: the ratio is
+/// taken pair by pair (its median quoted), so a drift of the machine's
+/// speed during the bench moves both sides of a pair alike.
+fn time_random(
+    plans: &[BodyPlan],
+    scenario: &Scenario,
+    core: &PhysicsSettings,
+    settings: &PhysicsSettings,
+    reps: usize,
+) {
+    let genomes = plans.len();
     let modules: usize = plans.iter().map(|p| p.modules.len()).sum();
     let servos: usize = plans.iter().map(|p| p.joints.len()).sum();
     let panels: usize = plans.iter().map(|p| p.panels.len()).sum();
@@ -149,31 +172,28 @@ fn main() {
         servos as f64 / genomes as f64,
         panels as f64 / genomes as f64
     );
-    // The two engines in turn, rep by rep: the ratio is taken pair by pair
-    // (its median quoted), so a drift of the machine's speed during the
-    // bench moves both sides of a pair alike.
     let mut core_rates = Vec::new();
     let mut rates = Vec::new();
     let mut ratios = Vec::new();
     let mut timing = Timing::default();
     for _ in 0..reps {
         let start = Instant::now();
-        for plan in &plans {
-            let _ = run(plan, &scenario, &core, RunOptions::default());
+        for plan in plans {
+            let _ = run(plan, scenario, core, RunOptions::default());
         }
         core_rates.push(genomes as f64 / start.elapsed().as_secs_f64());
         timing = Timing::default();
         let start = Instant::now();
-        for plan in &plans {
-            timing += run(plan, &scenario, &settings, RunOptions::default()).timing;
+        for plan in plans {
+            timing += run(plan, scenario, settings, RunOptions::default()).timing;
         }
         rates.push(genomes as f64 / start.elapsed().as_secs_f64());
         ratios.push(core_rates[core_rates.len() - 1] / rates[rates.len() - 1]);
     }
     let core_rate = median(core_rates);
     let mut whole_run = articulated::CoreTiming::default();
-    for plan in &plans {
-        if let Ok(o) = articulated::timed_episode(plan, &scenario, &core, core.core_substeps()) {
+    for plan in plans {
+        if let Ok(o) = articulated::timed_episode(plan, scenario, core, core.core_substeps()) {
             whole_run += o.timing;
         }
     }
@@ -202,19 +222,29 @@ fn main() {
         timing.rays_cast / genomes as u64,
         spread(&ratios)
     );
+}
 
+/// The fixed and the evolved 15-module robots, and `--genome`'s, on both
+/// engines, against Revolve2 timed before and after.
+fn time_robots(
+    scenario: &Scenario,
+    core: &PhysicsSettings,
+    settings: &PhysicsSettings,
+    reps: usize,
+) {
+    let caps = Caps::inventory();
     println!("Revolve2 1.2.4, timed now on this machine:");
     let revolve2 = revolve2_seconds(reps);
     let (_genome, robot) = fifteen_module_robot();
     time_robot(
         "fixed 15-module robot",
         &robot,
-        &scenario,
-        &settings,
+        scenario,
+        settings,
         reps,
         revolve2,
     );
-    time_core(&robot, &scenario, &core, reps, revolve2, &settings);
+    time_core(&robot, scenario, core, reps, revolve2, settings);
     // The fixed robot never touches anything; evolved ones lean on the
     // floor, and contacts cost.
     let evolved = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
@@ -223,12 +253,12 @@ fn main() {
     time_robot(
         &format!("evolved {}-module robot", plan.modules.len()),
         &plan,
-        &scenario,
-        &settings,
+        scenario,
+        settings,
         reps,
         revolve2,
     );
-    time_core(&plan, &scenario, &core, reps, revolve2, &settings);
+    time_core(&plan, scenario, core, reps, revolve2, settings);
     if let Some(seconds) = revolve2 {
         // Timed again after ours, so a change of the machine's load shows.
         let after = revolve2_seconds(reps).unwrap_or(seconds);
@@ -246,12 +276,12 @@ fn main() {
         time_robot(
             &format!("{path} ({} modules)", plan.modules.len()),
             &plan,
-            &scenario,
-            &settings,
+            scenario,
+            settings,
             reps,
             revolve2,
         );
-        time_core(&plan, &scenario, &core, reps, revolve2, &settings);
+        time_core(&plan, scenario, core, reps, revolve2, settings);
     }
 }
 

@@ -155,6 +155,9 @@ pub struct State {
 
 impl Tree {
     /// The tree of a body plan: body j is the segment that servo j turns.
+    /// Long because it gathers, once per robot, every constant the step
+    /// reads (each body's inertia, joint axis and offsets, the servo
+    /// models), checking the plan's tree on the way.
     pub fn new(plan: &BodyPlan, servo: impl Fn(usize) -> ServoModel) -> Result<Tree, TreeError> {
         let n = plan.joints.len();
         if n > MAX_JOINTS {
@@ -522,6 +525,13 @@ impl Articulated {
 
     /// [`Articulated::step`] with the kinematics of the current state
     /// already at hand (the episode finds the contacts with them).
+    ///
+    /// Long on purpose: it is the core's inner loop, a servo substep at a
+    /// time (setpoints, the servo and limit modes, the joint-space solve
+    /// with contacts, the modes settled, the integration), over fixed-size
+    /// state its stages share and reuse across substeps (the factors held
+    /// while the modes keep their kinds); split, that state would be
+    /// passed around by the dozen.
     #[allow(clippy::too_many_arguments)]
     fn step_from(
         &mut self,
@@ -1189,6 +1199,10 @@ pub fn timed_episode(
     episode_with(plan, scenario, settings, servo_substeps, true)
 }
 
+/// The episode of [`episode`] and [`timed_episode`]: per control step the
+/// angles recorded, the controllers stepped, and the physics steps (the
+/// contacts found, then [`Articulated::step_from`]), timed when `timed`.
+/// Long because the timed and untimed episodes must be the same code.
 fn episode_with(
     plan: &BodyPlan,
     scenario: &Scenario,

@@ -47,11 +47,26 @@ pub fn error_text(e: &anyhow::Error) -> String {
 
 /// Whether `e` is a write to a closed pipe (`master experiment --dry-run |
 /// head`): the reader has all it wanted, so the command ends quietly, as
-/// Unix tools do.
+/// Unix tools do. Only a bare write error counts: a command's own write
+/// to stdout fails with nothing around it, while a connection that breaks
+/// (a worker dialling a TLS port in plain text) comes with the context of
+/// what it was doing, and is a failure.
 pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
-    e.chain().any(|cause| {
-        cause
-            .downcast_ref::<std::io::Error>()
+    e.chain().count() == 1
+        && e.downcast_ref::<std::io::Error>()
             .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
-    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_a_bare_write_to_a_closed_pipe_ends_quietly() {
+        let pipe = || std::io::Error::from(std::io::ErrorKind::BrokenPipe);
+        assert!(is_broken_pipe(&anyhow::Error::from(pipe())));
+        let in_context = anyhow::Error::from(pipe()).context("no master at http://x:1");
+        assert!(!is_broken_pipe(&in_context));
+        assert!(!is_broken_pipe(&anyhow::anyhow!("something else")));
+    }
 }

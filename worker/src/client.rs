@@ -472,7 +472,8 @@ fn evaluation_threads(slots: u32, evaluator: Arc<dyn Evaluator>) -> std::sync::m
 
 /// One connection to the master, from dialling to the end of its stream.
 /// Dialling gives up after `connect_within`; `welcomed` is set once the
-/// master accepted this worker.
+/// master accepted this worker. Long because it is the connection's one
+/// event loop (messages in, results out, heartbeats), its state local.
 async fn session(
     options: &WorkerOptions,
     evaluator: Arc<dyn Evaluator>,

@@ -140,6 +140,9 @@ const FLOOR: u32 = u32::MAX;
 
 impl Detector {
     /// The detector for `plan`, reporting points within `prediction` m.
+    /// Long because it precomputes, once per robot, everything `find`
+    /// reads: each box in its segment's frame, the segments' spheres, the
+    /// filtered pairs and parry's shapes.
     pub fn new(plan: &BodyPlan, prediction: f64) -> Detector {
         let mut boxes = Vec::new();
         let mut panel = Vec::new();
@@ -266,6 +269,13 @@ impl Detector {
 
     /// The contact points with the segments where `rotation[j]` and
     /// `origin[j]` put the frame of the segment that joint j turns.
+    ///
+    /// Long on purpose: one pass of the broad phase and the narrow phase
+    /// (each segment's sphere and how far it moved, then the floor, the
+    /// obstacles and the filtered segment pairs, each culled by spheres and
+    /// separating axes before parry is asked) over the detector's cached
+    /// bounds, in one fixed order so the contacts come out the same on
+    /// every run.
     pub fn find(
         &mut self,
         rotation: &[Matrix3<f64>],

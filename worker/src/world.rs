@@ -146,7 +146,210 @@ fn segment_bit(s: usize) -> u32 {
     1 << s.min(30)
 }
 
+/// An empty world with the settings' integration parameters.
+fn new_world(settings: &PhysicsSettings, physics_dt: f64) -> PhysicsWorld {
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::new(0.0, 0.0, -9.81);
+    world.integration_parameters.dt = physics_dt as f32;
+    world.integration_parameters.num_solver_iterations = settings.solver_iterations;
+    world.integration_parameters.length_unit = settings.length_unit;
+    // One manifold per touching box, as separate box colliders would
+    // have (see `ColliderLayout`).
+    world.integration_parameters.contact_clustering = false;
+    world
+        .integration_parameters
+        .contact_softness
+        .natural_frequency = settings.contact_frequency;
+    world
+}
+
+/// What segment `s`'s colliders (its panels', when `panels`) may touch:
+/// nothing without contacts; a panel only the environment; the rest the
+/// environment and every segment not excluded (PHYSICS.md's filter).
+fn segment_groups(
+    plan: &BodyPlan,
+    s: usize,
+    panels: bool,
+    settings: &PhysicsSettings,
+    all_segments: u32,
+) -> InteractionGroups {
+    if !settings.contacts {
+        return InteractionGroups::none();
+    }
+    let touches = if panels {
+        ENVIRONMENT_BIT
+    } else {
+        let excluded: u32 = excluded_segments(plan, s)
+            .into_iter()
+            .map(segment_bit)
+            .fold(0, |a, b| a | b);
+        (all_segments & !excluded) | ENVIRONMENT_BIT
+    };
+    InteractionGroups::new(
+        Group::from_bits_retain(segment_bit(s)),
+        Group::from_bits_retain(touches),
+        InteractionTestMode::And,
+    )
+}
+
+/// The colliders of a segment's boxes `parts` (in the segment's frame at
+/// `frame`), as the layout has them, each with its mass.
+fn segment_colliders(
+    parts: &[&PlacedShape],
+    frame: &Isometry3<f64>,
+    layout: ColliderLayout,
+) -> Vec<ColliderBuilder> {
+    let boxes = parts.iter().map(|shape| {
+        let h = &shape.obb.half_extents;
+        (
+            pose(&(frame.inverse() * shape.obb.pose)),
+            Vector::new(h.x as f32, h.y as f32, h.z as f32),
+            shape.mass as f32,
+        )
+    });
+    match layout {
+        ColliderLayout::PerBox => boxes
+            .map(|(local, half, mass)| {
+                let collider = ColliderBuilder::cuboid(half.x, half.y, half.z).position(local);
+                if mass > 0.0 {
+                    collider.mass(mass)
+                } else {
+                    collider.density(0.0)
+                }
+            })
+            .collect(),
+        ColliderLayout::Compound => {
+            let mut mass_properties = MassProperties::default();
+            let mut shapes = Vec::with_capacity(parts.len());
+            for (local, half, mass) in boxes {
+                // As rapier's `ColliderBuilder::mass` does: the
+                // shape's unit-density properties scaled to the mass.
+                let mut unit = MassProperties::from_cuboid(1.0, half);
+                if mass > 0.0 {
+                    unit.set_mass(mass, true);
+                    mass_properties += unit.transform_by(&local);
+                }
+                shapes.push((local, SharedShape::cuboid(half.x, half.y, half.z)));
+            }
+            vec![ColliderBuilder::compound(shapes).mass_properties(mass_properties)]
+        }
+    }
+}
+
+/// The floor and the environment's obstacles, on a fixed ground body;
+/// returns the floor's collider (light rays ignore it).
+fn insert_environment(
+    world: &mut PhysicsWorld,
+    plan: &BodyPlan,
+    settings: &PhysicsSettings,
+    all_segments: u32,
+) -> ColliderHandle {
+    let environment_groups = InteractionGroups::new(
+        Group::from_bits_retain(ENVIRONMENT_BIT),
+        Group::from_bits_retain(all_segments),
+        InteractionTestMode::And,
+    );
+    let ground = world.insert_body(RigidBodyBuilder::fixed());
+    let floor = world.insert_collider(
+        ColliderBuilder::cuboid(FLOOR_HALF_SIZE, FLOOR_HALF_SIZE, FLOOR_HALF_THICKNESS)
+            .translation(Vector::new(0.0, 0.0, -FLOOR_HALF_THICKNESS))
+            .collision_groups(environment_groups)
+            .friction(settings.friction),
+        Some(ground),
+    );
+    for obstacle in plan.environment.obstacles() {
+        let h = obstacle.half_extents;
+        world.insert_collider(
+            ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
+                .position(pose(&obstacle.pose))
+                .collision_groups(environment_groups)
+                .friction(settings.friction),
+            Some(ground),
+        );
+    }
+    floor
+}
+
+/// One multibody revolute joint per servo, with its ±90° limits and its
+/// force-based motor, and none of rapier's default joint damping.
+fn insert_servo_joints(
+    world: &mut PhysicsWorld,
+    plan: &BodyPlan,
+    settings: &PhysicsSettings,
+    bodies: &[RigidBodyHandle],
+    layout: MultibodyLayout,
+) -> Vec<LocalJoint> {
+    let mut joints = Vec::with_capacity(plan.joints.len());
+    for joint in &plan.joints {
+        let parent = &plan.segments[joint.parent_segment];
+        let child = &plan.segments[joint.child_segment];
+        // The child's frame sits on the hinge with x along the axis.
+        let frame1 = parent.frame.inverse() * child.frame;
+        let data = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+            .local_frame1(pose(&frame1))
+            .local_frame2(Pose::IDENTITY)
+            .limits(
+                JointAxis::AngX,
+                [joint.lower_limit as f32, joint.upper_limit as f32],
+            )
+            .motor_model(JointAxis::AngX, MotorModel::ForceBased)
+            .motor_position(JointAxis::AngX, 0.0, settings.stiffness, settings.damping)
+            .motor_max_force(JointAxis::AngX, joint.max_torque as f32)
+            .contacts_enabled(false)
+            .build();
+        let parent_body = if layout == MultibodyLayout::PerBaseBranch && joint.parent_segment == 0 {
+            // This branch's own fixed root, where the base is; the
+            // base's colliders stay on the base body.
+            world.insert_body(RigidBodyBuilder::fixed().pose(pose(&plan.segments[0].frame)))
+        } else {
+            bodies[joint.parent_segment]
+        };
+        let handle = world
+            .insert_multibody_joint(parent_body, bodies[joint.child_segment], data)
+            .expect("a body plan is a tree, so every joint extends the multibody");
+        joints.push(LocalJoint {
+            handle,
+            parent_segment: joint.parent_segment,
+            child_segment: joint.child_segment,
+            anchor_in_parent: point3(&(parent.frame.inverse() * joint.anchor)),
+            anchor_in_child: Vector::ZERO,
+        });
+    }
+    // rapier gives every free angular dof of a multibody a damping of
+    // 0.1 N·m·s/rad when its link is added (`default_damping`); it acts
+    // outside the servo's torque cap and is no part of the servo model
+    // (docs/model.md §2), so it goes: the motor is all the torque a joint gets.
+    // (After every joint is in: adding a link to a multibody copies the
+    // damping of the ones it merges.)
+    for joint in &joints {
+        if let Some((multibody, _)) = world.multibody_joints.get_mut(joint.handle) {
+            multibody.damping_mut().fill(0.0);
+        }
+    }
+    joints
+}
+
+/// The panels with their normals and ray origins in their segments' frames.
+fn local_panels(plan: &BodyPlan) -> Vec<LocalPanel> {
+    plan.panels
+        .iter()
+        .map(|p| {
+            let inv = plan.segments[p.segment].frame.inverse();
+            LocalPanel {
+                segment: p.segment,
+                normal: vec3(&(inv * p.normal)),
+                normal_f64: inv * p.normal,
+                ray_origins: p.ray_origins.map(|o| point3(&(inv * o))),
+            }
+        })
+        .collect()
+}
+
 impl RobotWorld {
+    /// The rapier world of `plan`, in stages whose order is part of the
+    /// result (rapier numbers bodies and colliders as they go in): the
+    /// segments' bodies, their colliders, the floor and obstacles, the
+    /// broad phase, the servo joints, the panels in their segments' frames.
     pub fn build(
         plan: &BodyPlan,
         settings: &PhysicsSettings,
@@ -154,19 +357,7 @@ impl RobotWorld {
         layout: MultibodyLayout,
         colliders: ColliderLayout,
     ) -> RobotWorld {
-        let mut world = PhysicsWorld::new();
-        world.gravity = Vector::new(0.0, 0.0, -9.81);
-        world.integration_parameters.dt = physics_dt as f32;
-        world.integration_parameters.num_solver_iterations = settings.solver_iterations;
-        world.integration_parameters.length_unit = settings.length_unit;
-        // One manifold per touching box, as separate box colliders would
-        // have (see `ColliderLayout`).
-        world.integration_parameters.contact_clustering = false;
-        world
-            .integration_parameters
-            .contact_softness
-            .natural_frequency = settings.contact_frequency;
-
+        let mut world = new_world(settings, physics_dt);
         let all_segments: u32 = plan
             .segments
             .iter()
@@ -188,62 +379,8 @@ impl RobotWorld {
                 if parts.is_empty() {
                     continue;
                 }
-                let groups = if !settings.contacts {
-                    InteractionGroups::none()
-                } else if panels {
-                    InteractionGroups::new(
-                        Group::from_bits_retain(segment_bit(seg.id)),
-                        Group::from_bits_retain(ENVIRONMENT_BIT),
-                        InteractionTestMode::And,
-                    )
-                } else {
-                    let excluded: u32 = excluded_segments(plan, seg.id)
-                        .into_iter()
-                        .map(segment_bit)
-                        .fold(0, |a, b| a | b);
-                    InteractionGroups::new(
-                        Group::from_bits_retain(segment_bit(seg.id)),
-                        Group::from_bits_retain((all_segments & !excluded) | ENVIRONMENT_BIT),
-                        InteractionTestMode::And,
-                    )
-                };
-                let boxes = parts.iter().map(|shape| {
-                    let h = &shape.obb.half_extents;
-                    (
-                        pose(&(seg.frame.inverse() * shape.obb.pose)),
-                        Vector::new(h.x as f32, h.y as f32, h.z as f32),
-                        shape.mass as f32,
-                    )
-                });
-                let colliders: Vec<ColliderBuilder> = match colliders {
-                    ColliderLayout::PerBox => boxes
-                        .map(|(local, half, mass)| {
-                            let collider =
-                                ColliderBuilder::cuboid(half.x, half.y, half.z).position(local);
-                            if mass > 0.0 {
-                                collider.mass(mass)
-                            } else {
-                                collider.density(0.0)
-                            }
-                        })
-                        .collect(),
-                    ColliderLayout::Compound => {
-                        let mut mass_properties = MassProperties::default();
-                        let mut shapes = Vec::with_capacity(parts.len());
-                        for (local, half, mass) in boxes {
-                            // As rapier's `ColliderBuilder::mass` does: the
-                            // shape's unit-density properties scaled to the mass.
-                            let mut unit = MassProperties::from_cuboid(1.0, half);
-                            if mass > 0.0 {
-                                unit.set_mass(mass, true);
-                                mass_properties += unit.transform_by(&local);
-                            }
-                            shapes.push((local, SharedShape::cuboid(half.x, half.y, half.z)));
-                        }
-                        vec![ColliderBuilder::compound(shapes).mass_properties(mass_properties)]
-                    }
-                };
-                for collider in colliders {
+                let groups = segment_groups(plan, seg.id, panels, settings, all_segments);
+                for collider in segment_colliders(&parts, &seg.frame, colliders) {
                     world.insert_collider(
                         collider
                             .collision_groups(groups)
@@ -253,31 +390,7 @@ impl RobotWorld {
                 }
             }
         }
-
-        let environment_groups = InteractionGroups::new(
-            Group::from_bits_retain(ENVIRONMENT_BIT),
-            Group::from_bits_retain(all_segments),
-            InteractionTestMode::And,
-        );
-        let ground = world.insert_body(RigidBodyBuilder::fixed());
-        let floor = world.insert_collider(
-            ColliderBuilder::cuboid(FLOOR_HALF_SIZE, FLOOR_HALF_SIZE, FLOOR_HALF_THICKNESS)
-                .translation(Vector::new(0.0, 0.0, -FLOOR_HALF_THICKNESS))
-                .collision_groups(environment_groups)
-                .friction(settings.friction),
-            Some(ground),
-        );
-        for obstacle in plan.environment.obstacles() {
-            let h = obstacle.half_extents;
-            world.insert_collider(
-                ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
-                    .position(pose(&obstacle.pose))
-                    .collision_groups(environment_groups)
-                    .friction(settings.friction),
-                Some(ground),
-            );
-        }
-
+        let floor = insert_environment(&mut world, plan, settings, all_segments);
         // Build the broad phase now, so that scene queries (light rays)
         // already see every collider at t = 0, before the first step.
         // rapier 0.36's collision pipeline consumes the bodies' change flags
@@ -288,76 +401,12 @@ impl RobotWorld {
         for seg in plan.segments.iter().filter(|s| s.parent.is_some()) {
             world.bodies[bodies[seg.id]].set_body_type(RigidBodyType::Dynamic, true);
         }
-
-        let mut joints = Vec::with_capacity(plan.joints.len());
-        for joint in &plan.joints {
-            let parent = &plan.segments[joint.parent_segment];
-            let child = &plan.segments[joint.child_segment];
-            // The child's frame sits on the hinge with x along the axis.
-            let frame1 = parent.frame.inverse() * child.frame;
-            let data = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
-                .local_frame1(pose(&frame1))
-                .local_frame2(Pose::IDENTITY)
-                .limits(
-                    JointAxis::AngX,
-                    [joint.lower_limit as f32, joint.upper_limit as f32],
-                )
-                .motor_model(JointAxis::AngX, MotorModel::ForceBased)
-                .motor_position(JointAxis::AngX, 0.0, settings.stiffness, settings.damping)
-                .motor_max_force(JointAxis::AngX, joint.max_torque as f32)
-                .contacts_enabled(false)
-                .build();
-            let parent_body =
-                if layout == MultibodyLayout::PerBaseBranch && joint.parent_segment == 0 {
-                    // This branch's own fixed root, where the base is; the
-                    // base's colliders stay on the base body.
-                    world.insert_body(RigidBodyBuilder::fixed().pose(pose(&plan.segments[0].frame)))
-                } else {
-                    bodies[joint.parent_segment]
-                };
-            let handle = world
-                .insert_multibody_joint(parent_body, bodies[joint.child_segment], data)
-                .expect("a body plan is a tree, so every joint extends the multibody");
-            joints.push(LocalJoint {
-                handle,
-                parent_segment: joint.parent_segment,
-                child_segment: joint.child_segment,
-                anchor_in_parent: point3(&(parent.frame.inverse() * joint.anchor)),
-                anchor_in_child: Vector::ZERO,
-            });
-        }
-
-        // rapier gives every free angular dof of a multibody a damping of
-        // 0.1 N·m·s/rad when its link is added (`default_damping`); it acts
-        // outside the servo's torque cap and is no part of the servo model
-        // (docs/model.md §2), so it goes: the motor is all the torque a joint gets.
-        // (After every joint is in: adding a link to a multibody copies the
-        // damping of the ones it merges.)
-        for joint in &joints {
-            if let Some((multibody, _)) = world.multibody_joints.get_mut(joint.handle) {
-                multibody.damping_mut().fill(0.0);
-            }
-        }
-
-        let panels = plan
-            .panels
-            .iter()
-            .map(|p| {
-                let inv = plan.segments[p.segment].frame.inverse();
-                LocalPanel {
-                    segment: p.segment,
-                    normal: vec3(&(inv * p.normal)),
-                    normal_f64: inv * p.normal,
-                    ray_origins: p.ray_origins.map(|o| point3(&(inv * o))),
-                }
-            })
-            .collect();
-
+        let joints = insert_servo_joints(&mut world, plan, settings, &bodies, layout);
         RobotWorld {
             world,
             bodies,
             joints,
-            panels,
+            panels: local_panels(plan),
             floor,
         }
     }

@@ -321,7 +321,10 @@ impl Scheduler {
     }
 
     /// Hands queued tasks (or, with nothing queued, copies of the oldest
-    /// running ones) to workers with free slots.
+    /// running ones) to workers with free slots. Long because the choice
+    /// of a worker's next task (queued, held ready, or a straggler's copy)
+    /// and its sending (its run context first) are one decision under the
+    /// lock, kept together so the invariant is read in one place.
     fn dispatch(state: &mut State) {
         let mut ids: Vec<u64> = state.workers.keys().copied().collect();
         ids.sort_unstable();

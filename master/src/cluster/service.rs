@@ -47,26 +47,7 @@ impl Master for WorkService {
                 "the first message must be a hello",
             ));
         };
-        if hello.protocol_version != PROTOCOL_VERSION {
-            return Err(RpcStatus::failed_precondition(format!(
-                "this worker speaks protocol version {}; the master speaks {PROTOCOL_VERSION}: run matching pulvinus builds",
-                hello.protocol_version
-            )));
-        }
-        if !constant_time_eq(hello.token.as_bytes(), self.token.as_bytes()) {
-            return Err(RpcStatus::unauthenticated(
-                "wrong token: give the master's with --token or PULVINUS_TOKEN",
-            ));
-        }
-        let kind = match wire::WorkerKind::try_from(hello.kind) {
-            Ok(k @ (wire::WorkerKind::Simulation | wire::WorkerKind::Hardware)) => k,
-            _ => {
-                return Err(RpcStatus::failed_precondition(format!(
-                    "unknown worker kind {}: expected simulation or hardware",
-                    hello.kind
-                )));
-            }
-        };
+        let kind = self.admit(&hello)?;
         let (tx, rx) = mpsc::channel(1024);
         let name = if hello.name.is_empty() {
             None
@@ -94,32 +75,69 @@ impl Master for WorkService {
                 },
             ))))
             .await;
-        let scheduler = self.scheduler.clone();
-        tokio::spawn(async move {
-            let why = loop {
-                match inbound.message().await {
-                    Ok(Some(wire::WorkerMessage { message: Some(m) })) => {
-                        if let Err(status) = scheduler.on_message(w, m) {
-                            let _ = tx.send(Err(status.clone())).await;
-                            break format!("sent a bad message: {}", status.message());
-                        }
-                    }
-                    Ok(Some(_)) => {}
-                    Ok(None) => break "closed its stream".to_string(),
-                    Err(e) => {
-                        // An oversized or undecodable message: say so, rather
-                        // than end the stream as if all were well.
-                        let _ = tx.send(Err(e.clone())).await;
-                        break format!("stream error: {}", e.message());
-                    }
-                }
-            };
-            scheduler.lose_worker(w, &why);
-        });
+        tokio::spawn(relay(self.scheduler.clone(), w, inbound, tx));
         Ok(Response::new(Box::pin(
             tokio_stream::wrappers::ReceiverStream::new(rx),
         )))
     }
+}
+
+impl WorkService {
+    /// Checks a hello (the protocol version, the token) and returns the
+    /// worker's kind; the status refuses it.
+    fn admit(&self, hello: &wire::Hello) -> Result<wire::WorkerKind, RpcStatus> {
+        if hello.protocol_version != PROTOCOL_VERSION {
+            return Err(RpcStatus::failed_precondition(format!(
+                "this worker speaks protocol version {}; the master speaks {PROTOCOL_VERSION}: run matching pulvinus builds",
+                hello.protocol_version
+            )));
+        }
+        if !constant_time_eq(hello.token.as_bytes(), self.token.as_bytes()) {
+            return Err(RpcStatus::unauthenticated(
+                "wrong token: give the master's with --token or PULVINUS_TOKEN",
+            ));
+        }
+        let kind = match wire::WorkerKind::try_from(hello.kind) {
+            Ok(k @ (wire::WorkerKind::Simulation | wire::WorkerKind::Hardware)) => k,
+            _ => {
+                return Err(RpcStatus::failed_precondition(format!(
+                    "unknown worker kind {}: expected simulation or hardware",
+                    hello.kind
+                )));
+            }
+        };
+        Ok(kind)
+    }
+}
+
+/// Hands a worker's messages to the scheduler until its stream ends or
+/// breaks (then ends it with the error, so the worker learns why), and
+/// drops the worker.
+async fn relay(
+    scheduler: Scheduler,
+    w: u64,
+    mut inbound: Streaming<wire::WorkerMessage>,
+    tx: mpsc::Sender<Result<wire::MasterMessage, RpcStatus>>,
+) {
+    let why = loop {
+        match inbound.message().await {
+            Ok(Some(wire::WorkerMessage { message: Some(m) })) => {
+                if let Err(status) = scheduler.on_message(w, m) {
+                    let _ = tx.send(Err(status.clone())).await;
+                    break format!("sent a bad message: {}", status.message());
+                }
+            }
+            Ok(Some(_)) => {}
+            Ok(None) => break "closed its stream".to_string(),
+            Err(e) => {
+                // An oversized or undecodable message: say so, rather
+                // than end the stream as if all were well.
+                let _ = tx.send(Err(e.clone())).await;
+                break format!("stream error: {}", e.message());
+            }
+        }
+    };
+    scheduler.lose_worker(w, &why);
 }
 
 fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {

@@ -67,25 +67,78 @@ impl ExecArgs {
     }
 }
 
+/// Stops the run after its round on the first Ctrl-C or SIGTERM. A
+/// second signal quits at once, unless it comes within 2 s of the first:
+/// schedulers (SLURM's scancel, systemd) signal the master and its job
+/// script together, and the script passes it on.
+fn stop_on_signal(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Result<()> {
+    let first = std::sync::OnceLock::<std::time::Instant>::new();
+    ctrlc::set_handler(move || {
+        let since = *first.get_or_init(std::time::Instant::now);
+        if stop.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            if since.elapsed() > std::time::Duration::from_secs(2) {
+                std::process::exit(130);
+            }
+            return;
+        }
+        eprintln!("\nstopping after this round (press again to quit at once)");
+    })
+    .context("installing the Ctrl-C / SIGTERM handler")
+}
+
+impl ExecArgs {
+    /// Refuses what cannot work before anything starts: a public address
+    /// without a token, or no workers at all.
+    fn check(&self) -> Result<()> {
+        if let Some(listen) = self.listen
+            && !listen.ip().is_loopback()
+            && self.token.as_deref().unwrap_or("").is_empty()
+        {
+            anyhow::bail!(
+                "refusing to serve {listen} without a token: anyone who can reach it could join the run. \
+                 Give --token (or PULVINUS_TOKEN) and pass the same to the workers"
+            );
+        }
+        anyhow::ensure!(
+            self.local_workers() > 0 || self.listen.is_some(),
+            "--workers 0 needs --listen, or nothing will evaluate"
+        );
+        Ok(())
+    }
+
+    /// Where the master listens, and with which certificate.
+    fn listen(&self) -> cluster::Listen {
+        cluster::Listen {
+            public: self.listen,
+            tls: self
+                .tls_cert
+                .clone()
+                .zip(self.tls_key.clone())
+                .map(|(cert, key)| cluster::TlsFiles { cert, key }),
+        }
+    }
+
+    /// How remote workers join, said when the master serves them.
+    fn say_how_to_join(&self, address: std::net::SocketAddr) {
+        let tls = self.tls_cert.is_some();
+        eprintln!(
+            "serving workers at {address} (worker --master {}://<this host>:{} --token …{})",
+            if tls { "https" } else { "http" },
+            address.port(),
+            if tls {
+                " --tls-ca <the certificate's CA>"
+            } else {
+                ""
+            }
+        );
+    }
+}
+
 impl Evaluators {
+    /// Threads (`--threads`), or the gRPC service with its local workers.
     pub fn start(args: &ExecArgs) -> Result<Self> {
         let mut execution = run::Execution::default();
-        let stop = execution.stop.clone();
-        // A second signal quits at once, unless it comes within 2 s of the
-        // first: schedulers (SLURM's scancel, systemd) signal the master
-        // and its job script together, and the script passes it on.
-        let first = std::sync::OnceLock::<std::time::Instant>::new();
-        ctrlc::set_handler(move || {
-            let since = *first.get_or_init(std::time::Instant::now);
-            if stop.swap(true, std::sync::atomic::Ordering::SeqCst) {
-                if since.elapsed() > std::time::Duration::from_secs(2) {
-                    std::process::exit(130);
-                }
-                return;
-            }
-            eprintln!("\nstopping after this round (press again to quit at once)");
-        })
-        .context("installing the Ctrl-C / SIGTERM handler")?;
+        stop_on_signal(execution.stop.clone())?;
         if let Some(t) = args.threads {
             anyhow::ensure!(t >= 1, "--threads must be at least 1");
             execution.backend = std::sync::Arc::new(crate::evolve::backend::Threads(t));
@@ -96,20 +149,8 @@ impl Evaluators {
                 locals: None,
             });
         }
+        args.check()?;
         let local = args.local_workers();
-        if let Some(listen) = args.listen
-            && !listen.ip().is_loopback()
-            && args.token.as_deref().unwrap_or("").is_empty()
-        {
-            anyhow::bail!(
-                "refusing to serve {listen} without a token: anyone who can reach it could join the run. \
-                 Give --token (or PULVINUS_TOKEN) and pass the same to the workers"
-            );
-        }
-        anyhow::ensure!(
-            local > 0 || args.listen.is_some(),
-            "--workers 0 needs --listen, or nothing will evaluate"
-        );
         let token = args
             .token
             .clone()
@@ -119,15 +160,7 @@ impl Evaluators {
             .worker_threads(2)
             .enable_all()
             .build()?;
-        let listen = cluster::Listen {
-            public: args.listen,
-            tls: args
-                .tls_cert
-                .clone()
-                .zip(args.tls_key.clone())
-                .map(|(cert, key)| cluster::TlsFiles { cert, key }),
-        };
-        let service = runtime.block_on(cluster::serve(listen, token.clone()))?;
+        let service = runtime.block_on(cluster::serve(args.listen(), token.clone()))?;
         let url = format!("http://{}", service.local_address);
         let locals = if local > 0 {
             let _guard = runtime.enter();
@@ -136,17 +169,7 @@ impl Evaluators {
             None
         };
         if let Some(address) = service.public_address {
-            let tls = args.tls_cert.is_some();
-            eprintln!(
-                "serving workers at {address} (worker --master {}://<this host>:{} --token …{})",
-                if tls { "https" } else { "http" },
-                address.port(),
-                if tls {
-                    " --tls-ca <the certificate's CA>"
-                } else {
-                    ""
-                }
-            );
+            args.say_how_to_join(address);
         }
         execution.backend = std::sync::Arc::new(crate::evolve::backend::Cluster {
             runtime: runtime.handle().clone(),

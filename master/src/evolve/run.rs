@@ -106,9 +106,34 @@ struct Evaluated {
     worker: String,
 }
 
+/// Which candidates of a batch must be simulated: those that developed,
+/// are not in the `cache` (when there is one) and, with a cache, are the
+/// first of their key in the batch (the others are answered from it).
+fn to_simulate(
+    plans: &[Result<BodyPlan, String>],
+    keys: &[[u8; 32]],
+    cache: Option<&HashMap<[u8; 32], Evaluation>>,
+) -> Vec<usize> {
+    let mut first_of_key: HashMap<[u8; 32], usize> = HashMap::new();
+    let mut out = Vec::new();
+    for (i, (plan, key)) in plans.iter().zip(keys).enumerate() {
+        if plan.is_err() {
+            continue;
+        }
+        if let Some(cache) = cache {
+            if cache.contains_key(key) || first_of_key.contains_key(key) {
+                continue;
+            }
+            first_of_key.insert(*key, i);
+        }
+        out.push(i);
+    }
+    out
+}
+
 /// Evaluates a batch: develops every candidate, answers repeats from the
 /// cache (the first occurrence in batch order is simulated), simulates the
-/// rest on `threads` threads, and returns results in candidate order.
+/// rest on the backend, and returns results in candidate order.
 fn evaluate_batch(
     batch: &[Candidate],
     config: &RunConfig,
@@ -133,20 +158,7 @@ fn evaluate_batch(
             Err(e) => Sha256::digest(e.as_bytes()).into(),
         })
         .collect();
-    // Which candidates must be simulated: valid, not cached, first of their key in this batch.
-    let mut first_of_key: HashMap<[u8; 32], usize> = HashMap::new();
-    let mut to_simulate = Vec::new();
-    for (i, (plan, key)) in plans.iter().zip(&keys).enumerate() {
-        if plan.is_ok() && !(config.cache && cache.contains_key(key)) {
-            if config.cache {
-                if first_of_key.contains_key(key) {
-                    continue;
-                }
-                first_of_key.insert(*key, i);
-            }
-            to_simulate.push(i);
-        }
-    }
+    let to_simulate = to_simulate(&plans, &keys, config.cache.then_some(&*cache));
     let jobs: Vec<Job<'_>> = to_simulate
         .iter()
         .filter_map(|&i| {
@@ -210,17 +222,18 @@ pub fn start(dir: &Path, config: RunConfig, execution: &Execution) -> Result<Sum
     drive(dir, store, ga, config, HashMap::new(), execution)
 }
 
-/// Continues the run in `dir` from its last committed round.
 /// The configuration a run in `dir` was started with.
 pub fn stored_config(dir: &Path) -> Result<RunConfig> {
     parse_config(&RunStore::open(dir)?)
 }
 
-fn parse_config(store: &RunStore) -> Result<RunConfig> {
+/// The configuration stored in a run's store: the one reader of it.
+pub fn parse_config(store: &RunStore) -> Result<RunConfig> {
     serde_json::from_str(&store.config_json()?)
         .context("the run's stored configuration does not parse")
 }
 
+/// Continues the run in `dir` from its last committed round.
 pub fn resume(dir: &Path, execution: &Execution) -> Result<Summary> {
     resume_with_budget(dir, execution, None)
 }
@@ -370,6 +383,10 @@ impl Progress {
     }
 }
 
+/// Runs rounds until the budget is spent or a stop is asked: each round
+/// asked of the GA, evaluated, told back in candidate order, committed to
+/// the store, then best.json and summary.json rewritten. Long because a
+/// round is that sequence, and its order is the run's crash safety.
 fn drive(
     dir: &Path,
     mut store: RunStore,
@@ -403,40 +420,13 @@ fn drive(
         let mut new_best = None;
         for ((c, r), accepted) in batch.iter().zip(&results).zip(&folded.accepted) {
             cache_hits += r.cache_hit as u64;
-            let (modules, servos, panels) = r.plan.as_ref().map_or((0, 0, 0), |p| {
-                (
-                    p.modules.len() as u32,
-                    p.joints.len() as u32,
-                    p.panels.len() as u32,
-                )
-            });
             if best.is_none_or(|(_, f)| r.evaluation.fitness > f) {
                 best = Some((c.id, r.evaluation.fitness));
                 new_best = Some((c, r));
             }
-            rows.push(EvaluationRow {
-                id: c.id,
-                round: c.round,
-                origin: c.origin,
-                accepted: *accepted,
-                evaluation: r.evaluation.clone(),
-                modules,
-                servos,
-                panels,
-                genome_json: serde_json::to_string(&c.genome)?,
-                phenotype: r.key,
-                cache_hit: r.cache_hit,
-                worker: r.worker.clone(),
-                seconds: r.seconds,
-            });
+            rows.push(evaluation_row(c, r, *accepted)?);
         }
-        let fitness: Vec<f64> = ga.state().population.iter().map(|m| m.fitness).collect();
-        let summary = RoundSummary {
-            round: batch[0].round,
-            evaluations: ga.state().evaluations,
-            best_fitness: fitness.iter().copied().fold(f64::MIN, f64::max),
-            mean_fitness: fitness.iter().sum::<f64>() / fitness.len() as f64,
-        };
+        let summary = round_summary(&ga, batch[0].round);
         store.commit_round(&rows, &summary, ga.state())?;
         if let Some((c, r)) = new_best
             && let Some(plan) = &r.plan
@@ -489,6 +479,43 @@ fn drive(
         "run {status}"
     );
     Ok(summary)
+}
+
+/// The store's row of a candidate's evaluation.
+fn evaluation_row(c: &Candidate, r: &Evaluated, accepted: bool) -> Result<EvaluationRow> {
+    let (modules, servos, panels) = r.plan.as_ref().map_or((0, 0, 0), |p| {
+        (
+            p.modules.len() as u32,
+            p.joints.len() as u32,
+            p.panels.len() as u32,
+        )
+    });
+    Ok(EvaluationRow {
+        id: c.id,
+        round: c.round,
+        origin: c.origin,
+        accepted,
+        evaluation: r.evaluation.clone(),
+        modules,
+        servos,
+        panels,
+        genome_json: serde_json::to_string(&c.genome)?,
+        phenotype: r.key,
+        cache_hit: r.cache_hit,
+        worker: r.worker.clone(),
+        seconds: r.seconds,
+    })
+}
+
+/// The population's best and mean fitness after `round`.
+fn round_summary(ga: &Ga, round: u64) -> RoundSummary {
+    let fitness: Vec<f64> = ga.state().population.iter().map(|m| m.fitness).collect();
+    RoundSummary {
+        round,
+        evaluations: ga.state().evaluations,
+        best_fitness: fitness.iter().copied().fold(f64::MIN, f64::max),
+        mean_fitness: fitness.iter().sum::<f64>() / fitness.len() as f64,
+    }
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -88,10 +88,28 @@ fn hex([r, g, b]: [u8; 3]) -> String {
     format!("#{r:02x}{g:02x}{b:02x}")
 }
 
-/// The build sheet. `title` names the genome; `picture` is a path (relative
-/// to the sheet) of a rendered image to show, if any.
+/// The build sheet. `title` names the genome; `pictures` are paths
+/// (relative to the sheet) of rendered images to show, if any. Its
+/// sections in order: what the robot is, the bill of modules, the parts
+/// the model adds, each module kind's faces, the servo IDs, and the
+/// assembly steps.
 pub fn build_sheet(plan: &BodyPlan, title: &str, pictures: &Pictures) -> String {
     let mut out = String::new();
+    introduction(&mut out, plan, title, pictures);
+    bill_of_modules(&mut out, plan);
+    let kinds: Vec<ModuleKind> = ModuleKind::ALL
+        .into_iter()
+        .filter(|&k| plan.count(k) > 0)
+        .collect();
+    model_parts(&mut out, plan, &kinds);
+    faces(&mut out, &kinds, pictures);
+    servo_ids(&mut out, plan);
+    assembly(&mut out, plan, pictures);
+    out
+}
+
+/// The title, what the robot is, and its picture.
+fn introduction(out: &mut String, plan: &BodyPlan, title: &str, pictures: &Pictures) {
     let _ = writeln!(out, "# Build sheet: {title}\n");
     let _ = writeln!(
         out,
@@ -108,7 +126,10 @@ pub fn build_sheet(plan: &BodyPlan, title: &str, pictures: &Pictures) -> String 
             "![The finished robot, each module's number on it]({picture})\n"
         );
     }
+}
 
+/// The modules needed against the lab inventory.
+fn bill_of_modules(out: &mut String, plan: &BodyPlan) {
     let _ = writeln!(out, "## Bill of modules\n");
     let _ = writeln!(out, "| module | needed | in the lab | left over |");
     let _ = writeln!(out, "|---|---:|---:|---:|");
@@ -135,11 +156,10 @@ pub fn build_sheet(plan: &BodyPlan, title: &str, pictures: &Pictures) -> String 
             names.join(", ")
         );
     }
+}
 
-    let kinds: Vec<ModuleKind> = ModuleKind::ALL
-        .into_iter()
-        .filter(|&k| plan.count(k) > 0)
-        .collect();
+/// The parts the model adds (pedestal, U bracket): to be made.
+fn model_parts(out: &mut String, plan: &BodyPlan, kinds: &[ModuleKind]) {
     let added: Vec<(ModuleKind, u32)> = kinds
         .iter()
         .filter(|&&k| model_part(k).is_some())
@@ -165,7 +185,10 @@ pub fn build_sheet(plan: &BodyPlan, title: &str, pictures: &Pictures) -> String 
         }
         let _ = writeln!(out);
     }
+}
 
+/// Each used module kind's faces, with their diagrams.
+fn faces(out: &mut String, kinds: &[ModuleKind], pictures: &Pictures) {
     let _ = writeln!(out, "## Faces of each module\n");
     let _ = writeln!(
         out,
@@ -176,7 +199,7 @@ pub fn build_sheet(plan: &BodyPlan, title: &str, pictures: &Pictures) -> String 
          Directions are in the module's own frame: +z from its mounting face into it, and \
          for a servo x along the hinge axis.\n"
     );
-    for kind in &kinds {
+    for kind in kinds {
         let spec = kind.spec();
         let _ = writeln!(out, "### {kind}\n");
         if let Some((_, picture)) = pictures.faces.iter().find(|(k, _)| k == kind) {
@@ -205,7 +228,10 @@ pub fn build_sheet(plan: &BodyPlan, title: &str, pictures: &Pictures) -> String 
         }
         let _ = writeln!(out);
     }
+}
 
+/// The servo IDs to set, by module.
+fn servo_ids(out: &mut String, plan: &BodyPlan) {
     if !plan.joints.is_empty() {
         let _ = writeln!(out, "## Servo IDs\n");
         let _ = writeln!(
@@ -228,7 +254,10 @@ pub fn build_sheet(plan: &BodyPlan, title: &str, pictures: &Pictures) -> String 
         }
         let _ = writeln!(out);
     }
+}
 
+/// The assembly steps, in development order, each with its picture.
+fn assembly(out: &mut String, plan: &BodyPlan, pictures: &Pictures) {
     let _ = writeln!(out, "## Assembly, in order\n");
     let _ = writeln!(
         out,
@@ -276,7 +305,6 @@ pub fn build_sheet(plan: &BodyPlan, title: &str, pictures: &Pictures) -> String 
         "\nEvery servo starts at its centre position (0°, position 512) when the robot is \
          assembled: the body plan is given at zero angles."
     );
-    out
 }
 
 #[cfg(test)]

@@ -139,7 +139,9 @@ pub struct Annotations {
 /// The outline of the module an assembly step adds.
 pub const NEW_MODULE: [u8; 3] = [230, 90, 0];
 
-/// [`render`] with annotations.
+/// [`render`] with annotations. The stages: the scene's faces, ordered
+/// far to near; the frame that fits them; the faces drawn; the panels'
+/// landmarks; the sun; the module numbers.
 pub fn render_with(
     plan: &BodyPlan,
     angles: &[f64],
@@ -147,27 +149,56 @@ pub fn render_with(
     episode: f64,
     annotations: &Annotations,
 ) -> Picture {
-    let shown = |module: usize| annotations.upto.is_none_or(|n| module <= n);
     let camera = Camera::fixed();
-    let (width, height) = (800u32, 800u32);
-    let margin = 50.0;
     let shapes = plan.shapes_at(angles);
-    let obstacles = plan.environment.obstacles();
-
-    // The floor patch: a square around the robot's footprint.
-    let mut reach: f64 = 0.15;
-    for s in &shapes {
-        for c in s.corners() {
-            reach = reach.max(c.x.abs()).max(c.y.abs());
-        }
+    let polygons = scene(plan, &shapes, &camera, annotations);
+    let frame = Frame::fit(&polygons, camera, 800, 800, 50.0);
+    let mut svg = String::new();
+    let _ = writeln!(
+        svg,
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\">",
+        w = frame.width,
+        h = frame.height
+    );
+    let _ = writeln!(
+        svg,
+        "<rect width=\"{}\" height=\"{}\" fill=\"{}\"/>",
+        frame.width,
+        frame.height,
+        rgb(BACKGROUND)
+    );
+    for f in &polygons {
+        draw_face(&mut svg, f, &frame);
     }
-    for o in &obstacles {
-        for c in o.corners() {
-            reach = reach.max(c.x.abs()).max(c.y.abs());
-        }
+    let mut landmarks = Landmarks {
+        panels: panel_landmarks(plan, &shapes, &frame),
+        ..Landmarks::default()
+    };
+    let light = plan.environment.light_position(light_time, episode);
+    (landmarks.sun, landmarks.sun_in_frame) = draw_sun(&mut svg, &shapes, &light, &frame);
+    if annotations.numbers {
+        draw_numbers(&mut svg, plan, &shapes, annotations, &frame);
+    }
+    let _ = writeln!(svg, "</svg>");
+    Picture {
+        svg,
+        width: frame.width,
+        height: frame.height,
+        landmarks,
+    }
+}
+
+/// The faces to paint, in painting order: a floor patch around the robot
+/// and its obstacles first, then the robot's boxes (those the annotations
+/// show) and the obstacles, far to near.
+fn scene(plan: &BodyPlan, shapes: &[Obb], camera: &Camera, annotations: &Annotations) -> Vec<Face> {
+    let shown = |module: usize| annotations.upto.is_none_or(|n| module <= n);
+    let obstacles = plan.environment.obstacles();
+    let mut reach: f64 = 0.15;
+    for c in shapes.iter().chain(&obstacles).flat_map(|o| o.corners()) {
+        reach = reach.max(c.x.abs()).max(c.y.abs());
     }
     let floor = Obb::aligned([0.0, 0.0, -0.001], [reach + 0.05, reach + 0.05, 0.001]);
-
     let mut polygons: Vec<Face> = vec![];
     let mut add = |obb: &Obb, fill: [u8; 3], opacity: f64, panel: bool, outlined: bool| {
         let before = polygons.len();
@@ -192,7 +223,7 @@ pub fn render_with(
         polygons.len() - before
     };
     let floor_faces = add(&floor, [225, 225, 225], 1.0, false, false);
-    for (shape, obb) in plan.shapes.iter().zip(&shapes) {
+    for (shape, obb) in plan.shapes.iter().zip(shapes) {
         if !shown(shape.module) {
             continue;
         }
@@ -201,126 +232,139 @@ pub fn render_with(
         } else {
             plan.modules[shape.module].colour
         };
-        add(
-            obb,
-            colour,
-            1.0,
-            shape.is_panel,
-            annotations.upto == Some(shape.module),
-        );
+        let outlined = annotations.upto == Some(shape.module);
+        let _ = add(obb, colour, 1.0, shape.is_panel, outlined);
     }
     for o in &obstacles {
-        add(o, [150, 150, 150], 0.45, false, false);
+        let _ = add(o, [150, 150, 150], 0.45, false, false);
     }
     // The floor is always painted first; then far to near (a stable sort
     // keeps each box's faces together).
     polygons[floor_faces..].sort_by(|a, b| b.depth.total_cmp(&a.depth));
+    polygons
+}
 
-    // Fit the robot, obstacles and floor into the frame.
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for f in &polygons {
-        for c in &f.corners {
+/// The picture's frame: what it is, and where the camera's view of the
+/// scene lands in it.
+struct Frame {
+    camera: Camera,
+    width: u32,
+    height: u32,
+    margin: f64,
+    scale: f64,
+    centre: (f64, f64),
+}
+
+impl Frame {
+    /// The frame of `width` × `height` px that fits every face within `margin`.
+    fn fit(polygons: &[Face], camera: Camera, width: u32, height: u32, margin: f64) -> Frame {
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for c in polygons.iter().flat_map(|f| &f.corners) {
             let (x, y, _) = camera.project(c);
             x0 = x0.min(x);
             x1 = x1.max(x);
             y0 = y0.min(y);
             y1 = y1.max(y);
         }
+        let scale = ((width as f64 - 2.0 * margin) / (x1 - x0))
+            .min((height as f64 - 2.0 * margin) / (y1 - y0));
+        Frame {
+            camera,
+            width,
+            height,
+            margin,
+            scale,
+            centre: ((x0 + x1) / 2.0, (y0 + y1) / 2.0),
+        }
     }
-    let scale =
-        ((width as f64 - 2.0 * margin) / (x1 - x0)).min((height as f64 - 2.0 * margin) / (y1 - y0));
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let to_px = |p: &Point3<f64>| {
-        let (x, y, _) = camera.project(p);
+
+    /// Where a world point lands, px.
+    fn to_px(&self, p: &Point3<f64>) -> (f64, f64) {
+        let (x, y, _) = self.camera.project(p);
         (
-            width as f64 / 2.0 + (x - cx) * scale,
-            height as f64 / 2.0 - (y - cy) * scale,
+            self.width as f64 / 2.0 + (x - self.centre.0) * self.scale,
+            self.height as f64 / 2.0 - (y - self.centre.1) * self.scale,
         )
-    };
+    }
+}
 
-    let mut svg = String::new();
+/// One face, with a solar cell grid on a panel's top.
+fn draw_face(svg: &mut String, f: &Face, frame: &Frame) {
+    let points: Vec<String> = f
+        .corners
+        .iter()
+        .map(|c| {
+            let (x, y) = frame.to_px(c);
+            format!("{x:.2},{y:.2}")
+        })
+        .collect();
+    let (stroke, stroke_width) = if f.outlined {
+        (rgb(NEW_MODULE), 3.0)
+    } else {
+        ("#2b2b2b".to_string(), 0.8)
+    };
     let _ = writeln!(
         svg,
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width}\" height=\"{height}\" viewBox=\"0 0 {width} {height}\">"
+        "<polygon points=\"{}\" fill=\"{}\" fill-opacity=\"{}\" stroke=\"{stroke}\" stroke-width=\"{stroke_width}\" stroke-linejoin=\"round\"/>",
+        points.join(" "),
+        rgb(f.fill),
+        f.opacity
     );
-    let _ = writeln!(
-        svg,
-        "<rect width=\"{width}\" height=\"{height}\" fill=\"{}\"/>",
-        rgb(BACKGROUND)
-    );
-    for f in &polygons {
-        let points: Vec<String> = f
-            .corners
-            .iter()
-            .map(|c| {
-                let (x, y) = to_px(c);
-                format!("{x:.2},{y:.2}")
-            })
-            .collect();
-        let (stroke, stroke_width) = if f.outlined {
-            (rgb(NEW_MODULE), 3.0)
-        } else {
-            ("#2b2b2b".to_string(), 0.8)
-        };
-        let _ = writeln!(
-            svg,
-            "<polygon points=\"{}\" fill=\"{}\" fill-opacity=\"{}\" stroke=\"{stroke}\" stroke-width=\"{stroke_width}\" stroke-linejoin=\"round\"/>",
-            points.join(" "),
-            rgb(f.fill),
-            f.opacity
-        );
-        if f.panel_grid {
-            // Cell lines at thirds and quarters: a solar panel at a glance.
-            let [a, b, c, d] = f.corners;
-            let lerp = |p: &Point3<f64>, q: &Point3<f64>, t: f64| p + (q - p) * t;
-            for t in [0.25, 0.5, 0.75] {
-                let (p, q) = (to_px(&lerp(&a, &b, t)), to_px(&lerp(&d, &c, t)));
-                let _ = writeln!(
-                    svg,
-                    "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"#8fa6c9\" stroke-width=\"0.7\"/>",
-                    p.0, p.1, q.0, q.1
-                );
-            }
-            for t in [1.0 / 3.0, 2.0 / 3.0] {
-                let (p, q) = (to_px(&lerp(&a, &d, t)), to_px(&lerp(&b, &c, t)));
-                let _ = writeln!(
-                    svg,
-                    "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"#8fa6c9\" stroke-width=\"0.7\"/>",
-                    p.0, p.1, q.0, q.1
-                );
-            }
+    if f.panel_grid {
+        // Cell lines at thirds and quarters: a solar panel at a glance.
+        let [a, b, c, d] = f.corners;
+        let lerp = |p: &Point3<f64>, q: &Point3<f64>, t: f64| p + (q - p) * t;
+        let quarters = [0.25, 0.5, 0.75].map(|t| (lerp(&a, &b, t), lerp(&d, &c, t)));
+        let thirds = [1.0 / 3.0, 2.0 / 3.0].map(|t| (lerp(&a, &d, t), lerp(&b, &c, t)));
+        for (p, q) in quarters.iter().chain(&thirds) {
+            let (p, q) = (frame.to_px(p), frame.to_px(q));
+            let _ = writeln!(
+                svg,
+                "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"#8fa6c9\" stroke-width=\"0.7\"/>",
+                p.0, p.1, q.0, q.1
+            );
         }
     }
+}
 
-    // Panel landmarks: the centre of each panel box's top face, if drawn.
-    let mut landmarks = Landmarks::default();
-    for (shape, obb) in plan.shapes.iter().zip(&shapes) {
-        if !shape.is_panel {
-            continue;
-        }
-        let up = obb.pose.rotation * Vector3::z();
-        let top = obb.pose * Point3::new(0.0, 0.0, obb.half_extents.z);
-        let visible = up.dot(&camera.forward) < -1e-9;
-        landmarks.panels.push(visible.then(|| to_px(&top)));
-    }
+/// Per panel box, the pixel of its top face's centre, if that face is drawn.
+fn panel_landmarks(plan: &BodyPlan, shapes: &[Obb], frame: &Frame) -> Vec<Option<(f64, f64)>> {
+    plan.shapes
+        .iter()
+        .zip(shapes)
+        .filter(|(shape, _)| shape.is_panel)
+        .map(|(_, obb)| {
+            let up = obb.pose.rotation * Vector3::z();
+            let top = obb.pose * Point3::new(0.0, 0.0, obb.half_extents.z);
+            let visible = up.dot(&frame.camera.forward) < -1e-9;
+            visible.then(|| frame.to_px(&top))
+        })
+        .collect()
+}
 
-    // The sun.
-    let light = plan.environment.light_position(light_time, episode);
-    let (sx, sy) = to_px(&light);
-    let inside = |x: f64, y: f64| {
-        x >= margin / 2.0
-            && x <= width as f64 - margin / 2.0
-            && y >= margin / 2.0
-            && y <= height as f64 - margin / 2.0
-    };
+/// The sun at `light`, or, when that is outside the frame, at the frame's
+/// edge in its direction; a dashed line from the robot's top toward it.
+/// Returns where it was drawn and whether that is where it is.
+fn draw_sun(
+    svg: &mut String,
+    shapes: &[Obb],
+    light: &Point3<f64>,
+    frame: &Frame,
+) -> ((f64, f64), bool) {
+    let (width, height, margin) = (frame.width as f64, frame.height as f64, frame.margin);
+    let (sx, sy) = frame.to_px(light);
+    let inside = margin / 2.0 <= sx
+        && sx <= width - margin / 2.0
+        && margin / 2.0 <= sy
+        && sy <= height - margin / 2.0;
     let top_of_robot = shapes
         .iter()
         .flat_map(|s| s.corners())
         .max_by(|a, b| a.z.total_cmp(&b.z))
         .unwrap_or(Point3::origin());
-    let from = to_px(&top_of_robot);
-    let (sun, in_frame) = if inside(sx, sy) {
-        ((sx, sy), true)
+    let from = frame.to_px(&top_of_robot);
+    let sun = if inside {
+        (sx, sy)
     } else {
         // Walk from the robot toward the light until the frame's edge.
         let (dx, dy) = (sx - from.0, sy - from.1);
@@ -329,8 +373,8 @@ pub fn render_with(
         let edge = 28.0;
         let mut t: f64 = f64::MAX;
         for (u, p, lo, hi) in [
-            (ux, from.0, edge, width as f64 - edge),
-            (uy, from.1, edge, height as f64 - edge),
+            (ux, from.0, edge, width - edge),
+            (uy, from.1, edge, height - edge),
         ] {
             if u > 1e-12 {
                 t = t.min((hi - p) / u);
@@ -339,73 +383,66 @@ pub fn render_with(
             }
         }
         let t = if t.is_finite() { t.max(0.0) } else { 0.0 };
-        ((from.0 + ux * t, from.1 + uy * t), false)
+        (from.0 + ux * t, from.1 + uy * t)
     };
+    let colour = rgb(SUN_COLOUR);
     let _ = writeln!(
         svg,
-        "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"{}\" stroke-width=\"2\" stroke-dasharray=\"6 5\"/>",
-        from.0,
-        from.1,
-        sun.0,
-        sun.1,
-        rgb(SUN_COLOUR)
+        "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"{colour}\" stroke-width=\"2\" stroke-dasharray=\"6 5\"/>",
+        from.0, from.1, sun.0, sun.1
     );
     for k in 0..8 {
         let a = k as f64 * std::f64::consts::FRAC_PI_4;
         let _ = writeln!(
             svg,
-            "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"{}\" stroke-width=\"3\"/>",
+            "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"{colour}\" stroke-width=\"3\"/>",
             sun.0 + 17.0 * a.cos(),
             sun.1 + 17.0 * a.sin(),
             sun.0 + 25.0 * a.cos(),
-            sun.1 + 25.0 * a.sin(),
-            rgb(SUN_COLOUR)
+            sun.1 + 25.0 * a.sin()
         );
     }
     let _ = writeln!(
         svg,
-        "<circle cx=\"{:.2}\" cy=\"{:.2}\" r=\"13\" fill=\"{}\"/>",
-        sun.0,
-        sun.1,
-        rgb(SUN_COLOUR)
+        "<circle cx=\"{:.2}\" cy=\"{:.2}\" r=\"13\" fill=\"{colour}\"/>",
+        sun.0, sun.1
     );
-    if annotations.numbers {
-        // Each module's number at the mean of its boxes' centres.
-        for module in plan.modules.iter().filter(|m| shown(m.id)) {
-            let centres: Vec<Point3<f64>> = plan
-                .shapes
-                .iter()
-                .zip(&shapes)
-                .filter(|(s, _)| s.module == module.id)
-                .map(|(_, obb)| obb.centre())
-                .collect();
-            if centres.is_empty() {
-                continue;
-            }
-            let mean =
-                centres.iter().map(|c| c.coords).sum::<Vector3<f64>>() / centres.len() as f64;
-            let (x, y) = to_px(&Point3::from(mean));
-            let ring = if annotations.upto == Some(module.id) {
-                rgb(NEW_MODULE)
-            } else {
-                "#2b2b2b".to_string()
-            };
-            let _ = writeln!(
-                svg,
-                "<circle cx=\"{x:.2}\" cy=\"{y:.2}\" r=\"12\" fill=\"white\" fill-opacity=\"0.9\" stroke=\"{ring}\" stroke-width=\"2\"/><text x=\"{x:.2}\" y=\"{:.2}\" font-family=\"sans-serif\" font-size=\"14\" font-weight=\"bold\" text-anchor=\"middle\" fill=\"#111\">{}</text>",
-                y + 5.0,
-                module.id
-            );
+    (sun, inside)
+}
+
+/// Each shown module's number at the mean of its boxes' centres.
+fn draw_numbers(
+    svg: &mut String,
+    plan: &BodyPlan,
+    shapes: &[Obb],
+    annotations: &Annotations,
+    frame: &Frame,
+) {
+    let shown = |module: usize| annotations.upto.is_none_or(|n| module <= n);
+    for module in plan.modules.iter().filter(|m| shown(m.id)) {
+        let centres: Vec<Point3<f64>> = plan
+            .shapes
+            .iter()
+            .zip(shapes)
+            .filter(|(s, _)| s.module == module.id)
+            .map(|(_, obb)| obb.centre())
+            .collect();
+        if centres.is_empty() {
+            continue;
         }
-    }
-    let _ = writeln!(svg, "</svg>");
-    landmarks.sun = sun;
-    landmarks.sun_in_frame = in_frame;
-    Picture {
-        svg,
-        width,
-        height,
-        landmarks,
+        let mean = centres.iter().map(|c| c.coords).sum::<Vector3<f64>>() / centres.len() as f64;
+        let (x, y) = frame.to_px(&Point3::from(mean));
+        let ring = if annotations.upto == Some(module.id) {
+            rgb(NEW_MODULE)
+        } else {
+            "#2b2b2b".to_string()
+        };
+        let _ = writeln!(
+            svg,
+            "<circle cx=\"{x:.2}\" cy=\"{y:.2}\" r=\"12\" fill=\"white\" fill-opacity=\"0.9\" stroke=\"{ring}\" stroke-width=\"2\"/><text x=\"{x:.2}\" y=\"{:.2}\" font-family=\"sans-serif\" font-size=\"14\" font-weight=\"bold\" text-anchor=\"middle\" fill=\"#111\">{}</text>",
+            y + 5.0,
+            module.id
+        );
     }
 }
 
@@ -429,7 +466,9 @@ type Mark = (String, Point3<f64>, Point3<f64>, Point3<f64>);
 /// direction (where a child's own arrow points at 0°); the mounting face
 /// (the module frame's origin, where it meets its parent) marked M with the
 /// module's own arrow. A child turned k·90° has its arrow turned k·90°
-/// counter-clockwise from the face's, seen from outside the face.
+/// counter-clockwise from the face's, seen from outside the face. Long
+/// because the diagram is drawn in one pass, box by box and face by face,
+/// in the module's own frame.
 pub fn face_diagram(kind: pulvinus_common::ModuleKind) -> String {
     let spec = kind.spec();
     let camera = Camera::fixed();

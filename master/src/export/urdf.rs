@@ -79,7 +79,10 @@ pub fn link_name(s: usize) -> String {
     }
 }
 
-/// The robot as URDF.
+/// The robot as URDF: a link per rigid segment (mass, inertia, box
+/// visuals and collisions), a revolute joint per servo, the base fixed to
+/// the world. Long because the document is written top to bottom in the
+/// order URDF readers expect, each element where it appears.
 pub fn urdf(plan: &BodyPlan, name: &str) -> String {
     let mut out = String::new();
     let name: String = name

@@ -6,7 +6,7 @@
 
 use pulvinus_common::proto::v1 as wire;
 use pulvinus_proto::v1::master_client::MasterClient;
-use pulvinus_tests::{Log, binary, master, run_ok, spawn_announcing};
+use pulvinus_tests::{Log, binary, master, run_ok, spawn_announcing, wait_for_line};
 use std::path::Path;
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
@@ -633,7 +633,12 @@ fn a_stalled_worker_does_not_stall_the_round() {
     let mut stalled = external_worker(port, "sloth");
     // Freeze it (SIGSTOP) once it has joined and taken a task: it holds its lease
     // but never answers.
-    std::thread::sleep(Duration::from_millis(700));
+    assert!(
+        wait_for_line(&log, Duration::from_secs(30), |l| l.contains("sloth")
+            && l.contains("worker joined")),
+        "the worker joined"
+    );
+    std::thread::sleep(Duration::from_millis(300));
     signal(&stalled, "-STOP");
     let status = wait_for(&mut m, Duration::from_secs(120));
     signal(&stalled, "-CONT");
@@ -721,7 +726,13 @@ fn sigterm_makes_a_worker_leave_at_once() {
     let whole_rows = reference(&whole);
     let (mut m, port, log) = serving_master(&left);
     let mut leaver = external_worker(port, "leaver");
-    std::thread::sleep(Duration::from_millis(700));
+    // Once it has joined and been sent work.
+    assert!(
+        wait_for_line(&log, Duration::from_secs(30), |l| l.contains("leaver")
+            && l.contains("worker joined")),
+        "the worker joined"
+    );
+    std::thread::sleep(Duration::from_millis(300));
     signal(&leaver, "-TERM");
     assert!(
         wait_for(&mut leaver, Duration::from_secs(10)).success(),

@@ -1,0 +1,162 @@
+//! What a report reads: every run directory under the given ones, each
+//! from its store (configuration, every fitness), its best.json and its
+//! summary.json; and the runs grouped by condition over seeds.
+
+use crate::evolve::experiment::Condition;
+use crate::store::files::{BestFile, RunStatus, Summary};
+use crate::store::{DATABASE, RunStore};
+use anyhow::{Context, Result};
+use pulvinus_common::{Environment, Genome};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// What the report reads of one run.
+pub(super) struct RunData {
+    pub dir: PathBuf,
+    pub condition: Condition,
+    pub seed: u64,
+    pub budget: u64,
+    /// (evaluations done, best fitness so far), one point per evaluation.
+    pub best_so_far: Vec<(u64, f64)>,
+    pub final_fitness: f64,
+    pub movement: f64,
+    pub genome: Genome,
+    pub complete: bool,
+}
+
+/// The run directories under `dir`, at most `depth` levels down, in name order.
+fn find_runs(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
+    if dir.join(DATABASE).exists() {
+        out.push(dir.to_path_buf());
+        return Ok(());
+    }
+    if depth == 0 {
+        return Ok(());
+    }
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    entries.sort();
+    for e in entries {
+        find_runs(&e, depth - 1, out)?;
+    }
+    Ok(())
+}
+
+/// What the report needs of the run in `dir`, from its store (the
+/// configuration and every fitness), its best.json and its summary.json.
+fn load_run(dir: &Path) -> Result<RunData> {
+    let store = RunStore::open(dir)?;
+    let config = crate::evolve::run::parse_config(&store)?;
+    let mut best = f64::NEG_INFINITY;
+    let best_so_far = store
+        .fitnesses()?
+        .into_iter()
+        .map(|(evaluation, fitness)| {
+            best = best.max(fitness);
+            (evaluation + 1, best)
+        })
+        .collect();
+    let best_file = BestFile::read(dir)?;
+    // A run killed before its first summary counts as unfinished.
+    let complete = Summary::read(dir).is_ok_and(|s| s.status == RunStatus::Complete);
+    Ok(RunData {
+        dir: dir.to_path_buf(),
+        condition: Condition::of(&config.scenario),
+        seed: config.seed,
+        budget: config.ga.budget,
+        best_so_far,
+        final_fitness: best_file.fitness,
+        movement: best_file.result.angular_movement,
+        genome: best_file.genome,
+        complete,
+    })
+}
+
+/// Best fitness after `at` evaluations.
+pub(super) fn best_at(run: &RunData, at: u64) -> Option<f64> {
+    let i = run.best_so_far.partition_point(|(e, _)| *e <= at);
+    (i > 0).then(|| run.best_so_far[i - 1].1)
+}
+
+/// Every run under `dirs` (up to three levels down: an experiment's
+/// `<condition>/seed-<s>` cells, or run directories themselves).
+pub(super) fn load_all(dirs: &[PathBuf]) -> Result<Vec<RunData>> {
+    let mut paths = vec![];
+    for d in dirs {
+        find_runs(d, 3, &mut paths)?;
+    }
+    anyhow::ensure!(
+        !paths.is_empty(),
+        "no run directories (with a run.db) under {}",
+        dirs.iter()
+            .map(|d| d.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    paths
+        .iter()
+        .map(|p| load_run(p).with_context(|| format!("reading the run in {}", p.display())))
+        .collect()
+}
+
+/// The runs by condition, each condition's seeds in order, with the panel
+/// caps and (moving-light) energy costs they span.
+pub(super) struct Grid<'r> {
+    pub by_condition: BTreeMap<(usize, u32, u64), (Condition, Vec<&'r RunData>)>,
+    pub caps: Vec<u32>,
+    pub costs: Vec<f64>,
+}
+
+impl<'r> Grid<'r> {
+    pub fn of(runs: &'r [RunData]) -> Self {
+        let mut by_condition: BTreeMap<_, (Condition, Vec<&RunData>)> = BTreeMap::new();
+        for r in runs {
+            by_condition
+                .entry(r.condition.order())
+                .or_insert((r.condition, vec![]))
+                .1
+                .push(r);
+        }
+        for (_, rs) in by_condition.values_mut() {
+            rs.sort_by_key(|r| r.seed);
+        }
+        let mut caps: Vec<u32> = runs.iter().map(|r| r.condition.max_solar).collect();
+        caps.sort_unstable();
+        caps.dedup();
+        let mut costs: Vec<f64> = runs
+            .iter()
+            .filter(|r| r.condition.environment == Environment::Moving)
+            .map(|r| r.condition.energy_cost)
+            .collect();
+        costs.sort_by(f64::total_cmp);
+        costs.dedup();
+        Grid {
+            by_condition,
+            caps,
+            costs,
+        }
+    }
+
+    /// The runs of one condition, if there are any.
+    pub fn find(
+        &self,
+        environment: Environment,
+        max_solar: u32,
+        cost: f64,
+    ) -> Option<&[&'r RunData]> {
+        self.by_condition
+            .values()
+            .find(|(c, _)| {
+                c.environment == environment && c.max_solar == max_solar && c.energy_cost == cost
+            })
+            .map(|(_, rs)| rs.as_slice())
+    }
+
+    /// Each condition with its runs, in report order.
+    pub fn conditions(&self) -> impl Iterator<Item = &(Condition, Vec<&'r RunData>)> {
+        self.by_condition.values()
+    }
+}
