@@ -12,7 +12,6 @@
 use crate::cluster;
 use anyhow::{Context, Result, bail};
 use pulvinus_common::Genome;
-use pulvinus_common::proto::v1 as wire;
 use pulvinus_common::scenario::Evaluation;
 use pulvinus_worker::RunOptions;
 use serde::Serialize;
@@ -103,7 +102,7 @@ pub fn validate_with(
     // Task IDs of a run count up from 0; this one cannot collide with them.
     let task_id = u64::MAX;
     scheduler.submit_for(
-        wire::WorkerKind::Hardware,
+        crate::cluster::scheduler::WorkerKind::Hardware,
         &config.scenario,
         &config.physics,
         [(task_id, &genome)],

@@ -39,29 +39,65 @@ impl Expected {
     }
 }
 
-/// Decodes a result and checks it against `expected`; the error says what
-/// is wrong in one line.
+/// A worker's result as the scheduler takes it, decoded at the edge: the
+/// task it answers, the answer (or why it does not decode), the seconds.
+#[derive(Clone, Debug)]
+pub struct Reply {
+    pub task_id: u64,
+    pub answer: Result<(Evaluation, Option<Trace>), String>,
+    /// Wall time the worker says it spent (0 if it said nonsense).
+    pub seconds: f64,
+}
+
+/// Decodes a result message; a part that does not decode (no evaluation,
+/// a non-finite number, a ragged trace) makes the answer an error saying so.
+pub fn decode(result: &wire::TaskResult) -> Reply {
+    let answer = (|| {
+        let evaluation = result
+            .evaluation
+            .as_ref()
+            .ok_or_else(|| "no evaluation".to_string())
+            .and_then(|e| Evaluation::try_from(e).map_err(|e| e.to_string()))?;
+        let trace = result
+            .trace
+            .as_ref()
+            .map(Trace::try_from)
+            .transpose()
+            .map_err(|e| format!("trace: {e}"))?;
+        Ok((evaluation, trace))
+    })();
+    Reply {
+        task_id: result.task_id,
+        answer,
+        seconds: if result.seconds.is_finite() {
+            result.seconds.max(0.0)
+        } else {
+            0.0
+        },
+    }
+}
+
+/// Checks a decoded answer against `expected`; the error says what is
+/// wrong in one line.
 pub fn check(
-    expected: Option<&Expected>,
+    expected: &Expected,
+    evaluation: &Evaluation,
+    trace: Option<&Trace>,
+) -> Result<(), String> {
+    check_parts(expected, evaluation)?;
+    if let Some(trace) = trace {
+        check_trace(expected, evaluation, trace)?;
+    }
+    Ok(())
+}
+
+/// Decodes a result message and checks it against `expected`.
+pub fn decode_and_check(
+    expected: &Expected,
     result: &wire::TaskResult,
 ) -> Result<(Evaluation, Option<Trace>), String> {
-    let evaluation = result
-        .evaluation
-        .as_ref()
-        .ok_or_else(|| "no evaluation".to_string())
-        .and_then(|e| Evaluation::try_from(e).map_err(|e| e.to_string()))?;
-    let trace = result
-        .trace
-        .as_ref()
-        .map(Trace::try_from)
-        .transpose()
-        .map_err(|e| format!("trace: {e}"))?;
-    if let Some(expected) = expected {
-        check_parts(expected, &evaluation)?;
-        if let Some(trace) = &trace {
-            check_trace(expected, &evaluation, trace)?;
-        }
-    }
+    let (evaluation, trace) = decode(result).answer?;
+    check(expected, &evaluation, trace.as_ref())?;
     Ok((evaluation, trace))
 }
 
@@ -212,17 +248,17 @@ mod tests {
     #[test]
     fn an_honest_answer_passes() {
         let (expected, evaluation) = task();
-        let (got, _) = check(Some(&expected), &result(&evaluation)).unwrap();
+        let (got, _) = decode_and_check(&expected, &result(&evaluation)).unwrap();
         assert_eq!(got, evaluation);
         let failed = Evaluation::failed(Status::Broken("servo 2 overloaded".into()));
-        check(Some(&expected), &result(&failed)).unwrap();
+        decode_and_check(&expected, &result(&failed)).unwrap();
     }
 
     #[test]
     fn lies_are_named() {
         let (expected, honest) = task();
         let refuse = |e: Evaluation, says: &str| {
-            let why = check(Some(&expected), &result(&e)).unwrap_err();
+            let why = decode_and_check(&expected, &result(&e)).unwrap_err();
             assert!(why.contains(says), "{why:?} should say {says:?}");
         };
         refuse(
@@ -235,7 +271,7 @@ mod tests {
         for (field, says) in [(f64::INFINITY, "fitness: inf"), (f64::NAN, "fitness: NaN")] {
             let mut wire = result(&honest);
             wire.evaluation.as_mut().unwrap().fitness = field;
-            let why = check(Some(&expected), &wire).unwrap_err();
+            let why = decode_and_check(&expected, &wire).unwrap_err();
             assert!(why.contains(says), "{why}");
         }
         refuse(

@@ -1,7 +1,10 @@
 //! The scheduler: which worker runs which task, and what happens when a
 //! worker dies, stalls or lies. A plain state object behind a std mutex
-//! that is never held across an `.await`; the gRPC handler in
-//! [`super::service`] only converts messages and calls it.
+//! that is never held across an `.await`, in domain types only: tasks are
+//! genomes under a run's [`RunContext`], workers are sent [`ToWorker`]
+//! messages and send [`FromWorker`] ones (results decoded), and a refused
+//! message is a [`Refusal`]. The gRPC handler in [`super::service`]
+//! converts to and from the wire and calls it.
 //!
 //! **Invariant** (checked after every event in the unit tests): every task
 //! is either queued, leased to at least one connected worker, or answered.
@@ -25,9 +28,8 @@
 //!   stall a round. The first valid answer wins; a late copy keeps its
 //!   worker's slot until its own answer comes.
 
-use crate::cluster::result_check::{self, Expected};
+use crate::cluster::result_check::{self, Expected, Reply};
 use pulvinus_common::Genome;
-use pulvinus_common::proto::v1 as wire;
 use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace};
 use pulvinus_worker::PhysicsSettings;
 use std::collections::{HashMap, HashSet, VecDeque};
@@ -35,7 +37,6 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
-use tonic::Status as RpcStatus;
 
 /// A worker that has been silent this long is taken for dead.
 pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(10);
@@ -62,15 +63,81 @@ pub struct Answer {
     pub seconds: f64,
 }
 
+/// The kinds of worker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WorkerKind {
+    /// Simulates.
+    Simulation,
+    /// Drives the real servo bus; takes hardware tasks only.
+    Hardware,
+}
+
+impl WorkerKind {
+    pub fn name(&self) -> &'static str {
+        match self {
+            WorkerKind::Simulation => "simulation",
+            WorkerKind::Hardware => "hardware",
+        }
+    }
+}
+
+/// What every task of a run is evaluated under, sent to a worker once.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunContext {
+    pub id: u64,
+    pub scenario: Scenario,
+    pub physics: PhysicsSettings,
+}
+
+/// What the scheduler sends a worker (the service puts it on the wire).
+#[derive(Clone, Debug)]
+pub enum ToWorker {
+    /// A run's context, before the first task under it.
+    Context(Arc<RunContext>),
+    /// A task: a genome to evaluate under the context named.
+    Task {
+        task_id: u64,
+        context_id: u64,
+        genome: Arc<Genome>,
+    },
+    /// The run is over: leave.
+    Shutdown(String),
+}
+
+/// What a worker sends the scheduler (the service takes it off the wire).
+#[derive(Clone, Debug)]
+pub enum FromWorker {
+    /// A hello after the first (the service handles the first).
+    Hello,
+    Heartbeat,
+    /// This many more tasks may be sent.
+    Request {
+        free_slots: u32,
+    },
+    Result(Reply),
+}
+
+/// Why a worker's message ended its connection (it has been dropped).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum Refusal {
+    /// It was dropped before (a message that crossed its departure).
+    #[error("{0}")]
+    Gone(String),
+    /// It broke the protocol or sent a result that does not hold.
+    #[error("{0}")]
+    Invalid(String),
+}
+
 /// What the outbound half of a worker's stream carries.
-pub type Outbound = mpsc::Sender<Result<wire::MasterMessage, RpcStatus>>;
+pub type Outbound = mpsc::Sender<ToWorker>;
 
 struct TaskEntry {
-    message: wire::Task,
+    genome: Arc<Genome>,
+    context_id: u64,
     /// What a valid answer may be.
     expected: Expected,
     /// The kind of worker that may run it.
-    kind: wire::WorkerKind,
+    kind: WorkerKind,
     /// Workers currently holding it, and since when.
     leases: Vec<(u64, Instant)>,
     /// Times it took a worker down or was refused.
@@ -84,7 +151,7 @@ struct WorkerEntry {
     name: String,
     /// Who it is for counting failures: its name, or its address if unnamed.
     identity: String,
-    kind: wire::WorkerKind,
+    kind: WorkerKind,
     sender: Outbound,
     /// Tasks it runs at once; credits beyond them are for tasks held ready.
     slots: usize,
@@ -109,27 +176,26 @@ struct State {
     sent: u64,
     answers: Vec<Answer>,
     /// Every run context tasks were submitted under, its id its place + 1.
-    contexts: Vec<wire::RunContext>,
+    contexts: Vec<Arc<RunContext>>,
 }
 
 impl State {
     /// The id of the run context of `scenario` and `physics`, made if new.
     fn context_id(&mut self, scenario: &Scenario, physics: &PhysicsSettings) -> u64 {
-        let wanted = wire::RunContext {
-            context_id: self.contexts.len() as u64 + 1,
-            scenario: Some(wire::Scenario::from(scenario)),
-            physics: Some(wire::PhysicsSettings::from(physics)),
-        };
-        let same =
-            |c: &wire::RunContext| c.scenario == wanted.scenario && c.physics == wanted.physics;
-        match self.contexts.iter().find(|c| same(c)) {
-            Some(c) => c.context_id,
-            None => {
-                let id = wanted.context_id;
-                self.contexts.push(wanted);
-                id
-            }
+        if let Some(c) = self
+            .contexts
+            .iter()
+            .find(|c| c.scenario == *scenario && c.physics == *physics)
+        {
+            return c.id;
         }
+        let id = self.contexts.len() as u64 + 1;
+        self.contexts.push(Arc::new(RunContext {
+            id,
+            scenario: *scenario,
+            physics: *physics,
+        }));
+        id
     }
 }
 
@@ -152,10 +218,6 @@ pub struct Scheduler {
     answered: Arc<watch::Sender<u64>>,
     /// Set once the run is over: workers leaving then is expected.
     closing: Arc<std::sync::atomic::AtomicBool>,
-}
-
-fn message(m: wire::master_message::Message) -> wire::MasterMessage {
-    wire::MasterMessage { message: Some(m) }
 }
 
 impl Default for Scheduler {
@@ -182,11 +244,11 @@ impl Scheduler {
 
     /// Number of connected simulation workers.
     pub fn workers(&self) -> usize {
-        self.workers_of(wire::WorkerKind::Simulation)
+        self.workers_of(WorkerKind::Simulation)
     }
 
     /// Number of connected workers of one kind.
-    pub fn workers_of(&self, kind: wire::WorkerKind) -> usize {
+    pub fn workers_of(&self, kind: WorkerKind) -> usize {
         self.lock()
             .workers
             .values()
@@ -203,40 +265,40 @@ impl Scheduler {
         physics: &PhysicsSettings,
         tasks: impl IntoIterator<Item = (u64, &'g Genome)>,
     ) {
-        self.submit_for(wire::WorkerKind::Simulation, scenario, physics, tasks);
+        self.submit_for(WorkerKind::Simulation, scenario, physics, tasks);
     }
 
     /// Queues tasks for workers of one kind: a hardware task goes only to
     /// a hardware worker, and is never run twice at once.
     pub fn submit_for<'g>(
         &self,
-        kind: wire::WorkerKind,
+        kind: WorkerKind,
         scenario: &Scenario,
         physics: &PhysicsSettings,
         tasks: impl IntoIterator<Item = (u64, &'g Genome)>,
     ) {
         // Worked out before taking the lock: it develops each genome.
-        let mut entries: Vec<TaskEntry> = tasks
+        let entries: Vec<(u64, TaskEntry)> = tasks
             .into_iter()
-            .map(|(task_id, genome)| TaskEntry {
-                expected: Expected::of(genome, scenario),
-                message: wire::Task {
-                    task_id,
-                    genome: Some(wire::Genome::from(genome)),
+            .map(|(task_id, genome)| {
+                let entry = TaskEntry {
+                    expected: Expected::of(genome, scenario),
+                    genome: Arc::new(genome.clone()),
                     context_id: 0,
-                },
-                kind,
-                leases: vec![],
-                failures: 0,
-                failed_by: vec![],
+                    kind,
+                    leases: vec![],
+                    failures: 0,
+                    failed_by: vec![],
+                };
+                (task_id, entry)
             })
             .collect();
         let mut state = self.lock();
         let context = state.context_id(scenario, physics);
-        for mut entry in entries.drain(..) {
-            entry.message.context_id = context;
-            state.queue.push_back(entry.message.task_id);
-            state.tasks.insert(entry.message.task_id, entry);
+        for (task_id, mut entry) in entries {
+            entry.context_id = context;
+            state.queue.push_back(task_id);
+            state.tasks.insert(task_id, entry);
         }
         Self::dispatch(&mut state);
     }
@@ -268,19 +330,14 @@ impl Scheduler {
         &self,
         name: String,
         identity: String,
-        kind: wire::WorkerKind,
+        kind: WorkerKind,
         slots: u32,
         sender: Outbound,
     ) -> u64 {
         let mut state = self.lock();
         state.next_worker += 1;
         let w = state.next_worker;
-        tracing::info!(
-            worker = name,
-            slots,
-            kind = kind.as_str_name(),
-            "worker joined"
-        );
+        tracing::info!(worker = name, slots, kind = kind.name(), "worker joined");
         state.workers.insert(
             w,
             WorkerEntry {
@@ -359,8 +416,8 @@ impl Scheduler {
                         .tasks
                         .iter()
                         .filter(|(id, e)| {
-                            e.kind == wire::WorkerKind::Simulation
-                                && kind == wire::WorkerKind::Simulation
+                            e.kind == WorkerKind::Simulation
+                                && kind == WorkerKind::Simulation
                                 && e.leases.len() < MAX_LEASES
                                 && e.leases
                                     .first()
@@ -381,21 +438,22 @@ impl Scheduler {
                         since.elapsed()
                     );
                 }
-                let task = message(wire::master_message::Message::Task(entry.message.clone()));
-                let context_id = entry.message.context_id;
+                let context_id = entry.context_id;
+                let task = ToWorker::Task {
+                    task_id,
+                    context_id,
+                    genome: entry.genome.clone(),
+                };
                 let worker = state.workers.get_mut(&w).expect("present");
                 let context_sent = worker.contexts.contains(&context_id) || {
-                    let context = state.contexts[context_id as usize - 1];
-                    let sent = worker
-                        .sender
-                        .try_send(Ok(message(wire::master_message::Message::Context(context))))
-                        .is_ok();
+                    let context = state.contexts[context_id as usize - 1].clone();
+                    let sent = worker.sender.try_send(ToWorker::Context(context)).is_ok();
                     if sent {
                         worker.contexts.insert(context_id);
                     }
                     sent
                 };
-                if !context_sent || worker.sender.try_send(Ok(task)).is_err() {
+                if !context_sent || worker.sender.try_send(task).is_err() {
                     // The stream is gone or full; the sweep will clean it up.
                     // (A straggler copy is still running elsewhere.)
                     if entry.leases.is_empty() {
@@ -529,48 +587,38 @@ impl Scheduler {
             .store(true, std::sync::atomic::Ordering::SeqCst);
         let state = self.lock();
         for w in state.workers.values() {
-            let _ = w
-                .sender
-                .try_send(Ok(message(wire::master_message::Message::Shutdown(
-                    wire::Shutdown {
-                        reason: reason.into(),
-                    },
-                ))));
+            let _ = w.sender.try_send(ToWorker::Shutdown(reason.into()));
         }
     }
 
-    /// Handles one message from worker `w`. An `Err` is the status to end
-    /// its stream with; the worker has then been dropped already.
-    pub fn on_message(
-        &self,
-        w: u64,
-        message: wire::worker_message::Message,
-    ) -> Result<(), RpcStatus> {
+    /// Handles one message from worker `w`. An `Err` is why its stream
+    /// ends; the worker has then been dropped already.
+    pub fn on_message(&self, w: u64, message: FromWorker) -> Result<(), Refusal> {
         let mut state = self.lock();
         let Some(worker) = state.workers.get_mut(&w) else {
-            return Err(RpcStatus::cancelled("this worker was dropped"));
+            return Err(Refusal::Gone("this worker was dropped".into()));
         };
         worker.last_seen = Instant::now();
         match message {
-            wire::worker_message::Message::Hello(_) => {
+            FromWorker::Hello => {
                 let why = "sent a second hello";
                 self.remove_worker(&mut state, w, why, Blame::Nothing);
-                Err(RpcStatus::invalid_argument(why))
+                Err(Refusal::Invalid(why.into()))
             }
-            wire::worker_message::Message::Heartbeat(_) => Ok(()),
-            wire::worker_message::Message::Request(r) => {
-                worker.free = (worker.free + r.free_slots).min(1024);
+            FromWorker::Heartbeat => Ok(()),
+            FromWorker::Request { free_slots } => {
+                worker.free = (worker.free + free_slots).min(1024);
                 Self::dispatch(&mut state);
                 Ok(())
             }
-            wire::worker_message::Message::Result(r) => {
+            FromWorker::Result(r) => {
                 let task_id = r.task_id;
                 if !worker.leased.contains_key(&task_id) {
                     // Honest workers answer each task they were sent once.
                     let why = format!("sent a result for task {task_id}, which it does not hold");
                     tracing::warn!(worker = worker.name, "{why}");
                     self.remove_worker(&mut state, w, &why, Blame::Nothing);
-                    return Err(RpcStatus::invalid_argument(why));
+                    return Err(Refusal::Invalid(why));
                 }
                 if !state.tasks.contains_key(&task_id) {
                     state
@@ -583,7 +631,11 @@ impl Scheduler {
                     return Ok(());
                 }
                 let entry = &state.tasks[&task_id];
-                let (evaluation, trace) = match result_check::check(Some(&entry.expected), &r) {
+                let checked = r.answer.and_then(|(evaluation, trace)| {
+                    result_check::check(&entry.expected, &evaluation, trace.as_ref())?;
+                    Ok((evaluation, trace))
+                });
+                let (evaluation, trace) = match checked {
                     Ok(checked) => checked,
                     Err(why) => {
                         let why = format!("sent an invalid result for task {task_id}: {why}");
@@ -595,14 +647,10 @@ impl Scheduler {
                         if any_failed {
                             self.answered.send_modify(|n| *n += 1);
                         }
-                        return Err(RpcStatus::invalid_argument(why));
+                        return Err(Refusal::Invalid(why));
                     }
                 };
-                let seconds = if r.seconds.is_finite() {
-                    r.seconds.max(0.0)
-                } else {
-                    0.0
-                };
+                let seconds = r.seconds;
                 let worker = state.workers.get_mut(&w).expect("present");
                 worker.leased.remove(&task_id);
                 let name = worker.name.clone();
@@ -618,6 +666,7 @@ impl Scheduler {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use pulvinus_common::proto::v1 as wire;
     use pulvinus_common::scenario::Scenario;
     use pulvinus_common::{SeededRng, Variation, genome::DEFAULT_LAYOUT};
     use rand::{RngExt, SeedableRng};
@@ -685,26 +734,26 @@ mod tests {
         );
     }
 
-    type Inbox = mpsc::Receiver<Result<wire::MasterMessage, RpcStatus>>;
+    type Inbox = mpsc::Receiver<ToWorker>;
 
     fn join(scheduler: &Scheduler, name: &str, slots: u32) -> (u64, Inbox) {
         let (sender, inbox) = mpsc::channel(1024);
         let w = scheduler.join(
             name.into(),
             name.into(),
-            wire::WorkerKind::Simulation,
+            WorkerKind::Simulation,
             slots,
             sender,
         );
         (w, inbox)
     }
 
-    fn request(scheduler: &Scheduler, w: u64, credits: u32) -> Result<(), RpcStatus> {
+    fn request(scheduler: &Scheduler, w: u64, credits: u32) -> Result<(), Refusal> {
         scheduler.on_message(
             w,
-            wire::worker_message::Message::Request(wire::WorkRequest {
+            FromWorker::Request {
                 free_slots: credits,
-            }),
+            },
         )
     }
 
@@ -720,8 +769,9 @@ mod tests {
         }
     }
 
-    fn send(scheduler: &Scheduler, w: u64, r: wire::TaskResult) -> Result<(), RpcStatus> {
-        scheduler.on_message(w, wire::worker_message::Message::Result(r))
+    /// A result as the service hands it over: decoded at the edge.
+    fn send(scheduler: &Scheduler, w: u64, r: wire::TaskResult) -> Result<(), Refusal> {
+        scheduler.on_message(w, FromWorker::Result(result_check::decode(&r)))
     }
 
     /// Tasks the worker was sent and still holds, oldest first.
@@ -738,15 +788,15 @@ mod tests {
     /// What a worker's inbox holds: `C<id>` for a run context, `T<id>@<context>` for a task.
     fn received(inbox: &mut Inbox) -> Vec<String> {
         let mut got = vec![];
-        while let Ok(Ok(m)) = inbox.try_recv() {
-            match m.message {
-                Some(wire::master_message::Message::Context(c)) => {
-                    got.push(format!("C{}", c.context_id))
-                }
-                Some(wire::master_message::Message::Task(t)) => {
-                    got.push(format!("T{}@{}", t.task_id, t.context_id))
-                }
-                _ => {}
+        while let Ok(m) = inbox.try_recv() {
+            match m {
+                ToWorker::Context(c) => got.push(format!("C{}", c.id)),
+                ToWorker::Task {
+                    task_id,
+                    context_id,
+                    ..
+                } => got.push(format!("T{task_id}@{context_id}")),
+                ToWorker::Shutdown(_) => {}
             }
         }
         got
@@ -832,12 +882,7 @@ mod tests {
         tokio::time::advance(HEARTBEAT_TIMEOUT - Duration::from_secs(1)).await;
         scheduler.sweep();
         assert_eq!(scheduler.workers(), 1);
-        scheduler
-            .on_message(
-                a,
-                wire::worker_message::Message::Heartbeat(wire::Heartbeat {}),
-            )
-            .unwrap();
+        scheduler.on_message(a, FromWorker::Heartbeat).unwrap();
         tokio::time::advance(HEARTBEAT_TIMEOUT - Duration::from_secs(1)).await;
         scheduler.sweep();
         assert_eq!(scheduler.workers(), 1, "its heartbeat kept it");

@@ -4,7 +4,10 @@
 //! breaks (an oversized message, say) is ended with its error status, so
 //! the worker learns why.
 
-use super::scheduler::{HEARTBEAT_INTERVAL, HEARTBEAT_TIMEOUT, Scheduler};
+use super::result_check;
+use super::scheduler::{
+    FromWorker, HEARTBEAT_INTERVAL, HEARTBEAT_TIMEOUT, Refusal, Scheduler, ToWorker, WorkerKind,
+};
 use anyhow::Result;
 use pulvinus_common::proto::v1 as wire;
 use pulvinus_proto::PROTOCOL_VERSION;
@@ -48,7 +51,10 @@ impl Master for WorkService {
             ));
         };
         let kind = self.admit(&hello)?;
+        // The stream's wire messages, and the scheduler's, put on the wire
+        // by `forward`.
         let (tx, rx) = mpsc::channel(1024);
+        let (to_worker, from_scheduler) = mpsc::channel(1024);
         let name = if hello.name.is_empty() {
             None
         } else {
@@ -65,7 +71,7 @@ impl Master for WorkService {
             identity,
             kind,
             hello.slots,
-            tx.clone(),
+            to_worker,
         );
         let _ = tx
             .send(Ok(task_message(wire::master_message::Message::Welcome(
@@ -75,6 +81,7 @@ impl Master for WorkService {
                 },
             ))))
             .await;
+        tokio::spawn(forward(from_scheduler, tx.clone()));
         tokio::spawn(relay(self.scheduler.clone(), w, inbound, tx));
         Ok(Response::new(Box::pin(
             tokio_stream::wrappers::ReceiverStream::new(rx),
@@ -85,7 +92,7 @@ impl Master for WorkService {
 impl WorkService {
     /// Checks a hello (the protocol version, the token) and returns the
     /// worker's kind; the status refuses it.
-    fn admit(&self, hello: &wire::Hello) -> Result<wire::WorkerKind, RpcStatus> {
+    fn admit(&self, hello: &wire::Hello) -> Result<WorkerKind, RpcStatus> {
         if hello.protocol_version != PROTOCOL_VERSION {
             return Err(RpcStatus::failed_precondition(format!(
                 "this worker speaks protocol version {}; the master speaks {PROTOCOL_VERSION}: run matching pulvinus builds",
@@ -98,7 +105,8 @@ impl WorkService {
             ));
         }
         let kind = match wire::WorkerKind::try_from(hello.kind) {
-            Ok(k @ (wire::WorkerKind::Simulation | wire::WorkerKind::Hardware)) => k,
+            Ok(wire::WorkerKind::Simulation) => WorkerKind::Simulation,
+            Ok(wire::WorkerKind::Hardware) => WorkerKind::Hardware,
             _ => {
                 return Err(RpcStatus::failed_precondition(format!(
                     "unknown worker kind {}: expected simulation or hardware",
@@ -122,9 +130,13 @@ async fn relay(
     let why = loop {
         match inbound.message().await {
             Ok(Some(wire::WorkerMessage { message: Some(m) })) => {
-                if let Err(status) = scheduler.on_message(w, m) {
-                    let _ = tx.send(Err(status.clone())).await;
-                    break format!("sent a bad message: {}", status.message());
+                if let Err(refusal) = scheduler.on_message(w, from_wire(m)) {
+                    let status = match &refusal {
+                        Refusal::Gone(why) => RpcStatus::cancelled(why.clone()),
+                        Refusal::Invalid(why) => RpcStatus::invalid_argument(why.clone()),
+                    };
+                    let _ = tx.send(Err(status)).await;
+                    break format!("sent a bad message: {refusal}");
                 }
             }
             Ok(Some(_)) => {}
@@ -138,6 +150,50 @@ async fn relay(
         }
     };
     scheduler.lose_worker(w, &why);
+}
+
+/// A worker's message as the scheduler takes it (a result decoded).
+fn from_wire(m: wire::worker_message::Message) -> FromWorker {
+    match m {
+        wire::worker_message::Message::Hello(_) => FromWorker::Hello,
+        wire::worker_message::Message::Heartbeat(_) => FromWorker::Heartbeat,
+        wire::worker_message::Message::Request(r) => FromWorker::Request {
+            free_slots: r.free_slots,
+        },
+        wire::worker_message::Message::Result(r) => FromWorker::Result(result_check::decode(&r)),
+    }
+}
+
+/// The scheduler's messages for a worker, put on its stream as they come
+/// (genomes turned into their wire form here, off the scheduler's lock).
+async fn forward(
+    mut from_scheduler: mpsc::Receiver<ToWorker>,
+    tx: mpsc::Sender<Result<wire::MasterMessage, RpcStatus>>,
+) {
+    while let Some(m) = from_scheduler.recv().await {
+        let m = match m {
+            ToWorker::Context(c) => wire::master_message::Message::Context(wire::RunContext {
+                context_id: c.id,
+                scenario: Some(wire::Scenario::from(&c.scenario)),
+                physics: Some(wire::PhysicsSettings::from(&c.physics)),
+            }),
+            ToWorker::Task {
+                task_id,
+                context_id,
+                genome,
+            } => wire::master_message::Message::Task(wire::Task {
+                task_id,
+                genome: Some(wire::Genome::from(&*genome)),
+                context_id,
+            }),
+            ToWorker::Shutdown(reason) => {
+                wire::master_message::Message::Shutdown(wire::Shutdown { reason })
+            }
+        };
+        if tx.send(Ok(task_message(m))).await.is_err() {
+            return;
+        }
+    }
 }
 
 fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
