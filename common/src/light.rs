@@ -212,6 +212,16 @@ impl Scorer {
         });
     }
 
+    /// The light absorbed over the steps added so far.
+    pub fn light(&self) -> f64 {
+        self.light
+    }
+
+    /// The energy spent over the steps added so far (Σ|Δθ|, rad).
+    pub fn energy(&self) -> f64 {
+        self.energy
+    }
+
     /// The evaluation of the steps added, ended with `status`: a run that
     /// did not end ok keeps its parts but scores 0.
     pub fn finish(self, status: Status) -> Evaluation {

@@ -3,7 +3,8 @@
 # Debian machine: Python packages (ROBOTIS's DynamixelSDK, MuJoCo), and
 # for the deployment checks SLURM with munge
 # (a real one-node cluster runs the job script), systemd-analyze and
-# docker-compose (to validate the unit and compose files offline).
+# docker-compose (to validate the unit and compose files offline), and
+# Chromium (pages are checked in a real browser, headless).
 # Idempotent; safe to run again.
 set -euo pipefail
 
@@ -22,6 +23,8 @@ command -v slurmctld >/dev/null || missing+=(slurm-wlm)
 command -v munged >/dev/null || missing+=(munge)
 command -v docker-compose >/dev/null || missing+=(docker-compose)
 command -v systemd-analyze >/dev/null || missing+=(systemd)
+# The animation's page is checked in a real browser, headless.
+command -v chromium >/dev/null || missing+=(chromium)
 if [[ ${#missing[@]} -gt 0 ]]; then
     apt_install "${missing[@]}"
 fi

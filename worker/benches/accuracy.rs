@@ -257,7 +257,8 @@ struct Tallied {
 
 /// Each candidate setting's differences from MuJoCo (and, where it
 /// applies, the Lagrangian model and rapier's fine settings), robot by
-/// robot, the motions all scored by `score_motion`.
+/// robot, the motions all scored by `score_motion`. Long because every
+/// measure of the table is gathered in the one pass over the robots.
 fn tally(robots: &[Robot], references: &[mujoco::MujocoRun], candidates: usize) -> Tallied {
     let mut tallies: Vec<Tally> = (0..candidates).map(|_| Tally::default()).collect();
     let mut mujoco_light = Vec::new();
@@ -356,7 +357,8 @@ fn tally(robots: &[Robot], references: &[mujoco::MujocoRun], candidates: usize) 
 }
 
 /// The table: how the robots came out, the references against each
-/// other, then a row per candidate setting.
+/// other, then a row per candidate setting. Long because the table's
+/// columns are written out where they are computed.
 fn report(
     args: &Args,
     settings: &[PhysicsSettings],

@@ -1,8 +1,8 @@
-//! The commands that export a robot: `render` (SVG/PNG), `export-urdf`,
-//! `export-mjcf` and `build-sheet`.
+//! The commands that export a robot: `render` (SVG/PNG), `animate`
+//! (HTML/GIF), `export-urdf`, `export-mjcf` and `build-sheet`.
 
-use super::robot::{Conditions, load_and_develop, load_genome, summary};
-use crate::export::{build_sheet, render, urdf};
+use super::robot::{Conditions, EpisodeFlags, load_and_develop, load_genome, summary};
+use crate::export::{animate, build_sheet, render, urdf};
 use anyhow::Result;
 use clap::Args;
 use pulvinus_common::develop;
@@ -188,5 +188,60 @@ pub fn build_sheet(args: BuildSheetArgs) -> Result<()> {
             build_sheet::build_sheet(&plan, &title, &build_sheet::Pictures::default())
         )?,
     }
+    Ok(())
+}
+
+/// The flags of `master animate`.
+#[derive(Args, Debug)]
+pub struct AnimateArgs {
+    /// The genome (JSON): a genome file, or a run's best.json (whose run's
+    /// scenario and physics the episode then runs under).
+    pub genome: PathBuf,
+    /// The animation to write: robot.html (a page that plays the episode in
+    /// 3D, orbit and zoom with the mouse, no network needed) or robot.gif
+    /// (the robot's picture at every control step, for slides).
+    #[arg(long, short)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub conditions: Conditions,
+    #[command(flatten)]
+    pub episode: EpisodeFlags,
+    /// The GIF's size, as a share of 800 px.
+    #[arg(long, default_value_t = 0.5)]
+    pub gif_scale: f32,
+}
+
+/// Simulates the genome's episode and writes it as a page or a GIF.
+pub fn animate(args: AnimateArgs) -> Result<()> {
+    let (genome, stored) = load_genome(&args.genome)?;
+    let (env, caps) = args.conditions.for_genome(&args.genome, stored.as_ref())?;
+    let (scenario, physics) = args.episode.resolve(stored.as_ref(), env, caps)?;
+    let plan = develop(&genome, env, &caps)?;
+    let title = args
+        .genome
+        .file_name()
+        .map_or("robot".into(), |n| n.to_string_lossy().into_owned());
+    let recording = animate::record(&plan, &scenario, &physics, &title)?;
+    let bytes = match args.out.extension().and_then(|e| e.to_str()) {
+        Some("html") => animate::html(&recording)?.into_bytes(),
+        Some("gif") => {
+            anyhow::ensure!(
+                args.gif_scale > 0.05 && args.gif_scale <= 2.0,
+                "--gif-scale {}: expected more than 0.05 and at most 2",
+                args.gif_scale
+            );
+            animate::gif(&plan, &recording, args.gif_scale)?
+        }
+        _ => anyhow::bail!("{}: give a .html or .gif file", args.out.display()),
+    };
+    pulvinus_common::write_file(&args.out, &bytes)?;
+    eprintln!(
+        "{}: {} control steps of {}; fitness {:.4} ({})",
+        args.out.display(),
+        recording.len(),
+        summary(&plan),
+        recording.evaluation.fitness,
+        recording.evaluation.status.name()
+    );
     Ok(())
 }

@@ -6,7 +6,8 @@
 //! - [`experiment`][mod@experiment]: `experiment`; [`report`][mod@report]: `report`;
 //! - [`robot`]: `genome random`, `develop`, `evaluate`, and the conditions
 //!   every command that reads a genome shares;
-//! - [`export`]: `render`, `export-urdf`, `export-mjcf`, `build-sheet`;
+//! - [`export`]: `render`, `animate`, `export-urdf`, `export-mjcf`,
+//!   `build-sheet`;
 //! - [`hardware`]: `validate`; [`health`][mod@health]: `health`;
 //! - [`exec`]: where evaluations run (the flags and what they start).
 
@@ -100,6 +101,14 @@ pub enum Command {
     /// obstacles translucent grey, the light as a yellow sun (at the frame's
     /// edge, in its direction, when it is outside the picture).
     Render(export::RenderArgs),
+    /// Play a robot's episode: a self-contained HTML page (3D, play and
+    /// pause, a time slider, orbit and zoom, the light absorbed and the
+    /// energy spent so far) or a GIF, by the output's extension.
+    ///
+    /// The episode is simulated (under a run's best.json's scenario and
+    /// physics, or the defaults), and every box is placed at every control
+    /// step from the measured joint angles.
+    Animate(export::AnimateArgs),
     /// Write a robot as URDF (links with masses and inertias, box visuals and
     /// collisions, revolute joints with the servo limits, the base fixed to
     /// the world), for ROS tools, PyBullet or MuJoCo.
@@ -146,6 +155,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
         Command::Health(args) => health::health(args),
         Command::Report(args) => report::report(args),
         Command::Render(args) => export::render(args),
+        Command::Animate(args) => export::animate(args),
         Command::ExportUrdf(args) => export::export_urdf(args),
         Command::ExportMjcf(args) => export::export_mjcf(args),
         Command::BuildSheet(args) => export::build_sheet(args),

@@ -187,13 +187,10 @@ pub fn develop_genome(args: DevelopArgs) -> Result<()> {
     Ok(())
 }
 
-/// The flags of `master evaluate`.
-#[derive(Args, Debug)]
-pub struct EvaluateArgs {
-    /// The genome file (JSON).
-    pub genome: PathBuf,
-    #[command(flatten)]
-    pub conditions: Conditions,
+/// How a genome's episode runs: a run's best.json brings its own
+/// settings, which these flags override; a bare genome takes the defaults.
+#[derive(Args, Debug, Clone)]
+pub struct EpisodeFlags {
     /// Energy cost c: fitness = light − c · Σ|Δθ| / T. Default: a run's
     /// best.json's own, else 0.
     #[arg(long)]
@@ -201,9 +198,6 @@ pub struct EvaluateArgs {
     /// Episode length T in seconds. Default: a run's best.json's own, else 5.
     #[arg(long)]
     pub episode: Option<f64>,
-    /// Write the full per-step trace to this CSV file.
-    #[arg(long, value_name = "FILE.csv")]
-    pub trace: Option<PathBuf>,
     /// Physics settings for studies, as key=value pairs (dt in ms, it,
     /// unit, hz, mu, k, d, contacts, engine), e.g. "engine=rapier,dt=1",
     /// over the measured defaults. Default: a run's best.json's own,
@@ -212,41 +206,69 @@ pub struct EvaluateArgs {
     pub physics: Option<String>,
 }
 
+impl EpisodeFlags {
+    /// The scenario and physics a genome's episode runs under, in
+    /// `environment` with `caps`.
+    pub fn resolve(
+        &self,
+        stored: Option<&StoredContext>,
+        environment: Environment,
+        caps: Caps,
+    ) -> Result<(Scenario, PhysicsSettings)> {
+        let run_scenario = stored.map(|s| s.scenario);
+        let scenario = Scenario {
+            environment,
+            episode_seconds: self
+                .episode
+                .or(run_scenario.map(|s| s.episode_seconds))
+                .unwrap_or(5.0),
+            energy_cost: self
+                .energy_cost
+                .or(run_scenario.map(|s| s.energy_cost))
+                .unwrap_or(0.0),
+            control_period: run_scenario.map_or(0.05, |s| s.control_period),
+            caps,
+        };
+        scenario.validate()?;
+        let physics = match (&self.physics, stored) {
+            (Some(spec), stored) => {
+                if stored.is_some() {
+                    eprintln!("note: --physics {spec:?} replaces the run's physics settings");
+                }
+                PhysicsSettings::from_spec(spec).map_err(|e| anyhow::anyhow!("--physics: {e}"))?
+            }
+            (None, Some(stored)) => stored.physics,
+            (None, None) => PhysicsSettings::default(),
+        };
+        Ok((scenario, physics))
+    }
+}
+
+/// The flags of `master evaluate`.
+#[derive(Args, Debug)]
+pub struct EvaluateArgs {
+    /// The genome file (JSON).
+    pub genome: PathBuf,
+    #[command(flatten)]
+    pub conditions: Conditions,
+    #[command(flatten)]
+    pub episode: EpisodeFlags,
+    /// Write the full per-step trace to this CSV file.
+    #[arg(long, value_name = "FILE.csv")]
+    pub trace: Option<PathBuf>,
+}
+
 pub fn evaluate(args: EvaluateArgs) -> Result<()> {
     let EvaluateArgs {
         genome,
         conditions,
-        energy_cost,
         episode,
         trace,
-        physics,
     } = args;
     let path = genome;
     let (genome, stored) = load_genome(&path)?;
     let (environment, caps) = conditions.for_genome(&path, stored.as_ref())?;
-    let run_scenario = stored.as_ref().map(|s| s.scenario);
-    let scenario = Scenario {
-        environment,
-        episode_seconds: episode
-            .or(run_scenario.map(|s| s.episode_seconds))
-            .unwrap_or(5.0),
-        energy_cost: energy_cost
-            .or(run_scenario.map(|s| s.energy_cost))
-            .unwrap_or(0.0),
-        control_period: run_scenario.map_or(0.05, |s| s.control_period),
-        caps,
-    };
-    scenario.validate()?;
-    let settings = match (&physics, &stored) {
-        (Some(spec), stored) => {
-            if stored.is_some() {
-                eprintln!("note: --physics {spec:?} replaces the run's physics settings");
-            }
-            PhysicsSettings::from_spec(spec).map_err(|e| anyhow::anyhow!("--physics: {e}"))?
-        }
-        (None, Some(stored)) => stored.physics,
-        (None, None) => PhysicsSettings::default(),
-    };
+    let (scenario, settings) = episode.resolve(stored.as_ref(), environment, caps)?;
     let plan = develop(&genome, environment, &caps)?;
     let outcome = pulvinus_worker::run(
         &plan,

@@ -2,8 +2,10 @@
 //! simulator.
 //! - [`render`]: pictures of robots (SVG); [`png`]: SVG to PNG;
 //! - [`urdf`]: the robot as URDF for ROS tools;
-//! - [`build_sheet`]: the parts list and assembly steps for the lab.
+//! - [`build_sheet`]: the parts list and assembly steps for the lab;
+//! - [`animate`]: a simulated episode as an HTML page or a GIF.
 
+pub mod animate;
 pub mod build_sheet;
 pub mod png;
 pub mod render;

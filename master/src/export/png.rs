@@ -37,6 +37,26 @@ impl Rasteriser {
         Ok(pixmap)
     }
 
+    /// The image scaled by `scale` (0.5: half the size the SVG declares).
+    pub fn pixmap_scaled(&self, svg: &str, scale: f32) -> Result<tiny_skia::Pixmap> {
+        let tree = usvg::Tree::from_str(svg, &self.options).context("parsing the SVG")?;
+        let size = tree
+            .size()
+            .to_int_size()
+            .scale_by(scale)
+            .context("scaling the image")?;
+        let mut pixmap =
+            tiny_skia::Pixmap::new(size.width(), size.height()).with_context(|| {
+                format!("cannot allocate a {}×{} image", size.width(), size.height())
+            })?;
+        resvg::render(
+            &tree,
+            tiny_skia::Transform::from_scale(scale, scale),
+            &mut pixmap.as_mut(),
+        );
+        Ok(pixmap)
+    }
+
     /// The image as PNG bytes.
     pub fn png(&self, svg: &str) -> Result<Vec<u8>> {
         Ok(self.pixmap(svg)?.encode_png()?)

@@ -50,6 +50,7 @@ pub struct Picture {
     pub landmarks: Landmarks,
 }
 
+#[derive(Clone, Copy)]
 struct Camera {
     right: Vector3<f64>,
     up: Vector3<f64>,
@@ -74,6 +75,7 @@ impl Camera {
 }
 
 /// One polygon to paint.
+#[derive(Clone)]
 struct Face {
     depth: f64,
     corners: [Point3<f64>; 4],
@@ -153,6 +155,45 @@ pub fn render_with(
     let shapes = plan.shapes_at(angles);
     let polygons = scene(plan, &shapes, &camera, annotations);
     let frame = Frame::fit(&polygons, camera, 800, 800, 50.0);
+    let light = plan.environment.light_position(light_time, episode);
+    draw(plan, &shapes, &polygons, &frame, &light, annotations)
+}
+
+/// The robot at each of `poses` (joint angles, and the time of the light),
+/// every picture in the same frame, which fits them all: the frames of an
+/// animation.
+pub fn render_sequence(plan: &BodyPlan, poses: &[(Vec<f64>, f64)], episode: f64) -> Vec<Picture> {
+    let camera = Camera::fixed();
+    let annotations = Annotations::default();
+    let scenes: Vec<(Vec<Obb>, Vec<Face>)> = poses
+        .iter()
+        .map(|(angles, _)| {
+            let shapes = plan.shapes_at(angles);
+            let polygons = scene(plan, &shapes, &camera, &annotations);
+            (shapes, polygons)
+        })
+        .collect();
+    let all: Vec<Face> = scenes.iter().flat_map(|(_, p)| p.iter().cloned()).collect();
+    let frame = Frame::fit(&all, camera, 800, 800, 50.0);
+    scenes
+        .iter()
+        .zip(poses)
+        .map(|((shapes, polygons), (_, t))| {
+            let light = plan.environment.light_position(*t, episode);
+            draw(plan, shapes, polygons, &frame, &light, &annotations)
+        })
+        .collect()
+}
+
+/// The picture of a scene in `frame`: its faces, the sun, the numbers.
+fn draw(
+    plan: &BodyPlan,
+    shapes: &[Obb],
+    polygons: &[Face],
+    frame: &Frame,
+    light: &Point3<f64>,
+    annotations: &Annotations,
+) -> Picture {
     let mut svg = String::new();
     let _ = writeln!(
         svg,
@@ -167,17 +208,16 @@ pub fn render_with(
         frame.height,
         rgb(BACKGROUND)
     );
-    for f in &polygons {
-        draw_face(&mut svg, f, &frame);
+    for f in polygons {
+        draw_face(&mut svg, f, frame);
     }
     let mut landmarks = Landmarks {
-        panels: panel_landmarks(plan, &shapes, &frame),
+        panels: panel_landmarks(plan, shapes, frame),
         ..Landmarks::default()
     };
-    let light = plan.environment.light_position(light_time, episode);
-    (landmarks.sun, landmarks.sun_in_frame) = draw_sun(&mut svg, &shapes, &light, &frame);
+    (landmarks.sun, landmarks.sun_in_frame) = draw_sun(&mut svg, shapes, light, frame);
     if annotations.numbers {
-        draw_numbers(&mut svg, plan, &shapes, annotations, &frame);
+        draw_numbers(&mut svg, plan, shapes, annotations, frame);
     }
     let _ = writeln!(svg, "</svg>");
     Picture {

@@ -402,7 +402,8 @@ enum Rogue {
 /// task id it was given, and the status its stream ended with (if it
 /// waited to see it). Its template answer is a plausible lie for a robot
 /// without panels (which no check can catch), so each behaviour tests one
-/// check.
+/// check. Long because it is one session of the raw protocol, hello to
+/// end, with each rogue behaviour's answer spelled out beside the others.
 async fn rogue_session(port: u16, behaviour: Rogue) -> Option<(u64, Option<tonic::Status>)> {
     let mut client = MasterClient::connect(format!("http://127.0.0.1:{port}"))
         .await

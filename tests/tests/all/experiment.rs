@@ -49,6 +49,11 @@ fn cells(out: &Path) -> Vec<std::path::PathBuf> {
     dirs
 }
 
+/// A grid as a user runs it, step by step: the cells it lists (the shared
+/// cell once), all run; a second invocation that changes nothing; one cell
+/// alone by its index; and a grid killed midway that, run again, finishes
+/// as the undisturbed one. Long because each step checks what the one
+/// before left.
 #[test]
 fn a_grid_runs_every_cell_once_and_resumes() {
     let dir = tempfile::tempdir().unwrap();
@@ -187,7 +192,8 @@ fn a_bad_experiment_file_is_named() {
 /// cells are refused until --add-cells asks for them; and a cell whose own
 /// stored run has other settings than the file (a directory written before
 /// the grid was remembered) is refused naming the setting. All before a
-/// worker starts.
+/// worker starts. Long because it is the list of changes a grid must
+/// refuse, each tried in turn on the same directory.
 #[test]
 fn a_changed_experiment_file_is_refused_with_its_differences() {
     let dir = tempfile::tempdir().unwrap();

@@ -6,8 +6,10 @@
 //! - [`cluster`]: remote workers, TLS, tokens, rogue and stalled workers;
 //! - [`experiment`]: grids, their manifest, resume;
 //! - [`report`]: reports and the pandas example;
-//! - [`hardware`]: the hardware worker on a virtual bus, validation.
+//! - [`hardware`]: the hardware worker on a virtual bus, validation;
+//! - [`animate`]: the episode's page in a real browser, and its GIF.
 
+mod animate;
 mod cli;
 mod cluster;
 mod experiment;
