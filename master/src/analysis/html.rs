@@ -17,14 +17,16 @@ pub(super) struct Page<'a> {
     pub robots: &'a [RobotPicture],
 }
 
-const STYLE: &str = "body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}table{border-collapse:collapse;font-size:13px}td,th{border:1px solid #ccc;padding:3px 7px;text-align:right}td:first-child,th:first-child{text-align:left}figure{display:inline-block;margin:8px;vertical-align:top}figcaption{font-size:13px;max-width:640px}.robot svg{width:300px;height:300px}.sig{font-weight:bold}";
+/// Narrow screens get one column and tables that scroll inside their box;
+/// wide ones two figure columns.
+const STYLE: &str = "body{font-family:sans-serif;max-width:1400px;margin:1em auto;padding:0 12px;color:#222}table{border-collapse:collapse;font-size:13px}td,th{border:1px solid #ccc;padding:3px 7px;text-align:right}td:first-child,th:first-child{text-align:left}.wide{overflow-x:auto;max-width:100%}figure{display:inline-block;margin:8px 0;vertical-align:top;width:100%;max-width:100%}figure svg{width:100%;height:auto;max-width:100%}figcaption{font-size:13px}.robot{width:300px}.robot svg{width:300px;height:300px}.sig{font-weight:bold}@media (min-width:1000px){figure{width:calc(50% - 12px);margin:8px 4px}}";
 
 /// The whole page.
 pub(super) fn page(p: &Page<'_>) -> String {
     let mut html = String::new();
     let _ = writeln!(
         html,
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>pulvinus report</title>\n<style>{STYLE}</style></head><body>"
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>pulvinus report</title>\n<style>{STYLE}</style></head><body>"
     );
     let sources: Vec<String> = p.dirs.iter().map(|d| d.display().to_string()).collect();
     let _ = writeln!(
@@ -58,6 +60,11 @@ pub(super) fn page(p: &Page<'_>) -> String {
             r.stem
         );
     }
+    // Says whether anything sticks out sideways (the tests read it).
+    let _ = writeln!(
+        html,
+        "<script>document.body.dataset.fits = String(document.documentElement.scrollWidth <= window.innerWidth);</script>"
+    );
     let _ = writeln!(html, "</body></html>");
     html
 }
@@ -66,13 +73,13 @@ pub(super) fn page(p: &Page<'_>) -> String {
 fn tests_table(html: &mut String, comparisons: &[Comparison]) {
     let _ = writeln!(
         html,
-        "<h2>Mann–Whitney U tests (two-sided)</h2>\n<p>On each seed's final best robot. Bold: p &lt; 0.05. The paper's p-values are for {} seeds of 46 000 evaluations; with fewer seeds the same effect gives larger p.</p>\n<table><tr><th>comparison</th><th>measure</th><th>n</th><th>medians</th><th>U</th><th>p</th><th>direction</th><th>paper's p</th></tr>",
+        "<h2>Mann–Whitney U tests (two-sided)</h2>\n<p>On each seed's final best robot. Holm p: adjusted over the whole table (the family of tests); bold: Holm p &lt; 0.05. The paper's p-values are for {} seeds of 46 000 evaluations; with fewer seeds the same effect gives larger p.</p>\n<div class=\"wide\"><table><tr><th>comparison</th><th>measure</th><th>n</th><th>medians</th><th>U</th><th>p</th><th>Holm p</th><th>direction</th><th>the paper's direction and p</th></tr>",
         super::paper::SEEDS
     );
     for c in comparisons {
         let _ = writeln!(
             html,
-            "<tr><td>{}</td><td>{}</td><td>{} / {}</td><td>{} / {}</td><td>{}</td><td class=\"{}\">{:.4}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{} / {}</td><td>{} / {}</td><td>{}</td><td>{:.4}</td><td class=\"{}\">{:.4}</td><td>{}</td><td>{}</td></tr>",
             escape(&c.name),
             c.measure,
             c.n.0,
@@ -80,13 +87,15 @@ fn tests_table(html: &mut String, comparisons: &[Comparison]) {
             number(c.medians.0),
             number(c.medians.1),
             c.result.u,
-            if c.result.p < 0.05 { "sig" } else { "" },
             c.result.p,
+            if c.holm_p < 0.05 { "sig" } else { "" },
+            c.holm_p,
             escape(&c.direction()),
-            c.paper_p
-                .map(|p| format!("{p}"))
-                .unwrap_or_else(|| "–".into())
+            match (c.paper_direction(), c.paper) {
+                (Some(d), Some(f)) => format!("{}, p {}", escape(&d), f.p),
+                _ => "–".into(),
+            }
         );
     }
-    let _ = writeln!(html, "</table>");
+    let _ = writeln!(html, "</table></div>");
 }

@@ -22,6 +22,9 @@ pub(super) struct RunData {
     pub movement: f64,
     pub genome: Genome,
     pub complete: bool,
+    /// Its settings but the seed, under the experiment file's keys: runs
+    /// pooled over seeds must agree on them.
+    pub settings: Vec<(&'static str, String)>,
 }
 
 /// The run directories under `dir`, at most `depth` levels down, in name order.
@@ -50,6 +53,9 @@ fn find_runs(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
 fn load_run(dir: &Path) -> Result<RunData> {
     let store = RunStore::open(dir)?;
     let config = crate::evolve::run::parse_config(&store)?;
+    let mut settings = crate::evolve::experiment::run_settings(&config);
+    settings.retain(|(key, _)| *key != "seed");
+    settings.push(("physics", format!("{:?}", config.physics)));
     let mut best = f64::NEG_INFINITY;
     let best_so_far = store
         .fitnesses()?
@@ -72,6 +78,7 @@ fn load_run(dir: &Path) -> Result<RunData> {
         movement: best_file.result.angular_movement,
         genome: best_file.genome,
         complete,
+        settings,
     })
 }
 
@@ -111,7 +118,10 @@ pub(super) struct Grid<'r> {
 }
 
 impl<'r> Grid<'r> {
-    pub fn of(runs: &'r [RunData]) -> Self {
+    /// The runs grouped; runs of one condition that differ in any other
+    /// setting (budget, population, episode, rates, physics) are refused,
+    /// naming what differs, rather than pooled as seeds of one condition.
+    pub fn of(runs: &'r [RunData]) -> Result<Self> {
         let mut by_condition: BTreeMap<_, (Condition, Vec<&RunData>)> = BTreeMap::new();
         for r in runs {
             by_condition
@@ -120,8 +130,26 @@ impl<'r> Grid<'r> {
                 .1
                 .push(r);
         }
-        for (_, rs) in by_condition.values_mut() {
+        for (c, rs) in by_condition.values_mut() {
             rs.sort_by_key(|r| r.seed);
+            let first = rs[0];
+            for r in rs.iter().skip(1) {
+                let differ: Vec<String> = first
+                    .settings
+                    .iter()
+                    .zip(&r.settings)
+                    .filter(|(a, b)| a != b)
+                    .map(|((key, a), (_, b))| format!("{key} {a} against {b}"))
+                    .collect();
+                anyhow::ensure!(
+                    differ.is_empty(),
+                    "{} and {} are both {} but differ in {}: they are not seeds of one condition; report them separately",
+                    first.dir.display(),
+                    r.dir.display(),
+                    c.describe(),
+                    differ.join(", ")
+                );
+            }
         }
         let mut caps: Vec<u32> = runs.iter().map(|r| r.condition.max_solar).collect();
         caps.sort_unstable();
@@ -133,11 +161,11 @@ impl<'r> Grid<'r> {
             .collect();
         costs.sort_by(f64::total_cmp);
         costs.dedup();
-        Grid {
+        Ok(Grid {
             by_condition,
             caps,
             costs,
-        }
+        })
     }
 
     /// The runs of one condition, if there are any.

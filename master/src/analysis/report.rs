@@ -48,7 +48,9 @@ pub(super) struct Comparison {
     pub n: (usize, usize),
     pub medians: (f64, f64),
     pub result: MannWhitney,
-    pub paper_p: Option<f64>,
+    /// Holm's adjustment of `result.p` over the report's family of tests.
+    pub holm_p: f64,
+    pub paper: Option<paper::Finding>,
 }
 
 impl Comparison {
@@ -61,6 +63,17 @@ impl Comparison {
         } else {
             "no difference".into()
         }
+    }
+
+    /// The direction the paper found, in words.
+    pub fn paper_direction(&self) -> Option<String> {
+        self.paper.map(|f| {
+            if f.first_larger {
+                format!("{} > {}", self.a, self.b)
+            } else {
+                format!("{} < {}", self.a, self.b)
+            }
+        })
     }
 }
 
@@ -78,7 +91,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Report> {
     let runs = load_all(dirs)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let write = |name: &str, bytes: &[u8]| pulvinus_common::write_file(&out.join(name), bytes);
-    let grid = Grid::of(&runs);
+    let grid = Grid::of(&runs)?;
     write("final.csv", final_table(&grid).as_bytes())?;
     write("curves.csv", curve_table(&grid).as_bytes())?;
     let mut figures = fitness_figures(&grid);
@@ -235,6 +248,19 @@ fn fitness_figures(grid: &Grid<'_>) -> Vec<Figure> {
             });
         }
     }
+    if figures.is_empty() {
+        // Nothing to compare (a single run, say): each condition's curve.
+        let series: Vec<Series> = grid
+            .conditions()
+            .enumerate()
+            .map(|(i, (c, rs))| curve_series(rs, c.describe(), PALETTE[i % PALETTE.len()]))
+            .collect();
+        figures.push(Figure {
+            stem: "fitness".into(),
+            caption: "Best fitness over evaluations (mean over seeds, min–max band).".into(),
+            svg: line_chart("Best fitness", &series),
+        });
+    }
     figures
 }
 
@@ -294,7 +320,7 @@ fn compare(
     measure: &'static str,
     (a_label, a): (String, Vec<f64>),
     (b_label, b): (String, Vec<f64>),
-    paper_p: Option<f64>,
+    paper: Option<paper::Finding>,
 ) -> Option<Comparison> {
     let result = mann_whitney(&a, &b).ok()?;
     Some(Comparison {
@@ -305,7 +331,8 @@ fn compare(
         n: (a.len(), b.len()),
         medians: (median(&a), median(&b)),
         result,
-        paper_p,
+        holm_p: f64::NAN,
+        paper,
     })
 }
 
@@ -358,18 +385,22 @@ fn comparisons(grid: &Grid<'_>) -> Vec<Comparison> {
             }
         }
     }
+    let ps: Vec<f64> = out.iter().map(|c| c.result.p).collect();
+    for (c, holm_p) in out.iter_mut().zip(crate::analysis::stats::holm(&ps)) {
+        c.holm_p = holm_p;
+    }
     out
 }
 
 /// `mann_whitney.csv`.
 fn comparison_table(comparisons: &[Comparison]) -> String {
     let mut table = String::from(
-        "comparison,measure,a,b,n_a,n_b,median_a,median_b,u,p,method,direction,paper_p\n",
+        "comparison,measure,a,b,n_a,n_b,median_a,median_b,u,p,p_holm,method,direction,paper_direction,paper_p\n",
     );
     for c in comparisons {
         let _ = writeln!(
             table,
-            "\"{}\",{},{},{},{},{},{},{},{},{},{},\"{}\",{}",
+            "\"{}\",{},{},{},{},{},{},{},{},{},{},{},\"{}\",\"{}\",{}",
             c.name,
             c.measure,
             c.a,
@@ -380,9 +411,11 @@ fn comparison_table(comparisons: &[Comparison]) -> String {
             c.medians.1,
             c.result.u,
             c.result.p,
+            c.holm_p,
             format!("{:?}", c.result.method).to_lowercase(),
             c.direction(),
-            c.paper_p.map(|p| p.to_string()).unwrap_or_default()
+            c.paper_direction().unwrap_or_default(),
+            c.paper.map(|f| f.p.to_string()).unwrap_or_default()
         );
     }
     table

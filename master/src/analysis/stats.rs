@@ -135,6 +135,23 @@ pub fn mann_whitney(x: &[f64], y: &[f64]) -> Result<MannWhitney, StatsError> {
     })
 }
 
+/// Holm's step-down adjustment of a family of p-values (Holm 1979), in
+/// their order: the k-th smallest of m is multiplied by m − k + 1, the
+/// results made non-decreasing in that order and capped at 1. It holds the
+/// chance of any false rejection in the family at the level.
+pub fn holm(p: &[f64]) -> Vec<f64> {
+    let m = p.len();
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&a, &b| p[a].total_cmp(&p[b]));
+    let mut adjusted = vec![0.0; m];
+    let mut running = 0.0f64;
+    for (k, &i) in order.iter().enumerate() {
+        running = running.max(((m - k) as f64 * p[i]).min(1.0));
+        adjusted[i] = running;
+    }
+    adjusted
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -215,5 +232,19 @@ mod tests {
             mann_whitney(&[f64::NAN], &[1.0]),
             Err(StatsError::NotANumber)
         );
+    }
+
+    /// Worked by hand: p = 0.01, 0.04, 0.03, 0.005 (m = 4) in order of size
+    /// 0.005·4 = 0.02, 0.01·3 = 0.03, 0.03·2 = 0.06, 0.04·1 = 0.04 → 0.06
+    /// (never below the one before).
+    #[test]
+    fn holm_adjusts_as_worked_by_hand() {
+        let got = holm(&[0.01, 0.04, 0.03, 0.005]);
+        let want = [0.03, 0.06, 0.06, 0.02];
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-12, "{got:?}");
+        }
+        assert_eq!(holm(&[0.6, 0.9]), vec![1.0, 1.0]);
+        assert!(holm(&[]).is_empty());
     }
 }

@@ -482,7 +482,7 @@ fn changed(was: &[(&str, String)], now: &[(&str, String)], place: &str) -> Vec<S
 }
 
 /// A run's settings under the experiment file's keys.
-fn run_settings(c: &RunConfig) -> Vec<(&'static str, String)> {
+pub fn run_settings(c: &RunConfig) -> Vec<(&'static str, String)> {
     let (s, v) = (&c.scenario, &c.ga.variation);
     vec![
         ("evaluations", c.ga.budget.to_string()),

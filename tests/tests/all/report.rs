@@ -76,15 +76,36 @@ fn a_grid_report_is_self_contained_with_figures_tables_and_robots() {
     ] {
         assert!(names.contains(&wanted), "{wanted} in {names:?}");
     }
-    for r in &tests {
-        let p: f64 = r[9].parse().unwrap();
-        assert!((0.0..=1.0).contains(&p));
+    // Columns: … u, p, p_holm, method, direction, paper_direction, paper_p.
+    let header = std::fs::read_to_string(out.join("mann_whitney.csv")).unwrap();
+    assert!(header.starts_with(
+        "comparison,measure,a,b,n_a,n_b,median_a,median_b,u,p,p_holm,method,direction,paper_direction,paper_p\n"
+    ));
+    let raw: Vec<f64> = tests.iter().map(|r| r[9].parse().unwrap()).collect();
+    let holm: Vec<f64> = tests.iter().map(|r| r[10].parse().unwrap()).collect();
+    for (p, h) in raw.iter().zip(&holm) {
+        assert!((0.0..=1.0).contains(p) && (0.0..=1.0).contains(h));
+        assert!(h >= p, "Holm's p is never below the raw p");
     }
+    // Holm over the family: the smallest p times the number of tests.
+    let (smallest, at) = raw
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (*p, i))
+        .fold((f64::MAX, 0), |a, b| if b.0 < a.0 { b } else { a });
+    let m = raw.len() as f64;
+    assert!((holm[at] - (smallest * m).min(1.0)).abs() < 1e-12);
     let paper = tests
         .iter()
         .find(|r| r[0].contains("cost 0 vs cost 8, ≤1"))
         .unwrap();
+    assert_eq!(paper[13], "cost 0 > cost 8", "the paper's direction");
     assert_eq!(paper.last().unwrap(), "0.0000779");
+    let caps = tests
+        .iter()
+        .find(|r| r[0] == "≤1 vs ≤5 panels, cost 0")
+        .unwrap();
+    assert_eq!(caps[13], "≤1 > ≤5");
 
     // The page: inline figures, robots, the table; nothing fetched from outside.
     let html = std::fs::read_to_string(out.join("index.html")).unwrap();
@@ -98,6 +119,21 @@ fn a_grid_report_is_self_contained_with_figures_tables_and_robots() {
         .filter(|(i, _)| !html[*i..].starts_with("http://www.w3.org/2000/svg"))
         .count();
     assert_eq!(external, 0, "self-contained");
+    // In a real browser at a phone's width nothing sticks out sideways.
+    assert!(html.contains("name=\"viewport\""));
+    let narrow = std::process::Command::new("chromium")
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--window-size=400,800",
+            "--dump-dom",
+        ])
+        .arg(format!("file://{}", out.join("index.html").display()))
+        .output()
+        .expect("running chromium (deploy/ci/install-test-deps.sh installs it)");
+    let dom = String::from_utf8_lossy(&narrow.stdout);
+    assert!(dom.contains("data-fits=\"true\""), "the page fits 400 px");
     for stem in [
         "fitness-costs-solar1",
         "fitness-environments-solar1",
@@ -324,4 +360,49 @@ fn the_analysis_example_reads_a_run_and_plots_it() {
         .arg(dir.path()));
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("holds no run"));
+}
+
+/// A single run's report draws its fitness curve; runs that share a
+/// condition but not a budget are refused, not pooled as seeds.
+#[test]
+fn a_single_run_has_its_curve_and_unlike_runs_are_not_pooled() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = |name: &str, evaluations: &str, seed: &str| {
+        let out = dir.path().join(name);
+        run_ok(
+            master()
+                .args([
+                    "run",
+                    "--threads",
+                    "2",
+                    "--population",
+                    "12",
+                    "--evaluations",
+                ])
+                .args([evaluations, "--seed", seed, "--out"])
+                .arg(&out),
+        );
+        out
+    };
+    let one = run_dir("one", "36", "1");
+    let report = dir.path().join("report");
+    run_ok(master().arg("report").arg(&one).arg("--out").arg(&report));
+    let svg = std::fs::read_to_string(report.join("fitness.svg")).unwrap();
+    assert!(svg.contains("<polyline"), "the run's curve is drawn");
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    assert!(html.contains("Best fitness over evaluations"));
+
+    let longer = run_dir("longer", "48", "2");
+    let mixed = run(master()
+        .arg("report")
+        .arg(&one)
+        .arg(&longer)
+        .arg("--out")
+        .arg(dir.path().join("mixed")));
+    assert!(!mixed.status.success());
+    let stderr = String::from_utf8_lossy(&mixed.stderr);
+    assert!(
+        stderr.contains("evaluations 36 against 48") && stderr.contains("report them separately"),
+        "{stderr}"
+    );
 }
