@@ -105,7 +105,7 @@ pub fn validate_with(
         crate::cluster::scheduler::WorkerKind::Hardware,
         &config.scenario,
         &config.physics,
-        [(task_id, &genome)],
+        [(task_id, &genome, &plan)],
     );
     let answer =
         runtime.block_on(async { tokio::time::timeout(wait, scheduler.collect(&[task_id])).await });

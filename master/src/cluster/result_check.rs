@@ -7,9 +7,9 @@
 //! A worker that fails these checks is either broken or lying; either way
 //! the scheduler drops it and gives the task to another worker.
 
+use pulvinus_common::BodyPlan;
 use pulvinus_common::proto::v1 as wire;
-use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace};
-use pulvinus_common::{Genome, develop};
+use pulvinus_common::scenario::{Evaluation, Scenario, Trace};
 
 /// Relative tolerance for sums a worker computes in f64 and we recompute
 /// (in a different order): far above rounding, far below any real change.
@@ -20,21 +20,18 @@ const ROUNDING: f64 = 1e-9;
 pub struct Expected {
     steps: usize,
     scenario: Scenario,
-    /// The developed robot's servos and panels, or `None` when the genome
-    /// does not develop (the only honest answer is then "failed").
-    body: Option<(usize, usize)>,
+    /// The robot's servos and panels.
+    body: (usize, usize),
 }
 
 impl Expected {
-    /// Works out what an answer may be for `genome` under `scenario`.
-    pub fn of(genome: &Genome, scenario: &Scenario) -> Expected {
-        let body = develop(genome, scenario.environment, &scenario.caps)
-            .ok()
-            .map(|plan| (plan.joints.len(), plan.panels.len()));
+    /// Works out what an answer may be for the robot `plan` under
+    /// `scenario` (the master developed it already, to hand it out).
+    pub fn of(plan: &BodyPlan, scenario: &Scenario) -> Expected {
         Expected {
             steps: scenario.steps(),
             scenario: *scenario,
-            body,
+            body: (plan.joints.len(), plan.panels.len()),
         }
     }
 }
@@ -91,16 +88,6 @@ pub fn check(
     Ok(())
 }
 
-/// Decodes a result message and checks it against `expected`.
-pub fn decode_and_check(
-    expected: &Expected,
-    result: &wire::TaskResult,
-) -> Result<(Evaluation, Option<Trace>), String> {
-    let (evaluation, trace) = decode(result).answer?;
-    check(expected, &evaluation, trace.as_ref())?;
-    Ok((evaluation, trace))
-}
-
 /// A number for a message: 1e300 as "1e300", not 301 digits.
 fn show(x: f64) -> String {
     if x != 0.0 && !(1e-4..1e6).contains(&x.abs()) {
@@ -117,13 +104,7 @@ fn near(a: f64, b: f64) -> bool {
 fn check_parts(expected: &Expected, e: &Evaluation) -> Result<(), String> {
     let steps = expected.steps;
     let trace = e.movement_trace.len();
-    let Some((_, panels)) = expected.body else {
-        // The genome does not develop: nothing was simulated.
-        return match &e.status {
-            Status::Failed(_) if e.fitness == 0.0 && trace == 0 => Ok(()),
-            _ => Err("the genome does not develop, so the only answer is failed".into()),
-        };
-    };
+    let (_, panels) = expected.body;
     if e.status.is_ok() {
         if trace != steps {
             return Err(format!(
@@ -196,8 +177,8 @@ fn check_trace(expected: &Expected, e: &Evaluation, trace: &Trace) -> Result<(),
             e.movement_trace.len()
         ));
     }
-    if let Some((servos, panels)) = expected.body
-        && let Some(first) = trace.steps.first()
+    let (servos, panels) = expected.body;
+    if let Some(first) = trace.steps.first()
         && (first.angles.len() != servos || first.panel_normals.len() != panels)
     {
         return Err(format!(
@@ -212,18 +193,19 @@ fn check_trace(expected: &Expected, e: &Evaluation, trace: &Trace) -> Result<(),
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pulvinus_common::SeededRng;
+    use pulvinus_common::scenario::Status;
+    use pulvinus_common::{SeededRng, develop};
     use rand::SeedableRng;
 
     fn task() -> (Expected, Evaluation) {
         let mut rng = SeededRng::seed_from_u64(5);
         let scenario = Scenario::default();
-        let (genome, plan) = loop {
+        let plan = loop {
             let g = pulvinus_common::Variation::default()
                 .random_genome(&pulvinus_common::genome::DEFAULT_LAYOUT, &mut rng);
             let plan = develop(&g, scenario.environment, &scenario.caps).unwrap();
             if !plan.panels.is_empty() && !plan.joints.is_empty() {
-                break (g, plan);
+                break plan;
             }
         };
         let steps: Vec<(Vec<f64>, Vec<f64>)> = (0..scenario.steps())
@@ -233,7 +215,17 @@ mod tests {
             })
             .collect();
         let (evaluation, _) = pulvinus_common::light::score_motion(&plan, &scenario, &steps);
-        (Expected::of(&genome, &scenario), evaluation)
+        (Expected::of(&plan, &scenario), evaluation)
+    }
+
+    /// Decodes a result message and checks it against `expected`.
+    fn decode_and_check(
+        expected: &Expected,
+        result: &wire::TaskResult,
+    ) -> Result<(Evaluation, Option<Trace>), String> {
+        let (evaluation, trace) = decode(result).answer?;
+        check(expected, &evaluation, trace.as_ref())?;
+        Ok((evaluation, trace))
     }
 
     fn result(e: &Evaluation) -> wire::TaskResult {

@@ -29,8 +29,8 @@
 //!   worker's slot until its own answer comes.
 
 use crate::cluster::result_check::{self, Expected, Reply};
-use pulvinus_common::Genome;
 use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace};
+use pulvinus_common::{BodyPlan, Genome};
 use pulvinus_worker::PhysicsSettings;
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex};
@@ -256,14 +256,14 @@ impl Scheduler {
             .count()
     }
 
-    /// Queues tasks for simulation workers: each a task id and a genome,
-    /// all evaluated under `scenario` and `physics` (a run's context, sent
-    /// to each worker once).
+    /// Queues tasks for simulation workers: each a task id, a genome and
+    /// the robot it develops into, all evaluated under `scenario` and
+    /// `physics` (a run's context, sent to each worker once).
     pub fn submit<'g>(
         &self,
         scenario: &Scenario,
         physics: &PhysicsSettings,
-        tasks: impl IntoIterator<Item = (u64, &'g Genome)>,
+        tasks: impl IntoIterator<Item = (u64, &'g Genome, &'g BodyPlan)>,
     ) {
         self.submit_for(WorkerKind::Simulation, scenario, physics, tasks);
     }
@@ -275,14 +275,13 @@ impl Scheduler {
         kind: WorkerKind,
         scenario: &Scenario,
         physics: &PhysicsSettings,
-        tasks: impl IntoIterator<Item = (u64, &'g Genome)>,
+        tasks: impl IntoIterator<Item = (u64, &'g Genome, &'g BodyPlan)>,
     ) {
-        // Worked out before taking the lock: it develops each genome.
         let entries: Vec<(u64, TaskEntry)> = tasks
             .into_iter()
-            .map(|(task_id, genome)| {
+            .map(|(task_id, genome, plan)| {
                 let entry = TaskEntry {
-                    expected: Expected::of(genome, scenario),
+                    expected: Expected::of(plan, scenario),
                     genome: Arc::new(genome.clone()),
                     context_id: 0,
                     kind,
@@ -714,24 +713,31 @@ mod tests {
         }
     }
 
-    fn tasks(ids: std::ops::Range<u64>) -> Vec<(u64, Genome)> {
+    /// Random genomes with the robots they develop into (default scenario).
+    fn tasks(ids: std::ops::Range<u64>) -> Vec<(u64, Genome, BodyPlan)> {
         let mut rng = SeededRng::seed_from_u64(9);
+        let scenario = Scenario::default();
         ids.map(|task_id| {
-            (
-                task_id,
-                Variation::default().random_genome(&DEFAULT_LAYOUT, &mut rng),
-            )
+            let genome = Variation::default().random_genome(&DEFAULT_LAYOUT, &mut rng);
+            let plan = pulvinus_common::develop(&genome, scenario.environment, &scenario.caps)
+                .expect("random genomes develop");
+            (task_id, genome, plan)
         })
         .collect()
     }
 
-    /// Queues tasks under the default scenario and physics.
-    fn submit(scheduler: &Scheduler, tasks: Vec<(u64, Genome)>) {
+    /// Queues tasks under `scenario` and the default physics.
+    fn submit_under(scheduler: &Scheduler, scenario: &Scenario, tasks: &[(u64, Genome, BodyPlan)]) {
         scheduler.submit(
-            &Scenario::default(),
+            scenario,
             &PhysicsSettings::default(),
-            tasks.iter().map(|(id, g)| (*id, g)),
+            tasks.iter().map(|(id, g, p)| (*id, g, p)),
         );
+    }
+
+    /// Queues tasks under the default scenario and physics.
+    fn submit(scheduler: &Scheduler, tasks: Vec<(u64, Genome, BodyPlan)>) {
+        submit_under(scheduler, &Scenario::default(), &tasks);
     }
 
     type Inbox = mpsc::Receiver<ToWorker>;
@@ -816,12 +822,7 @@ mod tests {
             energy_cost: 8.0,
             ..Scenario::default()
         };
-        let genomes = tasks(3..5);
-        scheduler.submit(
-            &other,
-            &PhysicsSettings::default(),
-            genomes.iter().map(|(id, g)| (*id, g)),
-        );
+        submit_under(&scheduler, &other, &tasks(3..5));
         for t in 0..3 {
             send(&scheduler, a, honest(t)).unwrap();
         }

@@ -93,7 +93,7 @@ impl Backend for Cluster {
         self.scheduler.submit(
             &config.scenario,
             &config.physics,
-            jobs.iter().map(|j| (j.id, j.genome)),
+            jobs.iter().map(|j| (j.id, j.genome, j.plan)),
         );
         let mut answers = self.runtime.block_on(self.scheduler.collect(&ids));
         ids.iter()
