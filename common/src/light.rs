@@ -222,6 +222,11 @@ impl Scorer {
         self.energy
     }
 
+    /// The fitness of the steps added so far: light − c · energy / T.
+    pub fn fitness(&self) -> f64 {
+        self.light - self.energy_cost * self.energy / self.episode
+    }
+
     /// The evaluation of the steps added, ended with `status`: a run that
     /// did not end ok keeps its parts but scores 0.
     pub fn finish(self, status: Status) -> Evaluation {
@@ -231,11 +236,7 @@ impl Scorer {
         } else {
             0.0
         };
-        let fitness = if status.is_ok() {
-            self.light - self.energy_cost * self.energy / self.episode
-        } else {
-            0.0
-        };
+        let fitness = if status.is_ok() { self.fitness() } else { 0.0 };
         Evaluation {
             status,
             fitness,

@@ -2,6 +2,7 @@
 //! box plots are a few dozen elements each, and hand-written SVG keeps
 //! them exact, small and free of a plotting stack (resvg rasterises them).
 
+use crate::export::escape;
 use std::fmt::Write;
 
 /// Okabe–Ito colours, distinguishable for colour-blind readers.
@@ -17,14 +18,6 @@ pub(super) struct Series {
     pub mean: Vec<f64>,
     pub low: Vec<f64>,
     pub high: Vec<f64>,
-}
-
-/// Text made safe inside SVG and HTML.
-pub(super) fn escape(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
 }
 
 /// Round tick steps for a range.

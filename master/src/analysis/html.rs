@@ -1,8 +1,9 @@
 //! The report's page: one self-contained `index.html`, its figures inline
 //! as SVG, so it opens anywhere with no network.
 
-use super::charts::{escape, number};
+use super::charts::number;
 use super::report::{Comparison, Figure, RobotPicture};
+use crate::export::escape;
 use std::fmt::Write;
 use std::path::PathBuf;
 

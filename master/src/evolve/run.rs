@@ -623,7 +623,7 @@ mod tests {
         assert_eq!(stopped.evaluations, 36);
         let resumed = resume(parts.path(), &on(Arc::new(StandIn::default()))).unwrap();
         assert_eq!(resumed.status, RunStatus::Complete);
-        for file in [crate::store::EVALUATIONS_CSV, "best.json"] {
+        for file in [crate::store::EVALUATIONS_CSV, crate::store::files::BEST] {
             assert_eq!(
                 std::fs::read(whole.path().join(file)).unwrap(),
                 std::fs::read(parts.path().join(file)).unwrap(),

@@ -157,8 +157,7 @@ window.addEventListener("error", (e) => {
     if (steps.length) {
       const s = steps[k];
       drawSun(s.light_position);
-      const fitness = s.light - (data.energy_cost * s.energy) / data.episode_seconds;
-      readout.textContent = `t = ${s.t.toFixed(2)} s · light ${s.light.toFixed(3)} · energy ${s.energy.toFixed(3)} rad · fitness so far ${fitness.toFixed(3)}`;
+      readout.textContent = `t = ${s.t.toFixed(2)} s · light ${s.light.toFixed(3)} · energy ${s.energy.toFixed(3)} rad · fitness so far ${s.fitness.toFixed(3)}`;
     } else {
       readout.textContent = "no steps recorded";
     }

@@ -6,6 +6,7 @@
 //! scenes, the episode inlined as JSON: it needs no network) or as a GIF
 //! of the robot pictures, one frame per control step.
 
+use super::hex_colour;
 use super::render::{self, PANEL_COLOUR};
 use anyhow::{Context, Result};
 use pulvinus_common::BodyPlan;
@@ -38,9 +39,11 @@ struct Step {
     light_position: [f64; 3],
     /// Per robot box, its placement (obstacles stay where `obstacles` has them).
     boxes: Vec<Placement>,
-    /// Light absorbed and energy spent up to and including this step.
+    /// Light absorbed, energy spent and the fitness they make, up to and
+    /// including this step.
     light: f64,
     energy: f64,
+    fitness: f64,
 }
 
 /// A recorded episode: what the page and the GIF show.
@@ -81,10 +84,6 @@ fn placement(obb: &Obb) -> Placement {
     [c.x, c.y, c.z, q.w, q.i, q.j, q.k].map(round)
 }
 
-fn hex([r, g, b]: [u8; 3]) -> String {
-    format!("#{r:02x}{g:02x}{b:02x}")
-}
-
 /// Simulates `plan` in `scenario` with a trace and records the episode.
 pub fn record(
     plan: &BodyPlan,
@@ -99,7 +98,7 @@ pub fn record(
         .iter()
         .map(|s| SceneBox {
             half: s.obb.half_extents.into(),
-            colour: hex(if s.is_panel {
+            colour: hex_colour(if s.is_panel {
                 PANEL_COLOUR
             } else {
                 plan.modules[s.module].colour
@@ -129,6 +128,7 @@ pub fn record(
             boxes: plan.shapes_at(&s.angles).iter().map(placement).collect(),
             light: scorer.light(),
             energy: scorer.energy(),
+            fitness: scorer.fitness(),
         });
         angles.push(s.angles.clone());
     }
@@ -154,11 +154,7 @@ const SCRIPT: &str = include_str!("animate.js");
 pub fn html(recording: &Recording) -> Result<String> {
     // Inlined in a <script> element: "</" must not appear in it.
     let data = serde_json::to_string(recording)?.replace("</", "<\\/");
-    let title = recording
-        .title
-        .replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;");
+    let title = super::escape(&recording.title);
     Ok(format!(
         r#"<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><meta name="viewport" content="width=device-width, initial-scale=1">

@@ -10,6 +10,7 @@
 //! adds to the paper's modules (the base's pedestal, the servos' U
 //! brackets) are flagged with their sizes.
 
+use super::hex_colour;
 use nalgebra::Vector3;
 use pulvinus_common::catalogue::Part;
 use pulvinus_common::{BodyPlan, ModuleKind};
@@ -81,11 +82,6 @@ fn model_part(kind: ModuleKind) -> Option<(&'static str, String, &'static str)> 
         })
         .collect();
     Some((name, sizes.join("; "), what))
-}
-
-/// `#rrggbb` of a colour.
-fn hex([r, g, b]: [u8; 3]) -> String {
-    format!("#{r:02x}{g:02x}{b:02x}")
 }
 
 /// The build sheet. `title` names the genome; `pictures` are paths
@@ -249,7 +245,7 @@ fn servo_ids(out: &mut String, plan: &BodyPlan) {
                 j.servo_id,
                 m.id,
                 m.state,
-                hex(m.colour)
+                hex_colour(m.colour)
             );
         }
         let _ = writeln!(out);
@@ -285,7 +281,7 @@ fn assembly(out: &mut String, plan: &BodyPlan, pictures: &Pictures) {
             m.id,
             m.kind,
             m.state,
-            hex(m.colour),
+            hex_colour(m.colour),
             face,
             face_name,
             parent.id,

@@ -10,3 +10,16 @@ pub mod build_sheet;
 pub mod png;
 pub mod render;
 pub mod urdf;
+
+/// `#rrggbb` of a colour, as SVG, HTML and Markdown write it.
+pub(crate) fn hex_colour([r, g, b]: [u8; 3]) -> String {
+    format!("#{r:02x}{g:02x}{b:02x}")
+}
+
+/// Text made safe inside SVG and HTML.
+pub(crate) fn escape(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}

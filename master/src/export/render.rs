@@ -17,6 +17,7 @@
 //! paints them correctly but in rare cyclic arrangements; the renderer
 //! reports the pixel positions of what it drew so tests can look there.
 
+use super::hex_colour;
 use nalgebra::{Point3, Vector3};
 use pulvinus_common::BodyPlan;
 use pulvinus_common::geometry::Obb;
@@ -118,10 +119,6 @@ fn shade(colour: [u8; 3], normal: &Vector3<f64>) -> [u8; 3] {
     colour.map(|c| (c as f64 * k).round().clamp(0.0, 255.0) as u8)
 }
 
-fn rgb(c: [u8; 3]) -> String {
-    format!("#{:02x}{:02x}{:02x}", c[0], c[1], c[2])
-}
-
 /// Draws `plan` with its joints at `angles`, the light where it is at
 /// `light_time` of an episode of `episode` s.
 pub fn render(plan: &BodyPlan, angles: &[f64], light_time: f64, episode: f64) -> Picture {
@@ -206,7 +203,7 @@ fn draw(
         "<rect width=\"{}\" height=\"{}\" fill=\"{}\"/>",
         frame.width,
         frame.height,
-        rgb(BACKGROUND)
+        hex_colour(BACKGROUND)
     );
     for f in polygons {
         draw_face(&mut svg, f, frame);
@@ -339,7 +336,7 @@ fn draw_face(svg: &mut String, f: &Face, frame: &Frame) {
         })
         .collect();
     let (stroke, stroke_width) = if f.outlined {
-        (rgb(NEW_MODULE), 3.0)
+        (hex_colour(NEW_MODULE), 3.0)
     } else {
         ("#2b2b2b".to_string(), 0.8)
     };
@@ -347,7 +344,7 @@ fn draw_face(svg: &mut String, f: &Face, frame: &Frame) {
         svg,
         "<polygon points=\"{}\" fill=\"{}\" fill-opacity=\"{}\" stroke=\"{stroke}\" stroke-width=\"{stroke_width}\" stroke-linejoin=\"round\"/>",
         points.join(" "),
-        rgb(f.fill),
+        hex_colour(f.fill),
         f.opacity
     );
     if f.panel_grid {
@@ -425,7 +422,7 @@ fn draw_sun(
         let t = if t.is_finite() { t.max(0.0) } else { 0.0 };
         (from.0 + ux * t, from.1 + uy * t)
     };
-    let colour = rgb(SUN_COLOUR);
+    let colour = hex_colour(SUN_COLOUR);
     let _ = writeln!(
         svg,
         "<line x1=\"{:.2}\" y1=\"{:.2}\" x2=\"{:.2}\" y2=\"{:.2}\" stroke=\"{colour}\" stroke-width=\"2\" stroke-dasharray=\"6 5\"/>",
@@ -473,7 +470,7 @@ fn draw_numbers(
         let mean = centres.iter().map(|c| c.coords).sum::<Vector3<f64>>() / centres.len() as f64;
         let (x, y) = frame.to_px(&Point3::from(mean));
         let ring = if annotations.upto == Some(module.id) {
-            rgb(NEW_MODULE)
+            hex_colour(NEW_MODULE)
         } else {
             "#2b2b2b".to_string()
         };
@@ -600,7 +597,7 @@ pub fn face_diagram(kind: pulvinus_common::ModuleKind) -> String {
             svg,
             "<polygon points=\"{}\" fill=\"{}\" fill-opacity=\"0.75\" stroke=\"#333\" stroke-width=\"0.8\"/>",
             pts.join(" "),
-            rgb(*fill)
+            hex_colour(*fill)
         );
     }
     for (label, at, tip, text) in &marks {
@@ -714,9 +711,9 @@ mod tests {
                 .map(|(_, n)| shade(colour, n))
                 .collect();
         assert!(
-            shaded_faces
-                .iter()
-                .any(|c| picture.svg.contains(&format!("fill=\"{}\"", rgb(*c)))),
+            shaded_faces.iter().any(|c| picture
+                .svg
+                .contains(&format!("fill=\"{}\"", hex_colour(*c)))),
             "cube colour {colour:?} drawn"
         );
     }

@@ -14,8 +14,9 @@ use std::path::Path;
 pub const SUMMARY: &str = "summary.json";
 /// The file name of a run's best robot.
 pub const BEST: &str = "best.json";
-/// Largest best.json read (a 17-module robot's is about 20 KB).
-const MAX_BEST_BYTES: u64 = 16 << 20;
+/// Largest summary.json or best.json read (a 17-module robot's best.json
+/// is about 20 KB).
+const MAX_FILE_BYTES: u64 = 16 << 20;
 
 /// Writes `value` as pretty JSON to `path`, atomically.
 pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
@@ -73,7 +74,7 @@ impl Summary {
     /// The summary of the run in `dir`.
     pub fn read(dir: &Path) -> Result<Summary> {
         let path = dir.join(SUMMARY);
-        let text = pulvinus_common::read_text_bounded(&path, MAX_BEST_BYTES)
+        let text = pulvinus_common::read_text_bounded(&path, MAX_FILE_BYTES)
             .with_context(|| format!("reading {}", path.display()))?;
         serde_json::from_str(&text).with_context(|| format!("{} does not parse", path.display()))
     }
@@ -107,7 +108,7 @@ impl BestFile {
     pub fn read(dir: &Path) -> Result<BestFile> {
         let path = dir.join(BEST);
         let text =
-            pulvinus_common::read_text_bounded(&path, MAX_BEST_BYTES).with_context(|| {
+            pulvinus_common::read_text_bounded(&path, MAX_FILE_BYTES).with_context(|| {
                 format!(
                     "reading {}: is {} a run directory with at least one round?",
                     path.display(),

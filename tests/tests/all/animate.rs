@@ -137,12 +137,14 @@ fn the_page_plays_the_episode_in_a_browser() {
             .args(["--env", "stationary"]),
     ))
     .unwrap();
-    let light = evaluated["evaluation"]["light"].as_f64().unwrap();
-    assert!(
-        (last["light"].as_f64().unwrap() - light).abs() < 1e-9,
-        "readout {} against the evaluation's {light}",
-        last["light"]
-    );
+    for part in ["light", "fitness"] {
+        let want = evaluated["evaluation"][part].as_f64().unwrap();
+        assert!(
+            (last[part].as_f64().unwrap() - want).abs() < 1e-9,
+            "readout {part} {} against the evaluation's {want}",
+            last[part]
+        );
+    }
     let page = dir.path().join("robot.html");
     std::fs::write(&page, &text).unwrap();
     // It loads and draws with no script error.
