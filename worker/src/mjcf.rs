@@ -19,6 +19,10 @@
 //!   the base) are `<exclude>`d; friction is the simulator's. The base
 //!   touches nothing (it is fixed, and the simulator filters it out).
 //!
+//! - The servo model's stiffness, damping and per-servo top speed as
+//!   `<custom><numeric>` fields, so that a control sequence (the episode's
+//!   targets) can be replayed from the file alone.
+//!
 //! Written by hand: the schema needed is small and every name in it is ours.
 
 use crate::settings::PhysicsSettings;
@@ -131,6 +135,27 @@ pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> Strin
         );
     }
     let _ = writeln!(out, "  </actuator>");
+    // The servo model's parameters, for a script that drives the
+    // actuators from a control sequence (`worker/tools/mujoco_replay.py`):
+    // MuJoCo keeps them as the model's `numeric` fields.
+    let speeds: Vec<String> = plan
+        .joints
+        .iter()
+        .map(|j| j.max_speed.to_string())
+        .collect();
+    let _ = writeln!(out, "  <custom>");
+    let _ = writeln!(
+        out,
+        "    <numeric name=\"servo_stiffness\" data=\"{k}\"/>\n    <numeric name=\"servo_damping\" data=\"{d}\"/>"
+    );
+    if !speeds.is_empty() {
+        let _ = writeln!(
+            out,
+            "    <numeric name=\"servo_max_speed\" data=\"{}\"/>",
+            speeds.join(" ")
+        );
+    }
+    let _ = writeln!(out, "  </custom>");
     let _ = writeln!(out, "</mujoco>");
     out
 }

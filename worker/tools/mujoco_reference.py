@@ -28,6 +28,19 @@ import mujoco
 import numpy as np
 
 
+def servo_ctrl(setpoint, target, top, d_over_k, h, substeps):
+    """One control step of the servo model: the setpoint slews from
+    `setpoint` toward `target` at `top` rad/s, then rests on it. Returns
+    the actuator input of each of the `substeps` MuJoCo steps of length `h`
+    (ctrl = s + (d/k)·ṡ) and the setpoint at the step's end."""
+    # Times of the MuJoCo steps inside one control step, and the one after.
+    ticks = np.arange(substeps + 1)[:, None] * h
+    gap = target - setpoint
+    path = setpoint + np.sign(gap) * np.minimum(top * ticks, np.abs(gap))
+    rate = np.diff(path, axis=0) / h
+    return path[:-1] + d_over_k * rate, path[-1]
+
+
 def run(job):
     model = mujoco.MjModel.from_xml_string(job["mjcf"])
     data = mujoco.MjData(model)
@@ -39,26 +52,18 @@ def run(job):
     actuators = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name) for name in job["joints"]])
     n = len(job["joints"])
     setpoint = np.zeros(n)
-    # Times of the MuJoCo steps inside one control step, and the one after.
-    ticks = np.arange(substeps + 1)[:, None] * h
     angles, contact_steps, largest = [], 0, 0.0
     start = time.perf_counter()
     for targets in job["targets"]:
         angles.append(data.qpos[qpos].tolist())
         target = np.array(targets, dtype=float)
-        # The setpoint's path over this control step: toward the target at
-        # the top speed, then resting on it.
-        gap = target - setpoint
-        path = setpoint + np.sign(gap) * np.minimum(top * ticks, np.abs(gap))
-        rate = np.diff(path, axis=0) / h
-        ctrl = path[:-1] + (d / k) * rate
+        ctrl, setpoint = servo_ctrl(setpoint, target, top, d / k, h, substeps)
         for i in range(substeps):
             data.ctrl[actuators] = ctrl[i]
             mujoco.mj_step(model, data)
             if data.ncon:
                 contact_steps += 1
         largest = max(largest, float(np.abs(data.qpos[qpos]).max(initial=0.0)))
-        setpoint = path[-1]
     return {
         "angles": angles,
         "contact_steps": contact_steps,

@@ -3,11 +3,12 @@
 
 use super::robot::{Conditions, EpisodeFlags, load_and_develop, load_genome, summary};
 use crate::export::{animate, build_sheet, render, urdf};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 use pulvinus_common::develop;
+use pulvinus_common::scenario::Trace;
 use pulvinus_common::text::count;
-use pulvinus_worker::PhysicsSettings;
+use pulvinus_worker::RunOptions;
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -87,6 +88,42 @@ pub struct ExportMjcfArgs {
     /// MuJoCo's time step, s.
     #[arg(long, default_value_t = 1e-4, allow_negative_numbers = true)]
     pub timestep: f64,
+    /// Also write the episode as a control sequence (CSV): per control
+    /// step its time, every servo's target, and the angles pulvinus
+    /// measured. `python3 worker/tools/mujoco_replay.py robot.xml
+    /// controls.csv --view` plays it in MuJoCo's viewer; without --view it
+    /// reports how closely MuJoCo tracks the pulvinus angles.
+    #[arg(long)]
+    pub controls: Option<PathBuf>,
+    #[command(flatten)]
+    pub episode: EpisodeFlags,
+}
+
+/// The episode's control sequence as CSV: `step,time` then each servo's
+/// `target_servo_<id>` and `angle_servo_<id>` (rad), one row per control
+/// step, the angles measured at the step before its targets apply.
+pub fn control_sequence(plan: &pulvinus_common::BodyPlan, trace: &Trace) -> String {
+    use std::fmt::Write as _;
+    let names: Vec<String> = plan
+        .joints
+        .iter()
+        .map(|j| pulvinus_worker::mjcf::joint_name(j.servo_id))
+        .collect();
+    let mut out = String::from("step,time");
+    for prefix in ["target", "angle"] {
+        for name in &names {
+            let _ = write!(out, ",{prefix}_{name}");
+        }
+    }
+    out.push('\n');
+    for s in &trace.steps {
+        let _ = write!(out, "{},{}", s.step, s.time);
+        for v in s.targets.iter().chain(&s.angles) {
+            let _ = write!(out, ",{v}");
+        }
+        out.push('\n');
+    }
+    out
 }
 
 pub fn export_mjcf(args: ExportMjcfArgs) -> Result<()> {
@@ -95,6 +132,8 @@ pub fn export_mjcf(args: ExportMjcfArgs) -> Result<()> {
         out,
         conditions,
         timestep,
+        controls,
+        episode,
     } = args;
     anyhow::ensure!(
         timestep.is_finite() && timestep > 0.0 && timestep <= 0.05,
@@ -102,11 +141,24 @@ pub fn export_mjcf(args: ExportMjcfArgs) -> Result<()> {
     );
     let (loaded, stored) = load_genome(&genome)?;
     let (env, caps) = conditions.for_genome(&genome, stored.as_ref())?;
+    let (scenario, physics) = episode.resolve(stored.as_ref(), env, caps)?;
     let plan = develop(&loaded, env, &caps)?;
-    let physics = stored.map_or_else(PhysicsSettings::default, |s| s.physics);
     let mjcf = pulvinus_worker::mjcf::mjcf(&plan, &physics, timestep);
     pulvinus_common::write_file(&out, mjcf.as_bytes())?;
     eprintln!("{}: {}", out.display(), summary(&plan));
+    if let Some(controls) = controls {
+        let outcome = pulvinus_worker::run(&plan, &scenario, &physics, RunOptions { trace: true });
+        let trace = outcome.trace.context("the simulator returned no trace")?;
+        pulvinus_common::write_file(&controls, control_sequence(&plan, &trace).as_bytes())?;
+        eprintln!(
+            "{}: {} control steps of {} s; fitness {:.4} ({})",
+            controls.display(),
+            trace.steps.len(),
+            scenario.control_period,
+            outcome.evaluation.fitness,
+            outcome.evaluation.status.name()
+        );
+    }
     Ok(())
 }
 

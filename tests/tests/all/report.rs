@@ -317,6 +317,95 @@ fn an_exported_mjcf_loads_in_mujoco_with_one_actuator_per_servo() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--timestep"));
 }
 
+/// The episode's control sequence, replayed by the documented script in
+/// MuJoCo on the exported model, tracks the angles pulvinus measured: the
+/// same servo model and the same physics, run by an engine we did not write.
+#[test]
+fn an_exported_episode_replayed_in_mujoco_tracks_the_pulvinus_trace() {
+    let dir = tempfile::tempdir().unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../worker/tools/mujoco_replay.py");
+    // Robots of 8 and 5 servos that move (seeds 2 and 3 of `genome random`).
+    for seed in ["2", "3"] {
+        let genome = dir.path().join(format!("g{seed}.json"));
+        run_ok(
+            master()
+                .args(["genome", "random", "--seed", seed, "--out"])
+                .arg(&genome),
+        );
+        let (mjcf, controls) = (
+            dir.path().join("robot.xml"),
+            dir.path().join("controls.csv"),
+        );
+        run_ok(
+            master()
+                .arg("export-mjcf")
+                .arg(&genome)
+                .args(["--env", "stationary", "-o"])
+                .arg(&mjcf)
+                .arg("--controls")
+                .arg(&controls),
+        );
+        let plan: serde_json::Value = serde_json::from_str(&run_ok(
+            master()
+                .arg("develop")
+                .arg(&genome)
+                .args(["--env", "stationary"]),
+        ))
+        .unwrap();
+        let servos = plan["joints"].as_array().unwrap().len();
+        let table = std::fs::read_to_string(&controls).unwrap();
+        let header: Vec<&str> = table.lines().next().unwrap().split(',').collect();
+        assert_eq!(header.len(), 2 + 2 * servos, "{header:?}");
+        assert_eq!(table.lines().count(), 101, "a row per control step");
+        let seen: serde_json::Value = serde_json::from_str(&run_ok(
+            std::process::Command::new("python3")
+                .arg(&script)
+                .arg(&mjcf)
+                .arg(&controls)
+                .arg("--json"),
+        ))
+        .unwrap();
+        let tracked = seen["servos"].as_array().unwrap();
+        assert_eq!(tracked.len(), servos);
+        // Servos move by tens of degrees; MuJoCo follows within a fraction
+        // of one (measured: 0.08° RMS at most over these robots).
+        let moved: f64 = table
+            .lines()
+            .skip(1)
+            .map(|row| {
+                row.split(',')
+                    .nth(2 + servos)
+                    .unwrap()
+                    .parse::<f64>()
+                    .unwrap()
+                    .abs()
+            })
+            .fold(0.0, f64::max);
+        assert!(
+            moved.to_degrees() > 5.0,
+            "servo 1 hardly moved: {moved} rad"
+        );
+        for t in tracked {
+            let (rms, largest) = (
+                t["rms_degrees"].as_f64().unwrap(),
+                t["max_degrees"].as_f64().unwrap(),
+            );
+            assert!(rms < 0.5 && largest < 2.0, "seed {seed}: {t}");
+        }
+    }
+    // A file that is not a control sequence is refused, naming it.
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(&bad, "time,x\n1,2\n").unwrap();
+    let out = std::process::Command::new("python3")
+        .arg(&script)
+        .arg(dir.path().join("robot.xml"))
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a control sequence"));
+}
+
 /// `examples/analyse.py`, as the README gives it, on a real run: it loads
 /// run.db into pandas, decodes the movement traces (and checks them
 /// against the stored angular movement), and draws the fitness curve.
