@@ -7,6 +7,7 @@
 //! - [`store`]: a run's files (run.db, evaluations.csv, best.json,
 //!   summary.json) and its lock;
 //! - [`analysis`]: reports and statistics;
+//! - [`dashboard`]: the live page of runs (curves, workers, the best robot);
 //! - [`export`]: pictures, URDF and build sheets of a developed robot;
 //! - [`validate`]: the run's best robot on the real robot.
 //!
@@ -15,6 +16,7 @@
 pub mod analysis;
 pub mod cluster;
 pub mod commands;
+pub mod dashboard;
 pub mod evolve;
 pub mod export;
 pub mod store;

@@ -92,7 +92,12 @@ pub fn spawn_announcing(cmd: &mut Command, marker: &str) -> (std::process::Child
         for line in BufReader::new(stderr).lines().map_while(Result::ok) {
             lines.lock().unwrap().push(line.clone());
             if !sent && let Some(rest) = line.split(wanted.as_str()).nth(1) {
-                let address = rest.split_whitespace().next().unwrap_or_default();
+                // `HOST:PORT`, or a URL `http://HOST:PORT/`.
+                let address = rest
+                    .split_whitespace()
+                    .next()
+                    .unwrap_or_default()
+                    .trim_end_matches('/');
                 let port = address
                     .rsplit(':')
                     .next()

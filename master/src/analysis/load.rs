@@ -28,7 +28,7 @@ pub(super) struct RunData {
 }
 
 /// The run directories under `dir`, at most `depth` levels down, in name order.
-fn find_runs(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
+pub fn find_runs(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
     if dir.join(DATABASE).exists() {
         out.push(dir.to_path_buf());
         return Ok(());

@@ -163,7 +163,37 @@ struct WorkerEntry {
     /// The run contexts it was sent (each goes once, before its first task).
     contexts: HashSet<u64>,
     last_seen: Instant,
+    /// Results it sent that were accepted.
+    done: u64,
 }
+
+/// A worker as the dashboard lists it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct WorkerStatus {
+    pub name: String,
+    pub kind: &'static str,
+    pub slots: usize,
+    /// Tasks it holds now (running or held ready).
+    pub holding: usize,
+    /// Results it sent that were accepted.
+    pub done: u64,
+    /// Tasks charged to it (by its name, over reconnections): they took it
+    /// down or it sent an invalid result for them.
+    pub failures: u32,
+    /// Since it was last heard from (a message or a heartbeat), s.
+    pub seconds_since_heard: f64,
+    /// Why it left, for a worker no longer connected.
+    pub left: Option<String>,
+}
+
+/// A worker that left, kept for the dashboard.
+struct Departed {
+    status: WorkerStatus,
+    last_seen: Instant,
+}
+
+/// Departed workers the scheduler remembers, the newest.
+const DEPARTED_KEPT: usize = 64;
 
 /// The scheduler's state.
 #[derive(Default)]
@@ -177,6 +207,10 @@ struct State {
     answers: Vec<Answer>,
     /// Every run context tasks were submitted under, its id its place + 1.
     contexts: Vec<Arc<RunContext>>,
+    /// Tasks charged to each worker identity.
+    charged: HashMap<String, u32>,
+    /// Workers that left, oldest first.
+    departed: VecDeque<Departed>,
 }
 
 impl State {
@@ -324,6 +358,36 @@ impl Scheduler {
         }
     }
 
+    fn status_of(worker: &WorkerEntry, charged: &HashMap<String, u32>) -> WorkerStatus {
+        WorkerStatus {
+            name: worker.name.clone(),
+            kind: worker.kind.name(),
+            slots: worker.slots,
+            holding: worker.leased.len(),
+            done: worker.done,
+            failures: charged.get(&worker.identity).copied().unwrap_or(0),
+            seconds_since_heard: worker.last_seen.elapsed().as_secs_f64(),
+            left: None,
+        }
+    }
+
+    /// The connected workers in the order they joined, then those that
+    /// left (the newest first, at most [`DEPARTED_KEPT`]).
+    pub fn roster(&self) -> Vec<WorkerStatus> {
+        let state = self.lock();
+        let mut ids: Vec<&u64> = state.workers.keys().collect();
+        ids.sort_unstable();
+        let mut out: Vec<WorkerStatus> = ids
+            .into_iter()
+            .map(|w| Self::status_of(&state.workers[w], &state.charged))
+            .collect();
+        out.extend(state.departed.iter().rev().map(|d| WorkerStatus {
+            seconds_since_heard: d.last_seen.elapsed().as_secs_f64(),
+            ..d.status.clone()
+        }));
+        out
+    }
+
     /// Registers a worker that said hello; returns its number.
     pub fn join(
         &self,
@@ -349,6 +413,7 @@ impl Scheduler {
                 leased: HashMap::new(),
                 contexts: HashSet::new(),
                 last_seen: Instant::now(),
+                done: 0,
             },
         );
         w
@@ -474,6 +539,7 @@ impl Scheduler {
             return false;
         };
         entry.failures += 1;
+        *state.charged.entry(identity.to_owned()).or_default() += 1;
         if !entry.failed_by.iter().any(|i| i == identity) {
             entry.failed_by.push(identity.to_owned());
         }
@@ -494,6 +560,7 @@ impl Scheduler {
         let Some(worker) = state.workers.remove(&w) else {
             return false;
         };
+
         // It ran its tasks in the order it was sent them, `slots` at a time:
         // the oldest were running, the rest only held ready, and only a task
         // that was running can have taken the worker down.
@@ -517,6 +584,18 @@ impl Scheduler {
                 requeue.push(task_id);
             }
         }
+        // Listed as it left, its charges for this loss counted.
+        if state.departed.len() == DEPARTED_KEPT {
+            state.departed.pop_front();
+        }
+        state.departed.push_back(Departed {
+            status: WorkerStatus {
+                left: Some(why.to_owned()),
+                holding: 0,
+                ..Self::status_of(&worker, &state.charged)
+            },
+            last_seen: worker.last_seen,
+        });
         if self.closing.load(std::sync::atomic::Ordering::SeqCst) {
             tracing::debug!(worker = worker.name, "worker left: {why}");
         } else {
@@ -652,6 +731,7 @@ impl Scheduler {
                 let seconds = r.seconds;
                 let worker = state.workers.get_mut(&w).expect("present");
                 worker.leased.remove(&task_id);
+                worker.done += 1;
                 let name = worker.name.clone();
                 Self::answer(&mut state, task_id, evaluation, trace, name, seconds);
                 drop(state);
@@ -1015,6 +1095,51 @@ mod tests {
         let state = scheduler.lock();
         assert!(state.tasks.is_empty(), "the round completed");
         assert!(state.answers.iter().all(|a| a.worker == "honest"));
+    }
+
+    /// What the dashboard lists: each worker's tasks done and failures,
+    /// and those that left with why.
+    #[test]
+    fn the_roster_counts_each_worker_s_work_and_failures() {
+        let scheduler = Scheduler::new();
+        let (good, _ig) = join(&scheduler, "good", 2);
+        submit(&scheduler, tasks(0..3));
+        request(&scheduler, good, 2).unwrap();
+        for task in held(&scheduler, good) {
+            send(&scheduler, good, honest(task)).unwrap();
+        }
+        for _ in 0..2 {
+            let (rogue, _ir) = join(&scheduler, "rogue", 1);
+            request(&scheduler, rogue, 1).unwrap();
+            let mut lie = honest(held(&scheduler, rogue)[0]);
+            lie.evaluation.as_mut().unwrap().fitness = 1e300;
+            assert!(send(&scheduler, rogue, lie).is_err());
+        }
+        let roster = scheduler.roster();
+        assert_eq!(roster.len(), 3, "{roster:?}");
+        let first = &roster[0];
+        assert_eq!(
+            (
+                first.name.as_str(),
+                first.kind,
+                first.slots,
+                first.done,
+                first.failures
+            ),
+            ("good", "simulation", 2, 2, 0)
+        );
+        assert!(first.left.is_none() && first.seconds_since_heard < 60.0);
+        for gone in &roster[1..] {
+            assert_eq!(gone.name, "rogue");
+            assert!(
+                gone.left.as_deref().unwrap().contains("invalid result"),
+                "{gone:?}"
+            );
+        }
+        // Charged by name over its reconnections: the newest record says 2.
+        assert_eq!(roster[1].failures, 2);
+        assert_eq!(roster[2].failures, 1);
+        assert_eq!(roster[1].holding, 0);
     }
 
     #[test]

@@ -33,6 +33,12 @@ pub struct ExecArgs {
     /// Evaluate on this many threads of the master instead of worker processes.
     #[arg(long, conflicts_with_all = ["workers", "listen"])]
     pub threads: Option<usize>,
+    /// Serve a live dashboard here, e.g. 127.0.0.1:8080 (open it in a
+    /// browser): the fitness curves, evaluations/s and the time left, the
+    /// workers, and the best robot so far, animated. Anything but a
+    /// loopback address needs --token (open it as http://HOST:PORT/?token=…).
+    #[arg(long, value_name = "ADDRESS")]
+    pub dashboard: Option<std::net::SocketAddr>,
 }
 
 /// A fresh random token for a master that serves only its own local workers.
@@ -57,6 +63,7 @@ pub struct Evaluators {
     runtime: Option<tokio::runtime::Runtime>,
     service: Option<cluster::Service>,
     locals: Option<cluster::LocalWorkers>,
+    dashboard: Option<(crate::dashboard::Dashboard, Option<tokio::runtime::Runtime>)>,
 }
 
 impl ExecArgs {
@@ -137,6 +144,9 @@ impl ExecArgs {
 impl Evaluators {
     /// Threads (`--threads`), or the gRPC service with its local workers.
     pub fn start(args: &ExecArgs) -> Result<Self> {
+        if let Some(address) = args.dashboard {
+            crate::dashboard::check_listen(address, args.token.as_deref())?;
+        }
         let mut execution = run::Execution::default();
         stop_on_signal(execution.stop.clone())?;
         if let Some(t) = args.threads {
@@ -147,6 +157,7 @@ impl Evaluators {
                 runtime: None,
                 service: None,
                 locals: None,
+                dashboard: None,
             });
         }
         args.check()?;
@@ -180,10 +191,47 @@ impl Evaluators {
             runtime: Some(runtime),
             service: Some(service),
             locals,
+            dashboard: None,
         })
     }
 
-    pub fn stop(self) {
+    /// Serves the dashboard of the runs under `roots` if `--dashboard`
+    /// asks for it, on the service's runtime (or a small one of its own
+    /// when evaluations run on threads), with the workers the scheduler
+    /// knows.
+    pub fn show_dashboard(&mut self, args: &ExecArgs, roots: Vec<PathBuf>) -> Result<()> {
+        let Some(address) = args.dashboard else {
+            return Ok(());
+        };
+        let own = match &self.runtime {
+            Some(_) => None,
+            None => Some(
+                tokio::runtime::Builder::new_multi_thread()
+                    .worker_threads(1)
+                    .enable_all()
+                    .build()?,
+            ),
+        };
+        let handle = own
+            .as_ref()
+            .or(self.runtime.as_ref())
+            .expect("a runtime")
+            .handle()
+            .clone();
+        let scheduler = self.service.as_ref().map(|s| s.scheduler.clone());
+        let sources = crate::dashboard::Sources::new(roots, scheduler);
+        let dashboard =
+            crate::dashboard::Dashboard::start(&handle, address, args.token.clone(), sources)?;
+        eprintln!("dashboard at {}", dashboard.url());
+        self.dashboard = Some((dashboard, own));
+        Ok(())
+    }
+
+    pub fn stop(mut self) {
+        if let Some((dashboard, own)) = self.dashboard.take() {
+            dashboard.stop();
+            drop(own);
+        }
         if let Some(runtime) = self.runtime {
             runtime.block_on(async {
                 if let Some(locals) = &self.locals {

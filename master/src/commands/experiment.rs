@@ -61,7 +61,8 @@ pub fn experiment(args: ExperimentArgs) -> Result<()> {
     }
     // Before any worker starts.
     experiment::check_directory(&experiment, &out, add_cells)?;
-    let evaluators = Evaluators::start(&exec)?;
+    let mut evaluators = Evaluators::start(&exec)?;
+    evaluators.show_dashboard(&exec, vec![out.clone()])?;
     let result = experiment::run_grid(&experiment, &out, &evaluators.execution, &cell, add_cells);
     evaluators.stop();
     let finished = result?;

@@ -9,6 +9,7 @@
 //! - [`export`]: `render`, `animate`, `export-urdf`, `export-mjcf`,
 //!   `build-sheet`;
 //! - [`hardware`]: `validate`; [`health`][mod@health]: `health`;
+//! - [`serve`][mod@serve]: `serve` (the dashboard of finished runs);
 //! - [`exec`]: where evaluations run (the flags and what they start).
 
 // The flags' docs are their --help, where <placeholders> are the convention.
@@ -22,6 +23,7 @@ pub mod health;
 pub mod report;
 pub mod robot;
 pub mod run;
+pub mod serve;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -94,6 +96,15 @@ pub enum Command {
     /// panel cap, the paper's Mann–Whitney U tests beside its p-values, and
     /// a picture of each condition's final best robot.
     Report(report::ReportArgs),
+    /// Serve the dashboard of finished runs and experiments in a browser.
+    ///
+    /// One page, on 127.0.0.1:8080 by default: every run under the given
+    /// directories (status, evaluations, best fitness, rate, time left),
+    /// the chosen run's best and mean fitness curves, who made its
+    /// evaluations, and its best robot animated. Runs that another master
+    /// is writing update live, as `master run --dashboard` does for its
+    /// own.
+    Serve(serve::ServeArgs),
     /// Draw a robot in 3D: SVG or PNG, by the output's extension.
     ///
     /// A fixed camera from the front right and above; modules in their genome
@@ -154,6 +165,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
         Command::Validate(args) => hardware::validate(args),
         Command::Health(args) => health::health(args),
         Command::Report(args) => report::report(args),
+        Command::Serve(args) => serve::serve(args),
         Command::Render(args) => export::render(args),
         Command::Animate(args) => export::animate(args),
         Command::ExportUrdf(args) => export::export_urdf(args),

@@ -196,7 +196,8 @@ pub fn run(args: RunArgs) -> Result<()> {
     if !existing {
         eprintln!("{}", announce(&config, &args.out, &args.exec));
     }
-    let evaluators = Evaluators::start(&args.exec)?;
+    let mut evaluators = Evaluators::start(&args.exec)?;
+    evaluators.show_dashboard(&args.exec, vec![args.out.clone()])?;
     let result = if args.resume_existing && existing {
         eprintln!("{} holds a run; resuming it", args.out.display());
         run::resume(&args.out, &evaluators.execution)
@@ -253,7 +254,8 @@ pub fn resume(args: ResumeArgs) -> Result<()> {
         dir.display(),
         count(config.ga.budget, "evaluation")
     );
-    let evaluators = Evaluators::start(&exec)?;
+    let mut evaluators = Evaluators::start(&exec)?;
+    evaluators.show_dashboard(&exec, vec![dir.clone()])?;
     let result = run::resume_with_budget(&dir, &evaluators.execution, evaluations);
     evaluators.stop();
     say_outcome(&result?, &dir)?;

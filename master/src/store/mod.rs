@@ -128,6 +128,14 @@ pub struct RoundSummary {
     pub mean_fitness: f64,
 }
 
+/// What a file that is not a run store (or a damaged one) is called.
+fn not_ours(path: &Path) -> String {
+    format!(
+        "{} is not a pulvinus run database (or it is damaged)",
+        path.display()
+    )
+}
+
 pub struct RunStore {
     conn: Connection,
     dir: PathBuf,
@@ -261,27 +269,8 @@ impl RunStore {
         }
         let conn =
             Connection::open(&path).with_context(|| format!("opening {}", path.display()))?;
-        let not_ours = || {
-            format!(
-                "{} is not a pulvinus run database (or it is damaged)",
-                path.display()
-            )
-        };
-        let app: i32 = conn
-            .query_row("PRAGMA application_id", [], |r| r.get(0))
-            .with_context(not_ours)?;
-        if app != APPLICATION_ID {
-            bail!("{}: application_id {app:#x} is not pulvinus's", not_ours());
-        }
-        let version: i32 = conn
-            .query_row("PRAGMA user_version", [], |r| r.get(0))
-            .with_context(not_ours)?;
-        if version != SCHEMA_VERSION {
-            bail!(
-                "{} has schema version {version}; this master reads version {SCHEMA_VERSION}",
-                path.display()
-            );
-        }
+        Self::check_identity(&conn, &path)?;
+        let not_ours = || not_ours(&path);
         let check: String = conn
             .query_row("PRAGMA quick_check", [], |r| r.get(0))
             .with_context(not_ours)?;
@@ -297,6 +286,50 @@ impl RunStore {
             conn,
             dir: dir.to_owned(),
         })
+    }
+
+    /// Opens a run store only to read it, while its master may be writing
+    /// it (a dashboard polls it): read-only, checking that it is a pulvinus
+    /// store of this schema but not its integrity (a whole-file check on
+    /// every poll would cost more than the reads).
+    pub fn open_read_only(dir: &Path) -> Result<Self> {
+        let path = Self::path(dir);
+        if !path.exists() {
+            bail!("{} holds no run (no {DATABASE})", dir.display());
+        }
+        let conn = Connection::open_with_flags(
+            &path,
+            rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )
+        .with_context(|| format!("opening {} to read", path.display()))?;
+        // A master holds the write lock for a moment each round.
+        conn.busy_timeout(std::time::Duration::from_secs(2))?;
+        Self::check_identity(&conn, &path)?;
+        Ok(RunStore {
+            conn,
+            dir: dir.to_owned(),
+        })
+    }
+
+    /// Refuses a database that is not a pulvinus run store of this schema.
+    fn check_identity(conn: &Connection, path: &Path) -> Result<()> {
+        let not_ours = || not_ours(path);
+        let app: i32 = conn
+            .query_row("PRAGMA application_id", [], |r| r.get(0))
+            .with_context(not_ours)?;
+        if app != APPLICATION_ID {
+            bail!("{}: application_id {app:#x} is not pulvinus's", not_ours());
+        }
+        let version: i32 = conn
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .with_context(not_ours)?;
+        if version != SCHEMA_VERSION {
+            bail!(
+                "{} has schema version {version}; this master reads version {SCHEMA_VERSION}",
+                path.display()
+            );
+        }
+        Ok(())
     }
 
     pub fn config_json(&self) -> Result<String> {
@@ -473,6 +506,33 @@ impl RunStore {
         let rows = stmt.query_map([], |r| {
             Ok((r.get::<_, i64>(0)? as u64, r.get::<_, f64>(1)?))
         })?;
+        Ok(rows.collect::<rusqlite::Result<_>>()?)
+    }
+
+    /// The committed rounds that end after `evaluations` evaluations, in
+    /// order (a fitness curve, read as it grows).
+    pub fn rounds_after(&self, evaluations: u64) -> Result<Vec<RoundSummary>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT round, evaluations, best_fitness, mean_fitness FROM rounds WHERE evaluations > ?1 ORDER BY round",
+        )?;
+        let rows = stmt.query_map(params![evaluations as i64], |r| {
+            Ok(RoundSummary {
+                round: r.get::<_, i64>(0)? as u64,
+                evaluations: r.get::<_, i64>(1)? as u64,
+                best_fitness: r.get(2)?,
+                mean_fitness: r.get(3)?,
+            })
+        })?;
+        Ok(rows.collect::<rusqlite::Result<_>>()?)
+    }
+
+    /// Per worker name, the evaluations it made (cache hits and failures
+    /// under the names the store gives them), the most first.
+    pub fn evaluations_by_worker(&self) -> Result<Vec<(String, u64)>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT worker, COUNT(*) AS n FROM evaluations GROUP BY worker ORDER BY n DESC, worker",
+        )?;
+        let rows = stmt.query_map([], |r| Ok((r.get(0)?, r.get::<_, i64>(1)? as u64)))?;
         Ok(rows.collect::<rusqlite::Result<_>>()?)
     }
 

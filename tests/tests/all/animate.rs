@@ -1,6 +1,7 @@
 //! `master animate` as a user opens it: the page in a real browser
 //! (Debian's chromium, headless), and the GIF decoded frame by frame.
 
+use crate::browser::{self, Image};
 use pulvinus_tests::{master, run, run_ok};
 use std::path::{Path, PathBuf};
 
@@ -57,66 +58,6 @@ fn moving_robot(dir: &Path) -> (PathBuf, String, serde_json::Value) {
     panic!("no random genome of 60 moves");
 }
 
-fn chromium(args: &[&str], page: &Path, fragment: &str) -> std::process::Output {
-    let url = format!("file://{}{fragment}", page.display());
-    std::process::Command::new("chromium")
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--hide-scrollbars",
-            "--window-size=900,760",
-            "--virtual-time-budget=3000",
-        ])
-        .args(args)
-        .arg(&url)
-        .output()
-        .expect("running chromium (deploy/ci/install-test-deps.sh installs it)")
-}
-
-/// A screenshot of the page at `fragment`, as RGBA rows.
-fn screenshot(dir: &Path, page: &Path, fragment: &str, name: &str) -> (u32, u32, Vec<u8>) {
-    let png = dir.join(name);
-    let out = chromium(
-        &[&format!("--screenshot={}", png.display())],
-        page,
-        fragment,
-    );
-    assert!(
-        png.exists(),
-        "chromium wrote no screenshot: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
-    let mut reader = decoder.read_info().unwrap();
-    let mut buf = vec![0; reader.output_buffer_size()];
-    let info = reader.next_frame(&mut buf).unwrap();
-    let rgba: Vec<u8> = match info.color_type {
-        png::ColorType::Rgba => buf[..info.buffer_size()].to_vec(),
-        png::ColorType::Rgb => buf[..info.buffer_size()]
-            .chunks(3)
-            .flat_map(|c| [c[0], c[1], c[2], 255])
-            .collect(),
-        other => panic!("screenshot colour type {other:?}"),
-    };
-    (info.width, info.height, rgba)
-}
-
-/// Pixels that differ between two images of the same size, in rows
-/// `rows` (the canvas, not the readout below it).
-fn differing(
-    a: &(u32, u32, Vec<u8>),
-    b: &(u32, u32, Vec<u8>),
-    rows: std::ops::Range<u32>,
-) -> usize {
-    assert_eq!((a.0, a.1), (b.0, b.1));
-    let w = a.0 as usize;
-    rows.map(|y| y as usize)
-        .flat_map(|y| (0..w).map(move |x| (y * w + x) * 4))
-        .filter(|&i| a.2[i..i + 3] != b.2[i..i + 3])
-        .count()
-}
-
 #[test]
 fn the_page_plays_the_episode_in_a_browser() {
     let dir = tempfile::tempdir().unwrap();
@@ -147,9 +88,8 @@ fn the_page_plays_the_episode_in_a_browser() {
     }
     let page = dir.path().join("robot.html");
     std::fs::write(&page, &text).unwrap();
-    // It loads and draws with no script error.
-    let dom = chromium(&["--dump-dom"], &page, "#t=0.5");
-    let dom = String::from_utf8_lossy(&dom.stdout);
+    // It loads and draws with no script error, and logs nothing.
+    let dom = browser::dom(&browser::file_url(&page, "#t=0.5"), browser::WINDOW);
     assert!(
         dom.contains("data-status=\"ok\""),
         "the page did not draw: {}",
@@ -157,16 +97,24 @@ fn the_page_plays_the_episode_in_a_browser() {
     );
     // Two times apart differ in the canvas, where the robot moved; the
     // same time twice does not.
-    let early = screenshot(dir.path(), &page, "#t=0.5", "early.png");
-    let again = screenshot(dir.path(), &page, "#t=0.5", "again.png");
-    let late = screenshot(dir.path(), &page, "#t=3", "late.png");
+    let shot = |fragment: &str, name: &str| -> Image {
+        browser::screenshot(
+            dir.path(),
+            &browser::file_url(&page, fragment),
+            name,
+            browser::WINDOW,
+        )
+    };
+    let early = shot("#t=0.5", "early.png");
+    let again = shot("#t=0.5", "again.png");
+    let late = shot("#t=3", "late.png");
     let canvas = 80..700;
     assert_eq!(
-        differing(&early, &again, canvas.clone()),
+        browser::differing(&early, &again, 0..u32::MAX, canvas.clone()),
         0,
         "the same time draws the same"
     );
-    let changed = differing(&early, &late, canvas);
+    let changed = browser::differing(&early, &late, 0..u32::MAX, canvas);
     assert!(
         changed > 200,
         "only {changed} pixels of the canvas changed as the robot moved"

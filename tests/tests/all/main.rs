@@ -7,11 +7,15 @@
 //! - [`experiment`]: grids, their manifest, resume;
 //! - [`report`]: reports and the pandas example;
 //! - [`hardware`]: the hardware worker on a virtual bus, validation;
-//! - [`animate`]: the episode's page in a real browser, and its GIF.
+//! - [`animate`]: the episode's page in a real browser, and its GIF;
+//! - [`dashboard`]: `run --dashboard` and `serve` in a real browser;
+//! - [`browser`]: chromium, headless, for the pages above.
 
 mod animate;
+mod browser;
 mod cli;
 mod cluster;
+mod dashboard;
 mod experiment;
 mod hardware;
 mod report;
