@@ -121,19 +121,16 @@ fn a_grid_report_is_self_contained_with_figures_tables_and_robots() {
     assert_eq!(external, 0, "self-contained");
     // In a real browser at a phone's width nothing sticks out sideways.
     assert!(html.contains("name=\"viewport\""));
-    let narrow = std::process::Command::new("chromium")
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--window-size=400,800",
-            "--dump-dom",
-        ])
-        .arg(format!("file://{}", out.join("index.html").display()))
-        .output()
-        .expect("running chromium (deploy/ci/install-test-deps.sh installs it)");
-    let dom = String::from_utf8_lossy(&narrow.stdout);
+    // It logs nothing to the console (browser::dom checks).
+    let dom = crate::browser::dom(
+        &crate::browser::file_url(&out.join("index.html"), ""),
+        (400, 800),
+    );
     assert!(dom.contains("data-fits=\"true\""), "the page fits 400 px");
+    // The box plot shows every seed's robot as a dot: the moving light's
+    // 2 caps × 2 costs × 3 seeds.
+    let boxes = std::fs::read_to_string(out.join("movement-by-cost.svg")).unwrap();
+    assert_eq!(boxes.matches("<circle").count(), 12, "a dot per run");
     for stem in [
         "fitness-costs-solar1",
         "fitness-environments-solar1",
