@@ -5,6 +5,10 @@
 #   docker compose -p pulvinus -f deploy/docker/compose.yaml up --build --scale worker=4
 #   docker compose -p pulvinus -f deploy/docker/compose.yaml exec master master health
 #
+# PULVINUS_EVALUATIONS (default 46 000), PULVINUS_SEED (0) and
+# PULVINUS_WORKERS (the worker service's replicas, 2) set the run; the
+# same with podman-compose, which deploy/ci/test-compose.sh runs for real.
+#
 # The master resumes its run when restarted (--resume-existing); `docker
 # compose stop` sends SIGTERM, which stops it after the current round.
 services:
@@ -18,6 +22,10 @@ services:
       - --out
       - /runs/run
       - --resume-existing
+      - --evaluations
+      - ${PULVINUS_EVALUATIONS:-46000}
+      - --seed
+      - ${PULVINUS_SEED:-0}
       - --workers
       - "0"
       - --listen
@@ -46,7 +54,7 @@ services:
       master:
         condition: service_healthy
     deploy:
-      replicas: 2
+      replicas: ${PULVINUS_WORKERS:-2}
     stop_signal: SIGTERM
     restart: on-failure
 

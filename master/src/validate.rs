@@ -72,7 +72,8 @@ pub fn validate(
         address.port()
     );
     let result = validate_with(runtime.handle(), &service.scheduler, dir, wait);
-    runtime.block_on(service.stop());
+    // Its one task is done (or given up): nothing more for the hardware worker.
+    runtime.block_on(service.stop(true));
     result
 }
 

@@ -5,7 +5,8 @@
 //! the hardware worker share it. A lost connection is retried (with
 //! backoff, for a bounded time), so workers started before their master,
 //! or kept across a master restart, find it; a master's `Shutdown` ends the
-//! worker cleanly.
+//! worker cleanly when the run is over, and is a pause before reconnecting
+//! when only the master is stopping.
 
 use crate::settings::PhysicsSettings;
 use anyhow::{Context, Result, anyhow, bail};
@@ -290,8 +291,8 @@ impl ConnectArgs {
 
 /// Why a session ended.
 enum SessionEnd {
-    /// The master said goodbye.
-    Shutdown(String),
+    /// The master said goodbye: the run is over, or only it is stopping.
+    Shutdown { reason: String, run_over: bool },
 }
 
 /// Resolves on Ctrl-C or SIGTERM.
@@ -376,9 +377,27 @@ async fn serve_until_shutdown(
             backoff = Duration::from_millis(100);
         }
         match outcome {
-            Ok(SessionEnd::Shutdown(reason)) => {
+            Ok(SessionEnd::Shutdown {
+                reason,
+                run_over: true,
+            }) => {
                 tracing::info!(reason, "master shut down; worker exiting");
                 return Ok(());
+            }
+            Ok(SessionEnd::Shutdown {
+                reason,
+                run_over: false,
+            }) => {
+                // A master restarted by compose, systemd or a job script
+                // comes back at the same address: wait for it as for a
+                // lost connection.
+                failing_since = Some(Instant::now());
+                tracing::info!(
+                    reason,
+                    "master stopping; reconnecting for up to {:?}",
+                    options.retry_for
+                );
+                tokio::time::sleep(backoff).await;
             }
             Err(e) => {
                 if e.downcast_ref::<EvaluatorFailed>().is_some() {
@@ -554,7 +573,12 @@ async fn session(
                             bail!("the evaluation threads are gone");
                         }
                     }
-                    wire::master_message::Message::Shutdown(s) => return Ok(SessionEnd::Shutdown(s.reason)),
+                    wire::master_message::Message::Shutdown(s) => {
+                        return Ok(SessionEnd::Shutdown {
+                            reason: s.reason,
+                            run_over: s.run_over,
+                        });
+                    }
                 }
             }
             Some(result) = done_rx.recv() => {

@@ -51,6 +51,9 @@ pub fn joint_name(servo_id: u32) -> String {
     format!("servo_{servo_id}")
 }
 
+/// Panels' colour in the viewer (as `master render` draws them).
+const PANEL_RGB: [u8; 3] = [28, 44, 86];
+
 // Contact bits: robot boxes collide with robot boxes and the environment;
 // panels only with the environment.
 const ROBOT_BIT: u32 = 1;
@@ -86,10 +89,19 @@ pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> Strin
         "  <default>\n    <joint solreflimit=\"{} 1\"/>\n    <geom condim=\"3\" friction=\"{friction} 0 0\" solref=\"{timeconst} {dampratio}\" solimp=\"{low} {high} {width} {mid} 2\"/>\n  </default>",
         2.0 * timestep
     );
+    // Looks only: a lit scene and a light floor for MuJoCo's viewer.
+    let _ = writeln!(
+        out,
+        "  <visual>\n    <headlight ambient=\"0.45 0.45 0.45\" diffuse=\"0.6 0.6 0.6\"/>\n  </visual>"
+    );
     let _ = writeln!(out, "  <worldbody>");
     let _ = writeln!(
         out,
-        "    <geom name=\"floor\" type=\"plane\" size=\"5 5 0.1\" contype=\"{ROBOT_BIT}\" conaffinity=\"{}\"/>",
+        "    <light name=\"sun\" pos=\"0 0 3\" dir=\"0 0 -1\" directional=\"true\"/>"
+    );
+    let _ = writeln!(
+        out,
+        "    <geom name=\"floor\" type=\"plane\" size=\"5 5 0.1\" rgba=\"0.82 0.82 0.8 1\" contype=\"{ROBOT_BIT}\" conaffinity=\"{}\"/>",
         ROBOT_BIT | PANEL_BIT
     );
     for (i, obstacle) in plan.environment.obstacles().iter().enumerate() {
@@ -172,9 +184,16 @@ fn write_geoms(out: &mut String, plan: &BodyPlan, s: usize, indent: &str) {
         } else {
             (ROBOT_BIT, ROBOT_BIT)
         };
+        // The module's colour, as the pictures draw it (looks only).
+        let [r, g, b] = if shape.is_panel {
+            PANEL_RGB
+        } else {
+            plan.modules[shape.module].colour
+        }
+        .map(|c| f64::from(c) / 255.0);
         let _ = writeln!(
             out,
-            "{indent}<geom name=\"m{}_{}\" type=\"box\" size=\"{} {} {}\" {} mass=\"{}\" contype=\"{contype}\" conaffinity=\"{conaffinity}\"/>",
+            "{indent}<geom name=\"m{}_{}\" type=\"box\" size=\"{} {} {}\" {} mass=\"{}\" contype=\"{contype}\" conaffinity=\"{conaffinity}\" rgba=\"{r:.3} {g:.3} {b:.3} 1\"/>",
             shape.module,
             shape.name,
             h.x,

@@ -100,8 +100,9 @@ pub enum ToWorker {
         context_id: u64,
         genome: Arc<Genome>,
     },
-    /// The run is over: leave.
-    Shutdown(String),
+    /// The master is going: leave, for good if the run is over, or to
+    /// reconnect for a while if only this master is stopping.
+    Shutdown { reason: String, run_over: bool },
 }
 
 /// What a worker sends the scheduler (the service takes it off the wire).
@@ -660,12 +661,15 @@ impl Scheduler {
     }
 
     /// Tells every worker to leave.
-    pub fn shutdown(&self, reason: &str) {
+    pub fn shutdown(&self, reason: &str, run_over: bool) {
         self.closing
             .store(true, std::sync::atomic::Ordering::SeqCst);
         let state = self.lock();
         for w in state.workers.values() {
-            let _ = w.sender.try_send(ToWorker::Shutdown(reason.into()));
+            let _ = w.sender.try_send(ToWorker::Shutdown {
+                reason: reason.into(),
+                run_over,
+            });
         }
     }
 
@@ -882,7 +886,7 @@ mod tests {
                     context_id,
                     ..
                 } => got.push(format!("T{task_id}@{context_id}")),
-                ToWorker::Shutdown(_) => {}
+                ToWorker::Shutdown { .. } => {}
             }
         }
         got

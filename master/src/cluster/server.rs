@@ -137,9 +137,17 @@ pub async fn serve(listen: Listen, token: String) -> Result<Service> {
 }
 
 impl Service {
-    /// Says goodbye to the workers and stops serving.
-    pub async fn stop(self) {
-        self.scheduler.shutdown("the run is over");
+    /// Says goodbye to the workers and stops serving: for good if the
+    /// run is over, else so that they reconnect to a restarted master.
+    pub async fn stop(self, run_over: bool) {
+        self.scheduler.shutdown(
+            if run_over {
+                "the run is over"
+            } else {
+                "the master is stopping before the run is over"
+            },
+            run_over,
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
         let _ = self.shutdown.send(true);
         for server in self.servers {

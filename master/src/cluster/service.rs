@@ -186,8 +186,8 @@ async fn forward(
                 genome: Some(wire::Genome::from(&*genome)),
                 context_id,
             }),
-            ToWorker::Shutdown(reason) => {
-                wire::master_message::Message::Shutdown(wire::Shutdown { reason })
+            ToWorker::Shutdown { reason, run_over } => {
+                wire::master_message::Message::Shutdown(wire::Shutdown { reason, run_over })
             }
         };
         if tx.send(Ok(task_message(m))).await.is_err() {

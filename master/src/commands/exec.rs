@@ -227,7 +227,10 @@ impl Evaluators {
         Ok(())
     }
 
-    pub fn stop(mut self) {
+    /// Stops the workers and the service: for good if `run_over`, else
+    /// remote workers keep trying to reconnect (a restarted master, as
+    /// under compose or systemd, finds them again).
+    pub fn stop(mut self, run_over: bool) {
         if let Some((dashboard, own)) = self.dashboard.take() {
             dashboard.stop();
             drop(own);
@@ -238,7 +241,7 @@ impl Evaluators {
                     locals.begin_stop();
                 }
                 if let Some(service) = self.service {
-                    service.stop().await;
+                    service.stop(run_over).await;
                 }
                 if let Some(locals) = self.locals {
                     locals.stop().await;

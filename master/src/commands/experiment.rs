@@ -64,13 +64,13 @@ pub fn experiment(args: ExperimentArgs) -> Result<()> {
     let mut evaluators = Evaluators::start(&exec)?;
     evaluators.show_dashboard(&exec, vec![out.clone()])?;
     let result = experiment::run_grid(&experiment, &out, &evaluators.execution, &cell, add_cells);
-    evaluators.stop();
-    let finished = result?;
     let wanted = if cell.is_empty() {
         cells.len()
     } else {
         cell.len()
     };
+    evaluators.stop(result.as_ref().is_ok_and(|finished| *finished == wanted));
+    let finished = result?;
     eprintln!("{finished} of {wanted} runs complete in {}", out.display());
     if finished < wanted {
         eprintln!(

@@ -152,6 +152,13 @@ fn say_outcome(summary: &Summary, dir: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
+/// Whether a run ended complete (its workers may then leave for good).
+fn is_complete(result: &Result<Summary>) -> bool {
+    result
+        .as_ref()
+        .is_ok_and(|s| s.status == RunStatus::Complete)
+}
+
 pub fn run(args: RunArgs) -> Result<()> {
     let (environment, caps) = args.conditions.fresh()?;
     let config = run::RunConfig {
@@ -219,7 +226,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
         _ => None,
     };
-    evaluators.stop();
+    evaluators.stop(is_complete(&result));
     say_outcome(&result?, &args.out)?;
     if let Some(validation) = validation {
         super::hardware::print_validation(&validation?)?;
@@ -257,7 +264,7 @@ pub fn resume(args: ResumeArgs) -> Result<()> {
     let mut evaluators = Evaluators::start(&exec)?;
     evaluators.show_dashboard(&exec, vec![dir.clone()])?;
     let result = run::resume_with_budget(&dir, &evaluators.execution, evaluations);
-    evaluators.stop();
+    evaluators.stop(is_complete(&result));
     say_outcome(&result?, &dir)?;
     Ok(())
 }

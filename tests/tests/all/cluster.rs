@@ -720,6 +720,100 @@ fn remote_workers_can_use_tls() {
     assert_eq!(rows(&secure), whole_rows);
 }
 
+/// A master stopped before its run is over (SIGTERM, as compose or
+/// systemd restart it) tells its workers to wait, not to leave: a remote
+/// worker reconnects to the resumed master at the same address, the run
+/// completes on it alone, identical to the run never stopped, and only then
+/// does the worker leave.
+#[test]
+fn a_remote_worker_waits_for_a_restarted_master() {
+    let dir = tempfile::tempdir().unwrap();
+    const LONGER: [&str; 9] = [
+        "run",
+        "--env",
+        "moving",
+        "--evaluations",
+        "1200",
+        "--population",
+        "24",
+        "--seed",
+        "3",
+    ];
+    let whole = dir.path().join("whole");
+    run_ok(
+        master()
+            .args(LONGER)
+            .args(["--threads", "2", "--out"])
+            .arg(&whole),
+    );
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let address = format!("127.0.0.1:{port}");
+    let out = dir.path().join("restarted");
+    let serve = ["--workers", "0", "--listen", &address, "--token", "sesame"];
+    let (mut first, _, log) = spawn_announcing(
+        master().args(LONGER).args(serve).arg("--out").arg(&out),
+        "serving workers at ",
+    );
+    let mut worker = std::process::Command::new(binary("worker"))
+        .args([
+            "--master",
+            &format!("http://{address}"),
+            "--token",
+            "sesame",
+        ])
+        .args(["--name", "patient", "--retry-seconds", "60"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    assert!(wait_for_line(&log, Duration::from_secs(60), |l| l
+        .contains("worker joined")));
+    let committed = || {
+        std::fs::read_to_string(out.join("summary.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|s| s["evaluations"].as_u64())
+            .unwrap_or(0)
+    };
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while committed() < 96 {
+        assert!(Instant::now() < deadline, "the run did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    signal(&first, "-TERM");
+    assert!(wait_for(&mut first, Duration::from_secs(60)).success());
+    let stopped_at = committed();
+    assert!(stopped_at < 1200, "the run ended before it was stopped");
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(
+        worker.try_wait().unwrap().is_none(),
+        "the worker left with a master that was only stopping"
+    );
+    let mut second = master()
+        .arg("resume")
+        .arg(&out)
+        .args(serve)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    assert!(
+        wait_for(&mut second, Duration::from_secs(180)).success(),
+        "the resumed master's run, on the worker that waited for it"
+    );
+    assert!(
+        wait_for(&mut worker, Duration::from_secs(30)).success(),
+        "the worker left once the run was over"
+    );
+    same_rows(
+        &rows(&out),
+        &rows(&whole),
+        &format!("stopped at {stopped_at}, resumed"),
+    );
+}
+
 #[test]
 fn sigterm_makes_a_worker_leave_at_once() {
     let dir = tempfile::tempdir().unwrap();

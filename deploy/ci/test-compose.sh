@@ -1,0 +1,150 @@
+#!/bin/bash
+# The compose cluster, run for real: deploy/docker/compose.yaml brought up
+# with podman-compose (a master and 3 workers, a token, a short run), then
+#   - `master health` passes inside the master's container;
+#   - a worker container is stopped mid-run, and the run goes on;
+#   - the master container is restarted mid-run, and resumes its run
+#     (--resume-existing), its workers rejoining;
+#   - the run completes with evaluations identical to the same run made
+#     without containers;
+#   - everything is taken down: containers, the volume, the network (also
+#     when a check fails).
+#
+# No registry is reachable from the test machines, so the image's base is
+# made here: a minimal Debian (debootstrap, from the machine's own apt
+# source) imported as localhost/pulvinus-base:bookworm (kept as a cache),
+# and the image is the Dockerfile's `prebuilt` target with the host's
+# binaries. Podman runs with runc and cgroupfs (crun and systemd cgroups
+# are refused on these machines), set in a containers.conf of its own.
+#
+#   deploy/ci/test-compose.sh        (needs root; PULVINUS_BIN: the binaries, default target/debug)
+set -euo pipefail
+root=$(cd "$(dirname "$0")/../.." && pwd)
+bin=${PULVINUS_BIN:-$root/target/debug}
+work=$(mktemp -d /tmp/pulvinus-compose.XXXXXX)
+project=pulvinus-ci-$$
+base=localhost/pulvinus-base:bookworm
+image=localhost/pulvinus:latest
+budget=4600 # 50 rounds of 92
+token=$(od -An -N16 -tx1 /dev/urandom | tr -d ' \n')
+master=${project}_master_1
+started=$(date +%s)
+
+say() { echo "test-compose: $*"; }
+
+if ! command -v podman-compose >/dev/null || ! command -v runc >/dev/null || ! command -v debootstrap >/dev/null; then
+    say "installing podman, runc, podman-compose and debootstrap"
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q podman runc podman-compose debootstrap >/dev/null
+fi
+
+export CONTAINERS_CONF=$work/containers.conf
+cat >"$CONTAINERS_CONF" <<'EOF'
+[containers]
+default_ulimits = []
+
+[engine]
+cgroup_manager = "cgroupfs"
+runtime = "runc"
+EOF
+
+compose() {
+    PULVINUS_TOKEN=$token PULVINUS_EVALUATIONS=$budget PULVINUS_SEED=0 PULVINUS_WORKERS=3 \
+        podman-compose -p "$project" -f "$root/deploy/docker/compose.yaml" "$@"
+}
+
+cleanup() {
+    local status=$?
+    if ((status != 0)); then
+        say "FAILED; the master container's last lines:"
+        podman logs "$master" 2>&1 | tail -25 || true
+    fi
+    compose down -v >/dev/null 2>&1 || true
+    podman ps -aq --filter "label=io.podman.compose.project=$project" | xargs -r podman rm -f >/dev/null 2>&1 || true
+    podman volume ls -q --filter "label=io.podman.compose.project=$project" | xargs -r podman volume rm -f >/dev/null 2>&1 || true
+    podman network rm -f "${project}_default" >/dev/null 2>&1 || true
+    podman rmi -f "$image" >/dev/null 2>&1 || true
+    rm -rf "$root/deploy/docker/bin" "$work"
+    exit "$status"
+}
+trap cleanup EXIT
+
+# The base image, from the machine's own Debian mirror.
+if ! podman image exists "$base"; then
+    mirror=$(sed -n 's/^URIs: *//p' /etc/apt/sources.list.d/debian.sources 2>/dev/null | head -1)
+    mirror=${mirror:-http://deb.debian.org/debian}
+    say "making the base image $base (debootstrap from $mirror)"
+    debootstrap --variant=minbase bookworm "$work/rootfs" "$mirror" >"$work/debootstrap.log" 2>&1 ||
+        { tail -20 "$work/debootstrap.log"; exit 1; }
+    tar -C "$work/rootfs" -c . | podman import - "$base" >/dev/null
+    rm -rf "$work/rootfs"
+fi
+
+# The image: the Dockerfile's runtime with the host's binaries.
+install -d "$root/deploy/docker/bin"
+install -m 0755 -t "$root/deploy/docker/bin" "$bin/master" "$bin/worker" "$bin/hardware-worker"
+podman build -q -f "$root/deploy/docker/Dockerfile" --target prebuilt \
+    --build-arg "RUNTIME_IMAGE=$base" -t "$image" "$root" >/dev/null
+say "built $image"
+
+# The same run without containers.
+"$bin/master" run --threads 2 --evaluations "$budget" --seed 0 --out "$work/reference" >/dev/null 2>&1
+
+compose up -d >"$work/up.log" 2>&1 || { cat "$work/up.log"; exit 1; }
+volume=$(podman volume inspect "${project}_runs" --format '{{.Mountpoint}}')
+run=$volume/run
+
+# Evaluations the containerised run has committed.
+committed() {
+    python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["evaluations"])' "$run/summary.json" 2>/dev/null || echo 0
+}
+# Waits until `committed` reaches $1 (at most $2 s).
+wait_for() {
+    local deadline=$(($(date +%s) + $2))
+    until (($(committed) >= $1)); do
+        (($(date +%s) < deadline)) || { say "the run did not reach $1 evaluations (at $(committed))"; exit 1; }
+        sleep 0.2
+    done
+}
+
+deadline=$(($(date +%s) + 120))
+until health=$(podman exec "$master" master health --url http://127.0.0.1:50051 2>&1); do
+    (($(date +%s) < deadline)) || { say "master health never passed: $health"; exit 1; }
+    sleep 1
+done
+say "master health inside the container: $health"
+
+wait_for $((budget / 5)) 300
+podman stop -t 10 "${project}_worker_1" >/dev/null
+at=$(committed)
+say "stopped ${project}_worker_1 at $at evaluations"
+wait_for $((at + 3 * 92)) 300
+say "the run went on without it: $(committed) evaluations"
+
+wait_for $((budget / 2)) 300
+at=$(committed)
+podman restart -t 60 "$master" >/dev/null
+say "restarted the master container at $at evaluations"
+deadline=$(($(date +%s) + 600))
+until [[ "$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["status"])' "$run/summary.json" 2>/dev/null)" == complete ]]; do
+    (($(date +%s) < deadline)) || { say "the run did not complete (at $(committed))"; exit 1; }
+    sleep 0.5
+done
+podman logs "$master" 2>&1 | grep -q "holds a run; resuming it" || { say "the restarted master did not resume"; exit 1; }
+say "the restarted master resumed; the run is complete: $(committed) evaluations"
+
+# The deterministic columns (all but worker, seconds and reason).
+if ! diff <(cut -d, -f1-16 "$work/reference/evaluations.csv") <(cut -d, -f1-16 "$run/evaluations.csv") >"$work/diff"; then
+    say "the containerised run differs from the run without containers:"
+    head -5 "$work/diff"
+    exit 1
+fi
+rows=$(($(wc -l <"$run/evaluations.csv") - 1))
+say "its $rows evaluations are identical to the run without containers"
+
+compose down -v >/dev/null 2>&1
+left=$(podman ps -aq --filter "label=io.podman.compose.project=$project" | wc -l)
+volumes=$(podman volume ls -q --filter "label=io.podman.compose.project=$project" | wc -l)
+networks=$(podman network ls -q --filter "name=${project}" | wc -l)
+((left == 0 && volumes == 0 && networks == 0)) ||
+    { say "left behind: $left containers, $volumes volumes, $networks networks"; exit 1; }
+say "passed in $(($(date +%s) - started)) s: down with its volume and network"
