@@ -3,8 +3,9 @@
 # Debian machine: Python packages (ROBOTIS's DynamixelSDK, MuJoCo), and
 # for the deployment checks SLURM with munge
 # (a real one-node cluster runs the job script), systemd-analyze and
-# docker-compose (to validate the unit and compose files offline), and
-# Chromium (pages are checked in a real browser, headless).
+# docker-compose (to validate the unit and compose files offline),
+# podman, runc, podman-compose and debootstrap (the compose cluster is run
+# for real), and Chromium (pages are checked in a real browser, headless).
 # Idempotent; safe to run again.
 set -euo pipefail
 
@@ -25,6 +26,10 @@ command -v docker-compose >/dev/null || missing+=(docker-compose)
 command -v systemd-analyze >/dev/null || missing+=(systemd)
 # The animation's page is checked in a real browser, headless.
 command -v chromium >/dev/null || missing+=(chromium)
+# The compose cluster runs in podman (with runc) on a locally made base.
+for tool in podman runc podman-compose debootstrap; do
+    command -v $tool >/dev/null || missing+=($tool)
+done
 if [[ ${#missing[@]} -gt 0 ]]; then
     apt_install "${missing[@]}"
 fi

@@ -47,6 +47,15 @@ cgroup_manager = "cgroupfs"
 runtime = "runc"
 EOF
 
+# Down: podman-compose 1.0.3's `down -v` leaves the containers' anonymous
+# volumes (the image's VOLUME /runs in every worker) and the network, so
+# they go here too.
+down() {
+    podman ps -aq --filter "label=io.podman.compose.project=$project" | xargs -r podman rm -f -v >/dev/null 2>&1 || true
+    compose down -v >/dev/null 2>&1 || true
+    podman network rm -f "${project}_default" >/dev/null 2>&1 || true
+}
+
 compose() {
     PULVINUS_TOKEN=$token PULVINUS_EVALUATIONS=$budget PULVINUS_SEED=0 PULVINUS_WORKERS=3 \
         podman-compose -p "$project" -f "$root/deploy/docker/compose.yaml" "$@"
@@ -57,11 +66,13 @@ cleanup() {
     if ((status != 0)); then
         say "FAILED; the master container's last lines:"
         podman logs "$master" 2>&1 | tail -25 || true
+        for w in 1 2 3; do
+            say "worker $w's last lines:"
+            podman logs "${project}_worker_$w" 2>&1 | grep -v 'level=error' | tail -5 || true
+        done
     fi
-    compose down -v >/dev/null 2>&1 || true
-    podman ps -aq --filter "label=io.podman.compose.project=$project" | xargs -r podman rm -f >/dev/null 2>&1 || true
+    down
     podman volume ls -q --filter "label=io.podman.compose.project=$project" | xargs -r podman volume rm -f >/dev/null 2>&1 || true
-    podman network rm -f "${project}_default" >/dev/null 2>&1 || true
     podman rmi -f "$image" >/dev/null 2>&1 || true
     rm -rf "$root/deploy/docker/bin" "$work"
     exit "$status"
@@ -89,6 +100,7 @@ say "built $image"
 # The same run without containers.
 "$bin/master" run --threads 2 --evaluations "$budget" --seed 0 --out "$work/reference" >/dev/null 2>&1
 
+volumes_before_up=$(podman volume ls -q | sort)
 compose up -d >"$work/up.log" 2>&1 || { cat "$work/up.log"; exit 1; }
 volume=$(podman volume inspect "${project}_runs" --format '{{.Mountpoint}}')
 run=$volume/run
@@ -124,13 +136,16 @@ wait_for $((budget / 2)) 300
 at=$(committed)
 podman restart -t 60 "$master" >/dev/null
 say "restarted the master container at $at evaluations"
-deadline=$(($(date +%s) + 600))
+deadline=$(($(date +%s) + 300))
 until [[ "$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["status"])' "$run/summary.json" 2>/dev/null)" == complete ]]; do
     (($(date +%s) < deadline)) || { say "the run did not complete (at $(committed))"; exit 1; }
     sleep 0.5
 done
-podman logs "$master" 2>&1 | grep -q "holds a run; resuming it" || { say "the restarted master did not resume"; exit 1; }
-say "the restarted master resumed; the run is complete: $(committed) evaluations"
+podman logs "$master" >"$work/master.log" 2>&1
+grep -q "holds a run; resuming it" "$work/master.log" || { say "the restarted master did not resume"; exit 1; }
+rejoined=$(sed -n '/holds a run; resuming it/,$p' "$work/master.log" | grep -c "worker joined" || true)
+((rejoined == 2)) || { say "$rejoined of the 2 running workers rejoined the restarted master"; exit 1; }
+say "the restarted master resumed, both running workers rejoined; the run is complete: $(committed) evaluations"
 
 # The deterministic columns (all but worker, seconds and reason).
 if ! diff <(cut -d, -f1-16 "$work/reference/evaluations.csv") <(cut -d, -f1-16 "$run/evaluations.csv") >"$work/diff"; then
@@ -141,10 +156,11 @@ fi
 rows=$(($(wc -l <"$run/evaluations.csv") - 1))
 say "its $rows evaluations are identical to the run without containers"
 
-compose down -v >/dev/null 2>&1
+down
 left=$(podman ps -aq --filter "label=io.podman.compose.project=$project" | wc -l)
-volumes=$(podman volume ls -q --filter "label=io.podman.compose.project=$project" | wc -l)
-networks=$(podman network ls -q --filter "name=${project}" | wc -l)
+networks=$(podman network ls -q --filter "name=${project}_" | wc -l)
+# Every volume the cluster made (the named one, the workers' anonymous ones) is gone.
+volumes=$(comm -13 <(echo "$volumes_before_up") <(podman volume ls -q | sort) | grep -c . || true)
 ((left == 0 && volumes == 0 && networks == 0)) ||
     { say "left behind: $left containers, $volumes volumes, $networks networks"; exit 1; }
 say "passed in $(($(date +%s) - started)) s: down with its volume and network"

@@ -2,8 +2,9 @@
 # The whole test suite, as the README gives it and CI runs it: installs the
 # prerequisites, runs `cargo test --workspace` (unit, property, golden and
 # cross-process tests, and the ROBOTIS SDK check of the virtual bus), then
-# the deployment tests: the SLURM job script on a real local SLURM, and the
-# systemd and compose files validated offline. Extra arguments go to cargo
+# the deployment tests: the SLURM job script on a real local SLURM, the
+# systemd and compose files validated offline, and the compose cluster run
+# for real in podman. Extra arguments go to cargo
 # test (e.g. --locked).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -13,3 +14,4 @@ cargo test --workspace "$@"
 # The tests built the binaries (test profile, target/debug).
 PULVINUS_BIN=$PWD/target/debug deploy/slurm/test-local-slurm.sh
 PULVINUS_BIN=$PWD/target/debug deploy/ci/check-deploy.sh
+PULVINUS_BIN=$PWD/target/debug deploy/ci/test-compose.sh

@@ -289,6 +289,16 @@ impl ConnectArgs {
     }
 }
 
+/// How often the connection is pinged, and how long a ping may go
+/// unanswered before the master counts as gone.
+const KEEPALIVE_INTERVAL: Duration = Duration::from_secs(10);
+const KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// How long a master may take to answer the hello: a live one answers at
+/// once, and one that accepted the connection as it went down never will
+/// (the worker then tries again, within its retry period).
+const WELCOME_TIMEOUT: Duration = Duration::from_secs(10);
+
 /// Why a session ended.
 enum SessionEnd {
     /// The master said goodbye: the run is over, or only it is stopping.
@@ -397,7 +407,8 @@ async fn serve_until_shutdown(
                     "master stopping; reconnecting for up to {:?}",
                     options.retry_for
                 );
-                tokio::time::sleep(backoff).await;
+                // Not at once: the stopping master still listens for a moment.
+                tokio::time::sleep(Duration::from_secs(1)).await;
             }
             Err(e) => {
                 if e.downcast_ref::<EvaluatorFailed>().is_some() {
@@ -506,7 +517,12 @@ async fn session(
                 options.master
             )
         })?
-        .connect_timeout(Duration::from_secs(5).min(connect_within));
+        .connect_timeout(Duration::from_secs(5).min(connect_within))
+        // A master whose host vanished (a restarted container's old
+        // address, a cut link) sends no reset: HTTP/2 pings notice it.
+        .http2_keep_alive_interval(KEEPALIVE_INTERVAL)
+        .keep_alive_timeout(KEEPALIVE_TIMEOUT)
+        .keep_alive_while_idle(true);
     if options.tls_ca.is_some() || options.master.starts_with("https://") {
         let Some(ca) = &options.tls_ca else {
             bail!("an https:// master needs --tls-ca: the CA certificate that signed the master's");
@@ -535,9 +551,10 @@ async fn session(
         name: options.name.clone(),
     })))
     .await?;
-    let mut inbound = tokio::time::timeout(connect_within, client.work(ReceiverStream::new(rx)))
+    let answer_within = connect_within.min(WELCOME_TIMEOUT);
+    let mut inbound = tokio::time::timeout(answer_within, client.work(ReceiverStream::new(rx)))
         .await
-        .map_err(|_| anyhow!("the master did not answer within {connect_within:?}"))?
+        .map_err(|_| anyhow!("the master did not answer within {answer_within:?}"))?
         .map_err(anyhow::Error::new)?
         .into_inner();
     let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
