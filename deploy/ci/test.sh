@@ -11,6 +11,8 @@ cd "$(dirname "$0")/../.."
 
 deploy/ci/install-test-deps.sh
 cargo test --workspace "$@"
+# The tests that need root: a cluster of hosts in network namespaces.
+cargo test -p pulvinus-tests --test all "$@" -- --ignored hosts::
 # The tests built the binaries (test profile, target/debug).
 PULVINUS_BIN=$PWD/target/debug deploy/slurm/test-local-slurm.sh
 PULVINUS_BIN=$PWD/target/debug deploy/ci/check-deploy.sh

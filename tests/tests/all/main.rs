@@ -9,6 +9,8 @@
 //! - [`hardware`]: the hardware worker on a virtual bus, validation;
 //! - [`animate`]: the episode's page in a real browser, and its GIF;
 //! - [`dashboard`]: `run --dashboard` and `serve` in a real browser;
+//! - [`hosts`]: a master and three worker hosts in network namespaces,
+//!   one host's link cut mid-run (needs root: `--ignored`);
 //! - [`browser`]: chromium, headless, for the pages above.
 
 mod animate;
@@ -18,5 +20,6 @@ mod cluster;
 mod dashboard;
 mod experiment;
 mod hardware;
+mod hosts;
 mod report;
 mod run;

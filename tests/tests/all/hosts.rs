@@ -1,0 +1,328 @@
+//! A cluster of hosts on a private network: the master in one network
+//! namespace and a worker "host" in each of three others, each host on its
+//! own veth link, connecting over TLS with a token, as machines on a
+//! cluster's network do. Mid-run one host's link is cut: its task is
+//! requeued and the run goes on; the link comes back and the host's worker
+//! rejoins. The run's evaluations are those of the same run in one process.
+//!
+//! It makes namespaces and links, so it needs root: it is `#[ignore]`d in
+//! a plain `cargo test` and run by `deploy/ci/test.sh` (as root) with
+//! `--ignored`. Everything it makes is named after its process id and
+//! removed when it ends, whatever the outcome.
+
+use pulvinus_tests::{Log, binary, master, run_ok, wait_for_line};
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The run: the paper's moving light, long enough to cut a link and
+/// bring it back while it goes.
+const RUN: [&str; 9] = [
+    "run",
+    "--env",
+    "moving",
+    "--evaluations",
+    "5520",
+    "--population",
+    "92",
+    "--seed",
+    "5",
+];
+
+/// The private test network: link k is 10.231.k.0/30, the master 10.231.k.1
+/// and host k 10.231.k.2.
+const SUBNET: &str = "10.231";
+
+fn ip(args: &[&str]) {
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .expect("running ip (iproute2)");
+    assert!(
+        out.status.success(),
+        "ip {}: {} (this test needs root: run it through deploy/ci/test.sh)",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr).trim()
+    );
+}
+
+/// The namespaces and links of one test, removed on drop.
+struct Network {
+    master: String,
+    hosts: Vec<String>,
+}
+
+impl Network {
+    fn new(hosts: usize) -> Network {
+        let id = std::process::id() % 100_000;
+        let net = Network {
+            master: format!("pvm{id}"),
+            hosts: (1..=hosts).map(|k| format!("pvh{k}-{id}")).collect(),
+        };
+        ip(&["netns", "add", &net.master]);
+        ip(&["-n", &net.master, "link", "set", "lo", "up"]);
+        for (k, host) in net.hosts.iter().enumerate().map(|(k, h)| (k + 1, h)) {
+            ip(&["netns", "add", host]);
+            ip(&["-n", host, "link", "set", "lo", "up"]);
+            let (m_end, h_end) = (net.master_end(k), format!("pvh{k}-{id}e"));
+            ip(&[
+                "link",
+                "add",
+                &m_end,
+                "netns",
+                &net.master,
+                "type",
+                "veth",
+                "peer",
+                "name",
+                &h_end,
+                "netns",
+                host,
+            ]);
+            ip(&[
+                "-n",
+                &net.master,
+                "addr",
+                "add",
+                &format!("{SUBNET}.{k}.1/30"),
+                "dev",
+                &m_end,
+            ]);
+            ip(&[
+                "-n",
+                host,
+                "addr",
+                "add",
+                &format!("{SUBNET}.{k}.2/30"),
+                "dev",
+                &h_end,
+            ]);
+            ip(&["-n", &net.master, "link", "set", &m_end, "up"]);
+            ip(&["-n", host, "link", "set", &h_end, "up"]);
+        }
+        net
+    }
+
+    /// The master's end of host k's link.
+    fn master_end(&self, k: usize) -> String {
+        format!("{}l{k}", self.master)
+    }
+
+    /// Cuts host k's link at the master's end, or brings it back.
+    fn set_link(&self, k: usize, up: bool) {
+        ip(&[
+            "-n",
+            &self.master,
+            "link",
+            "set",
+            &self.master_end(k),
+            if up { "up" } else { "down" },
+        ]);
+    }
+
+    /// A command run in namespace `ns`.
+    fn command(ns: &str, program: &Path) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", ns]).arg(program);
+        c
+    }
+}
+
+impl Drop for Network {
+    fn drop(&mut self) {
+        // Deleting a namespace deletes its links; processes in it are
+        // killed by the test before.
+        for ns in self.hosts.iter().chain([&self.master]) {
+            let _ = Command::new("ip").args(["netns", "del", ns]).status();
+        }
+    }
+}
+
+/// Kills a child when dropped (a failing assertion leaves none running).
+struct Reaped(Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts `cmd` with its stderr collected into a log.
+fn logged(mut cmd: Command) -> (Reaped, Log) {
+    let mut child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawning {cmd:?}: {e}"));
+    let stderr = child.stderr.take().unwrap();
+    let log: Log = Default::default();
+    let lines = log.clone();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            lines.lock().unwrap().push(line);
+        }
+    });
+    (Reaped(child), log)
+}
+
+fn committed(dir: &Path) -> u64 {
+    std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|s| s["evaluations"].as_u64())
+        .unwrap_or(0)
+}
+
+fn wait_until(what: &str, within: Duration, done: impl Fn() -> bool) {
+    let deadline = Instant::now() + within;
+    while !done() {
+        assert!(
+            Instant::now() < deadline,
+            "{what} did not happen within {within:?}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// The deterministic columns of evaluations.csv (all but worker, seconds, reason).
+fn rows(dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("evaluations.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').take(16).collect::<Vec<_>>().join(","))
+        .collect()
+}
+
+fn joins(log: &Log, name: &str) -> usize {
+    let tag = format!("worker=\"{name}\"");
+    log.lock()
+        .unwrap()
+        .iter()
+        .filter(|l| l.contains("worker joined") && l.contains(&tag))
+        .count()
+}
+
+#[test]
+#[ignore = "needs root for network namespaces: deploy/ci/test.sh runs it"]
+fn a_cluster_of_hosts_survives_a_cut_link() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole");
+    run_ok(
+        master()
+            .args(RUN)
+            .args(["--threads", "2", "--out"])
+            .arg(&whole),
+    );
+
+    let net = Network::new(3);
+    let key = rcgen::generate_simple_self_signed(vec!["master.test".to_string()]).unwrap();
+    let (cert, private) = (dir.path().join("cert.pem"), dir.path().join("key.pem"));
+    std::fs::write(&cert, key.cert.pem()).unwrap();
+    std::fs::write(&private, key.signing_key.serialize_pem()).unwrap();
+    let out = dir.path().join("cluster");
+    let mut cmd = Network::command(&net.master, &binary("master"));
+    cmd.args(RUN)
+        .args([
+            "--workers",
+            "0",
+            "--listen",
+            "0.0.0.0:50051",
+            "--token",
+            "t0ken",
+        ])
+        .arg("--tls-cert")
+        .arg(&cert)
+        .arg("--tls-key")
+        .arg(&private)
+        .arg("--out")
+        .arg(&out);
+    let (mut master_process, log) = logged(cmd);
+    let mut workers = vec![];
+    for (k, host) in net.hosts.iter().enumerate().map(|(k, h)| (k + 1, h)) {
+        let mut cmd = Network::command(host, &binary("worker"));
+        cmd.args(["--master", &format!("https://{SUBNET}.{k}.1:50051")])
+            .args(["--tls-domain", "master.test", "--token", "t0ken"])
+            .arg("--tls-ca")
+            .arg(&cert)
+            .args(["--name", &format!("host{k}"), "--retry-seconds", "120"]);
+        workers.push(logged(cmd));
+    }
+    for k in 1..=3 {
+        let name = format!("host{k}");
+        assert!(
+            wait_for_line(&log, Duration::from_secs(60), |l| l
+                .contains("worker joined")
+                && l.contains(&format!("worker=\"{name}\""))),
+            "{name} did not join over TLS: {:?}",
+            log.lock().unwrap()
+        );
+    }
+    wait_until("a fifth of the run", Duration::from_secs(300), || {
+        committed(&out) >= 1104
+    });
+    net.set_link(2, false);
+    let cut_at = committed(&out);
+    assert!(
+        wait_for_line(&log, Duration::from_secs(60), |l| l.contains("worker lost")
+            && l.contains("worker=\"host2\"")),
+        "the master did not notice the cut link: {:?}",
+        log.lock().unwrap()
+    );
+    wait_until(
+        "two more rounds without host 2",
+        Duration::from_secs(120),
+        || committed(&out) >= cut_at + 2 * 92,
+    );
+    net.set_link(2, true);
+    wait_until("host 2 rejoining", Duration::from_secs(120), || {
+        joins(&log, "host2") >= 2
+    });
+    let rejoined_at = committed(&out);
+    assert!(rejoined_at < 5520, "the run ended before host 2 came back");
+    let status = {
+        let deadline = Instant::now() + Duration::from_secs(600);
+        loop {
+            if let Some(status) = master_process.0.try_wait().unwrap() {
+                break status;
+            }
+            assert!(Instant::now() < deadline, "the run did not finish");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    };
+    assert!(
+        status.success(),
+        "the master: {status}: {:?}",
+        log.lock().unwrap()
+    );
+    assert_eq!(
+        rows(&out),
+        rows(&whole),
+        "the cluster's run is the one-process run"
+    );
+    // Each host's worker made some of the run, host 2 after its return too.
+    let csv = std::fs::read_to_string(out.join("evaluations.csv")).unwrap();
+    let by = |name: &str| {
+        csv.lines()
+            .filter(|l| l.split(',').nth(16) == Some(name))
+            .count()
+    };
+    for k in 1..=3 {
+        assert!(by(&format!("host{k}")) > 0, "host{k} evaluated nothing");
+    }
+    let late_host2 = csv
+        .lines()
+        .skip(1)
+        .filter(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            f[16] == "host2" && f[0].parse::<u64>().unwrap() >= rejoined_at
+        })
+        .count();
+    assert!(late_host2 > 0, "host 2 did no work after it rejoined");
+    eprintln!(
+        "link of host 2 cut at {cut_at} evaluations, back and rejoined by {rejoined_at}; {} rows identical",
+        csv.lines().count() - 1
+    );
+    drop(workers);
+}
