@@ -387,17 +387,13 @@ async fn serve_until_shutdown(
             backoff = Duration::from_millis(100);
         }
         match outcome {
-            Ok(SessionEnd::Shutdown {
-                reason,
-                run_over: true,
-            }) => {
+            // A worker its master started (watching its stdin) goes with
+            // that master: a restarted master starts workers of its own.
+            Ok(SessionEnd::Shutdown { reason, run_over }) if run_over || options.watch_stdin => {
                 tracing::info!(reason, "master shut down; worker exiting");
                 return Ok(());
             }
-            Ok(SessionEnd::Shutdown {
-                reason,
-                run_over: false,
-            }) => {
+            Ok(SessionEnd::Shutdown { reason, .. }) => {
                 // A master restarted by compose, systemd or a job script
                 // comes back at the same address: wait for it as for a
                 // lost connection.

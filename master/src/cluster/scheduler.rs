@@ -344,13 +344,18 @@ impl Scheduler {
         let mut changes = self.answered.subscribe();
         loop {
             {
+                // Only this caller's: runs sharing the scheduler at once
+                // (a grid's concurrent cells) each collect their own.
                 let mut state = self.lock();
-                let answers = std::mem::take(&mut state.answers);
-                for a in answers {
+                let mut others = Vec::new();
+                for a in std::mem::take(&mut state.answers) {
                     if wanted.contains(&a.task_id) {
                         got.entry(a.task_id).or_insert(a);
+                    } else {
+                        others.push(a);
                     }
                 }
+                state.answers = others;
             }
             if got.len() == wanted.len() {
                 return got;
@@ -1099,6 +1104,32 @@ mod tests {
         let state = scheduler.lock();
         assert!(state.tasks.is_empty(), "the round completed");
         assert!(state.answers.iter().all(|a| a.worker == "honest"));
+    }
+
+    /// Runs sharing the scheduler at once (a grid's concurrent cells) each
+    /// collect their own answers; one's collect never takes another's.
+    #[tokio::test(start_paused = true)]
+    async fn concurrent_collectors_each_get_their_own_answers() {
+        let scheduler = Scheduler::new();
+        let (w, _inbox) = join(&scheduler, "a", 4);
+        submit(&scheduler, tasks(0..2));
+        submit(&scheduler, tasks(100..102));
+        request(&scheduler, w, 4).unwrap();
+        for task in held(&scheduler, w) {
+            send(&scheduler, w, honest(task)).unwrap();
+        }
+        let both =
+            async { tokio::join!(scheduler.collect(&[100, 101]), scheduler.collect(&[0, 1])) };
+        let (second, first) = tokio::time::timeout(Duration::from_secs(60), both)
+            .await
+            .expect("each collect returns with its own answers");
+        let ids = |m: &HashMap<u64, Answer>| {
+            let mut k: Vec<u64> = m.keys().copied().collect();
+            k.sort_unstable();
+            k
+        };
+        assert_eq!(ids(&first), [0, 1]);
+        assert_eq!(ids(&second), [100, 101]);
     }
 
     /// What the dashboard lists: each worker's tasks done and failures,

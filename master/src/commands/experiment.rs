@@ -27,6 +27,12 @@ pub struct ExperimentArgs {
     /// changed budget, population, episode or rate always is.
     #[arg(long)]
     pub add_cells: bool,
+    /// Run this many cells at once over the one worker pool, so that a
+    /// pool with more slots than a population (92) stays busy. Each cell's
+    /// run is the same whatever the number. With --threads each cell gets
+    /// that many threads of its own.
+    #[arg(long, default_value_t = 1, value_name = "K")]
+    pub concurrent_cells: usize,
     #[command(flatten)]
     pub exec: ExecArgs,
 }
@@ -38,8 +44,13 @@ pub fn experiment(args: ExperimentArgs) -> Result<()> {
         dry_run,
         mut cell,
         add_cells,
+        concurrent_cells,
         exec,
     } = args;
+    anyhow::ensure!(
+        concurrent_cells >= 1,
+        "--concurrent-cells {concurrent_cells}: at least 1"
+    );
     cell.sort_unstable();
     cell.dedup();
     let experiment = experiment::Experiment::load(&file)?;
@@ -63,7 +74,14 @@ pub fn experiment(args: ExperimentArgs) -> Result<()> {
     experiment::check_directory(&experiment, &out, add_cells)?;
     let mut evaluators = Evaluators::start(&exec)?;
     evaluators.show_dashboard(&exec, vec![out.clone()])?;
-    let result = experiment::run_grid(&experiment, &out, &evaluators.execution, &cell, add_cells);
+    let result = experiment::run_grid(
+        &experiment,
+        &out,
+        &evaluators.execution,
+        &cell,
+        add_cells,
+        concurrent_cells,
+    );
     let wanted = if cell.is_empty() {
         cells.len()
     } else {

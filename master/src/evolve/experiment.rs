@@ -24,7 +24,8 @@ use pulvinus_common::{Caps, Environment, Variation};
 use pulvinus_worker::PhysicsSettings;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Seeds: a count (0..n) or an explicit list.
 #[derive(Clone, Debug, Deserialize)]
@@ -549,13 +550,16 @@ pub fn check_directory(experiment: &Experiment, out: &Path, add_cells: bool) -> 
 /// in `--dry-run` order: one SLURM array task per cell, say). Returns how
 /// many of the cells run are complete. A directory that holds another
 /// grid is refused (new cells are added when `add_cells`), before anything
-/// runs.
+/// runs. `concurrent` cells run at once over the one backend (a worker
+/// pool larger than a population stays busy); each cell's run is the same
+/// whatever the concurrency.
 pub fn run_grid(
     experiment: &Experiment,
     out: &Path,
     execution: &Execution,
     only: &[usize],
     add_cells: bool,
+    concurrent: usize,
 ) -> Result<usize> {
     let cells = experiment.cells(out);
     if let Some(&bad) = only.iter().find(|&&i| i >= cells.len()) {
@@ -564,6 +568,7 @@ pub fn run_grid(
             cells.len().saturating_sub(1)
         );
     }
+    anyhow::ensure!(concurrent >= 1, "--concurrent-cells must be at least 1");
     check_directory(experiment, out, add_cells)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     crate::store::files::write_json(&out.join(MANIFEST), &Manifest::of(experiment, &cells))?;
@@ -577,46 +582,93 @@ pub fn run_grid(
     let bar = execution
         .progress_bar
         .then(|| crate::evolve::progress::Meter::new(total, "evaluations of the grid"));
-    let mut finished = 0;
-    for (i, cell) in chosen {
-        if execution.stop.load(Ordering::SeqCst) {
-            break;
+    let next = AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
+    let failure: Mutex<Option<anyhow::Error>> = Mutex::new(None);
+    // Each of `concurrent` threads takes the next cell in order until none
+    // is left; a cell's run is the same whatever runs beside it.
+    std::thread::scope(|scope| {
+        for _ in 0..concurrent.min(chosen.len()).max(1) {
+            scope.spawn(|| {
+                loop {
+                    if execution.stop.load(Ordering::SeqCst) {
+                        break;
+                    }
+                    let Some(&(i, cell)) = chosen.get(next.fetch_add(1, Ordering::SeqCst)) else {
+                        break;
+                    };
+                    let inner = Execution {
+                        progress_bar: false,
+                        progress: bar.clone(),
+                        // Cells at once on one pool: tasks numbered apart.
+                        task_base: if concurrent > 1 {
+                            (i as u64 + 1) << 40
+                        } else {
+                            0
+                        },
+                        ..execution.clone()
+                    };
+                    match run_cell(experiment, &cells, i, cell, physics, &inner, bar.as_ref()) {
+                        Ok(true) => {
+                            finished.fetch_add(1, Ordering::SeqCst);
+                        }
+                        Ok(false) => {}
+                        Err(e) => {
+                            // The others stop after their round (resumable).
+                            execution.stop.store(true, Ordering::SeqCst);
+                            failure
+                                .lock()
+                                .unwrap_or_else(|p| p.into_inner())
+                                .get_or_insert(e);
+                            break;
+                        }
+                    }
+                }
+            });
         }
-        let label = format!(
-            "cell {}/{} {} seed {}",
-            i + 1,
-            cells.len(),
-            cell.condition.label(),
-            cell.seed
-        );
-        let inner = Execution {
-            progress_bar: false,
-            progress: bar.clone(),
-            ..execution.clone()
-        };
-        if let Some(bar) = &bar {
-            bar.set_message(label.clone());
-        }
-        let summary = if cell.dir.join(crate::store::DATABASE).exists() {
-            run::resume(&cell.dir, &inner).with_context(|| format!("resuming {label}"))?
-        } else {
-            run::start(&cell.dir, experiment.config(cell, physics)?, &inner)
-                .with_context(|| format!("starting {label}"))?
-        };
-        if summary.status == RunStatus::Complete {
-            finished += 1;
-        }
-        tracing::info!(
-            "{label}: {} ({} evaluations, best fitness {:.4})",
-            summary.status,
-            summary.evaluations,
-            summary.best_fitness
-        );
-    }
+    });
     if let Some(bar) = &bar {
         bar.end(execution.stop.load(Ordering::SeqCst));
     }
-    Ok(finished)
+    if let Some(e) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    Ok(finished.into_inner())
+}
+
+/// Runs (or resumes) cell `i` of the grid; whether it is complete.
+fn run_cell(
+    experiment: &Experiment,
+    cells: &[Cell],
+    i: usize,
+    cell: &Cell,
+    physics: PhysicsSettings,
+    execution: &Execution,
+    bar: Option<&crate::evolve::progress::Meter>,
+) -> Result<bool> {
+    let label = format!(
+        "cell {}/{} {} seed {}",
+        i + 1,
+        cells.len(),
+        cell.condition.label(),
+        cell.seed
+    );
+    if let Some(bar) = bar {
+        bar.set_message(label.clone());
+    }
+    let summary = if cell.dir.join(crate::store::DATABASE).exists() {
+        run::resume(&cell.dir, execution).with_context(|| format!("resuming {label}"))?
+    } else {
+        run::start(&cell.dir, experiment.config(cell, physics)?, execution)
+            .with_context(|| format!("starting {label}"))?
+    };
+    tracing::info!(
+        "{label}: {} ({} evaluations, best fitness {:.4})",
+        summary.status,
+        summary.evaluations,
+        summary.best_fitness
+    );
+    Ok(summary.status == RunStatus::Complete)
 }
 
 #[cfg(test)]

@@ -56,6 +56,11 @@ pub struct Execution {
     /// A bar shared by several runs (an experiment grid): each run adds its
     /// evaluations to it instead of drawing its own.
     pub progress: Option<crate::evolve::progress::Meter>,
+    /// Added to each evaluation's number to make its task's id: runs that
+    /// share one worker pool at once (a grid's concurrent cells) get
+    /// distinct bases, so their tasks never share an id. A single run's
+    /// tasks are its evaluation numbers (base 0).
+    pub task_base: u64,
 }
 
 impl Default for Execution {
@@ -67,6 +72,7 @@ impl Default for Execution {
             progress_bar: std::io::stderr().is_terminal(),
             stop: Arc::new(AtomicBool::new(false)),
             progress: None,
+            task_base: 0,
         }
     }
 }
@@ -139,6 +145,7 @@ fn evaluate_batch(
     config: &RunConfig,
     cache: &mut HashMap<[u8; 32], Evaluation>,
     backend: &dyn Backend,
+    task_base: u64,
 ) -> Vec<Evaluated> {
     let plans: Vec<Result<BodyPlan, String>> = batch
         .iter()
@@ -164,7 +171,7 @@ fn evaluate_batch(
         .filter_map(|&i| {
             let plan = plans[i].as_ref().ok()?;
             Some(Job {
-                id: batch[i].id,
+                id: task_base + batch[i].id,
                 genome: &batch[i].genome,
                 plan,
             })
@@ -409,7 +416,13 @@ fn drive(
             break;
         }
         let batch = ga.ask();
-        let results = evaluate_batch(&batch, &config, &mut cache, execution.backend.as_ref());
+        let results = evaluate_batch(
+            &batch,
+            &config,
+            &mut cache,
+            execution.backend.as_ref(),
+            execution.task_base,
+        );
         let told: Vec<(u64, f64)> = batch
             .iter()
             .zip(&results)

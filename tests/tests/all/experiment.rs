@@ -289,3 +289,52 @@ fn a_changed_experiment_file_is_refused_with_its_differences() {
         "{stderr}"
     );
 }
+
+/// `--concurrent-cells`: cells run at once over one worker pool, each the
+/// same run as when the cells run in turn.
+#[test]
+fn cells_at_once_over_one_pool_are_the_cells_run_in_turn() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("tiny.toml");
+    std::fs::write(&file, GRID).unwrap();
+    let (in_turn, at_once) = (dir.path().join("in-turn"), dir.path().join("at-once"));
+    run_ok(
+        master()
+            .arg("experiment")
+            .arg(&file)
+            .args(["--threads", "2", "--out"])
+            .arg(&in_turn),
+    );
+    let out = master()
+        .arg("experiment")
+        .arg(&file)
+        .args(["--workers", "3", "--concurrent-cells", "4", "--out"])
+        .arg(&at_once)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    // Four cells began before the first ended.
+    let before_first_end = log
+        .lines()
+        .take_while(|l| !l.contains(": complete ("))
+        .filter(|l| l.contains("run started"))
+        .count();
+    assert_eq!(before_first_end, 4, "{log}");
+    let (a, b) = (cells(&in_turn), cells(&at_once));
+    assert_eq!(a.len(), 6);
+    assert_eq!(b.len(), 6);
+    for (a, b) in a.iter().zip(&b) {
+        assert_eq!(a.file_name(), b.file_name());
+        assert_eq!(cell_rows(a), cell_rows(b), "{}", b.display());
+    }
+    let zero = master()
+        .arg("experiment")
+        .arg(&file)
+        .args(["--threads", "1", "--concurrent-cells", "0", "--out"])
+        .arg(dir.path().join("zero"))
+        .output()
+        .unwrap();
+    assert!(!zero.status.success());
+    assert!(String::from_utf8_lossy(&zero.stderr).contains("--concurrent-cells"));
+}
