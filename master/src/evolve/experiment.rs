@@ -697,6 +697,20 @@ mod tests {
         Experiment::load(&path).unwrap()
     }
 
+    /// The files for docs/findings.md are the grids their comments say.
+    #[test]
+    fn the_findings_grids_have_their_stated_shapes() {
+        let dir = Path::new("/nonexistent");
+        let findings = shipped("findings.toml");
+        assert_eq!(findings.conditions().len(), 6);
+        assert_eq!(findings.cells(dir).len(), 72);
+        assert_eq!(findings.evaluations, 46_000);
+        let sweep = shipped("cost-sweep.toml");
+        assert_eq!(sweep.conditions().len(), 27);
+        assert_eq!(sweep.cells(dir).len(), 108);
+        assert_eq!(sweep.evaluations, 9_200);
+    }
+
     #[test]
     fn the_paper_grid_has_the_papers_shape() {
         let e = shipped("paper.toml");
