@@ -25,7 +25,7 @@ work=$(mktemp -d /tmp/pulvinus-compose.XXXXXX)
 project=pulvinus-ci-$$
 base=localhost/pulvinus-base:bookworm
 image=localhost/pulvinus:latest
-budget=4600 # 50 rounds of 92
+budget=9200 # 100 rounds of 92
 token=$(od -An -N16 -tx1 /dev/urandom | tr -d ' \n')
 master=${project}_master_1
 started=$(date +%s)
@@ -41,6 +41,8 @@ export CONTAINERS_CONF=$work/containers.conf
 cat >"$CONTAINERS_CONF" <<'EOF'
 [containers]
 default_ulimits = []
+# Logs in files, readable with `podman logs` also where journald is not running.
+log_driver = "k8s-file"
 
 [engine]
 cgroup_manager = "cgroupfs"
@@ -136,6 +138,15 @@ wait_for $((budget / 2)) 300
 at=$(committed)
 podman restart -t 60 "$master" >/dev/null
 say "restarted the master container at $at evaluations"
+# Both running workers rejoin while the run still goes.
+deadline=$(($(date +%s) + 90))
+rejoined=0
+until ((rejoined == 2)); do
+    (($(date +%s) < deadline)) || { say "$rejoined of the 2 running workers rejoined the restarted master in 90 s"; exit 1; }
+    sleep 0.5
+    rejoined=$(podman logs "$master" 2>&1 | sed -n '/holds a run; resuming it/,$p' | grep -c "worker joined" || true)
+done
+say "both running workers rejoined the restarted master at $(committed) evaluations"
 deadline=$(($(date +%s) + 300))
 until [[ "$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["status"])' "$run/summary.json" 2>/dev/null)" == complete ]]; do
     (($(date +%s) < deadline)) || { say "the run did not complete (at $(committed))"; exit 1; }
@@ -143,9 +154,7 @@ until [[ "$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["sta
 done
 podman logs "$master" >"$work/master.log" 2>&1
 grep -q "holds a run; resuming it" "$work/master.log" || { say "the restarted master did not resume"; exit 1; }
-rejoined=$(sed -n '/holds a run; resuming it/,$p' "$work/master.log" | grep -c "worker joined" || true)
-((rejoined == 2)) || { say "$rejoined of the 2 running workers rejoined the restarted master"; exit 1; }
-say "the restarted master resumed, both running workers rejoined; the run is complete: $(committed) evaluations"
+say "the run is complete: $(committed) evaluations"
 
 # The deterministic columns (all but worker, seconds and reason).
 if ! diff <(cut -d, -f1-16 "$work/reference/evaluations.csv") <(cut -d, -f1-16 "$run/evaluations.csv") >"$work/diff"; then
