@@ -134,3 +134,23 @@ pub fn wait_for_line(
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
 }
+
+/// A run's evaluations.csv without the columns that may differ between
+/// equal runs (worker, seconds, reason): its first 16, header included.
+pub fn deterministic_rows(dir: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("evaluations.csv"))
+        .unwrap_or_else(|e| panic!("reading {}/evaluations.csv: {e}", dir.display()))
+        .lines()
+        .map(|l| l.split(',').take(16).collect::<Vec<_>>().join(","))
+        .collect()
+}
+
+/// The evaluations a run has committed, from its summary.json (0 before
+/// the first round).
+pub fn committed(dir: &std::path::Path) -> u64 {
+    std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|s| s["evaluations"].as_u64())
+        .unwrap_or(0)
+}

@@ -13,12 +13,7 @@ use std::time::{Duration, Instant};
 use tokio_stream::wrappers::ReceiverStream;
 
 fn rows(dir: &Path) -> Vec<String> {
-    // evaluation … panels, and cache_hit: every column but worker, seconds, reason.
-    std::fs::read_to_string(dir.join("evaluations.csv"))
-        .unwrap()
-        .lines()
-        .map(|l| l.split(',').take(16).collect::<Vec<_>>().join(","))
-        .collect()
+    pulvinus_tests::deterministic_rows(dir)
 }
 
 const RUN: [&str; 9] = [
@@ -771,13 +766,7 @@ fn a_remote_worker_waits_for_a_restarted_master() {
         .unwrap();
     assert!(wait_for_line(&log, Duration::from_secs(60), |l| l
         .contains("worker joined")));
-    let committed = || {
-        std::fs::read_to_string(out.join("summary.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .and_then(|s| s["evaluations"].as_u64())
-            .unwrap_or(0)
-    };
+    let committed = || pulvinus_tests::committed(&out);
     let deadline = Instant::now() + Duration::from_secs(60);
     while committed() < 96 {
         assert!(Instant::now() < deadline, "the run did not start");

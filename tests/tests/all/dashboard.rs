@@ -4,6 +4,7 @@
 //! and `master serve` over finished runs, with its token off loopback.
 
 use crate::browser;
+use pulvinus_tests::committed as evaluations;
 use pulvinus_tests::{master, run_ok, spawn_announcing};
 use std::io::{Read, Write};
 use std::path::Path;
@@ -34,15 +35,6 @@ fn get(port: u16, path: &str, headers: &[&str]) -> (u16, String, String) {
         .and_then(|c| c.parse().ok())
         .unwrap_or(0);
     (code, head.to_owned(), body.to_owned())
-}
-
-/// Evaluations the run in `dir` has committed, from its summary.json.
-fn evaluations(dir: &Path) -> u64 {
-    std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|s| s["evaluations"].as_u64())
-        .unwrap_or(0)
 }
 
 /// Waits until the run in `dir` has committed at least `n` evaluations.

@@ -26,11 +26,7 @@ energy_cost = [0.0, 2.0]
 "#;
 
 fn cell_rows(dir: &Path) -> Vec<String> {
-    std::fs::read_to_string(dir.join("evaluations.csv"))
-        .unwrap()
-        .lines()
-        .map(|l| l.split(',').take(16).collect::<Vec<_>>().join(","))
-        .collect()
+    pulvinus_tests::deterministic_rows(dir)
 }
 
 fn cells(out: &Path) -> Vec<std::path::PathBuf> {

@@ -10,7 +10,8 @@
 //! `--ignored`. Everything it makes is named after its process id and
 //! removed when it ends, whatever the outcome.
 
-use pulvinus_tests::{Log, binary, master, run_ok, wait_for_line};
+use pulvinus_tests::deterministic_rows as rows;
+use pulvinus_tests::{Log, binary, committed, master, run_ok, wait_for_line};
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -167,14 +168,6 @@ fn logged(mut cmd: Command) -> (Reaped, Log) {
     (Reaped(child), log)
 }
 
-fn committed(dir: &Path) -> u64 {
-    std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|s| s["evaluations"].as_u64())
-        .unwrap_or(0)
-}
-
 fn wait_until(what: &str, within: Duration, done: impl Fn() -> bool) {
     let deadline = Instant::now() + within;
     while !done() {
@@ -184,15 +177,6 @@ fn wait_until(what: &str, within: Duration, done: impl Fn() -> bool) {
         );
         std::thread::sleep(Duration::from_millis(100));
     }
-}
-
-/// The deterministic columns of evaluations.csv (all but worker, seconds, reason).
-fn rows(dir: &Path) -> Vec<String> {
-    std::fs::read_to_string(dir.join("evaluations.csv"))
-        .unwrap()
-        .lines()
-        .map(|l| l.split(',').take(16).collect::<Vec<_>>().join(","))
-        .collect()
 }
 
 fn joins(log: &Log, name: &str) -> usize {
