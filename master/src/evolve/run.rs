@@ -404,6 +404,11 @@ fn drive(
 ) -> Result<Summary> {
     let started = Instant::now();
     let dir: PathBuf = dir.to_owned();
+    // What earlier processes of this run spent and achieved, so a resumed
+    // run's summary gives the whole run's wall time (a process killed
+    // between summaries loses only the time since its last round).
+    let earlier = Summary::read(&dir).ok();
+    let earlier_seconds = earlier.as_ref().map_or(0.0, |s| s.wall_seconds);
     let (_, stored_hits) = store.counts()?;
     let mut cache_hits = stored_hits;
     let done_at_start = ga.state().evaluations;
@@ -457,6 +462,10 @@ fn drive(
         }
         let elapsed = started.elapsed().as_secs_f64();
         let rate = (ga.state().evaluations - done_at_start) as f64 / elapsed.max(1e-9);
+        let timing = Timing {
+            wall_seconds: earlier_seconds + elapsed,
+            rate,
+        };
         progress.update(
             ga.state().evaluations,
             config.ga.budget,
@@ -469,8 +478,7 @@ fn drive(
             &config,
             best,
             cache_hits,
-            elapsed,
-            rate,
+            timing,
             RunStatus::Running,
             execution,
         )
@@ -478,10 +486,17 @@ fn drive(
     }
     progress.finish(status == RunStatus::Stopped);
     let elapsed = started.elapsed().as_secs_f64();
-    let rate = (ga.state().evaluations - done_at_start) as f64 / elapsed.max(1e-9);
-    let summary = summary_of(
-        &ga, &config, best, cache_hits, elapsed, rate, status, execution,
-    );
+    let evaluated = ga.state().evaluations - done_at_start;
+    let timing = Timing {
+        wall_seconds: earlier_seconds + elapsed,
+        // A process that found the run complete keeps the rate of the one
+        // that evaluated.
+        rate: match (&earlier, evaluated) {
+            (Some(s), 0) => s.evaluations_per_second,
+            _ => evaluated as f64 / elapsed.max(1e-9),
+        },
+    };
+    let summary = summary_of(&ga, &config, best, cache_hits, timing, status, execution);
     summary.write(&dir)?;
     tracing::info!(
         %status,
@@ -531,14 +546,20 @@ fn round_summary(ga: &Ga, round: u64) -> RoundSummary {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// A summary's clock: the whole run's wall time so far, and the rate of
+/// the process that evaluated.
+#[derive(Clone, Copy)]
+struct Timing {
+    wall_seconds: f64,
+    rate: f64,
+}
+
 fn summary_of(
     ga: &Ga,
     config: &RunConfig,
     best: Option<(u64, f64)>,
     cache_hits: u64,
-    elapsed: f64,
-    rate: f64,
+    timing: Timing,
     status: RunStatus,
     execution: &Execution,
 ) -> Summary {
@@ -550,8 +571,8 @@ fn summary_of(
         best_fitness: best.map_or(0.0, |b| b.1),
         best_evaluation: best.map_or(0, |b| b.0),
         cache_hits,
-        wall_seconds: elapsed,
-        evaluations_per_second: rate,
+        wall_seconds: timing.wall_seconds,
+        evaluations_per_second: timing.rate,
         seed: config.seed,
         evaluators: execution.backend.describe(),
         scenario: config.scenario,
@@ -636,6 +657,14 @@ mod tests {
         assert_eq!(stopped.evaluations, 36);
         let resumed = resume(parts.path(), &on(Arc::new(StandIn::default()))).unwrap();
         assert_eq!(resumed.status, RunStatus::Complete);
+        // The summary's clock is the whole run's: the stopped part's time
+        // is kept, and a resume that finds nothing to do changes neither it
+        // nor the rate.
+        assert!(resumed.wall_seconds >= stopped.wall_seconds);
+        let again = resume(parts.path(), &on(Arc::new(StandIn::default()))).unwrap();
+        assert!(again.wall_seconds >= resumed.wall_seconds);
+        assert!(again.wall_seconds < resumed.wall_seconds + 5.0);
+        assert_eq!(again.evaluations_per_second, resumed.evaluations_per_second);
         for file in [crate::store::EVALUATIONS_CSV, crate::store::files::BEST] {
             assert_eq!(
                 std::fs::read(whole.path().join(file)).unwrap(),

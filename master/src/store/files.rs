@@ -56,8 +56,10 @@ pub struct Summary {
     pub best_fitness: f64,
     pub best_evaluation: u64,
     pub cache_hits: u64,
-    /// Wall time of this process's part of the run.
+    /// Wall time of the whole run, summed over the processes that ran it
+    /// (a killed process counts up to its last committed round).
     pub wall_seconds: f64,
+    /// Evaluations per second of the last process that evaluated any.
     pub evaluations_per_second: f64,
     pub seed: u64,
     /// Where evaluations ran, e.g. "2 workers".
