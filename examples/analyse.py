@@ -5,8 +5,9 @@
     python3 examples/analyse.py runs/first --out f.png
 
 It loads every evaluation of DIR/run.db (SQLite; its schema is in
-docs/data.md) into a DataFrame, decodes each angular-movement trace (a BLOB
-of little-endian f64, one value per control step), checks the traces
+docs/data.md) into a DataFrame with each one's genome and angular-movement
+trace (unpacked from their zlib batches: genomes as JSON lines, traces as
+little-endian f64, one value per control step), checks the traces
 against the stored angular movement (the paper's measure is their sum),
 and draws the best fitness so far, evaluation by evaluation, with each
 round's population mean and best from the `rounds` table. It prints a
@@ -17,6 +18,7 @@ import argparse
 import json
 import sqlite3
 import sys
+import zlib
 from pathlib import Path
 
 import matplotlib
@@ -28,19 +30,35 @@ import pandas as pd  # noqa: E402
 
 
 def load(run_dir: Path):
-    """The run's evaluations, its rounds and its configuration."""
+    """The run's evaluations (with each one's genome and movement trace),
+    its rounds and its configuration."""
     path = run_dir / "run.db"
     if not path.exists():
         sys.exit(f"error: {run_dir} holds no run (no run.db)")
     # Read-only: a run that is still going is not disturbed.
     db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
     try:
-        evaluations = pd.read_sql(
-            "SELECT id, round, origin, accepted, status, fitness, light, energy, "
-            "angular_movement, movement_trace, modules, servos, panels "
-            "FROM evaluations ORDER BY id",
-            db,
+        (version,) = db.execute("PRAGMA user_version").fetchone()
+        columns = (
+            "id, round, origin, accepted, status, fitness, light, energy, "
+            "angular_movement, modules, servos, panels"
         )
+        if version == 1:
+            # Stores made before 2026-12-18 keep them in each row.
+            evaluations = pd.read_sql(
+                f"SELECT {columns}, movement_trace, genome FROM evaluations ORDER BY id", db
+            )
+            evaluations["movement"] = evaluations["movement_trace"].map(
+                lambda blob: np.frombuffer(blob, dtype="<f8")
+            )
+            evaluations = evaluations.drop(columns="movement_trace")
+        else:
+            evaluations = pd.read_sql(
+                f"SELECT {columns}, trace_steps FROM evaluations ORDER BY id", db
+            )
+            genomes, traces = unpack(db, evaluations["trace_steps"].to_numpy())
+            evaluations["genome"] = genomes
+            evaluations["movement"] = traces
         rounds = pd.read_sql(
             "SELECT round, evaluations, best_fitness, mean_fitness FROM rounds ORDER BY round",
             db,
@@ -48,10 +66,25 @@ def load(run_dir: Path):
         (config,) = db.execute("SELECT value FROM meta WHERE key = 'config'").fetchone()
     finally:
         db.close()
-    evaluations["movement"] = evaluations["movement_trace"].map(
-        lambda blob: np.frombuffer(blob, dtype="<f8")
-    )
-    return evaluations.drop(columns="movement_trace"), rounds, json.loads(config)
+    evaluations["genome"] = evaluations["genome"].map(json.loads)
+    return evaluations, rounds, json.loads(config)
+
+
+def unpack(db, trace_steps):
+    """Every evaluation's genome (JSON text) and movement trace, in id order,
+    from the packed batches of evaluation_data (docs/data.md): each holds
+    `count` evaluations from `first`, its genomes zlib-compressed one JSON per
+    line, its traces zlib-compressed little-endian f64, trace_steps each."""
+    genomes, traces = [], []
+    for first, count, packed_genomes, packed_traces in db.execute(
+        "SELECT first, count, genomes, traces FROM evaluation_data ORDER BY first"
+    ):
+        assert first == len(genomes), "batches follow one another"
+        genomes.extend(zlib.decompress(packed_genomes).decode().split("\n"))
+        values = np.frombuffer(zlib.decompress(packed_traces), dtype="<f8")
+        ends = np.cumsum(trace_steps[first : first + count])
+        traces.extend(np.split(values, ends[:-1]))
+    return genomes, traces
 
 
 def main():

@@ -295,7 +295,7 @@ pub fn resume_with_budget(
 ) -> Result<Summary> {
     let config = resumed_config(dir, budget)?;
     let _lock = crate::store::RunLock::acquire(dir)?;
-    let mut store = RunStore::open(dir)?;
+    let mut store = RunStore::open_to_continue(dir)?;
     let stored = parse_config(&store)?;
     if stored.ga.budget != config.ga.budget {
         store.set_config_json(&serde_json::to_string_pretty(&config)?)?;

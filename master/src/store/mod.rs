@@ -19,6 +19,8 @@
 
 pub mod csv;
 pub mod files;
+mod migrate;
+pub mod packed;
 
 use crate::evolve::ga::{GaState, Origin};
 use anyhow::{Context, Result, bail};
@@ -30,8 +32,46 @@ use std::path::{Path, PathBuf};
 
 /// `PRAGMA application_id` of a pulvinus run database ("PLVN").
 const APPLICATION_ID: i32 = 0x504c_564e;
-/// Schema version (`PRAGMA user_version`).
-const SCHEMA_VERSION: i32 = 1;
+/// Schema version (`PRAGMA user_version`). Version 1 (until 2026-12)
+/// kept each evaluation's genome JSON and trace in its row; version 2
+/// packs them per committed batch (`evaluation_data`, see [`packed`]).
+/// Version 1 stores are read as they are and migrated when a run is
+/// continued.
+const SCHEMA_VERSION: i32 = 2;
+const OLDEST_SCHEMA: i32 = 1;
+
+/// The tables of a new store (version [`SCHEMA_VERSION`]).
+const SCHEMA: &str = "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+     CREATE TABLE evaluations (
+        id INTEGER PRIMARY KEY,
+        round INTEGER NOT NULL,
+        origin TEXT NOT NULL,
+        parent INTEGER, second_parent INTEGER, rival INTEGER,
+        accepted INTEGER NOT NULL,
+        status TEXT NOT NULL,
+        reason TEXT,
+        fitness REAL NOT NULL,
+        light REAL NOT NULL,
+        energy REAL NOT NULL,
+        angular_movement REAL NOT NULL,
+        trace_steps INTEGER NOT NULL,
+        modules INTEGER NOT NULL, servos INTEGER NOT NULL, panels INTEGER NOT NULL,
+        phenotype BLOB NOT NULL,
+        cache_hit INTEGER NOT NULL,
+        worker TEXT NOT NULL,
+        seconds REAL NOT NULL);
+     CREATE TABLE evaluation_data (
+        first INTEGER PRIMARY KEY,
+        count INTEGER NOT NULL,
+        genomes BLOB NOT NULL,
+        traces BLOB NOT NULL);
+     CREATE TABLE rounds (
+        round INTEGER PRIMARY KEY,
+        evaluations INTEGER NOT NULL,
+        best_fitness REAL NOT NULL,
+        mean_fitness REAL NOT NULL,
+        population TEXT NOT NULL);
+     CREATE TABLE checkpoint (id INTEGER PRIMARY KEY CHECK (id = 1), round INTEGER NOT NULL, state BLOB NOT NULL);";
 
 pub const DATABASE: &str = "run.db";
 /// The lock file a running master holds (its content: PID and host).
@@ -139,6 +179,8 @@ fn not_ours(path: &Path) -> String {
 pub struct RunStore {
     conn: Connection,
     dir: PathBuf,
+    /// Its schema version: [`SCHEMA_VERSION`], or an older one opened to read.
+    version: i32,
 }
 
 /// An origin as the store's columns: its kind, and (parent, second
@@ -157,10 +199,6 @@ pub(crate) fn origin_columns(origin: &Origin) -> (&'static str, [Option<u64>; 3]
     }
 }
 
-fn trace_bytes(trace: &[f64]) -> Vec<u8> {
-    trace.iter().flat_map(|x| x.to_le_bytes()).collect()
-}
-
 fn trace_from_bytes(bytes: &[u8]) -> Vec<f64> {
     bytes
         .chunks_exact(8)
@@ -175,6 +213,60 @@ fn status_from(name: &str, reason: Option<String>) -> Status {
         "broken" => Status::Broken(reason),
         "unstable" => Status::Unstable(reason),
         _ => Status::Failed(reason),
+    }
+}
+
+/// The columns every schema version stores the same way, as read back.
+const STORED_COLUMNS: &str =
+    "id, phenotype, cache_hit, status, reason, fitness, light, energy, angular_movement";
+const STORED_COLUMN_COUNT: usize = 9;
+
+/// One evaluation's stored columns (but its genome and trace).
+pub(crate) struct StoredColumns {
+    pub id: u64,
+    pub phenotype: [u8; 32],
+    pub cache_hit: bool,
+    status: String,
+    reason: Option<String>,
+    fitness: f64,
+    light: f64,
+    energy: f64,
+    angular_movement: f64,
+    /// The length of its movement trace.
+    pub trace_steps: usize,
+}
+
+impl StoredColumns {
+    /// From a row of `STORED_COLUMNS` followed by the trace's length.
+    fn read(r: &rusqlite::Row<'_>) -> Result<StoredColumns> {
+        let key: Vec<u8> = r.get(1)?;
+        Ok(StoredColumns {
+            id: r.get::<_, i64>(0)? as u64,
+            phenotype: key
+                .as_slice()
+                .try_into()
+                .context("a stored phenotype hash is not 32 bytes")?,
+            cache_hit: r.get(2)?,
+            status: r.get(3)?,
+            reason: r.get(4)?,
+            fitness: r.get(5)?,
+            light: r.get(6)?,
+            energy: r.get(7)?,
+            angular_movement: r.get(8)?,
+            trace_steps: r.get::<_, i64>(STORED_COLUMN_COUNT)? as usize,
+        })
+    }
+
+    /// The evaluation, with its trace.
+    pub fn evaluation(&self, movement_trace: Vec<f64>) -> Evaluation {
+        Evaluation {
+            status: status_from(&self.status, self.reason.clone()),
+            fitness: self.fitness,
+            light: self.light,
+            energy: self.energy,
+            angular_movement: self.angular_movement,
+            movement_trace,
+        }
     }
 }
 
@@ -213,34 +305,7 @@ impl RunStore {
             "PRAGMA application_id = {APPLICATION_ID};
              PRAGMA user_version = {SCHEMA_VERSION};
              PRAGMA synchronous = FULL;
-             CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-             CREATE TABLE evaluations (
-                id INTEGER PRIMARY KEY,
-                round INTEGER NOT NULL,
-                origin TEXT NOT NULL,
-                parent INTEGER, second_parent INTEGER, rival INTEGER,
-                accepted INTEGER NOT NULL,
-                status TEXT NOT NULL,
-                reason TEXT,
-                fitness REAL NOT NULL,
-                light REAL NOT NULL,
-                energy REAL NOT NULL,
-                angular_movement REAL NOT NULL,
-                movement_trace BLOB NOT NULL,
-                modules INTEGER NOT NULL, servos INTEGER NOT NULL, panels INTEGER NOT NULL,
-                genome TEXT NOT NULL,
-                phenotype BLOB NOT NULL,
-                cache_hit INTEGER NOT NULL,
-                worker TEXT NOT NULL,
-                seconds REAL NOT NULL);
-             CREATE INDEX evaluations_phenotype ON evaluations (phenotype);
-             CREATE TABLE rounds (
-                round INTEGER PRIMARY KEY,
-                evaluations INTEGER NOT NULL,
-                best_fitness REAL NOT NULL,
-                mean_fitness REAL NOT NULL,
-                population TEXT NOT NULL);
-             CREATE TABLE checkpoint (id INTEGER PRIMARY KEY CHECK (id = 1), round INTEGER NOT NULL, state TEXT NOT NULL);"
+             {SCHEMA}"
         ))
         .with_context(|| format!("initialising {}", path.display()))?;
         conn.execute(
@@ -258,7 +323,34 @@ impl RunStore {
         Ok(RunStore {
             conn,
             dir: dir.to_owned(),
+            version: SCHEMA_VERSION,
         })
+    }
+
+    /// Opens an existing run store to continue the run: a store of an
+    /// older schema is first migrated to this one (docs/data.md), in a new
+    /// file renamed over the old one once complete, so a crash at any
+    /// moment leaves one whole store. Call it holding the run's lock.
+    pub fn open_to_continue(dir: &Path) -> Result<Self> {
+        let store = Self::open(dir)?;
+        if store.version == SCHEMA_VERSION {
+            return Ok(store);
+        }
+        let from = store.version;
+        drop(store);
+        tracing::info!(
+            dir = %dir.display(),
+            "migrating {DATABASE} from schema version {from} to {SCHEMA_VERSION}"
+        );
+        migrate::v1_to_v2(dir)?;
+        let store = Self::open(dir)?;
+        anyhow::ensure!(
+            store.version == SCHEMA_VERSION,
+            "{} is still at schema version {} after its migration",
+            Self::path(dir).display(),
+            store.version
+        );
+        Ok(store)
     }
 
     /// Opens an existing run store, checking that it is one.
@@ -269,7 +361,7 @@ impl RunStore {
         }
         let conn =
             Connection::open(&path).with_context(|| format!("opening {}", path.display()))?;
-        Self::check_identity(&conn, &path)?;
+        let version = Self::check_identity(&conn, &path)?;
         let not_ours = || not_ours(&path);
         let check: String = conn
             .query_row("PRAGMA quick_check", [], |r| r.get(0))
@@ -285,6 +377,7 @@ impl RunStore {
         Ok(RunStore {
             conn,
             dir: dir.to_owned(),
+            version,
         })
     }
 
@@ -304,15 +397,17 @@ impl RunStore {
         .with_context(|| format!("opening {} to read", path.display()))?;
         // A master holds the write lock for a moment each round.
         conn.busy_timeout(std::time::Duration::from_secs(2))?;
-        Self::check_identity(&conn, &path)?;
+        let version = Self::check_identity(&conn, &path)?;
         Ok(RunStore {
             conn,
             dir: dir.to_owned(),
+            version,
         })
     }
 
-    /// Refuses a database that is not a pulvinus run store of this schema.
-    fn check_identity(conn: &Connection, path: &Path) -> Result<()> {
+    /// Refuses a database that is not a pulvinus run store of a schema this
+    /// master reads; gives its schema version.
+    fn check_identity(conn: &Connection, path: &Path) -> Result<i32> {
         let not_ours = || not_ours(path);
         let app: i32 = conn
             .query_row("PRAGMA application_id", [], |r| r.get(0))
@@ -323,13 +418,13 @@ impl RunStore {
         let version: i32 = conn
             .query_row("PRAGMA user_version", [], |r| r.get(0))
             .with_context(not_ours)?;
-        if version != SCHEMA_VERSION {
+        if !(OLDEST_SCHEMA..=SCHEMA_VERSION).contains(&version) {
             bail!(
-                "{} has schema version {version}; this master reads version {SCHEMA_VERSION}",
+                "{} has schema version {version}; this master reads versions {OLDEST_SCHEMA} to {SCHEMA_VERSION}",
                 path.display()
             );
         }
-        Ok(())
+        Ok(version)
     }
 
     pub fn config_json(&self) -> Result<String> {
@@ -354,16 +449,22 @@ impl RunStore {
 
     /// The checkpoint of the last committed round, if any round was committed.
     pub fn checkpoint(&self) -> Result<Option<GaState>> {
-        let text: Option<String> = self
+        // Packed JSON since schema 2, JSON text before.
+        let stored: Option<rusqlite::types::Value> = self
             .conn
             .query_row("SELECT state FROM checkpoint WHERE id = 1", [], |r| {
                 r.get(0)
             })
             .optional()?;
-        text.map(|t| {
-            serde_json::from_str(&t).context("the checkpoint in the run database does not parse")
-        })
-        .transpose()
+        let text = match stored {
+            None => return Ok(None),
+            Some(rusqlite::types::Value::Text(t)) => t,
+            Some(rusqlite::types::Value::Blob(b)) => packed::unpack_text(&b, "checkpoint")?,
+            Some(_) => bail!("the checkpoint in the run database is neither text nor packed"),
+        };
+        serde_json::from_str(&text)
+            .map(Some)
+            .context("the checkpoint in the run database does not parse")
     }
 
     /// Commits one round: its evaluations, its population and the checkpoint,
@@ -374,18 +475,31 @@ impl RunStore {
         summary: &RoundSummary,
         state: &GaState,
     ) -> Result<()> {
+        anyhow::ensure!(
+            self.version == SCHEMA_VERSION,
+            "a store of schema version {} is only read; open it with open_to_continue to migrate it",
+            self.version
+        );
+        anyhow::ensure!(
+            rows.windows(2).all(|w| w[1].id == w[0].id + 1),
+            "a committed batch's evaluations are numbered one after another"
+        );
         let population: Vec<(u64, f64)> = state
             .population
             .iter()
             .map(|m| (m.evaluation, m.fitness))
             .collect();
+        let genomes = packed::pack_genomes(rows.iter().map(|r| r.genome_json.as_str()));
+        let traces =
+            packed::pack_traces(rows.iter().map(|r| r.evaluation.movement_trace.as_slice()));
+        let checkpoint = packed::pack_text(&serde_json::to_string(state)?);
         let tx = self.conn.transaction()?;
         {
             let mut insert = tx.prepare_cached(
                 "INSERT INTO evaluations (id, round, origin, parent, second_parent, rival, accepted, status, reason,
-                    fitness, light, energy, angular_movement, movement_trace, modules, servos, panels, genome,
+                    fitness, light, energy, angular_movement, trace_steps, modules, servos, panels,
                     phenotype, cache_hit, worker, seconds)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22)",
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21)",
             )?;
             for r in rows {
                 let (origin, [parent, second, rival]) = origin_columns(&r.origin);
@@ -404,16 +518,21 @@ impl RunStore {
                     e.light,
                     e.energy,
                     e.angular_movement,
-                    trace_bytes(&e.movement_trace),
+                    e.movement_trace.len() as i64,
                     r.modules,
                     r.servos,
                     r.panels,
-                    r.genome_json,
                     &r.phenotype[..],
                     r.cache_hit,
                     r.worker,
                     r.seconds,
                 ])?;
+            }
+            if let Some(first) = rows.first() {
+                tx.execute(
+                    "INSERT INTO evaluation_data (first, count, genomes, traces) VALUES (?1, ?2, ?3, ?4)",
+                    params![first.id as i64, rows.len() as i64, genomes, traces],
+                )?;
             }
             // A round the budget cut short, finished under a larger budget,
             // is committed again whole.
@@ -433,7 +552,7 @@ impl RunStore {
             tx.execute(
                 "INSERT INTO checkpoint (id, round, state) VALUES (1, ?1, ?2)
                  ON CONFLICT (id) DO UPDATE SET round = excluded.round, state = excluded.state",
-                params![summary.round as i64, serde_json::to_string(state)?],
+                params![summary.round as i64, checkpoint],
             )?;
         }
         tx.commit()
@@ -452,36 +571,116 @@ impl RunStore {
     /// Every stored evaluation by phenotype hash, first occurrence first:
     /// what the phenotype cache knew when the last round was committed.
     pub fn cached_evaluations(&self) -> Result<Vec<([u8; 32], Evaluation)>> {
-        let mut stmt = self.conn.prepare(
-            "SELECT phenotype, status, reason, fitness, light, energy, angular_movement, movement_trace
-             FROM evaluations WHERE cache_hit = 0 ORDER BY id",
-        )?;
-        let rows = stmt.query_map([], |r| {
-            let key: Vec<u8> = r.get(0)?;
-            let status: String = r.get(1)?;
-            let reason: Option<String> = r.get(2)?;
-            let trace: Vec<u8> = r.get(7)?;
-            Ok((
-                key,
-                Evaluation {
-                    status: status_from(&status, reason),
-                    fitness: r.get(3)?,
-                    light: r.get(4)?,
-                    energy: r.get(5)?,
-                    angular_movement: r.get(6)?,
-                    movement_trace: trace_from_bytes(&trace),
-                },
-            ))
-        })?;
         let mut out = Vec::new();
-        for row in rows {
-            let (key, e) = row?;
-            let key: [u8; 32] = key
-                .as_slice()
-                .try_into()
-                .context("a stored phenotype hash is not 32 bytes")?;
-            out.push((key, e));
+        self.for_each_evaluation(false, |row, _genome, trace| {
+            if !row.cache_hit {
+                out.push((row.phenotype, row.evaluation(trace)));
+            }
+            Ok(())
+        })?;
+        Ok(out)
+    }
+
+    /// The genome (JSON) and movement trace of evaluation `id`, or None if
+    /// it is not stored.
+    pub fn genome_and_trace(&self, id: u64) -> Result<Option<(String, Vec<f64>)>> {
+        if self.version == 1 {
+            let row: Option<(String, Vec<u8>)> = self
+                .conn
+                .query_row(
+                    "SELECT genome, movement_trace FROM evaluations WHERE id = ?1",
+                    params![id as i64],
+                    |r| Ok((r.get(0)?, r.get(1)?)),
+                )
+                .optional()?;
+            return Ok(row.map(|(g, t)| (g, trace_from_bytes(&t))));
         }
+        let batch: Option<(i64, i64, Vec<u8>, Vec<u8>)> = self
+            .conn
+            .query_row(
+                "SELECT first, count, genomes, traces FROM evaluation_data WHERE first <= ?1 ORDER BY first DESC LIMIT 1",
+                params![id as i64],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
+            )
+            .optional()?;
+        let Some((first, count, genomes, traces)) = batch else {
+            return Ok(None);
+        };
+        let index = id as i64 - first;
+        if index >= count {
+            return Ok(None);
+        }
+        let rows = self.batch_rows(first, count)?;
+        let steps: Vec<usize> = rows.iter().map(|r| r.trace_steps).collect();
+        let mut genomes = packed::unpack_genomes(&genomes, count as usize)?;
+        let mut traces = packed::unpack_traces(&traces, &steps)?;
+        let i = index as usize;
+        Ok(Some((
+            std::mem::take(&mut genomes[i]),
+            std::mem::take(&mut traces[i]),
+        )))
+    }
+
+    /// Calls `f` with every stored evaluation in order: its columns, its
+    /// genome's JSON (only if `genomes`, else empty) and its trace.
+    pub(crate) fn for_each_evaluation(
+        &self,
+        genomes: bool,
+        mut f: impl FnMut(&StoredColumns, String, Vec<f64>) -> Result<()>,
+    ) -> Result<()> {
+        if self.version == 1 {
+            let mut stmt = self.conn.prepare(&format!(
+                "SELECT {STORED_COLUMNS}, length(movement_trace) / 8, movement_trace, {} FROM evaluations ORDER BY id",
+                if genomes { "genome" } else { "''" }
+            ))?;
+            let mut rows = stmt.query([])?;
+            while let Some(r) = rows.next()? {
+                let columns = StoredColumns::read(r)?;
+                let trace: Vec<u8> = r.get(STORED_COLUMN_COUNT + 1)?;
+                let genome: String = r.get(STORED_COLUMN_COUNT + 2)?;
+                f(&columns, genome, trace_from_bytes(&trace))?;
+            }
+            return Ok(());
+        }
+        let mut batches = self.conn.prepare(&format!(
+            "SELECT first, count, {}, traces FROM evaluation_data ORDER BY first",
+            if genomes { "genomes" } else { "NULL" }
+        ))?;
+        let mut rows = batches.query([])?;
+        while let Some(r) = rows.next()? {
+            let (first, count): (i64, i64) = (r.get(0)?, r.get(1)?);
+            let packed_genomes: Option<Vec<u8>> = r.get(2)?;
+            let packed_traces: Vec<u8> = r.get(3)?;
+            let columns = self.batch_rows(first, count)?;
+            let steps: Vec<usize> = columns.iter().map(|c| c.trace_steps).collect();
+            let traces = packed::unpack_traces(&packed_traces, &steps)?;
+            let genomes = match packed_genomes {
+                Some(g) => packed::unpack_genomes(&g, count as usize)?,
+                None => vec![String::new(); count as usize],
+            };
+            for ((c, g), t) in columns.iter().zip(genomes).zip(traces) {
+                f(c, g, t)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The rows of the batch of `count` evaluations from `first`, checked
+    /// to be all there.
+    fn batch_rows(&self, first: i64, count: i64) -> Result<Vec<StoredColumns>> {
+        let mut stmt = self.conn.prepare_cached(&format!(
+            "SELECT {STORED_COLUMNS}, trace_steps FROM evaluations WHERE id >= ?1 AND id < ?1 + ?2 ORDER BY id"
+        ))?;
+        let mut rows = stmt.query(params![first, count])?;
+        let mut out = Vec::with_capacity(count as usize);
+        while let Some(r) = rows.next()? {
+            out.push(StoredColumns::read(r)?);
+        }
+        anyhow::ensure!(
+            out.len() as i64 == count,
+            "the stored batch of evaluations from {first} has {} rows where it should have {count} (the run database is damaged)",
+            out.len()
+        );
         Ok(out)
     }
 
@@ -663,6 +862,14 @@ mod tests {
         assert_eq!(cached.len(), 2);
         assert_eq!(cached[0].1.fitness.to_bits(), (0.1f64 + 0.2).to_bits());
         assert_eq!(cached[1].1, rows[1].evaluation);
+        for r in &rows {
+            let (genome, trace) = store.genome_and_trace(r.id).unwrap().unwrap();
+            assert_eq!(
+                (genome, trace),
+                (r.genome_json.clone(), r.evaluation.movement_trace.clone())
+            );
+        }
+        assert_eq!(store.genome_and_trace(2).unwrap(), None);
         let csv = std::fs::read_to_string(dir.path().join(EVALUATIONS_CSV)).unwrap();
         store.export_csv().unwrap();
         assert_eq!(
@@ -774,5 +981,180 @@ mod tests {
         );
         // The file is left as it was found.
         assert_eq!(std::fs::read(&path).unwrap().len(), bytes.len() / 2);
+    }
+
+    /// Schema version 1, as masters before 2026-12-18 created it.
+    const V1_SCHEMA: &str = "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+         CREATE TABLE evaluations (id INTEGER PRIMARY KEY, round INTEGER NOT NULL, origin TEXT NOT NULL,
+            parent INTEGER, second_parent INTEGER, rival INTEGER, accepted INTEGER NOT NULL,
+            status TEXT NOT NULL, reason TEXT, fitness REAL NOT NULL, light REAL NOT NULL,
+            energy REAL NOT NULL, angular_movement REAL NOT NULL, movement_trace BLOB NOT NULL,
+            modules INTEGER NOT NULL, servos INTEGER NOT NULL, panels INTEGER NOT NULL,
+            genome TEXT NOT NULL, phenotype BLOB NOT NULL, cache_hit INTEGER NOT NULL,
+            worker TEXT NOT NULL, seconds REAL NOT NULL);
+         CREATE INDEX evaluations_phenotype ON evaluations (phenotype);
+         CREATE TABLE rounds (round INTEGER PRIMARY KEY, evaluations INTEGER NOT NULL,
+            best_fitness REAL NOT NULL, mean_fitness REAL NOT NULL, population TEXT NOT NULL);
+         CREATE TABLE checkpoint (id INTEGER PRIMARY KEY CHECK (id = 1), round INTEGER NOT NULL, state TEXT NOT NULL);";
+
+    /// A version-1 store of `rounds` rounds of `per_round` rows, its last
+    /// round left in the write-ahead log, as a killed master leaves it.
+    fn version_1_store(dir: &Path, rounds: u64, per_round: u64) -> Vec<EvaluationRow> {
+        let building = tempfile::tempdir().unwrap();
+        let mut conn = Connection::open(building.path().join(DATABASE)).unwrap();
+        conn.execute_batch(&format!(
+            "PRAGMA application_id = {APPLICATION_ID}; PRAGMA user_version = 1; {V1_SCHEMA}
+             INSERT INTO meta VALUES ('config', '{{\"x\":1}}');
+             PRAGMA journal_mode = WAL; PRAGMA wal_autocheckpoint = 0;"
+        ))
+        .unwrap();
+        let mut all = vec![];
+        for round in 0..rounds {
+            let tx = conn.transaction().unwrap();
+            for i in 0..per_round {
+                let id = round * per_round + i;
+                let mut r = row(id);
+                r.round = round;
+                r.cache_hit = id % 3 == 2;
+                r.genome_json = format!("{{\"states\":[{id}],\"note\":\"a, \\\"quoted\\\" one\"}}");
+                r.evaluation.movement_trace = (0..100).map(|s| (s * id) as f64 * 1e-3).collect();
+                r.evaluation.status = if id.is_multiple_of(4) {
+                    Status::Ok
+                } else {
+                    Status::Broken(format!("joint {id}"))
+                };
+                let (origin, [p, s2, rv]) = origin_columns(&r.origin);
+                let trace: Vec<u8> = r
+                    .evaluation
+                    .movement_trace
+                    .iter()
+                    .flat_map(|x| x.to_le_bytes())
+                    .collect();
+                tx.execute(
+                    "INSERT INTO evaluations VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22)",
+                    params![id as i64, round as i64, origin, p.map(|v| v as i64), s2.map(|v| v as i64), rv.map(|v| v as i64),
+                        r.accepted, r.evaluation.status.name(), r.evaluation.status.reason(), r.evaluation.fitness,
+                        r.evaluation.light, r.evaluation.energy, r.evaluation.angular_movement, trace, r.modules,
+                        r.servos, r.panels, r.genome_json, &r.phenotype[..], r.cache_hit, r.worker, r.seconds],
+                )
+                .unwrap();
+                all.push(r);
+            }
+            let population = format!("[[{},0.3]]", round * per_round);
+            tx.execute(
+                "INSERT INTO rounds VALUES (?1, ?2, 0.3, 0.3, ?3)",
+                params![round as i64, ((round + 1) * per_round) as i64, population],
+            )
+            .unwrap();
+            tx.execute(
+                "INSERT INTO checkpoint VALUES (1, ?1, ?2) ON CONFLICT (id) DO UPDATE SET round = excluded.round, state = excluded.state",
+                params![round as i64, serde_json::to_string(&state()).unwrap()],
+            )
+            .unwrap();
+            tx.commit().unwrap();
+        }
+        // Copied while open in WAL mode without a checkpoint, as a kill -9
+        // leaves it: the rounds live only in run.db-wal.
+        for file in [DATABASE, "run.db-wal"] {
+            std::fs::copy(building.path().join(file), dir.join(file)).unwrap();
+        }
+        drop(conn);
+        all
+    }
+
+    /// A version-1 store reads as it is, then migrates to version 2 with
+    /// every value kept (the rows' genomes and traces, the checkpoint, the
+    /// rounds, the CSV export byte for byte), and takes new rounds.
+    #[test]
+    fn a_version_1_store_reads_and_migrates_without_loss() {
+        let dir = tempfile::tempdir().unwrap();
+        let rows = version_1_store(dir.path(), 4, 23);
+        assert!(dir.path().join("run.db-wal").exists());
+        let old = RunStore::open(dir.path()).unwrap();
+        assert_eq!(old.version, 1);
+        let cached_before = old.cached_evaluations().unwrap();
+        assert_eq!(
+            cached_before.len(),
+            rows.iter().filter(|r| !r.cache_hit).count()
+        );
+        assert_eq!(old.checkpoint().unwrap().unwrap(), state());
+        assert_eq!(
+            old.genome_and_trace(50).unwrap().unwrap(),
+            (
+                rows[50].genome_json.clone(),
+                rows[50].evaluation.movement_trace.clone()
+            )
+        );
+        old.export_csv().unwrap();
+        let csv_before = std::fs::read(dir.path().join(EVALUATIONS_CSV)).unwrap();
+        let rounds_before = old.rounds_after(0).unwrap();
+        // A commit to a store only read is refused.
+        let mut old = old;
+        let e = old
+            .commit_round(&[row(92)], &rounds_before[0], &state())
+            .unwrap_err();
+        assert!(e.to_string().contains("migrate"), "{e}");
+        drop(old);
+
+        let mut store = RunStore::open_to_continue(dir.path()).unwrap();
+        assert_eq!(store.version, SCHEMA_VERSION);
+        assert!(!dir.path().join(format!("{DATABASE}.migrating")).exists());
+        assert_eq!(store.config_json().unwrap(), "{\"x\":1}");
+        assert_eq!(store.checkpoint().unwrap().unwrap(), state());
+        assert_eq!(store.rounds_after(0).unwrap(), rounds_before);
+        assert_eq!(store.cached_evaluations().unwrap(), cached_before);
+        for r in &rows {
+            let (genome, trace) = store.genome_and_trace(r.id).unwrap().unwrap();
+            assert_eq!(genome, r.genome_json);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&trace), bits(&r.evaluation.movement_trace));
+        }
+        store.export_csv().unwrap();
+        assert_eq!(
+            std::fs::read(dir.path().join(EVALUATIONS_CSV)).unwrap(),
+            csv_before
+        );
+        let batches: i64 = store
+            .conn
+            .query_row("SELECT COUNT(*) FROM evaluation_data", [], |r| r.get(0))
+            .unwrap();
+        assert_eq!(batches, 4);
+        // It continues: a new round commits and reads back.
+        let mut next = row(92);
+        next.round = 4;
+        let summary = RoundSummary {
+            round: 4,
+            evaluations: 93,
+            best_fitness: 0.3,
+            mean_fitness: 0.3,
+        };
+        store
+            .commit_round(&[next.clone()], &summary, &state())
+            .unwrap();
+        assert_eq!(
+            store.genome_and_trace(92).unwrap().unwrap(),
+            (next.genome_json, next.evaluation.movement_trace)
+        );
+        drop(store);
+        // Opening again migrates nothing.
+        assert_eq!(
+            RunStore::open_to_continue(dir.path()).unwrap().version,
+            SCHEMA_VERSION
+        );
+    }
+
+    /// A newer schema than this master knows is refused by name.
+    #[test]
+    fn a_newer_schema_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        drop(RunStore::create(dir.path(), "{}").unwrap());
+        let conn = Connection::open(dir.path().join(DATABASE)).unwrap();
+        conn.execute_batch("PRAGMA user_version = 9;").unwrap();
+        drop(conn);
+        let e = format!("{:#}", RunStore::open(dir.path()).err().unwrap());
+        assert!(
+            e.contains("schema version 9") && e.contains("versions 1 to 2"),
+            "{e}"
+        );
     }
 }
