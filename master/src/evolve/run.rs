@@ -17,7 +17,7 @@
 use crate::evolve::backend::{Backend, Done, Job, Threads};
 use crate::evolve::ga::{Candidate, Ga, GaConfig};
 pub use crate::store::files::StoredContext;
-use crate::store::files::{BestFile, RunStatus, Summary};
+use crate::store::files::{BestFile, MasterSeconds, RunStatus, Summary};
 use crate::store::{EvaluationRow, RoundSummary, RunStore};
 use anyhow::{Context, Result};
 use pulvinus_common::scenario::{Evaluation, Scenario, Status};
@@ -415,12 +415,21 @@ fn drive(
     let mut progress = Progress::new(execution, done_at_start, config.ga.budget);
     let mut best: Option<(u64, f64)> = store.best()?;
     let mut status = RunStatus::Complete;
+    let mut clock = MasterSeconds::default();
+    let mut lap = Instant::now();
+    let mut split = |into: &mut f64| {
+        let now = Instant::now();
+        *into += (now - lap).as_secs_f64();
+        lap = now;
+    };
     while !ga.is_done() {
         if execution.stop.load(Ordering::SeqCst) {
             status = RunStatus::Stopped;
             break;
         }
+        split(&mut clock.files);
         let batch = ga.ask();
+        split(&mut clock.ask);
         let results = evaluate_batch(
             &batch,
             &config,
@@ -428,6 +437,7 @@ fn drive(
             execution.backend.as_ref(),
             execution.task_base,
         );
+        split(&mut clock.evaluate);
         let told: Vec<(u64, f64)> = batch
             .iter()
             .zip(&results)
@@ -445,7 +455,9 @@ fn drive(
             rows.push(evaluation_row(c, r, *accepted)?);
         }
         let summary = round_summary(&ga, batch[0].round);
+        split(&mut clock.tell);
         store.commit_round(&rows, &summary, ga.state())?;
+        split(&mut clock.store);
         if let Some((c, r)) = new_best
             && let Some(plan) = &r.plan
         {
@@ -465,6 +477,7 @@ fn drive(
         let timing = Timing {
             wall_seconds: earlier_seconds + elapsed,
             rate,
+            master: clock,
         };
         progress.update(
             ga.state().evaluations,
@@ -484,6 +497,7 @@ fn drive(
         )
         .write(&dir)?;
     }
+    split(&mut clock.files);
     progress.finish(status == RunStatus::Stopped);
     let elapsed = started.elapsed().as_secs_f64();
     let evaluated = ga.state().evaluations - done_at_start;
@@ -494,6 +508,10 @@ fn drive(
         rate: match (&earlier, evaluated) {
             (Some(s), 0) => s.evaluations_per_second,
             _ => evaluated as f64 / elapsed.max(1e-9),
+        },
+        master: match (&earlier, evaluated) {
+            (Some(s), 0) => s.master_seconds,
+            _ => clock,
         },
     };
     let summary = summary_of(&ga, &config, best, cache_hits, timing, status, execution);
@@ -552,6 +570,7 @@ fn round_summary(ga: &Ga, round: u64) -> RoundSummary {
 struct Timing {
     wall_seconds: f64,
     rate: f64,
+    master: MasterSeconds,
 }
 
 fn summary_of(
@@ -573,6 +592,7 @@ fn summary_of(
         cache_hits,
         wall_seconds: timing.wall_seconds,
         evaluations_per_second: timing.rate,
+        master_seconds: timing.master,
         seed: config.seed,
         evaluators: execution.backend.describe(),
         scenario: config.scenario,

@@ -61,6 +61,10 @@ pub struct Summary {
     pub wall_seconds: f64,
     /// Evaluations per second of the last process that evaluated any.
     pub evaluations_per_second: f64,
+    /// Where that process's time went, round by round (absent in
+    /// summaries written before it was kept).
+    #[serde(default)]
+    pub master_seconds: MasterSeconds,
     pub seed: u64,
     /// Where evaluations ran, e.g. "2 workers".
     pub evaluators: String,
@@ -70,6 +74,23 @@ pub struct Summary {
     /// A summary from before they were written comes from a rapier run.
     #[serde(default = "PhysicsSettings::rapier")]
     pub physics: PhysicsSettings,
+}
+
+/// The master's wall time in one process of a run, by what it was doing,
+/// summed over rounds: what bounds the results/s one master can take in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MasterSeconds {
+    /// Making each round's offspring (`ask`).
+    pub ask: f64,
+    /// Waiting for the round's evaluations: phenotype keys, the cache,
+    /// sending tasks and taking in results (`evaluate`).
+    pub evaluate: f64,
+    /// Folding results into the population (`tell`) and building the rows.
+    pub tell: f64,
+    /// Packing and committing the round to run.db (its transaction).
+    pub store: f64,
+    /// best.json, summary.json and the progress line.
+    pub files: f64,
 }
 
 impl Summary {

@@ -22,7 +22,7 @@ pub mod files;
 mod migrate;
 pub mod packed;
 
-use crate::evolve::ga::{GaState, Origin};
+use crate::evolve::ga::{CutRound, GaState, Member, Origin};
 use anyhow::{Context, Result, bail};
 use pulvinus_common::scenario::{Evaluation, Status};
 use rusqlite::{Connection, OptionalExtension, params};
@@ -157,6 +157,59 @@ pub struct EvaluationRow {
     pub cache_hit: bool,
     pub worker: String,
     pub seconds: f64,
+}
+
+/// The checkpoint as stored: the GA's state with each population
+/// member's genome left out when it is in `evaluation_data` (schema 2
+/// writes them so: the genomes are stored once, not again every round);
+/// a checkpoint migrated from schema 1 carries them.
+#[derive(Serialize, Deserialize)]
+struct StoredState {
+    rng: pulvinus_common::SeededRng,
+    population: Vec<StoredMember>,
+    evaluations: u64,
+    rounds: u64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    cut: Option<StoredCut>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct StoredMember {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    genome: Option<pulvinus_common::Genome>,
+    fitness: f64,
+    evaluation: u64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct StoredCut {
+    drawn: usize,
+    parents: Vec<StoredMember>,
+}
+
+impl StoredState {
+    /// `state` without its genomes.
+    fn slim(state: &GaState) -> StoredState {
+        let members = |ms: &[Member]| {
+            ms.iter()
+                .map(|m| StoredMember {
+                    genome: None,
+                    fitness: m.fitness,
+                    evaluation: m.evaluation,
+                })
+                .collect()
+        };
+        StoredState {
+            rng: state.rng.clone(),
+            population: members(&state.population),
+            evaluations: state.evaluations,
+            rounds: state.rounds,
+            cut: state.cut.as_ref().map(|c| StoredCut {
+                drawn: c.drawn,
+                parents: members(&c.parents),
+            }),
+        }
+    }
 }
 
 /// A summary of one committed round.
@@ -462,9 +515,52 @@ impl RunStore {
             Some(rusqlite::types::Value::Blob(b)) => packed::unpack_text(&b, "checkpoint")?,
             Some(_) => bail!("the checkpoint in the run database is neither text nor packed"),
         };
-        serde_json::from_str(&text)
-            .map(Some)
-            .context("the checkpoint in the run database does not parse")
+        let stored: StoredState = serde_json::from_str(&text)
+            .context("the checkpoint in the run database does not parse")?;
+        let members = |ms: Vec<StoredMember>| -> Result<Vec<Member>> {
+            ms.into_iter()
+                .map(|m| {
+                    let genome = match m.genome {
+                        Some(g) => g,
+                        None => {
+                            let (json, _) =
+                                self.genome_and_trace(m.evaluation)?.with_context(|| {
+                                    format!(
+                                        "the checkpoint's member, evaluation {}, is not stored",
+                                        m.evaluation
+                                    )
+                                })?;
+                            serde_json::from_str(&json).with_context(|| {
+                                format!(
+                                    "the stored genome of evaluation {} does not parse",
+                                    m.evaluation
+                                )
+                            })?
+                        }
+                    };
+                    Ok(Member {
+                        genome,
+                        fitness: m.fitness,
+                        evaluation: m.evaluation,
+                    })
+                })
+                .collect()
+        };
+        Ok(Some(GaState {
+            rng: stored.rng,
+            population: members(stored.population)?,
+            evaluations: stored.evaluations,
+            rounds: stored.rounds,
+            cut: stored
+                .cut
+                .map(|c| -> Result<CutRound> {
+                    Ok(CutRound {
+                        drawn: c.drawn,
+                        parents: members(c.parents)?,
+                    })
+                })
+                .transpose()?,
+        }))
     }
 
     /// Commits one round: its evaluations, its population and the checkpoint,
@@ -492,7 +588,7 @@ impl RunStore {
         let genomes = packed::pack_genomes(rows.iter().map(|r| r.genome_json.as_str()));
         let traces =
             packed::pack_traces(rows.iter().map(|r| r.evaluation.movement_trace.as_slice()));
-        let checkpoint = packed::pack_text(&serde_json::to_string(state)?);
+        let checkpoint = packed::pack_text(&serde_json::to_string(&StoredState::slim(state))?);
         let tx = self.conn.transaction()?;
         {
             let mut insert = tx.prepare_cached(

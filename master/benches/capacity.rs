@@ -1,0 +1,219 @@
+//! How many results one master takes in, and how busy it keeps a large
+//! pool. A real `master` process serves a fleet of workers over gRPC on
+//! the loopback: the worker's own connection loop
+//! (`pulvinus_worker::client::serve`, run in this process) with an
+//! evaluator that answers at once with a valid result (no light, no
+//! movement, a zero trace of the scenario's length), so the master, not the
+//! physics, is what is measured: results/s, and its time per round by what
+//! it did (`master_seconds` of summary.json: ask, evaluate, tell, store,
+//! files).
+//!
+//! Then the pool: an experiment of several cells at once
+//! (`--concurrent-cells`) on the large fleet, each evaluation taking
+//! `--work-ms` on its slot, and the pool's utilisation, busy slot-seconds ÷
+//! (slots × wall).
+//!
+//! `cargo bench -p pulvinus-master --bench capacity -- [--evaluations N] [--work-ms M] [--cells K]`
+//! (defaults: 46 000 evaluations, fleets of 4 × 23 and 8 × 64 slots;
+//! 20 ms of work, 6 cells of 4 600 on the 8 × 64 fleet).
+//!
+//! The fleet shares the machine with the master: on a 2-core machine the
+//! figures are what one master manages while its workers' connection
+//! loops take the other core.
+
+use pulvinus_common::proto::v1 as wire;
+use pulvinus_common::scenario::{Evaluation, Status};
+use pulvinus_worker::client::{Evaluator, EvaluatorFailed, TaskOutcome, TaskSpec, WorkerOptions};
+use std::path::Path;
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+fn arg(name: &str, default: u64) -> u64 {
+    let raw: Vec<String> = std::env::args().collect();
+    raw.iter()
+        .position(|a| a == name)
+        .and_then(|i| raw.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+/// Answers every task with a valid result after `work` (0: at once).
+struct Answering {
+    work: Duration,
+    answered: AtomicU64,
+}
+
+impl Evaluator for Answering {
+    fn kind(&self) -> wire::WorkerKind {
+        wire::WorkerKind::Simulation
+    }
+
+    fn evaluate(&self, task: &TaskSpec) -> Result<TaskOutcome, EvaluatorFailed> {
+        if !self.work.is_zero() {
+            std::thread::sleep(self.work);
+        }
+        self.answered.fetch_add(1, Ordering::Relaxed);
+        Ok(TaskOutcome {
+            evaluation: Evaluation {
+                status: Status::Ok,
+                fitness: 0.0,
+                light: 0.0,
+                energy: 0.0,
+                angular_movement: 0.0,
+                movement_trace: vec![0.0; task.scenario.steps()],
+            },
+            trace: None,
+        })
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free loopback port")
+        .port()
+}
+
+/// Runs `master ARGS --workers 0 --listen …` against `connections` workers
+/// of `slots` slots each; returns the fleet's answer count and wall time.
+fn with_fleet(args: &[String], connections: u32, slots: u32, work: Duration) -> (u64, f64) {
+    let port = free_port();
+    let token = "capacity-bench";
+    let started = Instant::now();
+    let mut master = Command::new(env!("CARGO_BIN_EXE_master"))
+        .args(args)
+        .args(["--workers", "0", "--listen", &format!("127.0.0.1:{port}")])
+        .args(["--token", token])
+        .env("RUST_LOG", "warn")
+        .spawn()
+        .expect("starting master");
+    let evaluator = Arc::new(Answering {
+        work,
+        answered: AtomicU64::new(0),
+    });
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .max_blocking_threads(connections as usize * slots as usize + 8)
+        .enable_all()
+        .build()
+        .expect("a runtime");
+    runtime.block_on(async {
+        let mut fleet = vec![];
+        for i in 0..connections {
+            let options = WorkerOptions {
+                master: format!("http://127.0.0.1:{port}"),
+                token: token.into(),
+                slots,
+                prefetch: slots,
+                name: format!("fleet-{i}"),
+                retry_for: Duration::from_secs(30),
+                tls_ca: None,
+                tls_domain: None,
+                watch_stdin: false,
+            };
+            let evaluator: Arc<dyn Evaluator> = evaluator.clone();
+            fleet.push(tokio::spawn(pulvinus_worker::client::serve(
+                options, evaluator,
+            )));
+        }
+        for worker in fleet {
+            worker
+                .await
+                .expect("a fleet worker")
+                .expect("a fleet worker's session");
+        }
+    });
+    assert!(master.wait().expect("master").success(), "master failed");
+    (
+        evaluator.answered.load(Ordering::Relaxed),
+        started.elapsed().as_secs_f64(),
+    )
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary.json"))
+        .expect("summary.json parses")
+}
+
+fn capacity(evaluations: u64, connections: u32, slots: u32) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    // No phenotype cache: every evaluation goes over the wire.
+    let args: Vec<String> = [
+        "run",
+        "--no-cache",
+        "--seed",
+        "1",
+        "--evaluations",
+        &evaluations.to_string(),
+        "--out",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([out.display().to_string()])
+    .collect();
+    let (answered, process) = with_fleet(&args, connections, slots, Duration::ZERO);
+    let s = summary(&out);
+    let wall = s["wall_seconds"].as_f64().unwrap();
+    let rounds = s["rounds"].as_f64().unwrap();
+    let done = s["evaluations"].as_u64().unwrap();
+    let m = &s["master_seconds"];
+    let per_round = |k: &str| m[k].as_f64().unwrap() / rounds * 1e3;
+    let bytes = std::fs::metadata(out.join("run.db")).map_or(0, |m| m.len());
+    println!(
+        "{connections} × {slots} slots: {done} evaluations ({answered} answered by the fleet) in {wall:.2} s of run ({process:.2} s with start-up): {:.0} results/s",
+        done as f64 / wall
+    );
+    println!(
+        "  per round (ms): ask {:.2}, evaluate {:.2}, tell {:.2}, store {:.2}, files {:.2}; run.db {:.0} bytes per evaluation",
+        per_round("ask"),
+        per_round("evaluate"),
+        per_round("tell"),
+        per_round("store"),
+        per_round("files"),
+        bytes as f64 / done as f64
+    );
+}
+
+fn utilisation(cells: u64, connections: u32, slots: u32, work: Duration) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("pool.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "name = \"pool\"\nevaluations = 4600\npopulation = 92\nseeds = {cells}\n\
+             [[group]]\nname = \"pool\"\nenvironments = [\"moving\"]\nmax_solar = [5]\nenergy_cost = [0.0]\n"
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("grid");
+    let args: Vec<String> = vec![
+        "experiment".into(),
+        file.display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+        "--concurrent-cells".into(),
+        cells.to_string(),
+    ];
+    let (answered, wall) = with_fleet(&args, connections, slots, work);
+    let busy = answered as f64 * work.as_secs_f64();
+    let pool = (connections * slots) as f64;
+    println!(
+        "pool of {connections} × {slots} slots, {cells} cells at once, {} ms a task: {answered} tasks in {wall:.2} s (start-up included), utilisation {:.1} % (busy slot-seconds {busy:.1} ÷ {pool} slots × {wall:.2} s)",
+        work.as_millis(),
+        100.0 * busy / (pool * wall)
+    );
+}
+
+fn main() {
+    if std::env::args().any(|a| a == "--test" || a == "--list") {
+        return; // `cargo test --benches` runs this with --test: nothing to check
+    }
+    let evaluations = arg("--evaluations", 46_000);
+    capacity(evaluations, 4, 23);
+    capacity(evaluations, 8, 64);
+    let work = Duration::from_millis(arg("--work-ms", 20));
+    utilisation(arg("--cells", 6), 8, 64, work);
+}
