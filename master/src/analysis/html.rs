@@ -74,7 +74,7 @@ pub(super) fn page(p: &Page<'_>) -> String {
 fn tests_table(html: &mut String, comparisons: &[Comparison]) {
     let _ = writeln!(
         html,
-        "<h2>Mann–Whitney U tests (two-sided)</h2>\n<p>On each seed's final best robot. Holm p: adjusted over the whole table (the family of tests); bold: Holm p &lt; 0.05. The paper's p-values are for {} seeds of 46 000 evaluations; with fewer seeds the same effect gives larger p.</p>\n<div class=\"wide\"><table><tr><th>comparison</th><th>measure</th><th>n</th><th>medians</th><th>U</th><th>p</th><th>Holm p</th><th>direction</th><th>the paper's direction and p</th></tr>",
+        "<h2>Mann–Whitney U tests (two-sided)</h2>\n<p>On each seed's final best robot, of the complete runs (a run still going is left out of the tests and box plots). Holm p: adjusted over the whole table (the family of tests); bold: Holm p &lt; 0.05. The paper's p-values are for {} seeds of 46 000 evaluations; with fewer seeds the same effect gives larger p.</p>\n<div class=\"wide\"><table><tr><th>comparison</th><th>measure</th><th>n</th><th>medians</th><th>U</th><th>p</th><th>Holm p</th><th>direction</th><th>the paper's direction and p</th></tr>",
         super::paper::SEEDS
     );
     for c in comparisons {

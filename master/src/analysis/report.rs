@@ -299,12 +299,21 @@ fn movement_figure(grid: &Grid<'_>) -> Option<Figure> {
     })
 }
 
+/// The final best robots' movements, of the runs that are complete: a run
+/// still going (a grid reported while it runs) is no seed's final robot.
 fn movement(rs: &[&RunData]) -> Vec<f64> {
-    rs.iter().map(|r| r.movement).collect()
+    rs.iter()
+        .filter(|r| r.complete)
+        .map(|r| r.movement)
+        .collect()
 }
 
+/// The final best fitnesses of the complete runs.
 fn fitness(rs: &[&RunData]) -> Vec<f64> {
-    rs.iter().map(|r| r.final_fitness).collect()
+    rs.iter()
+        .filter(|r| r.complete)
+        .map(|r| r.final_fitness)
+        .collect()
 }
 
 fn median(values: &[f64]) -> f64 {
@@ -444,4 +453,39 @@ fn robot_pictures(grid: &Grid<'_>) -> Result<Vec<RobotPicture>> {
         });
     }
     Ok(robots)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::evolve::experiment::Condition;
+
+    fn run(seed: u64, movement: f64, complete: bool) -> RunData {
+        RunData {
+            dir: format!("seed-{seed}").into(),
+            condition: Condition {
+                environment: Environment::Moving,
+                max_solar: 1,
+                energy_cost: 0.0,
+            },
+            seed,
+            budget: 92,
+            best_so_far: vec![(1, 0.5)],
+            final_fitness: 0.5,
+            movement,
+            genome: pulvinus_common::Genome { states: vec![] },
+            complete,
+            settings: vec![],
+        }
+    }
+
+    /// Found reporting the findings grid while it ran: a half-done run's
+    /// best robot was tested as a seed's final one.
+    #[test]
+    fn only_complete_runs_are_tested_and_plotted() {
+        let runs = [run(0, 1.0, true), run(1, 2.0, true), run(2, 9.0, false)];
+        let rs: Vec<&RunData> = runs.iter().collect();
+        assert_eq!(movement(&rs), vec![1.0, 2.0]);
+        assert_eq!(fitness(&rs), vec![0.5, 0.5]);
+    }
 }
