@@ -167,12 +167,13 @@ fn capacity(evaluations: u64, connections: u32, slots: u32) {
         done as f64 / wall
     );
     println!(
-        "  per round (ms): ask {:.2}, evaluate {:.2}, tell {:.2}, store {:.2}, files {:.2}; run.db {:.0} bytes per evaluation",
+        "  per round (ms): ask {:.2}, evaluate {:.2}, tell {:.2}, store (waited) {:.2}, files {:.2}; the store thread {:.2}; run.db {:.0} bytes per evaluation",
         per_round("ask"),
         per_round("evaluate"),
         per_round("tell"),
         per_round("store"),
         per_round("files"),
+        per_round("store_thread"),
         bytes as f64 / done as f64
     );
 }

@@ -18,6 +18,7 @@ use crate::evolve::backend::{Backend, Done, Job, Threads};
 use crate::evolve::ga::{Candidate, Ga, GaConfig};
 pub use crate::store::files::StoredContext;
 use crate::store::files::{BestFile, MasterSeconds, RunStatus, Summary};
+use crate::store::writer::{Commit, StoreWriter};
 use crate::store::{EvaluationRow, RoundSummary, RunStore};
 use anyhow::{Context, Result};
 use pulvinus_common::scenario::{Evaluation, Scenario, Status};
@@ -391,12 +392,13 @@ impl Progress {
 }
 
 /// Runs rounds until the budget is spent or a stop is asked: each round
-/// asked of the GA, evaluated, told back in candidate order, committed to
-/// the store, then best.json and summary.json rewritten. Long because a
-/// round is that sequence, and its order is the run's crash safety.
+/// asked of the GA, evaluated, told back in candidate order, then handed to
+/// the store's thread, which commits it and rewrites best.json and
+/// summary.json while the next round is evaluated. Long because a round
+/// is that sequence, and its order is the run's crash safety.
 fn drive(
     dir: &Path,
-    mut store: RunStore,
+    store: RunStore,
     mut ga: Ga,
     config: RunConfig,
     mut cache: HashMap<[u8; 32], Evaluation>,
@@ -415,6 +417,7 @@ fn drive(
     let mut progress = Progress::new(execution, done_at_start, config.ga.budget);
     let mut best: Option<(u64, f64)> = store.best()?;
     let mut status = RunStatus::Complete;
+    let mut writer = StoreWriter::spawn(store, dir.clone())?;
     let mut clock = MasterSeconds::default();
     let mut lap = Instant::now();
     let mut split = |into: &mut f64| {
@@ -455,13 +458,8 @@ fn drive(
             rows.push(evaluation_row(c, r, *accepted)?);
         }
         let summary = round_summary(&ga, batch[0].round);
-        split(&mut clock.tell);
-        store.commit_round(&rows, &summary, ga.state())?;
-        split(&mut clock.store);
-        if let Some((c, r)) = new_best
-            && let Some(plan) = &r.plan
-        {
-            BestFile {
+        let best_file = new_best.and_then(|(c, r)| {
+            r.plan.as_ref().map(|plan| BestFile {
                 evaluation: c.id,
                 fitness: r.evaluation.fitness,
                 genome: c.genome.clone(),
@@ -469,9 +467,9 @@ fn drive(
                 body_plan: plan.clone(),
                 scenario: Some(config.scenario),
                 physics: Some(config.physics),
-            }
-            .write(&dir)?;
-        }
+            })
+        });
+        split(&mut clock.tell);
         let elapsed = started.elapsed().as_secs_f64();
         let rate = (ga.state().evaluations - done_at_start) as f64 / elapsed.max(1e-9);
         let timing = Timing {
@@ -486,7 +484,7 @@ fn drive(
             rate,
             &execution.backend.describe(),
         );
-        summary_of(
+        let running = summary_of(
             &ga,
             &config,
             best,
@@ -494,9 +492,20 @@ fn drive(
             timing,
             RunStatus::Running,
             execution,
-        )
-        .write(&dir)?;
+        );
+        split(&mut clock.files);
+        // Written on the store's thread while the next round is evaluated.
+        writer.commit(Commit {
+            rows,
+            round: summary,
+            state: ga.state().clone(),
+            best: best_file,
+            summary: running,
+        })?;
+        split(&mut clock.store);
     }
+    clock.store_thread = writer.finish()?;
+    split(&mut clock.store);
     split(&mut clock.files);
     progress.finish(status == RunStatus::Stopped);
     let elapsed = started.elapsed().as_secs_f64();

@@ -87,9 +87,14 @@ pub struct MasterSeconds {
     pub evaluate: f64,
     /// Folding results into the population (`tell`) and building the rows.
     pub tell: f64,
-    /// Packing and committing the round to run.db (its transaction).
+    /// Waiting for the store's thread to take the round (it writes the
+    /// round before meanwhile), and for it to finish at the end.
     pub store: f64,
-    /// best.json, summary.json and the progress line.
+    /// What the store's thread spent writing: packing, the transaction,
+    /// the CSV rows, best.json and summary.json (overlapping the rest).
+    #[serde(default)]
+    pub store_thread: f64,
+    /// The progress line and the summary's making.
     pub files: f64,
 }
 

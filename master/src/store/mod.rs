@@ -21,6 +21,7 @@ pub mod csv;
 pub mod files;
 mod migrate;
 pub mod packed;
+pub mod writer;
 
 use crate::evolve::ga::{CutRound, GaState, Member, Origin};
 use anyhow::{Context, Result, bail};
