@@ -707,11 +707,11 @@ mod tests {
         assert_eq!(findings.evaluations, 46_000);
         let sweep = shipped("cost-sweep.toml");
         assert_eq!(sweep.conditions().len(), 27);
-        assert_eq!(sweep.cells(dir).len(), 108);
+        assert_eq!(sweep.cells(dir).len(), 81);
         assert_eq!(sweep.evaluations, 9_200);
         let environments = shipped("environments.toml");
         assert_eq!(environments.conditions().len(), 3);
-        assert_eq!(environments.cells(dir).len(), 12);
+        assert_eq!(environments.cells(dir).len(), 9);
         // Its curves are drawn beside findings.toml's moving light at the
         // same budget and population.
         assert_eq!(
