@@ -706,18 +706,16 @@ mod tests {
         assert_eq!(findings.cells(dir).len(), 72);
         assert_eq!(findings.evaluations, 46_000);
         let sweep = shipped("cost-sweep.toml");
-        assert_eq!(sweep.conditions().len(), 27);
-        assert_eq!(sweep.cells(dir).len(), 81);
+        assert_eq!(sweep.conditions().len(), 14);
+        assert_eq!(sweep.cells(dir).len(), 42);
         assert_eq!(sweep.evaluations, 9_200);
         let environments = shipped("environments.toml");
         assert_eq!(environments.conditions().len(), 3);
         assert_eq!(environments.cells(dir).len(), 9);
-        // Its curves are drawn beside findings.toml's moving light at the
-        // same budget and population.
-        assert_eq!(
-            (environments.evaluations, environments.population),
-            (findings.evaluations, findings.population)
-        );
+        // Its curves are drawn beside findings.toml's moving light, read
+        // up to its budget, at the same population.
+        assert!(environments.evaluations <= findings.evaluations);
+        assert_eq!(environments.population, findings.population);
     }
 
     #[test]
