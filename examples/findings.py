@@ -3,7 +3,8 @@
 
     master report runs/findings --out runs/findings-report
     master report runs/cost-sweep --out runs/cost-sweep-report
-    master report runs/environments runs/findings --out runs/environments-report
+    master report runs/environments runs/findings/moving-solar5-cost0 \\
+        --out runs/environments-report
     python3 examples/findings.py --findings runs/findings-report \\
         --sweep runs/cost-sweep-report --environments runs/environments-report
 
@@ -17,9 +18,10 @@ the data for:
 - the cost sweep: per panel cap and energy cost, the median angular
   movement of the final best robots, how many moved at all, and SciPy's
   test of movement at that cost against cost 0;
-- the environments: the mean over seeds of the best fitness so far at
-  chosen evaluation counts (from `curves.csv`), and the share of the final
-  best fitness reached after the first 10 % of the budget.
+- the environments: the mean over seeds of the best fitness so far at a
+  few evaluation counts up to 9 200 (from `curves.csv`), the share of that
+  best reached after the first 10 %, and the seeds that never beat their
+  first round.
 
 Needs pandas and scipy.
 """
@@ -155,39 +157,50 @@ def sweep(report):
         print(f"| {c:g} | " + " | ".join(cells) + " |")
 
 
-def environments(report, at=(920, 4600, 23000, 46000)):
+def environments(report, budget=9200):
+    """Per environment at cost 0: the mean over seeds of the best fitness so
+    far at a few evaluation counts up to `budget` (runs with a larger budget
+    are read up to it), the share of that best reached after the first 10 %,
+    and how many seeds never improved on their first round."""
+    at = [budget // 10, budget // 4, budget // 2, budget]
     curves = pd.read_csv(report / "curves.csv")
-    curves = curves[curves.energy_cost == 0.0]
-    caps = sorted(curves.max_solar.unique())
-    for k in caps:
+    curves = curves[(curves.energy_cost == 0.0) & (curves.evaluations <= budget)]
+    for k in sorted(curves.max_solar.unique()):
         c = curves[curves.max_solar == k]
-        envs = [e for e in ["stationary", "constrained", "blocked", "moving"] if e in set(c.environment)]
+        envs = [
+            e
+            for e in ["stationary", "constrained", "blocked", "moving"]
+            if e in set(c.environment)
+        ]
         if len(envs) < 2:
             continue
         print(
             f"| environment (≤{k} panels, cost 0) | seeds | "
             + " | ".join(f"mean best at {n}" for n in at)
-            + " | share of the final best at 10 % of the budget | seeds whose final best is their first-round best |"
+            + f" | share of the best at {budget} reached by {at[0]} | seeds stuck at their first round's best |"
         )
         print("|---|---|" + "---|" * len(at) + "---|---|")
         for env in envs:
             runs = c[c.environment == env]
             seeds = sorted(runs.seed.unique())
-            at_n = []
+            means = []
             for n in at:
-                values = [runs[(runs.seed == s) & (runs.evaluations <= n)].best_fitness.max() for s in seeds]
-                at_n.append(sum(values) / len(values))
+                values = [
+                    runs[(runs.seed == s) & (runs.evaluations <= n)].best_fitness.max()
+                    for s in seeds
+                ]
+                means.append(sum(values) / len(values))
             shares, stuck = [], 0
             for s in seeds:
                 r = runs[runs.seed == s]
                 end = r.best_fitness.max()
-                early = r[r.evaluations <= 4600].best_fitness.max()
+                early = r[r.evaluations <= at[0]].best_fitness.max()
                 first = r[r.evaluations <= 92].best_fitness.max()
                 shares.append(early / end if end > 0 else 1.0)
                 stuck += int(first == end)
             print(
                 f"| {env} | {len(seeds)} | "
-                + " | ".join(f"{v:.3f}" for v in at_n)
+                + " | ".join(f"{v:.3f}" for v in means)
                 + f" | {sum(shares) / len(shares):.1%} | {stuck} |"
             )
         print()

@@ -143,6 +143,28 @@ fn a_grid_report_is_self_contained_with_figures_tables_and_robots() {
         assert!(svg.starts_with("<svg"), "{stem}.svg");
     }
 
+    // docs/findings.md's tables from this report: every U and p of the
+    // movement tests recomputed with SciPy from final.csv (the script
+    // exits non-zero on any disagreement).
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/findings.py");
+    let tables = run_ok(
+        std::process::Command::new("python3")
+            .arg(&script)
+            .arg("--findings")
+            .arg(&out)
+            .arg("--sweep")
+            .arg(&out)
+            .arg("--environments")
+            .arg(&out),
+    );
+    assert!(
+        tables.contains("| cost 0 vs cost 8, ≤1 panel(s) | 3 + 3 |"),
+        "{tables}"
+    );
+    assert!(tables.contains(": 4 of 4 agree."), "{tables}");
+    assert!(tables.contains("| 8 | "), "the sweep's table: {tables}");
+    assert!(tables.contains("| stationary | 3 | "), "{tables}");
+
     // No runs: a clear error.
     let empty = dir.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
