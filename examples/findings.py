@@ -15,6 +15,9 @@ the data for:
   here with `scipy.stats.mannwhitneyu` from the per-run movements in
   `final.csv` and Holm's adjustment recomputed over the same family; the
   script exits with an error if SciPy disagrees with the report;
+- the final best robots of the findings grid (from each run's best.json):
+  panels and servos used, the share of panels that can turn, and the
+  movement per turning panel;
 - the cost sweep: per panel cap and energy cost, the median angular
   movement of the final best robots, how many moved at all, and SciPy's
   test of movement at that cost against cost 0;
@@ -27,6 +30,7 @@ Needs pandas and scipy.
 """
 
 import argparse
+import json
 import math
 import sys
 from pathlib import Path
@@ -117,6 +121,46 @@ def paper_tests(report):
         f"\nEvery U and p above recomputed with scipy.stats.mannwhitneyu "
         f"(method auto, two-sided) from final.csv: {len(tests)} of {len(tests)} agree."
     )
+
+
+def robots(report):
+    """What the final best robots are made of, per condition, from each
+    run's best.json (final.csv's `dir`): the panels and servos used, the
+    share of panels behind at least one servo (a panel on the base's rigid
+    part cannot turn, and the movement measure averages over panels), and
+    the movement per panel that can turn."""
+    final = pd.read_csv(report / "final.csv")
+    final = final[(final.environment == "moving") & final.complete]
+    rows = []
+    for _, r in final.iterrows():
+        plan = json.loads((Path(r.dir) / "best.json").read_text())["body_plan"]
+        roots = {s["id"] for s in plan["segments"] if s["joint"] is None}
+        panels = len(plan["panels"])
+        turning = sum(1 for p in plan["panels"] if p["segment"] not in roots)
+        rows.append(
+            dict(
+                max_solar=r.max_solar,
+                energy_cost=r.energy_cost,
+                panels=panels,
+                servos=len(plan["joints"]),
+                turning=turning,
+                movement=r.angular_movement,
+                per_turning=r.angular_movement * panels / turning if turning else 0.0,
+            )
+        )
+    robots = pd.DataFrame(rows)
+    print(
+        "| condition | runs | panels (median) | servos (median) | panels that can turn | "
+        "median movement (rad) | median movement of a panel that can turn (rad) |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for (cost, cap), g in robots.groupby(["energy_cost", "max_solar"]):
+        print(
+            f"| ≤{cap} panels, cost {cost:g} | {len(g)} | {g.panels.median():g} | "
+            f"{g.servos.median():g} | {g.turning.sum()} of {g.panels.sum()} "
+            f"({g.turning.sum() / g.panels.sum():.0%}) | {g.movement.median():.3g} | "
+            f"{g.per_turning.median():.3g} |"
+        )
 
 
 def sweep(report):
@@ -219,6 +263,8 @@ def main():
     if args.findings:
         print("## The paper's tests\n")
         paper_tests(args.findings)
+        print("\n## The final best robots\n")
+        robots(args.findings)
         print()
     if args.sweep:
         print("## The cost sweep\n")
