@@ -103,7 +103,7 @@ def paper_tests(report):
             if not close(ours, theirs):
                 sys.exit(f"Holm's adjustment disagrees: {ours} against {theirs}")
     print(
-        "| comparison | n | medians (rad) | U | p | Holm p | direction | paper: direction, p | p < 0.01 |"
+        "| comparison | n | medians (rad) | U | p | Holm p | direction | paper: direction, p | Holm p < 0.01 |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for _, t in tests.iterrows():
@@ -187,8 +187,8 @@ def sweep(report):
             cells.append(f"{pd.Series(m).median():.3g} rad, {moving}/{len(m)}, {p}")
         print(f"| {c:g} | " + " | ".join(cells) + " |")
     print(
-        f"\nMovement: the final best robot's summed |Δθ| over the episode; "
-        f"moving: runs whose best robot turned more than {STILL} rad; "
+        f"\nMovement: the final best robot's angular movement (the paper's measure, rad); "
+        f"moving: runs whose best robot's panels turned more than {STILL} rad; "
         "p: scipy.stats.mannwhitneyu, two-sided, against cost 0 at the same cap."
     )
     print("\n| energy cost c | " + " | ".join(f"≤{k}: median best fitness" for k in caps) + " |")

@@ -11,14 +11,8 @@
 use std::path::Path;
 use std::process::Command;
 
-fn arg(name: &str, default: u64) -> u64 {
-    let raw: Vec<String> = std::env::args().collect();
-    raw.iter()
-        .position(|a| a == name)
-        .and_then(|i| raw.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
+mod support;
+use support::arg;
 
 fn run(dir: &Path, evaluations: u64, extra: &[&str]) -> serde_json::Value {
     let _ = std::fs::remove_dir_all(dir);

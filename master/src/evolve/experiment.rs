@@ -706,8 +706,8 @@ mod tests {
         assert_eq!(findings.cells(dir).len(), 72);
         assert_eq!(findings.evaluations, 46_000);
         let sweep = shipped("cost-sweep.toml");
-        assert_eq!(sweep.conditions().len(), 14);
-        assert_eq!(sweep.cells(dir).len(), 42);
+        assert_eq!(sweep.conditions().len(), 20);
+        assert_eq!(sweep.cells(dir).len(), 60);
         assert_eq!(sweep.evaluations, 9_200);
         let environments = shipped("environments.toml");
         assert_eq!(environments.conditions().len(), 3);
