@@ -716,6 +716,9 @@ mod tests {
         // up to its budget, at the same population.
         assert!(environments.evaluations <= findings.evaluations);
         assert_eq!(environments.population, findings.population);
+        let scale = shipped("paper-scale.toml");
+        assert_eq!(scale.conditions().len(), 2);
+        assert_eq!(scale.cells(dir).len(), 24);
     }
 
     #[test]
