@@ -510,18 +510,17 @@ fn drive(
     progress.finish(status == RunStatus::Stopped);
     let elapsed = started.elapsed().as_secs_f64();
     let evaluated = ga.state().evaluations - done_at_start;
+    // A process that found the run complete keeps the rate and clock of
+    // the one that evaluated.
+    let kept = earlier.filter(|_| evaluated == 0);
     let timing = Timing {
         wall_seconds: earlier_seconds + elapsed,
-        // A process that found the run complete keeps the rate of the one
-        // that evaluated.
-        rate: match (&earlier, evaluated) {
-            (Some(s), 0) => s.evaluations_per_second,
-            _ => evaluated as f64 / elapsed.max(1e-9),
-        },
-        master: match (&earlier, evaluated) {
-            (Some(s), 0) => s.master_seconds,
-            _ => clock,
-        },
+        rate: kept
+            .as_ref()
+            .map_or(evaluated as f64 / elapsed.max(1e-9), |s| {
+                s.evaluations_per_second
+            }),
+        master: kept.as_ref().map_or(clock, |s| s.master_seconds),
     };
     let summary = summary_of(&ga, &config, best, cache_hits, timing, status, execution);
     summary.write(&dir)?;

@@ -8,7 +8,7 @@
 
 use super::{APPLICATION_ID, DATABASE, RunStore, SCHEMA, SCHEMA_VERSION, packed};
 use anyhow::{Context, Result, ensure};
-use rusqlite::{Connection, params};
+use rusqlite::{Connection, OptionalExtension, params};
 use std::path::Path;
 
 /// The scalar columns both versions share, copied as they are.
@@ -64,7 +64,7 @@ pub(super) fn v1_to_v2(dir: &Path) -> Result<()> {
             [],
             |r| Ok((r.get(0)?, r.get(1)?)),
         )
-        .ok();
+        .optional()?;
     if let Some((round, state)) = checkpoint {
         tx.execute(
             "INSERT INTO checkpoint (id, round, state) VALUES (1, ?1, ?2)",
