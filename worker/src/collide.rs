@@ -93,6 +93,13 @@ struct Group {
     /// As a pair's (`Detector::pair_margin`), for the two segments'
     /// bounding spheres (or the segment's and the obstacle's).
     margin: f64,
+    /// While the group is near: what its segments may have moved since its
+    /// pairs' margins were last brought up to date, and the smallest of
+    /// those margins then. Until the one passes the other no pair can need
+    /// a look, so the pairs are not visited (most steps of a robot whose
+    /// neighbouring segments' spheres overlap).
+    pending: f64,
+    nearest: f64,
 }
 
 struct Obstacle {
@@ -227,6 +234,8 @@ impl Detector {
                     other: b,
                     pairs: i..i + 1,
                     margin: 0.0,
+                    pending: 0.0,
+                    nearest: 0.0,
                 }),
             }
         }
@@ -350,6 +359,8 @@ impl Detector {
             if group.margin > 0.0 {
                 // Apart: its pairs are looked at afresh once it is near.
                 self.pair_margin[group.pairs.clone()].fill(0.0);
+                group.pending = 0.0;
+                group.nearest = 0.0;
                 for pair in &mut self.pairs[group.pairs.clone()] {
                     if !pair.manifold.points.is_empty() {
                         pair.manifold.clear();
@@ -357,10 +368,17 @@ impl Detector {
                 }
                 continue;
             }
+            group.pending += step;
+            if group.nearest - group.pending > 0.0 {
+                continue;
+            }
+            let step = std::mem::take(&mut group.pending);
+            let mut nearest = f64::INFINITY;
             for pair_index in group.pairs.clone() {
                 let margin = &mut self.pair_margin[pair_index];
                 *margin -= step;
                 if *margin > 0.0 {
+                    nearest = nearest.min(*margin);
                     continue;
                 }
                 let pair = &mut self.pairs[pair_index];
@@ -380,6 +398,7 @@ impl Detector {
                 let distance = (pose1.1 - pose2.1).norm();
                 *margin = distance - reach;
                 if *margin > 0.0 {
+                    nearest = nearest.min(*margin);
                     if !pair.manifold.points.is_empty() {
                         pair.manifold.clear();
                     }
@@ -402,6 +421,7 @@ impl Detector {
                     // distance (less room for parry's f32).
                     *margin = margin.max(separation(&pos12, &first.cuboid, cuboid2) - prediction);
                 }
+                nearest = nearest.min(*margin);
                 let n = pair.manifold.local_n1;
                 let normal = pose1.0 * Vector3::new(n.x as f64, n.y as f64, n.z as f64);
                 for point in &pair.manifold.points {
@@ -416,6 +436,7 @@ impl Detector {
                     });
                 }
             }
+            group.nearest = nearest;
         }
     }
 }
