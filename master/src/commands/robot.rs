@@ -99,9 +99,8 @@ pub fn summary(plan: &pulvinus_common::BodyPlan) -> String {
     )
 }
 
-/// A genome file, or a run's best.json, with the file named on error.
 /// A genome file, or a run's best.json with the run's context (scenario
-/// and physics) beside its genome.
+/// and physics) beside its genome; the file is named on error.
 pub fn load_genome(path: &std::path::Path) -> Result<(Genome, Option<StoredContext>)> {
     let text = pulvinus_common::read_text_bounded(path, pulvinus_common::genome::MAX_GENOME_BYTES)
         .with_context(|| format!("loading {}", path.display()))?;

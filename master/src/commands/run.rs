@@ -7,7 +7,7 @@ use crate::evolve::{ga, run};
 use crate::store;
 use crate::store::files::{RunStatus, Summary};
 use crate::validate;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 use pulvinus_common::Variation;
 use pulvinus_common::scenario::Scenario;
@@ -51,6 +51,17 @@ pub struct RunArgs {
     /// (results are identical; only slower).
     #[arg(long)]
     pub no_cache: bool,
+    /// Evolve only the controllers of this body: a genome, or a run's
+    /// best.json (a robot built from its build sheet, say). Its morphology
+    /// is fixed as it develops (in a best.json's own environment and caps
+    /// unless --env and --max-solar say otherwise); the initial population
+    /// is the body with its own networks and with random ones, and
+    /// offspring vary the servo networks alone. Stored and reported like
+    /// any run; `master validate` then runs its best on the hardware. The
+    /// rest of the scenario (energy cost, episode, physics) is this
+    /// command's, as for any run.
+    #[arg(long, value_name = "FILE")]
+    pub body: Option<PathBuf>,
     /// If --out already holds a run, continue it (as `master resume`)
     /// instead of refusing: for services and job scripts that restart.
     #[arg(long)]
@@ -117,8 +128,13 @@ fn announce(config: &run::RunConfig, out: &std::path::Path, exec: &ExecArgs) -> 
             v.morphology_rate, v.control_rate, v.crossover_rate, v.nudge
         )
     };
+    let what = if config.ga.body.is_some() {
+        "a run evolving the controllers of a fixed body"
+    } else {
+        "a run"
+    };
     format!(
-        "starting a run of {} (population {}, seed {}) in the {} environment, up to {}, energy cost {}, {} s episodes{rates}, on {}, into {}; Ctrl-C stops after the current round and `master resume {}` continues",
+        "starting {what} of {} (population {}, seed {}) in the {} environment, up to {}, energy cost {}, {} s episodes{rates}, on {}, into {}; Ctrl-C stops after the current round and `master resume {}` continues",
         count(config.ga.budget, "evaluation"),
         config.ga.population,
         config.seed,
@@ -159,8 +175,47 @@ fn is_complete(result: &Result<Summary>) -> bool {
         .is_ok_and(|s| s.status == RunStatus::Complete)
 }
 
+/// The genome of `--body` and what it develops into under the run's
+/// conditions, refused with its file named if it cannot be evolved.
+fn fixed_body(
+    path: &std::path::Path,
+    conditions: &Conditions,
+) -> Result<(
+    pulvinus_common::Genome,
+    pulvinus_common::Caps,
+    pulvinus_common::Environment,
+)> {
+    let (genome, stored) = super::robot::load_genome(path).context("--body")?;
+    let (environment, caps) = conditions.for_genome(path, stored.as_ref())?;
+    let plan = pulvinus_common::develop(&genome, environment, &caps)
+        .with_context(|| format!("--body {}: the genome does not develop", path.display()))?;
+    anyhow::ensure!(
+        !plan.joints.is_empty(),
+        "--body {}: its robot has no servo in the {environment} environment, so there is no controller to evolve",
+        path.display()
+    );
+    eprintln!(
+        "evolving the controllers of the body in {}: {}",
+        path.display(),
+        super::robot::summary(&plan)
+    );
+    Ok((genome, caps, environment))
+}
+
 pub fn run(args: RunArgs) -> Result<()> {
-    let (environment, caps) = args.conditions.fresh()?;
+    let body = match &args.body {
+        Some(path) => Some(fixed_body(path, &args.conditions)?),
+        None => None,
+    };
+    let (environment, caps) = match &body {
+        Some((_, caps, environment)) => (*environment, *caps),
+        None => args.conditions.fresh()?,
+    };
+    let mut variation = args.evolution.variation();
+    if body.is_some() {
+        variation.morphology_rate = 0.0;
+    }
+    let body = body.map(|(genome, _, _)| genome);
     let config = run::RunConfig {
         scenario: Scenario {
             environment,
@@ -173,8 +228,12 @@ pub fn run(args: RunArgs) -> Result<()> {
             population: args.population,
             round_size: args.population,
             budget: args.evaluations,
-            variation: args.evolution.variation(),
-            ..ga::GaConfig::default()
+            variation,
+            layout: body.as_ref().map_or_else(
+                || ga::GaConfig::default().layout,
+                pulvinus_common::Genome::layout,
+            ),
+            body,
         },
         seed: args.seed,
         physics: PhysicsSettings::from_spec(&args.physics)

@@ -10,6 +10,13 @@
 //! member when its fitness is at least as high. So a run is a pure function
 //! of (scenario, seed, budget), however and wherever its evaluations ran.
 //!
+//! With a fixed body ([`GaConfig::body`]) the search is over control
+//! alone: the initial population is the body's genome and copies of it
+//! whose servo networks are drawn afresh, and offspring are varied with
+//! the morphology rate at 0, so every candidate keeps the body's states and
+//! rules (crossover, which copies whole states, then only exchanges
+//! networks) and develops into the same robot.
+//!
 //! Offspring are drawn one after another from one generator, so a last
 //! round cut short by the budget is the start of the whole round: the
 //! checkpoint keeps the population the round was drawn from
@@ -32,6 +39,10 @@ pub struct GaConfig {
     pub budget: u64,
     pub variation: Variation,
     pub layout: Vec<ModuleKind>,
+    /// A fixed body: evolve only the servo networks of this genome (its
+    /// layout is then the genome's own).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub body: Option<Genome>,
 }
 
 impl Default for GaConfig {
@@ -43,6 +54,7 @@ impl Default for GaConfig {
             budget: 46_000,
             variation: Variation::default(),
             layout: pulvinus_common::genome::DEFAULT_LAYOUT.to_vec(),
+            body: None,
         }
     }
 }
@@ -123,6 +135,10 @@ pub enum GaError {
     Empty,
     #[error(transparent)]
     Variation(#[from] pulvinus_common::variation::VariationError),
+    #[error("the fixed body's genome: {0}")]
+    Body(#[from] pulvinus_common::genome::GenomeError),
+    #[error("the fixed body's genome has no servo state, so there is no controller to evolve")]
+    BodyWithoutServos,
     #[error(
         "a budget of {budget} evaluations is less than the population of {population}: the run would end before the initial population is evaluated; ask for at least {population} evaluations"
     )]
@@ -162,8 +178,25 @@ impl GaConfig {
             });
         }
         self.variation.validate()?;
+        if let Some(body) = &self.body {
+            body.validate()?;
+            if !body.states.iter().any(|s| s.controller.is_some()) {
+                return Err(GaError::BodyWithoutServos);
+            }
+        }
         Ok(())
     }
+}
+
+/// `body` with every servo state's network drawn afresh.
+fn with_random_networks<R: rand::Rng + ?Sized>(body: &Genome, rng: &mut R) -> Genome {
+    let mut genome = body.clone();
+    for state in &mut genome.states {
+        if let Some(network) = state.controller.as_mut() {
+            *network = pulvinus_common::variation::random_network(rng);
+        }
+    }
+    genome
 }
 
 pub struct Ga {
@@ -234,14 +267,28 @@ impl Ga {
         let round = self.state.rounds;
         let first = self.state.evaluations;
         let rng = &mut self.state.rng;
-        let v = &self.config.variation;
+        let body = self.config.body.as_ref();
+        // A fixed body's morphology never changes.
+        let v = &Variation {
+            morphology_rate: if body.is_some() {
+                0.0
+            } else {
+                self.config.variation.morphology_rate
+            },
+            ..self.config.variation
+        };
         let batch: Vec<Candidate> = if self.state.population.is_empty() {
             (0..self.config.population.min(remaining))
                 .map(|index| Candidate {
                     id: first + index as u64,
                     round,
                     origin: Origin::Initial { index },
-                    genome: v.random_genome(&self.config.layout, rng),
+                    genome: match body {
+                        // The body's own controller first, as built.
+                        Some(body) if index == 0 => body.clone(),
+                        Some(body) => with_random_networks(body, rng),
+                        None => v.random_genome(&self.config.layout, rng),
+                    },
                 })
                 .collect()
         } else {
@@ -392,6 +439,80 @@ mod tests {
             all.iter().map(|r| r.0).collect::<Vec<_>>(),
             (0..200).collect::<Vec<_>>()
         );
+    }
+
+    /// With a fixed body, every candidate of a whole run (initial and
+    /// offspring, through crossover and mutation) keeps the body's states
+    /// and rules, so it develops into the body itself; the first is the
+    /// body as given, and the networks do vary. A body without servos is
+    /// refused.
+    #[test]
+    fn a_fixed_body_stays_fixed_while_its_networks_evolve() {
+        use pulvinus_common::catalogue::Caps;
+        use pulvinus_common::{Environment, develop};
+        let caps = Caps::inventory();
+        let mut rng = SeededRng::seed_from_u64(21);
+        let v = Variation::default();
+        let (body, plan) = (0..)
+            .map(|_| v.random_genome(&pulvinus_common::genome::DEFAULT_LAYOUT, &mut rng))
+            .map(|g| {
+                let plan = develop(&g, Environment::Moving, &caps).unwrap();
+                (g, plan)
+            })
+            .find(|(_, plan)| plan.joints.len() >= 2)
+            .unwrap();
+        let config = GaConfig {
+            body: Some(body.clone()),
+            layout: body.layout(),
+            ..small()
+        };
+        let mut ga = Ga::new(config, 4).unwrap();
+        let mut networks = std::collections::HashSet::new();
+        let mut candidates = 0;
+        while !ga.is_done() {
+            let batch = ga.ask();
+            if candidates == 0 {
+                assert_eq!(batch[0].genome, body, "the body's own controller first");
+            }
+            let mut results = vec![];
+            for c in &batch {
+                for (mine, given) in c.genome.states.iter().zip(&body.states) {
+                    assert_eq!((mine.module, &mine.rules), (given.module, &given.rules));
+                }
+                let grown = develop(&c.genome, Environment::Moving, &caps).unwrap();
+                assert_eq!(grown.shapes, plan.shapes, "candidate {}", c.id);
+                assert_eq!(grown.segments, plan.segments, "candidate {}", c.id);
+                let nets: Vec<_> = grown.joints.iter().map(|j| &j.controller).collect();
+                networks.insert(serde_json::to_string(&nets).unwrap());
+                // Any fitness that depends on the networks.
+                let fitness = serde_json::to_string(&c.genome).unwrap().len() as f64;
+                results.push((c.id, fitness));
+                candidates += 1;
+            }
+            ga.tell(&results).unwrap();
+        }
+        assert_eq!(candidates, 200);
+        assert!(
+            networks.len() > 150,
+            "{} distinct controllers",
+            networks.len()
+        );
+
+        let mut servoless = body.clone();
+        for state in &mut servoless.states {
+            state.controller = None;
+            if state.module == ModuleKind::Servo {
+                state.module = ModuleKind::Cube;
+            }
+        }
+        let refused = GaConfig {
+            body: Some(servoless),
+            ..small()
+        };
+        assert!(matches!(
+            refused.validate(),
+            Err(GaError::BodyWithoutServos)
+        ));
     }
 
     #[test]

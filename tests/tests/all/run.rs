@@ -362,6 +362,125 @@ fn a_runs_best_robot_is_rebuilt_under_the_runs_own_scenario() {
     );
 }
 
+/// `master run --body best.json` evolves the controllers of that run's
+/// best robot alone: every evaluation is of the same body (its modules,
+/// servos and panels, and its best robot developed, equal the body's), in
+/// the best.json's own environment and caps, the same on one thread or
+/// two; the body's own controller is evaluation 0. A body without servos
+/// is refused, naming the file.
+#[test]
+fn a_fixed_body_evolves_only_its_controllers() {
+    let dir = tempfile::tempdir().unwrap();
+    let source = dir.path().join("source");
+    run_ok(
+        master()
+            .args([
+                "run",
+                "--env",
+                "blocked",
+                "--max-solar",
+                "2",
+                "--evaluations",
+                "120",
+                "--population",
+                "12",
+                "--seed",
+                "3",
+                "--threads",
+                "2",
+                "--out",
+            ])
+            .arg(&source),
+    );
+    let best = source.join("best.json");
+    let body_run = |out: &Path, threads: &str| {
+        let output = run(master()
+            .args(["run", "--body"])
+            .arg(&best)
+            .args(["--evaluations", "96", "--population", "16", "--seed", "9"])
+            .args(["--threads", threads, "--out"])
+            .arg(out));
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        String::from_utf8_lossy(&output.stderr).into_owned()
+    };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let said = body_run(&a, "1");
+    assert!(
+        said.contains("evolving the controllers of the body in"),
+        "{said}"
+    );
+    assert!(said.contains("in the blocked environment"), "{said}");
+    body_run(&b, "2");
+    assert_eq!(deterministic(&a, true), deterministic(&b, true));
+
+    let summary = |file: &Path| -> String {
+        let out = run_ok(master().arg("develop").arg(file).arg("--summary"));
+        out.trim().to_string()
+    };
+    let body = summary(&best);
+    assert_eq!(summary(&a.join("best.json")), body);
+    let text = std::fs::read_to_string(a.join("evaluations.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 96);
+    let source_best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&best).unwrap()).unwrap();
+    let plan = &source_best["body_plan"];
+    for row in &rows {
+        assert_eq!(row[column("status")], "ok", "{row:?}");
+        assert_eq!(
+            row[column("modules")].parse::<usize>().unwrap(),
+            plan["modules"].as_array().unwrap().len(),
+            "{row:?}"
+        );
+        assert_eq!(
+            row[column("servos")].parse::<usize>().unwrap(),
+            plan["joints"].as_array().unwrap().len()
+        );
+        assert_eq!(
+            row[column("panels")].parse::<usize>().unwrap(),
+            plan["panels"].as_array().unwrap().len()
+        );
+    }
+    // The body as given comes first, and scores as it did in its own run
+    // (the same scenario and physics: the defaults of both runs).
+    assert_eq!(
+        rows[0][column("fitness")].parse::<f64>().unwrap(),
+        source_best["fitness"].as_f64().unwrap()
+    );
+    let fitnesses: std::collections::HashSet<&str> =
+        rows.iter().map(|r| r[column("fitness")]).collect();
+    assert!(fitnesses.len() > 10, "the controllers vary: {fitnesses:?}");
+
+    let servoless = dir.path().join("servoless.json");
+    std::fs::write(
+        &servoless,
+        r#"{"states":[{"module":"base","rules":[{"face":1,"child":1,"orientation":0}]},{"module":"solar"}]}"#,
+    )
+    .unwrap();
+    let refused = run(master()
+        .args(["run", "--body"])
+        .arg(&servoless)
+        .args(["--evaluations", "20", "--population", "4", "--out"])
+        .arg(dir.path().join("never")));
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success());
+    assert!(
+        err.contains("servoless.json") && err.contains("no servo"),
+        "{err}"
+    );
+    assert!(!dir.path().join("never").exists());
+}
+
 /// Ctrl-C (SIGINT to the terminal's whole process group) stops a run after
 /// its round, quietly: the local workers are not in that group, so none is
 /// "lost" or "restarting", and the outcome goes to stdout.
