@@ -3,6 +3,7 @@
 
 use super::exec::{Evaluators, ExecArgs};
 use super::robot::Conditions;
+use crate::evolve::archive::Strategy;
 use crate::evolve::{ga, run};
 use crate::store;
 use crate::store::files::{RunStatus, Summary};
@@ -51,6 +52,19 @@ pub struct RunArgs {
     /// (results are identical; only slower).
     #[arg(long)]
     pub no_cache: bool,
+    /// The search: `ga`, the paper's steady-state GA, or `map-elites`,
+    /// which keeps the best robot of each behaviour cell (--descriptors)
+    /// instead of one population; --population is then its initial random
+    /// batch, and each round has as many offspring.
+    #[arg(long, value_enum, default_value_t = SearchKind::Ga)]
+    pub strategy: SearchKind,
+    /// MAP-Elites' behaviour cells: 1 to 3 comma-separated axes, each
+    /// panels[:max] (solar panels used; max: the run's cap),
+    /// servos[:max], modules[:max], or movement[:bins:low:high] (the
+    /// panels' angular movement over the episode, rad: still below low,
+    /// then bins − 1 log-spaced bins up to high; default 11:0.001:100).
+    #[arg(long, default_value = "panels,movement")]
+    pub descriptors: String,
     /// Evolve only the controllers of this body: a genome, or a run's
     /// best.json (a robot built from its build sheet, say). Its morphology
     /// is fixed as it develops (in a best.json's own environment and caps
@@ -71,6 +85,27 @@ pub struct RunArgs {
     /// validate` does; wait at most this many seconds for one.
     #[arg(long, value_name = "SECONDS")]
     pub validate_on_hardware: Option<u64>,
+}
+
+/// The search a run makes (`--strategy`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SearchKind {
+    Ga,
+    MapElites,
+}
+
+impl SearchKind {
+    /// The strategy, with MAP-Elites' axes parsed from `descriptors` (the
+    /// panels axis up to `max_panels` unless it says otherwise).
+    pub fn strategy(self, descriptors: &str, max_panels: u32) -> Result<Strategy> {
+        Ok(match self {
+            SearchKind::Ga => Strategy::Ga,
+            SearchKind::MapElites => Strategy::MapElites {
+                axes: crate::evolve::archive::parse_axes(descriptors, max_panels)
+                    .map_err(|e| anyhow::anyhow!("--descriptors: {e}"))?,
+            },
+        })
+    }
 }
 
 /// The episode length and the GA's variation rates (docs/model.md §5):
@@ -128,10 +163,21 @@ fn announce(config: &run::RunConfig, out: &std::path::Path, exec: &ExecArgs) -> 
             v.morphology_rate, v.control_rate, v.crossover_rate, v.nudge
         )
     };
+    let search = match &config.ga.strategy {
+        Strategy::Ga => String::new(),
+        Strategy::MapElites { axes } => format!(
+            " with MAP-Elites over {} cells ({})",
+            crate::evolve::archive::cells(axes),
+            axes.iter()
+                .map(|a| a.name())
+                .collect::<Vec<_>>()
+                .join(" × ")
+        ),
+    };
     let what = if config.ga.body.is_some() {
-        "a run evolving the controllers of a fixed body"
+        format!("a run{search} evolving the controllers of a fixed body")
     } else {
-        "a run"
+        format!("a run{search}")
     };
     format!(
         "starting {what} of {} (population {}, seed {}) in the {} environment, up to {}, energy cost {}, {} s episodes{rates}, on {}, into {}; Ctrl-C stops after the current round and `master resume {}` continues",
@@ -216,6 +262,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         variation.morphology_rate = 0.0;
     }
     let body = body.map(|(genome, _, _)| genome);
+    let strategy = args.strategy.strategy(&args.descriptors, caps.solar)?;
     let config = run::RunConfig {
         scenario: Scenario {
             environment,
@@ -234,6 +281,7 @@ pub fn run(args: RunArgs) -> Result<()> {
                 pulvinus_common::Genome::layout,
             ),
             body,
+            strategy,
         },
         seed: args.seed,
         physics: PhysicsSettings::from_spec(&args.physics)

@@ -10,6 +10,15 @@
 //! member when its fitness is at least as high. So a run is a pure function
 //! of (scenario, seed, budget), however and wherever its evaluations ran.
 //!
+//! With [`Strategy::MapElites`] the same interface runs MAP-Elites
+//! ([`super::archive`]): the population is the archive's elites, one per
+//! behaviour cell, kept in cell order ([`GaState::cells`]). The initial
+//! batch is `population` random genomes (again while the archive is
+//! empty), each round's offspring come from two elites drawn uniformly,
+//! and [`Ga::tell_traits`] places each result, in candidate order, in the
+//! cell its descriptors give, where it replaces an elite of no higher
+//! fitness. So MAP-Elites runs, resumes and is stored exactly as the GA.
+//!
 //! With a fixed body ([`GaConfig::body`]) the search is over control
 //! alone: the initial population is the body's genome and copies of it
 //! whose servo networks are drawn afresh, and offspring are varied with
@@ -24,6 +33,7 @@
 //! before starting the next, giving the run that had the larger budget
 //! from the start, bit for bit.
 
+use super::archive::{self, Strategy, Traits};
 use pulvinus_common::{Genome, ModuleKind, SeededRng, Variation};
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -43,6 +53,13 @@ pub struct GaConfig {
     /// layout is then the genome's own).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub body: Option<Genome>,
+    /// The search: the paper's GA (the default), or MAP-Elites.
+    #[serde(default, skip_serializing_if = "is_ga")]
+    pub strategy: Strategy,
+}
+
+fn is_ga(strategy: &Strategy) -> bool {
+    *strategy == Strategy::Ga
 }
 
 impl Default for GaConfig {
@@ -55,6 +72,7 @@ impl Default for GaConfig {
             variation: Variation::default(),
             layout: pulvinus_common::genome::DEFAULT_LAYOUT.to_vec(),
             body: None,
+            strategy: Strategy::Ga,
         }
     }
 }
@@ -72,6 +90,9 @@ pub enum Origin {
         second: usize,
         rival: usize,
     },
+    /// MAP-Elites' offspring of the archive's elites `parent` and `second`
+    /// (their places in cell order when the round was drawn).
+    Elites { parent: usize, second: usize },
 }
 
 /// One genome to evaluate.
@@ -106,6 +127,10 @@ pub struct GaState {
     /// The last round, when the budget cut it short.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cut: Option<CutRound>,
+    /// MAP-Elites: the cell of each population member (the archive's
+    /// elites), ascending. Empty for the GA.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub cells: Vec<u32>,
 }
 
 /// A round the budget cut short: how many of its offspring were drawn, and
@@ -135,6 +160,8 @@ pub enum GaError {
     Empty,
     #[error(transparent)]
     Variation(#[from] pulvinus_common::variation::VariationError),
+    #[error("MAP-Elites' descriptors: {0}")]
+    Archive(#[from] archive::ArchiveError),
     #[error("the fixed body's genome: {0}")]
     Body(#[from] pulvinus_common::genome::GenomeError),
     #[error("the fixed body's genome has no servo state, so there is no controller to evolve")]
@@ -178,6 +205,9 @@ impl GaConfig {
             });
         }
         self.variation.validate()?;
+        if let Strategy::MapElites { axes } = &self.strategy {
+            archive::validate(axes)?;
+        }
         if let Some(body) = &self.body {
             body.validate()?;
             if !body.states.iter().any(|s| s.controller.is_some()) {
@@ -215,6 +245,7 @@ impl Ga {
             evaluations: 0,
             rounds: 0,
             cut: None,
+            cells: vec![],
         };
         Ok(Ga {
             config,
@@ -298,20 +329,25 @@ impl Ga {
                 None => (&self.state.population, 0, round),
             };
             let n = parents.len();
+            let elites = self.config.strategy != Strategy::Ga;
             (0..self.config.round_size.saturating_sub(drawn).min(remaining))
                 .map(|k| {
                     let parent = rng.random_range(0..n);
                     let second = rng.random_range(0..n);
                     let genome = v.offspring(&parents[parent].genome, &parents[second].genome, rng);
-                    let rival = rng.random_range(0..n);
+                    let origin = if elites {
+                        Origin::Elites { parent, second }
+                    } else {
+                        Origin::Offspring {
+                            parent,
+                            second,
+                            rival: rng.random_range(0..n),
+                        }
+                    };
                     Candidate {
                         id: first + k as u64,
                         round,
-                        origin: Origin::Offspring {
-                            parent,
-                            second,
-                            rival,
-                        },
+                        origin,
                         genome,
                     }
                 })
@@ -321,8 +357,22 @@ impl Ga {
         batch
     }
 
-    /// Folds the fitness of every candidate of the asked batch, in order.
+    /// Folds the fitness of every candidate of the asked batch, in order
+    /// (for MAP-Elites, without descriptors nothing enters the archive:
+    /// [`Ga::tell_traits`]).
     pub fn tell(&mut self, results: &[(u64, f64)]) -> Result<Folded, GaError> {
+        let with: Vec<(u64, f64, Option<Traits>)> =
+            results.iter().map(|&(id, f)| (id, f, None)).collect();
+        self.tell_traits(&with)
+    }
+
+    /// Folds every candidate of the asked batch, in order: its fitness,
+    /// and (for MAP-Elites) its descriptors' traits, None for an
+    /// evaluation with no behaviour to place.
+    pub fn tell_traits(
+        &mut self,
+        results: &[(u64, f64, Option<Traits>)],
+    ) -> Result<Folded, GaError> {
         let batch = self.pending.as_ref().map_or(&[][..], |p| &p[..]);
         if results.len() != batch.len() {
             return Err(GaError::WrongCount {
@@ -330,7 +380,7 @@ impl Ga {
                 told: results.len(),
             });
         }
-        for (c, &(id, fitness)) in batch.iter().zip(results) {
+        for (c, &(id, fitness, _)) in batch.iter().zip(results) {
             if c.id != id {
                 return Err(GaError::WrongOrder {
                     expected: c.id,
@@ -343,7 +393,7 @@ impl Ga {
         }
         let batch = self.pending.take().unwrap_or_default();
         let offspring =
-            matches!(batch.first(), Some(c) if matches!(c.origin, Origin::Offspring { .. }));
+            matches!(batch.first(), Some(c) if !matches!(c.origin, Origin::Initial { .. }));
         // What the round's offspring were drawn from, kept if the budget
         // cuts this round short.
         let (cut, counts_as_round) = match self.state.cut.take() {
@@ -361,12 +411,18 @@ impl Ga {
             None => (None, true),
         };
         let mut accepted = Vec::with_capacity(batch.len());
-        for (c, &(_, fitness)) in batch.into_iter().zip(results) {
+        for (c, &(_, fitness, traits)) in batch.into_iter().zip(results) {
             let member = Member {
                 genome: c.genome,
                 fitness,
                 evaluation: c.id,
             };
+            if let Strategy::MapElites { axes } = &self.config.strategy {
+                let cell = traits.map(|t| archive::cell(axes, &t));
+                accepted.push(cell.is_some_and(|cell| self.place(cell, member)));
+                self.state.evaluations += 1;
+                continue;
+            }
             match c.origin {
                 Origin::Initial { .. } => {
                     self.state.population.push(member);
@@ -379,6 +435,7 @@ impl Ga {
                     }
                     accepted.push(wins);
                 }
+                Origin::Elites { .. } => unreachable!("MAP-Elites' offspring are placed above"),
             }
             self.state.evaluations += 1;
         }
@@ -387,6 +444,24 @@ impl Ga {
         }
         self.state.cut = cut;
         Ok(Folded { accepted })
+    }
+
+    /// MAP-Elites: puts `member` in `cell` if the cell is empty or its
+    /// elite's fitness is no higher; whether it went in.
+    fn place(&mut self, cell: u32, member: Member) -> bool {
+        let state = &mut self.state;
+        match state.cells.binary_search(&cell) {
+            Ok(i) if member.fitness >= state.population[i].fitness => {
+                state.population[i] = member;
+                true
+            }
+            Ok(_) => false,
+            Err(i) => {
+                state.cells.insert(i, cell);
+                state.population.insert(i, member);
+                true
+            }
+        }
     }
 }
 
@@ -606,6 +681,156 @@ mod tests {
         assert!(!Ga::cut_unrecorded(&small(), &cut));
         let old = GaState { cut: None, ..cut };
         assert!(Ga::cut_unrecorded(&small(), &old));
+    }
+
+    /// Toy descriptors for MAP-Elites: panels from the rule count, and a
+    /// movement from the genome's length; a genome whose rule count is a
+    /// multiple of 7 "fails" (no traits).
+    fn toy_traits(g: &Genome) -> Option<Traits> {
+        let rules: usize = g.states.iter().map(|s| s.rules.len()).sum();
+        let length = serde_json::to_string(g).unwrap().len();
+        (!rules.is_multiple_of(7)).then_some(Traits {
+            panels: rules % 6,
+            servos: 0,
+            modules: 1,
+            movement: (length % 1000) as f64 / 100.0,
+        })
+    }
+
+    fn elites() -> GaConfig {
+        GaConfig {
+            strategy: Strategy::MapElites {
+                axes: archive::default_axes(5),
+            },
+            ..small()
+        }
+    }
+
+    /// Runs `ga` to its budget on the toy fitness and traits.
+    fn finish_elites(ga: &mut Ga, all: &mut Vec<(u64, f64, Option<Traits>)>) {
+        while !ga.is_done() {
+            let batch = ga.ask();
+            let results: Vec<_> = batch
+                .iter()
+                .map(|c| {
+                    let fitness = (serde_json::to_string(&c.genome).unwrap().len() % 97) as f64;
+                    (c.id, fitness, toy_traits(&c.genome))
+                })
+                .collect();
+            ga.tell_traits(&results).unwrap();
+            all.extend(results);
+        }
+    }
+
+    /// MAP-Elites' archive, checked against every result told over a whole
+    /// run: one elite per cell reached, in cell order, each the fittest of
+    /// its cell (the latest of equals), and nothing for a result without
+    /// traits; offspring name two elites and no rival; the same seed gives
+    /// the same run, and a run resumed from its serialised checkpoint
+    /// mid-run (and under a larger budget) is the run made in one go.
+    #[test]
+    fn map_elites_keeps_the_fittest_of_every_cell_and_resumes_exactly() {
+        let mut ga = Ga::new(elites(), 6).unwrap();
+        let mut all = vec![];
+        let mut origins = vec![];
+        while !ga.is_done() {
+            let batch = ga.ask();
+            origins.extend(batch.iter().map(|c| c.origin));
+            let results: Vec<_> = batch
+                .iter()
+                .map(|c| {
+                    let fitness = (serde_json::to_string(&c.genome).unwrap().len() % 97) as f64;
+                    (c.id, fitness, toy_traits(&c.genome))
+                })
+                .collect();
+            ga.tell_traits(&results).unwrap();
+            all.extend(results);
+        }
+        let axes = archive::default_axes(5);
+        let mut expected: std::collections::BTreeMap<u32, (f64, u64)> = Default::default();
+        for &(id, fitness, traits) in &all {
+            if let Some(t) = traits {
+                let cell = archive::cell(&axes, &t);
+                let e = expected.entry(cell).or_insert((fitness, id));
+                if fitness >= e.0 {
+                    *e = (fitness, id);
+                }
+            }
+        }
+        let state = ga.state();
+        assert!(expected.len() > 10, "{} cells", expected.len());
+        assert_eq!(state.cells, expected.keys().copied().collect::<Vec<_>>());
+        for (m, (fitness, id)) in state.population.iter().zip(expected.values()) {
+            assert_eq!((m.fitness, m.evaluation), (*fitness, *id));
+        }
+        assert!(
+            all.iter().any(|r| r.2.is_none()),
+            "some results had no traits"
+        );
+        assert!(
+            origins[10..]
+                .iter()
+                .all(|o| matches!(o, Origin::Elites { .. }))
+        );
+
+        let whole = {
+            let mut ga = Ga::new(elites(), 6).unwrap();
+            let mut a = vec![];
+            finish_elites(&mut ga, &mut a);
+            (a, ga.state().clone())
+        };
+        assert_eq!(whole.0, all);
+        let with = |budget| GaConfig { budget, ..elites() };
+        let mut ga = Ga::new(with(50), 6).unwrap();
+        let mut resumed = vec![];
+        finish_elites(&mut ga, &mut resumed);
+        let text = serde_json::to_string(ga.state()).unwrap();
+        let mut ga = Ga::resume(with(200), serde_json::from_str(&text).unwrap());
+        finish_elites(&mut ga, &mut resumed);
+        assert_eq!(resumed, whole.0);
+        assert_eq!(ga.state(), &whole.1);
+    }
+
+    /// While no result has had traits the archive is empty, and MAP-Elites
+    /// draws random genomes again rather than offspring of nothing.
+    #[test]
+    fn an_empty_archive_is_seeded_again() {
+        let mut ga = Ga::new(elites(), 2).unwrap();
+        for _ in 0..3 {
+            let batch = ga.ask();
+            assert_eq!(batch.len(), 10);
+            assert!(
+                batch
+                    .iter()
+                    .all(|c| matches!(c.origin, Origin::Initial { .. }))
+            );
+            let none: Vec<_> = batch.iter().map(|c| (c.id, 1.0, None)).collect();
+            ga.tell_traits(&none).unwrap();
+        }
+        assert!(ga.state().population.is_empty());
+        let batch = ga.ask();
+        let some: Vec<_> = batch
+            .iter()
+            .map(|c| {
+                (
+                    c.id,
+                    1.0,
+                    toy_traits(&c.genome).or(Some(Traits {
+                        panels: 0,
+                        servos: 0,
+                        modules: 1,
+                        movement: 0.0,
+                    })),
+                )
+            })
+            .collect();
+        ga.tell_traits(&some).unwrap();
+        assert!(!ga.state().population.is_empty());
+        assert!(
+            ga.ask()
+                .iter()
+                .all(|c| matches!(c.origin, Origin::Elites { .. }))
+        );
     }
 
     #[test]

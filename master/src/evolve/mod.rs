@@ -1,6 +1,7 @@
 //! Evolution: the search and the runs made of it.
 //! - [`ga`]: the paper's steady-state GA as ask/tell, with its state for
-//!   bit-for-bit resume;
+//!   bit-for-bit resume, and MAP-Elites behind the same interface;
+//! - [`archive`]: MAP-Elites' grid of behaviour cells (its descriptors);
 //! - [`run`]: a run driven to its budget, its evaluations stored round by
 //!   round, resumed from its last round;
 //! - [`backend`]: where simulations run (threads, the cluster, a stand-in
@@ -8,6 +9,7 @@
 //! - [`experiment`]: grids of conditions × seeds, each cell a run;
 //! - [`progress`]: the bar (or log lines) a run or grid shows meanwhile.
 
+pub mod archive;
 pub mod backend;
 pub mod experiment;
 pub mod ga;

@@ -14,6 +14,7 @@
 //! controllers, panels, segments), and recorded as cache hits. Results are
 //! identical with the cache on and off; only the time differs.
 
+use crate::evolve::archive::Traits;
 use crate::evolve::backend::{Backend, Done, Job, Threads};
 use crate::evolve::ga::{Candidate, Ga, GaConfig};
 pub use crate::store::files::StoredContext;
@@ -441,12 +442,12 @@ fn drive(
             execution.task_base,
         );
         split(&mut clock.evaluate);
-        let told: Vec<(u64, f64)> = batch
+        let told: Vec<(u64, f64, Option<Traits>)> = batch
             .iter()
             .zip(&results)
-            .map(|(c, r)| (c.id, r.evaluation.fitness))
+            .map(|(c, r)| (c.id, r.evaluation.fitness, traits(r)))
             .collect();
-        let folded = ga.tell(&told)?;
+        let folded = ga.tell_traits(&told)?;
         let mut rows = Vec::with_capacity(batch.len());
         let mut new_best = None;
         for ((c, r), accepted) in batch.iter().zip(&results).zip(&folded.accepted) {
@@ -533,6 +534,18 @@ fn drive(
         "run {status}"
     );
     Ok(summary)
+}
+
+/// What MAP-Elites' descriptors read of an evaluation: None unless it
+/// developed and ended `ok`.
+fn traits(r: &Evaluated) -> Option<Traits> {
+    let plan = r.plan.as_ref()?;
+    r.evaluation.status.is_ok().then_some(Traits {
+        panels: plan.panels.len(),
+        servos: plan.joints.len(),
+        modules: plan.modules.len(),
+        movement: r.evaluation.angular_movement,
+    })
 }
 
 /// The store's row of a candidate's evaluation.

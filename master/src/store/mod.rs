@@ -172,6 +172,9 @@ struct StoredState {
     rounds: u64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     cut: Option<StoredCut>,
+    /// MAP-Elites' cell of each member (the archive); absent for the GA.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    cells: Vec<u32>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -209,6 +212,7 @@ impl StoredState {
                 drawn: c.drawn,
                 parents: members(&c.parents),
             }),
+            cells: state.cells.clone(),
         }
     }
 }
@@ -249,6 +253,10 @@ pub(crate) fn origin_columns(origin: &Origin) -> (&'static str, [Option<u64>; 3]
         } => (
             "offspring",
             [Some(parent as u64), Some(second as u64), Some(rival as u64)],
+        ),
+        Origin::Elites { parent, second } => (
+            "offspring",
+            [Some(parent as u64), Some(second as u64), None],
         ),
     }
 }
@@ -561,6 +569,7 @@ impl RunStore {
                     })
                 })
                 .transpose()?,
+            cells: stored.cells,
         }))
     }
 
@@ -930,6 +939,7 @@ mod tests {
             evaluations: 2,
             rounds: 1,
             cut: None,
+            cells: vec![],
         }
     }
 
