@@ -304,3 +304,123 @@ fn draw_box(
         );
     }
 }
+
+/// Viridis at `t` ∈ [0, 1], interpolated between five of its stops
+/// (perceptually even, readable in grey and by colour-blind readers).
+fn viridis(t: f64) -> String {
+    const STOPS: [[f64; 3]; 5] = [
+        [68.0, 1.0, 84.0],
+        [59.0, 82.0, 139.0],
+        [33.0, 145.0, 140.0],
+        [94.0, 201.0, 98.0],
+        [253.0, 231.0, 37.0],
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let at = t * (STOPS.len() - 1) as f64;
+    let i = (at.floor() as usize).min(STOPS.len() - 2);
+    let f = at - i as f64;
+    let c: Vec<u8> = (0..3)
+        .map(|k| (STOPS[i][k] * (1.0 - f) + STOPS[i + 1][k] * f).round() as u8)
+        .collect();
+    format!("#{:02x}{:02x}{:02x}", c[0], c[1], c[2])
+}
+
+/// A heat map: `values[row][column]` (None: an empty cell, drawn light
+/// grey), rows labelled up the y axis from the bottom, columns along x,
+/// with a colour bar from the smallest value to the largest.
+pub(super) fn heat_map(
+    title: &str,
+    (x_label, x_ticks): (&str, &[String]),
+    (y_label, y_ticks): (&str, &[String]),
+    values: &[Vec<Option<f64>>],
+) -> String {
+    let mut svg = String::new();
+    frame(&mut svg, title, x_label, y_label);
+    let rows = values.len().max(1);
+    let columns = values.iter().map(Vec::len).max().unwrap_or(0).max(1);
+    let known: Vec<f64> = values.iter().flatten().flatten().copied().collect();
+    let lo = known.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = known.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if known.is_empty() {
+        (0.0, 1.0)
+    } else if hi > lo {
+        (lo, hi)
+    } else {
+        (lo, lo + 1.0)
+    };
+    let (cw, ch) = (
+        (W - LEFT - RIGHT) / columns as f64,
+        (H - TOP - BOTTOM) / rows as f64,
+    );
+    for (r, row) in values.iter().enumerate() {
+        let top = H - BOTTOM - (r + 1) as f64 * ch;
+        for (c, value) in row.iter().enumerate() {
+            let fill = value.map_or("#eeeeee".to_string(), |v| viridis((v - lo) / (hi - lo)));
+            let _ = writeln!(
+                svg,
+                "<rect x=\"{:.1}\" y=\"{top:.1}\" width=\"{cw:.1}\" height=\"{ch:.1}\" fill=\"{fill}\" stroke=\"white\" stroke-width=\"0.5\"/>",
+                LEFT + c as f64 * cw
+            );
+        }
+    }
+    for (r, label) in y_ticks.iter().enumerate().take(rows) {
+        let _ = writeln!(
+            svg,
+            "<text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
+            LEFT - 6.0,
+            H - BOTTOM - (r as f64 + 0.5) * ch + 4.0,
+            escape(label)
+        );
+    }
+    for (c, label) in x_ticks.iter().enumerate().take(columns) {
+        let _ = writeln!(
+            svg,
+            "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\" font-size=\"10\">{}</text>",
+            LEFT + (c as f64 + 0.5) * cw,
+            H - BOTTOM + 14.0,
+            escape(label)
+        );
+    }
+    let _ = writeln!(
+        svg,
+        "<rect x=\"{LEFT}\" y=\"{TOP}\" width=\"{}\" height=\"{}\" fill=\"none\" stroke=\"#333\"/>",
+        W - LEFT - RIGHT,
+        H - TOP - BOTTOM
+    );
+    // The colour bar, bottom to top.
+    let (bar_x, steps) = (W - RIGHT + 20.0, 40);
+    let bar_h = H - TOP - BOTTOM;
+    for k in 0..steps {
+        let t = (k as f64 + 0.5) / steps as f64;
+        let _ = writeln!(
+            svg,
+            "<rect x=\"{bar_x}\" y=\"{:.1}\" width=\"16\" height=\"{:.2}\" fill=\"{}\"/>",
+            TOP + bar_h * (1.0 - (k + 1) as f64 / steps as f64),
+            bar_h / steps as f64 + 0.3,
+            viridis(t)
+        );
+    }
+    for (v, y) in [(hi, TOP + 4.0), (lo, TOP + bar_h + 4.0)] {
+        let _ = writeln!(
+            svg,
+            "<text x=\"{}\" y=\"{y:.1}\">{}</text>",
+            bar_x + 22.0,
+            number(v)
+        );
+    }
+    let _ = writeln!(
+        svg,
+        "<text x=\"{}\" y=\"{:.1}\">best fitness</text><rect x=\"{bar_x}\" y=\"{:.1}\" width=\"16\" height=\"10\" fill=\"#eeeeee\"/><text x=\"{}\" y=\"{:.1}\">empty</text>",
+        bar_x + 22.0,
+        TOP + bar_h / 2.0,
+        TOP + bar_h + 18.0,
+        bar_x + 22.0,
+        TOP + bar_h + 27.0
+    );
+    svg.push_str("</svg>\n");
+    svg
+}

@@ -2,6 +2,7 @@
 //! from its store (configuration, every fitness), its best.json and its
 //! summary.json; and the runs grouped by condition over seeds.
 
+use crate::evolve::archive::{self, Axis, SearchKind, Strategy};
 use crate::evolve::experiment::Condition;
 use crate::store::files::{BestFile, RunStatus, Summary};
 use crate::store::{DATABASE, RunStore};
@@ -25,6 +26,12 @@ pub(super) struct RunData {
     /// Its settings but the seed, under the experiment file's keys: runs
     /// pooled over seeds must agree on them.
     pub settings: Vec<(&'static str, String)>,
+    /// The behaviour grid its evaluations are placed in: MAP-Elites' own,
+    /// or for a GA run the default one at its panel cap.
+    pub axes: Vec<Axis>,
+    /// Its archive: the best fitness any `ok` evaluation reached in each
+    /// cell of `axes` (for MAP-Elites, its final archive).
+    pub archive: BTreeMap<u32, f64>,
 }
 
 /// The run directories under `dir`, at most `depth` levels down, in name order.
@@ -65,12 +72,23 @@ fn load_run(dir: &Path) -> Result<RunData> {
             (evaluation + 1, best)
         })
         .collect();
+    let axes = match &config.ga.strategy {
+        Strategy::MapElites { axes } => axes.clone(),
+        Strategy::Ga => archive::default_axes(config.scenario.caps.solar),
+    };
+    let mut cells = BTreeMap::new();
+    for (fitness, traits) in store.behaviours()? {
+        let best = cells
+            .entry(archive::cell(&axes, &traits))
+            .or_insert(fitness);
+        *best = best.max(fitness);
+    }
     let best_file = BestFile::read(dir)?;
     // A run killed before its first summary counts as unfinished.
     let complete = Summary::read(dir).is_ok_and(|s| s.status == RunStatus::Complete);
     Ok(RunData {
         dir: dir.to_path_buf(),
-        condition: Condition::of(&config.scenario),
+        condition: Condition::of(&config),
         seed: config.seed,
         budget: config.ga.budget,
         best_so_far,
@@ -79,6 +97,8 @@ fn load_run(dir: &Path) -> Result<RunData> {
         genome: best_file.genome,
         complete,
         settings,
+        axes,
+        archive: cells,
     })
 }
 
@@ -109,10 +129,13 @@ pub(super) fn load_all(dirs: &[PathBuf]) -> Result<Vec<RunData>> {
         .collect()
 }
 
+/// A condition's place in a report ([`Condition::order`]).
+type ConditionOrder = (usize, u32, u64, u8);
+
 /// The runs by condition, each condition's seeds in order, with the panel
 /// caps and (moving-light) energy costs they span.
 pub(super) struct Grid<'r> {
-    pub by_condition: BTreeMap<(usize, u32, u64), (Condition, Vec<&'r RunData>)>,
+    pub by_condition: BTreeMap<ConditionOrder, (Condition, Vec<&'r RunData>)>,
     pub caps: Vec<u32>,
     pub costs: Vec<f64>,
 }
@@ -168,17 +191,32 @@ impl<'r> Grid<'r> {
         })
     }
 
-    /// The runs of one condition, if there are any.
+    /// The GA's runs of one condition, if there are any (the paper's
+    /// comparisons are between them).
     pub fn find(
         &self,
         environment: Environment,
         max_solar: u32,
         cost: f64,
     ) -> Option<&[&'r RunData]> {
+        self.find_search(environment, max_solar, cost, SearchKind::Ga)
+    }
+
+    /// The runs of one condition under one search, if there are any.
+    pub fn find_search(
+        &self,
+        environment: Environment,
+        max_solar: u32,
+        cost: f64,
+        search: SearchKind,
+    ) -> Option<&[&'r RunData]> {
         self.by_condition
             .values()
             .find(|(c, _)| {
-                c.environment == environment && c.max_solar == max_solar && c.energy_cost == cost
+                c.environment == environment
+                    && c.max_solar == max_solar
+                    && c.energy_cost == cost
+                    && c.search == search
             })
             .map(|(_, rs)| rs.as_slice())
     }

@@ -17,6 +17,7 @@
 use super::charts::{PALETTE, Series, box_chart, line_chart};
 use super::load::{Grid, RunData, best_at, load_all};
 use super::paper;
+use crate::analysis::archives::{archive_figures, archive_table, strategy_comparisons};
 use crate::analysis::stats::{MannWhitney, mann_whitney};
 use crate::export::render;
 use anyhow::{Context, Result};
@@ -94,8 +95,10 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Report> {
     let grid = Grid::of(&runs)?;
     write("final.csv", final_table(&grid).as_bytes())?;
     write("curves.csv", curve_table(&grid).as_bytes())?;
+    write("archives.csv", archive_table(&grid).as_bytes())?;
     let mut figures = fitness_figures(&grid);
     figures.extend(movement_figure(&grid));
+    figures.extend(archive_figures(&grid));
     let fonts = crate::export::png::Rasteriser::with_system_fonts();
     for f in &figures {
         write(&format!("{}.svg", f.stem), f.svg.as_bytes())?;
@@ -324,7 +327,7 @@ fn median(values: &[f64]) -> f64 {
 
 /// The Mann–Whitney test of `a` against `b`, if it can be made (both
 /// samples non-empty).
-fn compare(
+pub(super) fn compare(
     name: String,
     measure: &'static str,
     (a_label, a): (String, Vec<f64>),
@@ -348,7 +351,8 @@ fn compare(
 /// The paper's tests where the grid has their conditions: movement at
 /// cost 0 against the highest cost, per panel cap; movement between panel
 /// caps at cost 0 and at the highest cost; and best fitness between
-/// environments at cost 0.
+/// environments at cost 0 (all among the GA's runs); then the GA against
+/// MAP-Elites where both ran ([`strategy_comparisons`]).
 fn comparisons(grid: &Grid<'_>) -> Vec<Comparison> {
     let mut out = vec![];
     let moving = |k: u32, cost: f64| grid.find(Environment::Moving, k, cost);
@@ -394,6 +398,7 @@ fn comparisons(grid: &Grid<'_>) -> Vec<Comparison> {
             }
         }
     }
+    out.extend(strategy_comparisons(grid));
     let ps: Vec<f64> = out.iter().map(|c| c.result.p).collect();
     for (c, holm_p) in out.iter_mut().zip(crate::analysis::stats::holm(&ps)) {
         c.holm_p = holm_p;
@@ -467,6 +472,7 @@ mod tests {
                 environment: Environment::Moving,
                 max_solar: 1,
                 energy_cost: 0.0,
+                search: Default::default(),
             },
             seed,
             budget: 92,
@@ -476,6 +482,8 @@ mod tests {
             genome: pulvinus_common::Genome { states: vec![] },
             complete,
             settings: vec![],
+            axes: crate::evolve::archive::default_axes(1),
+            archive: Default::default(),
         }
     }
 

@@ -3,7 +3,7 @@
 
 use super::exec::{Evaluators, ExecArgs};
 use super::robot::Conditions;
-use crate::evolve::archive::Strategy;
+use crate::evolve::archive::{SearchKind, Strategy};
 use crate::evolve::{ga, run};
 use crate::store;
 use crate::store::files::{RunStatus, Summary};
@@ -85,27 +85,6 @@ pub struct RunArgs {
     /// validate` does; wait at most this many seconds for one.
     #[arg(long, value_name = "SECONDS")]
     pub validate_on_hardware: Option<u64>,
-}
-
-/// The search a run makes (`--strategy`).
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SearchKind {
-    Ga,
-    MapElites,
-}
-
-impl SearchKind {
-    /// The strategy, with MAP-Elites' axes parsed from `descriptors` (the
-    /// panels axis up to `max_panels` unless it says otherwise).
-    pub fn strategy(self, descriptors: &str, max_panels: u32) -> Result<Strategy> {
-        Ok(match self {
-            SearchKind::Ga => Strategy::Ga,
-            SearchKind::MapElites => Strategy::MapElites {
-                axes: crate::evolve::archive::parse_axes(descriptors, max_panels)
-                    .map_err(|e| anyhow::anyhow!("--descriptors: {e}"))?,
-            },
-        })
-    }
 }
 
 /// The episode length and the GA's variation rates (docs/model.md §5):
@@ -262,7 +241,10 @@ pub fn run(args: RunArgs) -> Result<()> {
         variation.morphology_rate = 0.0;
     }
     let body = body.map(|(genome, _, _)| genome);
-    let strategy = args.strategy.strategy(&args.descriptors, caps.solar)?;
+    let strategy = args
+        .strategy
+        .strategy(&args.descriptors, caps.solar)
+        .map_err(|e| anyhow::anyhow!("--descriptors: {e}"))?;
     let config = run::RunConfig {
         scenario: Scenario {
             environment,

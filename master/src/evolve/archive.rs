@@ -27,6 +27,52 @@ pub enum Strategy {
     MapElites { axes: Vec<Axis> },
 }
 
+/// Which search a run makes, by name: `--strategy`, an experiment group's
+/// `strategies`, and a grid condition's.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SearchKind {
+    #[default]
+    Ga,
+    MapElites,
+}
+
+impl SearchKind {
+    pub fn is_ga(&self) -> bool {
+        *self == SearchKind::Ga
+    }
+
+    /// The search's name for people.
+    pub fn describe(&self) -> &'static str {
+        match self {
+            SearchKind::Ga => "the GA",
+            SearchKind::MapElites => "MAP-Elites",
+        }
+    }
+
+    /// The strategy, with MAP-Elites' axes parsed from `descriptors` (the
+    /// panels axis up to `max_panels` unless it says otherwise).
+    pub fn strategy(self, descriptors: &str, max_panels: u32) -> Result<Strategy, ArchiveError> {
+        Ok(match self {
+            SearchKind::Ga => Strategy::Ga,
+            SearchKind::MapElites => Strategy::MapElites {
+                axes: parse_axes(descriptors, max_panels)?,
+            },
+        })
+    }
+
+    /// The kind of `strategy`.
+    pub fn of(strategy: &Strategy) -> SearchKind {
+        match strategy {
+            Strategy::Ga => SearchKind::Ga,
+            Strategy::MapElites { .. } => SearchKind::MapElites,
+        }
+    }
+}
+
+/// The default `--descriptors`.
+pub const DEFAULT_DESCRIPTORS: &str = "panels,movement";
+
 /// One descriptor of a robot, as an axis of the archive's grid.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]

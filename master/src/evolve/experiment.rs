@@ -14,6 +14,7 @@
 //! added only when asked (`--add-cells`). Each cell's own stored
 //! configuration is checked against the file too, before it is resumed.
 
+use crate::evolve::archive::{DEFAULT_DESCRIPTORS, SearchKind};
 use crate::evolve::ga::GaConfig;
 use crate::evolve::run::{self, Execution, RunConfig};
 use crate::store::files::RunStatus;
@@ -43,6 +44,18 @@ pub struct Group {
     pub max_solar: Vec<u32>,
     #[serde(default = "zero_cost")]
     pub energy_cost: Vec<f64>,
+    /// The searches each condition is run with: "ga" (the default),
+    /// "map-elites", or both.
+    #[serde(default = "ga_only")]
+    pub strategies: Vec<SearchKind>,
+}
+
+fn ga_only() -> Vec<SearchKind> {
+    vec![SearchKind::Ga]
+}
+
+fn default_descriptors() -> String {
+    DEFAULT_DESCRIPTORS.to_string()
 }
 
 fn zero_cost() -> Vec<f64> {
@@ -73,6 +86,9 @@ pub struct Experiment {
     #[serde(default = "paper_nudge")]
     pub nudge: f64,
     pub seeds: Seeds,
+    /// MAP-Elites' behaviour cells, as `master run --descriptors`.
+    #[serde(default = "default_descriptors")]
+    pub descriptors: String,
     #[serde(rename = "group")]
     pub groups: Vec<Group>,
 }
@@ -107,31 +123,46 @@ pub struct Condition {
     pub environment: Environment,
     pub max_solar: u32,
     pub energy_cost: f64,
+    /// The search (absent in manifests from before there was a choice:
+    /// the GA).
+    #[serde(default, skip_serializing_if = "SearchKind::is_ga")]
+    pub search: SearchKind,
 }
 
 impl Condition {
-    /// The condition a scenario runs under.
-    pub fn of(scenario: &pulvinus_common::scenario::Scenario) -> Condition {
+    /// The condition a run is made under.
+    pub fn of(config: &RunConfig) -> Condition {
+        let scenario = &config.scenario;
         Condition {
             environment: scenario.environment,
             max_solar: scenario.caps.solar,
             energy_cost: scenario.energy_cost,
+            search: SearchKind::of(&config.ga.strategy),
         }
     }
 
     /// Its directory name in a grid (and file stem in a report):
-    /// `moving-solar2-cost8`.
+    /// `moving-solar2-cost8`, and `moving-solar2-cost8-map-elites` for
+    /// MAP-Elites.
     pub fn label(&self) -> String {
+        let search = match self.search {
+            SearchKind::Ga => "",
+            SearchKind::MapElites => "-map-elites",
+        };
         format!(
-            "{}-solar{}-cost{}",
+            "{}-solar{}-cost{}{search}",
             self.environment, self.max_solar, self.energy_cost
         )
     }
 
-    /// For people: `moving, ≤2 panels, cost 8`.
+    /// For people: `moving, ≤2 panels, cost 8` (`…, MAP-Elites`).
     pub fn describe(&self) -> String {
+        let search = match self.search {
+            SearchKind::Ga => String::new(),
+            other => format!(", {}", other.describe()),
+        };
         format!(
-            "{}, ≤{}, cost {}",
+            "{}, ≤{}, cost {}{search}",
             self.environment,
             pulvinus_common::text::count(self.max_solar as u64, "panel"),
             self.energy_cost
@@ -139,13 +170,19 @@ impl Condition {
     }
 
     /// The order reports list conditions in: environment as in
-    /// [`Environment::ALL`], then panel cap, then cost.
-    pub fn order(&self) -> (usize, u32, u64) {
+    /// [`Environment::ALL`], then panel cap, then cost, then the GA before
+    /// MAP-Elites.
+    pub fn order(&self) -> (usize, u32, u64, u8) {
         let env = Environment::ALL
             .iter()
             .position(|e| *e == self.environment)
             .unwrap_or(0);
-        (env, self.max_solar, (self.energy_cost * 1e6).round() as u64)
+        (
+            env,
+            self.max_solar,
+            (self.energy_cost * 1e6).round() as u64,
+            self.search as u8,
+        )
     }
 }
 
@@ -203,9 +240,13 @@ impl Experiment {
             bail!("evaluations and population must be at least 1");
         }
         for g in &self.groups {
-            if g.environments.is_empty() || g.max_solar.is_empty() || g.energy_cost.is_empty() {
+            if g.environments.is_empty()
+                || g.max_solar.is_empty()
+                || g.energy_cost.is_empty()
+                || g.strategies.is_empty()
+            {
                 bail!(
-                    "group {:?} has an empty list of environments, max_solar or energy_cost",
+                    "group {:?} has an empty list of environments, max_solar, energy_cost or strategies",
                     g.name
                 );
             }
@@ -236,7 +277,8 @@ impl Experiment {
         let conditions = self.groups.iter().fold(0u64, |sum, g| {
             let product = (g.environments.len() as u64)
                 .saturating_mul(g.max_solar.len() as u64)
-                .saturating_mul(g.energy_cost.len() as u64);
+                .saturating_mul(g.energy_cost.len() as u64)
+                .saturating_mul(g.strategies.len() as u64);
             sum.saturating_add(product)
         });
         let cells = conditions.saturating_mul(seeds);
@@ -259,6 +301,8 @@ impl Experiment {
         .validate()
         .context("episode")?;
         self.variation().validate()?;
+        crate::evolve::archive::parse_axes(&self.descriptors, 5)
+            .map_err(|e| anyhow::anyhow!("descriptors: {e}"))?;
         if self.evaluations < self.population as u64 {
             bail!(
                 "evaluations = {} is less than population = {}: each run would end before its initial population is evaluated",
@@ -293,14 +337,17 @@ impl Experiment {
             for &environment in &g.environments {
                 for &max_solar in &g.max_solar {
                     for &energy_cost in &g.energy_cost {
-                        let c = Condition {
-                            environment,
-                            max_solar,
-                            energy_cost,
-                        };
-                        match out.iter_mut().find(|(o, _)| *o == c) {
-                            Some((_, groups)) => groups.push(g.name.clone()),
-                            None => out.push((c, vec![g.name.clone()])),
+                        for &search in &g.strategies {
+                            let c = Condition {
+                                environment,
+                                max_solar,
+                                energy_cost,
+                                search,
+                            };
+                            match out.iter_mut().find(|(o, _)| *o == c) {
+                                Some((_, groups)) => groups.push(g.name.clone()),
+                                None => out.push((c, vec![g.name.clone()])),
+                            }
                         }
                     }
                 }
@@ -340,6 +387,10 @@ impl Experiment {
                 round_size: self.population,
                 budget: self.evaluations,
                 variation: self.variation(),
+                strategy: cell
+                    .condition
+                    .search
+                    .strategy(&self.descriptors, cell.condition.max_solar)?,
                 ..GaConfig::default()
             },
             seed: cell.seed,
@@ -384,6 +435,8 @@ struct Manifest {
     crossover_rate: f64,
     #[serde(default = "paper_nudge")]
     nudge: f64,
+    #[serde(default = "default_descriptors")]
+    descriptors: String,
     cells: Vec<Cell>,
 }
 
@@ -405,6 +458,7 @@ impl Manifest {
             control_rate: experiment.control_rate,
             crossover_rate: experiment.crossover_rate,
             nudge: experiment.nudge,
+            descriptors: experiment.descriptors.clone(),
             cells: cells.to_vec(),
         }
     }
@@ -419,6 +473,7 @@ impl Manifest {
             ("control_rate", self.control_rate.to_string()),
             ("crossover_rate", self.crossover_rate.to_string()),
             ("nudge", self.nudge.to_string()),
+            ("descriptors", self.descriptors.clone()),
         ]
     }
 
@@ -497,6 +552,7 @@ pub fn run_settings(c: &RunConfig) -> Vec<(&'static str, String)> {
         ("control_rate", v.control_rate.to_string()),
         ("crossover_rate", v.crossover_rate.to_string()),
         ("nudge", v.nudge.to_string()),
+        ("strategy", format!("{:?}", c.ga.strategy)),
     ]
 }
 

@@ -814,6 +814,26 @@ impl RunStore {
         Ok(rows.collect::<rusqlite::Result<_>>()?)
     }
 
+    /// Every evaluation that ended `ok`, in evaluation order: its fitness
+    /// and what MAP-Elites' descriptors read of it (a report's archives).
+    pub fn behaviours(&self) -> Result<Vec<(f64, crate::evolve::archive::Traits)>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT fitness, panels, servos, modules, angular_movement FROM evaluations WHERE status = 'ok' ORDER BY id",
+        )?;
+        let rows = stmt.query_map([], |r| {
+            Ok((
+                r.get::<_, f64>(0)?,
+                crate::evolve::archive::Traits {
+                    panels: r.get::<_, i64>(1)?.max(0) as usize,
+                    servos: r.get::<_, i64>(2)?.max(0) as usize,
+                    modules: r.get::<_, i64>(3)?.max(0) as usize,
+                    movement: r.get(4)?,
+                },
+            ))
+        })?;
+        Ok(rows.collect::<rusqlite::Result<_>>()?)
+    }
+
     /// The committed rounds that end after `evaluations` evaluations, in
     /// order (a fitness curve, read as it grows).
     pub fn rounds_after(&self, evaluations: u64) -> Result<Vec<RoundSummary>> {
