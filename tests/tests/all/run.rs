@@ -153,6 +153,105 @@ fn kill_nine_then_resume_gives_the_undisturbed_run() {
     assert_eq!(deterministic(&killed, true), deterministic(&whole, true));
 }
 
+/// MAP-Elites as a user runs it: the same evaluations on one thread, on
+/// two local worker processes, and when a shorter run is killed with
+/// SIGKILL once its first round is committed and resumed with the larger
+/// budget on two workers; the announcement says what the grid is, some
+/// but not all evaluations enter the archive, and best.json is the
+/// fittest evaluation.
+#[test]
+fn map_elites_runs_alike_on_any_workers_and_resumes_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = [
+        "run",
+        "--strategy",
+        "map-elites",
+        "--descriptors",
+        "panels,movement:6:0.01:10",
+        "--evaluations",
+        "300",
+        "--population",
+        "20",
+        "--seed",
+        "5",
+    ];
+    let (threads, workers, resumed) = (
+        dir.path().join("threads"),
+        dir.path().join("workers"),
+        dir.path().join("resumed"),
+    );
+    let said = run(master()
+        .args(args)
+        .args(["--threads", "1", "--out"])
+        .arg(&threads));
+    assert!(said.status.success());
+    let said = String::from_utf8_lossy(&said.stderr);
+    assert!(
+        said.contains("with MAP-Elites over 36 cells (panels × movement)"),
+        "{said}"
+    );
+    run_ok(
+        master()
+            .args(args)
+            .args(["--workers", "2", "--out"])
+            .arg(&workers),
+    );
+    assert_eq!(deterministic(&threads, true), deterministic(&workers, true));
+
+    let mut first = args.to_vec();
+    first[6] = "140";
+    let mut child = master()
+        .args(&first)
+        .args(["--threads", "1", "--out"])
+        .arg(&resumed)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !resumed.join("summary.json").exists() {
+        assert!(Instant::now() < deadline, "no round was committed");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    child.wait().unwrap();
+    run_ok(
+        master()
+            .arg("resume")
+            .arg(&resumed)
+            .args(["--evaluations", "300", "--workers", "2"]),
+    );
+    assert_eq!(deterministic(&resumed, true), deterministic(&threads, true));
+
+    // The archive: per cell of (panels, movement bin), the fittest ok row,
+    // which is also the run's best overall.
+    let text = std::fs::read_to_string(threads.join("evaluations.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let accepted = text
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(column("accepted")) == Some("1"))
+        .count();
+    assert!(
+        accepted > 10 && accepted < 300,
+        "{accepted} entered the archive"
+    );
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(threads.join("best.json")).unwrap()).unwrap();
+    let top = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .nth(column("fitness"))
+                .unwrap()
+                .parse::<f64>()
+                .unwrap()
+        })
+        .fold(f64::MIN, f64::max);
+    assert_eq!(best["fitness"].as_f64().unwrap(), top);
+}
+
 #[test]
 fn a_run_directory_is_never_overwritten() {
     let dir = tempfile::tempdir().unwrap();
