@@ -777,6 +777,50 @@ mod tests {
         assert_eq!(scale.cells(dir).len(), 24);
     }
 
+    /// beyond.toml: each condition under the GA and under MAP-Elites, the
+    /// latter labelled apart and given the file's grid at its cell's cap;
+    /// an unknown search or bad descriptors are named.
+    #[test]
+    fn the_beyond_grid_runs_both_searches() {
+        let beyond = shipped("beyond.toml");
+        let cells = beyond.cells(Path::new("runs"));
+        assert_eq!(beyond.conditions().len(), 4);
+        assert_eq!(cells.len(), 24);
+        let elites: Vec<&Cell> = cells
+            .iter()
+            .filter(|c| c.condition.search == SearchKind::MapElites)
+            .collect();
+        assert_eq!(elites.len(), 12);
+        assert!(
+            elites[0]
+                .dir
+                .ends_with("moving-solar5-cost0-map-elites/seed-0")
+        );
+        let config = beyond
+            .config(elites[0], PhysicsSettings::default())
+            .unwrap();
+        assert_eq!(
+            config.ga.strategy,
+            crate::evolve::archive::Strategy::MapElites {
+                axes: crate::evolve::archive::default_axes(5)
+            }
+        );
+        let ga = cells.iter().find(|c| c.condition.search.is_ga()).unwrap();
+        assert!(ga.dir.ends_with("moving-solar5-cost0/seed-0"));
+        let bad = |text: &str| Experiment::parse(text).map_err(|e| format!("{e:#}"));
+        let group = "[[group]]\nname='g'\nenvironments=['moving']\nmax_solar=[5]\n";
+        let e = bad(&format!(
+            "name='x'\nevaluations=100\nseeds=1\n{group}strategies=['novelty']\n"
+        ))
+        .unwrap_err();
+        assert!(e.contains("unknown variant `novelty`"), "{e}");
+        let e = bad(&format!(
+            "name='x'\nevaluations=100\nseeds=1\ndescriptors='colour'\n{group}"
+        ))
+        .unwrap_err();
+        assert!(e.contains("descriptors: unknown descriptor"), "{e}");
+    }
+
     #[test]
     fn the_paper_grid_has_the_papers_shape() {
         let e = shipped("paper.toml");
