@@ -35,6 +35,38 @@ pub const DEFAULT_LAYOUT: [ModuleKind; 8] = [
     ModuleKind::Solar,
 ];
 
+/// Parses a layout (the module kind of each genome state, in order): a
+/// name, `paper` ([`DEFAULT_LAYOUT`]) or `flowers` (the paper's with one
+/// flower state added), or the kinds comma-separated, e.g.
+/// `base,cube,servo,servo,solar,flower`. The axiom must be the base, and
+/// only it; at most [`bounded::MAX_STATES`] states.
+pub fn parse_layout(text: &str) -> Result<Vec<ModuleKind>, String> {
+    let layout: Vec<ModuleKind> = match text.trim() {
+        "paper" => DEFAULT_LAYOUT.to_vec(),
+        "flowers" => DEFAULT_LAYOUT
+            .iter()
+            .copied()
+            .chain([ModuleKind::Flower])
+            .collect(),
+        list => list
+            .split(',')
+            .map(|k| k.trim().parse::<ModuleKind>())
+            .collect::<Result<_, _>>()?,
+    };
+    if layout.len() > bounded::MAX_STATES {
+        return Err(format!(
+            "{} states, more than the {} a genome may have",
+            layout.len(),
+            bounded::MAX_STATES
+        ));
+    }
+    match layout.iter().position(|k| *k == ModuleKind::Base) {
+        Some(0) if !layout[1..].contains(&ModuleKind::Base) => Ok(layout),
+        Some(0) => Err("only the first state (the axiom) may be the base".into()),
+        _ => Err("the first state (the axiom) must be the base".into()),
+    }
+}
+
 /// Place a module of state `child` on female face `face` of this state's
 /// module, turned `orientation` quarter turns about the face normal.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -370,6 +402,44 @@ pub fn validate_network(net: &Network, path: &str) -> Result<(), GenomeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn layouts_parse_by_name_or_list() {
+        assert_eq!(parse_layout("paper").unwrap(), DEFAULT_LAYOUT.to_vec());
+        let flowers = parse_layout("flowers").unwrap();
+        assert_eq!(flowers.len(), 9);
+        assert_eq!(flowers[8], ModuleKind::Flower);
+        assert_eq!(
+            parse_layout("base, cube,servo,flower").unwrap(),
+            vec![
+                ModuleKind::Base,
+                ModuleKind::Cube,
+                ModuleKind::Servo,
+                ModuleKind::Flower
+            ]
+        );
+        assert!(
+            parse_layout("cube,base")
+                .unwrap_err()
+                .contains("must be the base")
+        );
+        assert!(
+            parse_layout("base,base")
+                .unwrap_err()
+                .contains("only the first")
+        );
+        assert!(
+            parse_layout("base,petal")
+                .unwrap_err()
+                .contains("unknown module kind \"petal\"")
+        );
+        let long = vec!["base"; 65].join(",");
+        assert!(
+            parse_layout(&long)
+                .unwrap_err()
+                .contains("more than the 64")
+        );
+    }
     use crate::controller::NeuronKind;
 
     fn small() -> Genome {

@@ -65,6 +65,13 @@ pub struct RunArgs {
     /// then bins − 1 log-spaced bins up to high; default 11:0.001:100).
     #[arg(long, default_value = "panels,movement")]
     pub descriptors: String,
+    /// The genome layout: the module kind of each L-system state. `paper`
+    /// (base, cube, 4 servo states, 2 solar states), `flowers` (the
+    /// paper's and one flower state: robots may then carry up to the lab's
+    /// 2 flowers), or the kinds comma-separated, the base first, e.g.
+    /// base,cube,servo,servo,solar,flower.
+    #[arg(long, default_value = "paper")]
+    pub layout: String,
     /// Evolve only the controllers of this body: a genome, or a run's
     /// best.json (a robot built from its build sheet, say). Its morphology
     /// is fixed as it develops (in a best.json's own environment and caps
@@ -134,6 +141,12 @@ fn announce(config: &run::RunConfig, out: &std::path::Path, exec: &ExecArgs) -> 
     };
     let scenario = &config.scenario;
     let v = &config.ga.variation;
+    let layout = if config.ga.layout == pulvinus_common::genome::DEFAULT_LAYOUT {
+        String::new()
+    } else {
+        let kinds: Vec<&str> = config.ga.layout.iter().map(|k| k.name()).collect();
+        format!(", layout {}", kinds.join(","))
+    };
     let rates = if *v == Variation::default() {
         String::new()
     } else {
@@ -159,7 +172,7 @@ fn announce(config: &run::RunConfig, out: &std::path::Path, exec: &ExecArgs) -> 
         format!("a run{search}")
     };
     format!(
-        "starting {what} of {} (population {}, seed {}) in the {} environment, up to {}, energy cost {}, {} s episodes{rates}, on {}, into {}; Ctrl-C stops after the current round and `master resume {}` continues",
+        "starting {what} of {} (population {}, seed {}) in the {} environment, up to {}, energy cost {}, {} s episodes{layout}{rates}, on {}, into {}; Ctrl-C stops after the current round and `master resume {}` continues",
         count(config.ga.budget, "evaluation"),
         config.ga.population,
         config.seed,
@@ -228,6 +241,12 @@ fn fixed_body(
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
+    let layout = pulvinus_common::genome::parse_layout(&args.layout)
+        .map_err(|e| anyhow::anyhow!("--layout {}: {e}", args.layout))?;
+    anyhow::ensure!(
+        args.body.is_none() || args.layout == "paper",
+        "--layout does not apply with --body: the body's genome has its own"
+    );
     let body = match &args.body {
         Some(path) => Some(fixed_body(path, &args.conditions)?),
         None => None,
@@ -258,10 +277,9 @@ pub fn run(args: RunArgs) -> Result<()> {
             round_size: args.population,
             budget: args.evaluations,
             variation,
-            layout: body.as_ref().map_or_else(
-                || ga::GaConfig::default().layout,
-                pulvinus_common::Genome::layout,
-            ),
+            layout: body
+                .as_ref()
+                .map_or(layout, pulvinus_common::Genome::layout),
             body,
             strategy,
         },

@@ -54,6 +54,10 @@ fn ga_only() -> Vec<SearchKind> {
     vec![SearchKind::Ga]
 }
 
+fn paper_layout() -> String {
+    "paper".to_string()
+}
+
 fn default_descriptors() -> String {
     DEFAULT_DESCRIPTORS.to_string()
 }
@@ -89,6 +93,9 @@ pub struct Experiment {
     /// MAP-Elites' behaviour cells, as `master run --descriptors`.
     #[serde(default = "default_descriptors")]
     pub descriptors: String,
+    /// The genome layout, as `master run --layout`.
+    #[serde(default = "paper_layout")]
+    pub layout: String,
     #[serde(rename = "group")]
     pub groups: Vec<Group>,
 }
@@ -303,6 +310,8 @@ impl Experiment {
         self.variation().validate()?;
         crate::evolve::archive::parse_axes(&self.descriptors, 5)
             .map_err(|e| anyhow::anyhow!("descriptors: {e}"))?;
+        pulvinus_common::genome::parse_layout(&self.layout)
+            .map_err(|e| anyhow::anyhow!("layout {:?}: {e}", self.layout))?;
         if self.evaluations < self.population as u64 {
             bail!(
                 "evaluations = {} is less than population = {}: each run would end before its initial population is evaluated",
@@ -391,6 +400,8 @@ impl Experiment {
                     .condition
                     .search
                     .strategy(&self.descriptors, cell.condition.max_solar)?,
+                layout: pulvinus_common::genome::parse_layout(&self.layout)
+                    .map_err(|e| anyhow::anyhow!("layout {:?}: {e}", self.layout))?,
                 ..GaConfig::default()
             },
             seed: cell.seed,
@@ -437,6 +448,8 @@ struct Manifest {
     nudge: f64,
     #[serde(default = "default_descriptors")]
     descriptors: String,
+    #[serde(default = "paper_layout")]
+    layout: String,
     cells: Vec<Cell>,
 }
 
@@ -459,6 +472,7 @@ impl Manifest {
             crossover_rate: experiment.crossover_rate,
             nudge: experiment.nudge,
             descriptors: experiment.descriptors.clone(),
+            layout: experiment.layout.clone(),
             cells: cells.to_vec(),
         }
     }
@@ -474,6 +488,7 @@ impl Manifest {
             ("crossover_rate", self.crossover_rate.to_string()),
             ("nudge", self.nudge.to_string()),
             ("descriptors", self.descriptors.clone()),
+            ("layout", self.layout.clone()),
         ]
     }
 
@@ -553,6 +568,14 @@ pub fn run_settings(c: &RunConfig) -> Vec<(&'static str, String)> {
         ("crossover_rate", v.crossover_rate.to_string()),
         ("nudge", v.nudge.to_string()),
         ("strategy", format!("{:?}", c.ga.strategy)),
+        (
+            "layout",
+            c.ga.layout
+                .iter()
+                .map(|k| k.name())
+                .collect::<Vec<_>>()
+                .join(","),
+        ),
     ]
 }
 

@@ -580,6 +580,55 @@ fn a_fixed_body_evolves_only_its_controllers() {
     assert!(!dir.path().join("never").exists());
 }
 
+/// `--layout flowers` gives the genomes a flower state, so robots grow
+/// flowers (here the best one does, within the cap of 2), and the run
+/// says its layout; a layout without the base first is refused.
+#[test]
+fn a_layout_with_flowers_grows_flowers() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("flowers");
+    let said = run(master()
+        .args(["run", "--layout", "flowers", "--evaluations", "276"])
+        .args([
+            "--population",
+            "92",
+            "--seed",
+            "0",
+            "--threads",
+            "2",
+            "--out",
+        ])
+        .arg(&out));
+    assert!(said.status.success());
+    assert!(
+        String::from_utf8_lossy(&said.stderr)
+            .contains("layout base,cube,servo,servo,servo,servo,solar,solar,flower"),
+        "{}",
+        String::from_utf8_lossy(&said.stderr)
+    );
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
+    let states = best["genome"]["states"].as_array().unwrap();
+    assert_eq!(states.len(), 9);
+    assert_eq!(states[8]["module"], "flower");
+    let flowers = best["body_plan"]["modules"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| m["kind"] == "flower")
+        .count();
+    assert!((1..=2).contains(&flowers), "{flowers} flowers");
+
+    let refused = run(master()
+        .args(["run", "--layout", "cube,base", "--out"])
+        .arg(dir.path().join("never")));
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr)
+            .contains("--layout cube,base: the first state (the axiom) must be the base")
+    );
+}
+
 /// Ctrl-C (SIGINT to the terminal's whole process group) stops a run after
 /// its round, quietly: the local workers are not in that group, so none is
 /// "lost" or "restarting", and the outcome goes to stdout.
