@@ -287,6 +287,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         physics: PhysicsSettings::from_spec(&args.physics)
             .map_err(|e| anyhow::anyhow!("--physics: {e}"))?,
         cache: !args.no_cache,
+        cache_key: run::KeyEncoding::Binary,
     };
     // Before any worker starts.
     config

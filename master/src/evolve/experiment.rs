@@ -407,6 +407,7 @@ impl Experiment {
             seed: cell.seed,
             physics,
             cache: true,
+            cache_key: run::KeyEncoding::Binary,
         })
     }
 }

@@ -9,7 +9,7 @@
 //! The phenotype cache: offspring whose mutations touched only dormant
 //! genes develop into a robot identical to one already evaluated. Because
 //! evaluation is deterministic, such offspring are answered from a cache
-//! keyed by a SHA-256 of the canonical JSON of what the simulator reads
+//! keyed by a SHA-256 of (a binary encoding of) what the simulator reads
 //! (scenario, physics settings, environment, boxes, joints with their
 //! controllers, panels, segments), and recorded as cache hits. Results are
 //! identical with the cache on and off; only the time differs.
@@ -44,6 +44,10 @@ pub struct RunConfig {
     pub physics: PhysicsSettings,
     /// Answer repeated phenotypes from the cache (changes speed, not results).
     pub cache: bool,
+    /// How the cache is keyed (absent in runs from before there was a
+    /// choice: JSON).
+    #[serde(default)]
+    pub cache_key: KeyEncoding,
 }
 
 /// How to run (not part of the result).
@@ -79,7 +83,72 @@ impl Default for Execution {
     }
 }
 
-/// The cache key of a developed robot in a scenario.
+/// How a run keys its phenotype cache. A run keeps the encoding it began
+/// with, because a resumed run rebuilds its cache from the keys stored
+/// with its evaluations: runs from before the binary key (their stored
+/// configuration has none) go on with the JSON one.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum KeyEncoding {
+    /// SHA-256 of the canonical JSON: the first key.
+    #[default]
+    Json,
+    /// SHA-256 of a binary encoding (postcard) of the same fields: about a
+    /// fifth of the JSON key's cost, which was most of the master's time
+    /// per result (float formatting, string escapes and hashing 5-20 KB of
+    /// text per candidate).
+    Binary,
+}
+
+/// The cache key of a developed robot in a scenario, under `encoding`.
+pub fn cache_key(
+    encoding: KeyEncoding,
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    physics: &PhysicsSettings,
+) -> [u8; 32] {
+    match encoding {
+        KeyEncoding::Json => phenotype_key(plan, scenario, physics),
+        KeyEncoding::Binary => binary_phenotype_key(plan, scenario, physics),
+    }
+}
+
+/// [`KeyEncoding::Binary`]: the run's context (scenario and physics, the
+/// same for every candidate of a run) as its JSON, length-prefixed, then
+/// the robot's environment, boxes, joints with their controllers, panels
+/// and segments in postcard's encoding (little-endian floats, varint
+/// lengths and tags: one byte string per value of these types).
+pub fn binary_phenotype_key(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    physics: &PhysicsSettings,
+) -> [u8; 32] {
+    #[derive(Serialize)]
+    struct Robot<'a> {
+        environment: pulvinus_common::Environment,
+        shapes: &'a [pulvinus_common::body::PlacedShape],
+        joints: &'a [pulvinus_common::body::ServoJoint],
+        panels: &'a [pulvinus_common::body::Panel],
+        segments: &'a [pulvinus_common::body::Segment],
+    }
+    let context = serde_json::to_vec(&(scenario, physics)).expect("settings serialise");
+    let robot = postcard::to_allocvec(&Robot {
+        environment: plan.environment,
+        shapes: &plan.shapes,
+        joints: &plan.joints,
+        panels: &plan.panels,
+        segments: &plan.segments,
+    })
+    .expect("body plans serialise");
+    let mut hasher = Sha256::new();
+    hasher.update(b"pulvinus phenotype key 2\0");
+    hasher.update((context.len() as u64).to_le_bytes());
+    hasher.update(&context);
+    hasher.update(&robot);
+    hasher.finalize().into()
+}
+
+/// The cache key of a developed robot in a scenario ([`KeyEncoding::Json`]).
 pub fn phenotype_key(plan: &BodyPlan, scenario: &Scenario, physics: &PhysicsSettings) -> [u8; 32] {
     #[derive(Serialize)]
     struct Key<'a> {
@@ -163,7 +232,7 @@ fn evaluate_batch(
     let keys: Vec<[u8; 32]> = plans
         .iter()
         .map(|p| match p {
-            Ok(plan) => phenotype_key(plan, &config.scenario, &config.physics),
+            Ok(plan) => cache_key(config.cache_key, plan, &config.scenario, &config.physics),
             Err(e) => Sha256::digest(e.as_bytes()).into(),
         })
         .collect();
@@ -640,7 +709,67 @@ mod tests {
             seed: 7,
             physics: PhysicsSettings::default(),
             cache: true,
+            cache_key: KeyEncoding::Binary,
         }
+    }
+
+    /// The binary key tells robots apart exactly as the JSON key does: over
+    /// 3 000 offspring of a small population (many of them repeats, from
+    /// dormant mutations), two robots share a binary key if and only if
+    /// they share a JSON key; the scenario and physics are in it. A stored
+    /// configuration without the field is a JSON-keyed run.
+    #[test]
+    fn the_binary_key_partitions_robots_as_the_json_key_does() {
+        use pulvinus_common::{SeededRng, Variation};
+        use rand::SeedableRng;
+        let (scenario, physics) = (Scenario::default(), PhysicsSettings::default());
+        let v = Variation::default();
+        let mut rng = SeededRng::seed_from_u64(3);
+        let parents: Vec<_> = (0..8)
+            .map(|_| v.random_genome(&pulvinus_common::genome::DEFAULT_LAYOUT, &mut rng))
+            .collect();
+        let mut by_json: HashMap<[u8; 32], usize> = HashMap::new();
+        let mut by_binary: HashMap<[u8; 32], usize> = HashMap::new();
+        let mut pairs = std::collections::HashSet::new();
+        for i in 0..3000 {
+            let child = v.offspring(&parents[i % 8], &parents[(i * 5 + 1) % 8], &mut rng);
+            let Ok(plan) = develop(&child, scenario.environment, &scenario.caps) else {
+                continue;
+            };
+            let json = phenotype_key(&plan, &scenario, &physics);
+            let binary = binary_phenotype_key(&plan, &scenario, &physics);
+            let a = *by_json.entry(json).or_insert(i);
+            let b = *by_binary.entry(binary).or_insert(i);
+            assert_eq!(
+                a, b,
+                "candidate {i}: the keys group it with different robots"
+            );
+            pairs.insert((json, binary));
+        }
+        assert_eq!(by_json.len(), by_binary.len());
+        assert_eq!(pairs.len(), by_json.len());
+        assert!(
+            by_json.len() < 2500,
+            "{} distinct of 3000: repeats tested",
+            by_json.len()
+        );
+        let plan = develop(&parents[0], scenario.environment, &scenario.caps).unwrap();
+        let costly = Scenario {
+            energy_cost: 0.5,
+            ..scenario
+        };
+        assert_ne!(
+            binary_phenotype_key(&plan, &scenario, &physics),
+            binary_phenotype_key(&plan, &costly, &physics)
+        );
+        assert_ne!(
+            binary_phenotype_key(&plan, &scenario, &physics),
+            binary_phenotype_key(&plan, &scenario, &PhysicsSettings::rapier())
+        );
+        let mut stored = serde_json::to_value(config(10)).unwrap();
+        stored.as_object_mut().unwrap().remove("cache_key");
+        let old: RunConfig = serde_json::from_value(stored).unwrap();
+        assert_eq!(old.cache_key, KeyEncoding::Json);
     }
 
     fn on(backend: Arc<dyn Backend>) -> Execution {
