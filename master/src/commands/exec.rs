@@ -182,10 +182,10 @@ impl Evaluators {
         if let Some(address) = service.public_address {
             args.say_how_to_join(address);
         }
-        execution.backend = std::sync::Arc::new(crate::evolve::backend::Cluster {
-            runtime: runtime.handle().clone(),
-            scheduler: service.scheduler.clone(),
-        });
+        execution.backend = std::sync::Arc::new(crate::evolve::backend::Cluster::new(
+            runtime.handle().clone(),
+            service.scheduler.clone(),
+        ));
         Ok(Evaluators {
             execution,
             runtime: Some(runtime),

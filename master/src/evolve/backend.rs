@@ -9,8 +9,9 @@ use crate::cluster::Scheduler;
 use pulvinus_common::scenario::{Evaluation, Status};
 use pulvinus_common::text::count;
 use pulvinus_common::{BodyPlan, Genome};
-use std::sync::Mutex;
+use std::collections::HashSet;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// One robot to simulate: its candidate's id, its genome and the body it
@@ -33,6 +34,11 @@ pub struct Done {
 
 /// Evaluates the jobs of a run's round.
 pub trait Backend: Send + Sync {
+    /// A job of the round being prepared, handed over as soon as it is
+    /// known: a backend that runs jobs elsewhere may start it at once
+    /// (the cluster queues it for its workers). `evaluate` is then called
+    /// with every job of the round, those started included.
+    fn start(&self, _config: &RunConfig, _job: &Job<'_>) {}
     /// One answer per job, in job order, each evaluated under `config`.
     fn evaluate(&self, config: &RunConfig, jobs: &[Job<'_>]) -> Vec<Done>;
     /// Where evaluations run, e.g. "2 workers", for logs and summaries.
@@ -85,15 +91,41 @@ impl Backend for Threads {
 pub struct Cluster {
     pub runtime: tokio::runtime::Handle,
     pub scheduler: Scheduler,
+    /// The tasks queued by [`Backend::start`] and not yet collected (runs
+    /// sharing the pool have distinct task ids).
+    pub started: Arc<Mutex<HashSet<u64>>>,
+}
+
+impl Cluster {
+    pub fn new(runtime: tokio::runtime::Handle, scheduler: Scheduler) -> Cluster {
+        Cluster {
+            runtime,
+            scheduler,
+            started: Arc::default(),
+        }
+    }
 }
 
 impl Backend for Cluster {
-    fn evaluate(&self, config: &RunConfig, jobs: &[Job<'_>]) -> Vec<Done> {
-        let ids: Vec<u64> = jobs.iter().map(|j| j.id).collect();
+    fn start(&self, config: &RunConfig, job: &Job<'_>) {
         self.scheduler.submit(
             &config.scenario,
             &config.physics,
-            jobs.iter().map(|j| (j.id, j.genome, j.plan)),
+            [(job.id, job.genome, job.plan)],
+        );
+        self.started.lock().expect("started").insert(job.id);
+    }
+
+    fn evaluate(&self, config: &RunConfig, jobs: &[Job<'_>]) -> Vec<Done> {
+        let ids: Vec<u64> = jobs.iter().map(|j| j.id).collect();
+        let unstarted: Vec<&Job<'_>> = {
+            let mut started = self.started.lock().expect("started");
+            jobs.iter().filter(|j| !started.remove(&j.id)).collect()
+        };
+        self.scheduler.submit(
+            &config.scenario,
+            &config.physics,
+            unstarted.iter().map(|j| (j.id, j.genome, j.plan)),
         );
         let mut answers = self.runtime.block_on(self.scheduler.collect(&ids));
         ids.iter()

@@ -183,34 +183,12 @@ struct Evaluated {
     worker: String,
 }
 
-/// Which candidates of a batch must be simulated: those that developed,
-/// are not in the `cache` (when there is one) and, with a cache, are the
-/// first of their key in the batch (the others are answered from it).
-fn to_simulate(
-    plans: &[Result<BodyPlan, String>],
-    keys: &[[u8; 32]],
-    cache: Option<&HashMap<[u8; 32], Evaluation>>,
-) -> Vec<usize> {
-    let mut first_of_key: HashMap<[u8; 32], usize> = HashMap::new();
-    let mut out = Vec::new();
-    for (i, (plan, key)) in plans.iter().zip(keys).enumerate() {
-        if plan.is_err() {
-            continue;
-        }
-        if let Some(cache) = cache {
-            if cache.contains_key(key) || first_of_key.contains_key(key) {
-                continue;
-            }
-            first_of_key.insert(*key, i);
-        }
-        out.push(i);
-    }
-    out
-}
-
 /// Evaluates a batch: develops every candidate, answers repeats from the
 /// cache (the first occurrence in batch order is simulated), simulates the
-/// rest on the backend, and returns results in candidate order.
+/// rest on the backend, and returns results in candidate order. Each job
+/// is handed to the backend as soon as its candidate is developed and
+/// keyed ([`Backend::start`]), so workers begin on the first while the
+/// master develops the rest.
 fn evaluate_batch(
     batch: &[Candidate],
     config: &RunConfig,
@@ -218,25 +196,45 @@ fn evaluate_batch(
     backend: &dyn Backend,
     task_base: u64,
 ) -> Vec<Evaluated> {
-    let plans: Vec<Result<BodyPlan, String>> = batch
-        .iter()
-        .map(|c| {
-            develop(
-                &c.genome,
-                config.scenario.environment,
-                &config.scenario.caps,
-            )
-            .map_err(|e| e.to_string())
-        })
-        .collect();
-    let keys: Vec<[u8; 32]> = plans
-        .iter()
-        .map(|p| match p {
+    let mut plans: Vec<Result<BodyPlan, String>> = Vec::with_capacity(batch.len());
+    let mut keys: Vec<[u8; 32]> = Vec::with_capacity(batch.len());
+    // Which candidates must be simulated: those that developed, are not in
+    // the cache (when there is one) and, with a cache, are the first of
+    // their key in the batch (the others are answered from it).
+    let mut to_simulate = Vec::new();
+    let mut first_of_key: HashMap<[u8; 32], usize> = HashMap::new();
+    for (i, c) in batch.iter().enumerate() {
+        let plan = develop(
+            &c.genome,
+            config.scenario.environment,
+            &config.scenario.caps,
+        )
+        .map_err(|e| e.to_string());
+        let key: [u8; 32] = match &plan {
             Ok(plan) => cache_key(config.cache_key, plan, &config.scenario, &config.physics),
             Err(e) => Sha256::digest(e.as_bytes()).into(),
-        })
-        .collect();
-    let to_simulate = to_simulate(&plans, &keys, config.cache.then_some(&*cache));
+        };
+        if let Ok(plan) = &plan {
+            let repeat =
+                config.cache && (cache.contains_key(&key) || first_of_key.contains_key(&key));
+            if !repeat {
+                if config.cache {
+                    first_of_key.insert(key, i);
+                }
+                to_simulate.push(i);
+                backend.start(
+                    config,
+                    &Job {
+                        id: task_base + c.id,
+                        genome: &c.genome,
+                        plan,
+                    },
+                );
+            }
+        }
+        plans.push(plan);
+        keys.push(key);
+    }
     let jobs: Vec<Job<'_>> = to_simulate
         .iter()
         .filter_map(|&i| {
