@@ -706,17 +706,21 @@ mod tests {
         }
     }
 
+    /// A batch's results on the toy fitness and traits.
+    fn toy_told(batch: &[Candidate]) -> Vec<(u64, f64, Option<Traits>)> {
+        batch
+            .iter()
+            .map(|c| {
+                let fitness = (serde_json::to_string(&c.genome).unwrap().len() % 97) as f64;
+                (c.id, fitness, toy_traits(&c.genome))
+            })
+            .collect()
+    }
+
     /// Runs `ga` to its budget on the toy fitness and traits.
     fn finish_elites(ga: &mut Ga, all: &mut Vec<(u64, f64, Option<Traits>)>) {
         while !ga.is_done() {
-            let batch = ga.ask();
-            let results: Vec<_> = batch
-                .iter()
-                .map(|c| {
-                    let fitness = (serde_json::to_string(&c.genome).unwrap().len() % 97) as f64;
-                    (c.id, fitness, toy_traits(&c.genome))
-                })
-                .collect();
+            let results = toy_told(&ga.ask());
             ga.tell_traits(&results).unwrap();
             all.extend(results);
         }
@@ -736,13 +740,7 @@ mod tests {
         while !ga.is_done() {
             let batch = ga.ask();
             origins.extend(batch.iter().map(|c| c.origin));
-            let results: Vec<_> = batch
-                .iter()
-                .map(|c| {
-                    let fitness = (serde_json::to_string(&c.genome).unwrap().len() % 97) as f64;
-                    (c.id, fitness, toy_traits(&c.genome))
-                })
-                .collect();
+            let results = toy_told(&batch);
             ga.tell_traits(&results).unwrap();
             all.extend(results);
         }
