@@ -230,6 +230,42 @@ fn validate_runs_the_best_robot_on_a_hardware_worker_and_stores_sim_against_real
     }
 }
 
+/// The lab's loop: a run that evolved only the controllers of the built
+/// robot (`master run --body` its run's best.json) validates on that
+/// robot's bus, servo for servo.
+#[test]
+fn a_fixed_body_run_validates_on_the_robot_it_was_built_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let (run, servos) = finished_run(dir.path());
+    let control = dir.path().join("control");
+    run_ok(
+        master()
+            .args(["run", "--body"])
+            .arg(run.join("best.json"))
+            .args([
+                "--evaluations",
+                "92",
+                "--population",
+                "23",
+                "--threads",
+                "2",
+            ])
+            .arg("--out")
+            .arg(&control),
+    );
+    let bus = VirtualBusProcess::start(servos as u32, &dir.path().join("bus"), &[]);
+    let (validate, port) = start_validate(&control);
+    let worker = join(port, bus.port()).output().unwrap();
+    assert!(
+        worker.status.success(),
+        "{}",
+        String::from_utf8_lossy(&worker.stderr)
+    );
+    let out = finish(validate, Duration::from_secs(60));
+    assert_eq!(out.matches("rms_angle_deg_servo_").count(), servos, "{out}");
+    assert!(control.join("validation/1/validation.json").exists());
+}
+
 #[test]
 fn a_hardware_worker_whose_bus_dies_gives_the_task_back() {
     let dir = tempfile::tempdir().unwrap();
