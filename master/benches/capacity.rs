@@ -207,8 +207,13 @@ fn main() {
         return; // `cargo test --benches` runs this with --test: nothing to check
     }
     let evaluations = arg("--evaluations", 46_000);
+    let cells = arg("--cells", 6);
+    if cells == 0 || evaluations < 92 {
+        eprintln!("--cells must be at least 1 and --evaluations at least 92 (a population)");
+        std::process::exit(2);
+    }
     capacity(evaluations, 4, 23);
     capacity(evaluations, 8, 64);
     let work = Duration::from_millis(arg("--work-ms", 20));
-    utilisation(arg("--cells", 6), 8, 64, work);
+    utilisation(cells, 8, 64, work);
 }
