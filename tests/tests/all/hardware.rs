@@ -203,12 +203,11 @@ fn finish(mut child: Child, within: Duration) -> String {
     String::from_utf8(out.stdout).unwrap()
 }
 
-#[test]
-fn validate_runs_the_best_robot_on_a_hardware_worker_and_stores_sim_against_real() {
-    let dir = tempfile::tempdir().unwrap();
-    let (run, servos) = finished_run(dir.path());
-    let bus = VirtualBusProcess::start(servos as u32, &dir.path().join("bus"), &[]);
-    let (validate, port) = start_validate(&run);
+/// `master validate run` answered by a hardware worker on a virtual bus of
+/// `servos` servos (under `dir`): one line of RMS per servo.
+fn validate_on_a_virtual_bus(run: &Path, servos: usize, dir: &Path) {
+    let bus = VirtualBusProcess::start(servos as u32, &dir.join("bus"), &[]);
+    let (validate, port) = start_validate(run);
     let worker = join(port, bus.port()).output().unwrap();
     assert!(
         worker.status.success(),
@@ -217,6 +216,13 @@ fn validate_runs_the_best_robot_on_a_hardware_worker_and_stores_sim_against_real
     );
     let out = finish(validate, Duration::from_secs(60));
     assert_eq!(out.matches("rms_angle_deg_servo_").count(), servos, "{out}");
+}
+
+#[test]
+fn validate_runs_the_best_robot_on_a_hardware_worker_and_stores_sim_against_real() {
+    let dir = tempfile::tempdir().unwrap();
+    let (run, servos) = finished_run(dir.path());
+    validate_on_a_virtual_bus(&run, servos, dir.path());
     let slot = run.join("validation/1");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(slot.join("validation.json")).unwrap())
@@ -253,16 +259,7 @@ fn a_fixed_body_run_validates_on_the_robot_it_was_built_for() {
             .arg("--out")
             .arg(&control),
     );
-    let bus = VirtualBusProcess::start(servos as u32, &dir.path().join("bus"), &[]);
-    let (validate, port) = start_validate(&control);
-    let worker = join(port, bus.port()).output().unwrap();
-    assert!(
-        worker.status.success(),
-        "{}",
-        String::from_utf8_lossy(&worker.stderr)
-    );
-    let out = finish(validate, Duration::from_secs(60));
-    assert_eq!(out.matches("rms_angle_deg_servo_").count(), servos, "{out}");
+    validate_on_a_virtual_bus(&control, servos, dir.path());
     assert!(control.join("validation/1/validation.json").exists());
 }
 
