@@ -11,7 +11,7 @@
 
 use super::charts::{heat_map, number};
 use super::load::{Grid, RunData};
-use super::report::{Comparison, Figure, compare};
+use super::report::{Comparison, Figure, compare, median};
 use crate::evolve::archive::{self, Axis, SearchKind};
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -86,11 +86,6 @@ fn axis_label(axis: &Axis) -> String {
     }
 }
 
-fn median(mut values: Vec<f64>) -> f64 {
-    values.sort_by(f64::total_cmp);
-    super::charts::quantile(&values, 0.5)
-}
-
 /// One heat map per condition whose complete runs share a grid of one or
 /// two axes: the best fitness in each cell over its seeds, titled with
 /// the median coverage and QD-score.
@@ -131,8 +126,8 @@ pub(super) fn archive_figures(grid: &Grid<'_>) -> Vec<Figure> {
             Some(a) => (0..a.bins()).map(|b| tick(&a, b)).collect(),
             None => vec![String::new()],
         };
-        let cover = median(complete.iter().map(|r| coverage(r)).collect());
-        let qd = median(complete.iter().map(|r| qd_score(r)).collect());
+        let cover = median(&complete.iter().map(|r| coverage(r)).collect::<Vec<_>>());
+        let qd = median(&complete.iter().map(|r| qd_score(r)).collect::<Vec<_>>());
         let search = match c.search {
             SearchKind::Ga => "the GA's evaluations",
             SearchKind::MapElites => "MAP-Elites' archive",

@@ -319,7 +319,7 @@ fn fitness(rs: &[&RunData]) -> Vec<f64> {
         .collect()
 }
 
-fn median(values: &[f64]) -> f64 {
+pub(super) fn median(values: &[f64]) -> f64 {
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
     super::charts::quantile(&v, 0.5)
