@@ -100,52 +100,75 @@ pub enum KeyEncoding {
     Binary,
 }
 
-/// The cache key of a developed robot in a scenario, under `encoding`.
-pub fn cache_key(
-    encoding: KeyEncoding,
-    plan: &BodyPlan,
-    scenario: &Scenario,
-    physics: &PhysicsSettings,
-) -> [u8; 32] {
-    match encoding {
-        KeyEncoding::Json => phenotype_key(plan, scenario, physics),
-        KeyEncoding::Binary => binary_phenotype_key(plan, scenario, physics),
+/// A run's cache keys under its encoding. For the binary key the run's
+/// context is hashed once, not once per candidate.
+pub struct Keyer<'a> {
+    scenario: &'a Scenario,
+    physics: &'a PhysicsSettings,
+    /// The binary key's hasher, fed with the context already.
+    binary: Option<Sha256>,
+}
+
+impl<'a> Keyer<'a> {
+    /// [`KeyEncoding::Binary`]'s context: the scenario and physics (the
+    /// same for every candidate of a run) as their JSON, length-prefixed.
+    pub fn new(
+        encoding: KeyEncoding,
+        scenario: &'a Scenario,
+        physics: &'a PhysicsSettings,
+    ) -> Self {
+        let binary = (encoding == KeyEncoding::Binary).then(|| {
+            let context = serde_json::to_vec(&(scenario, physics)).expect("settings serialise");
+            let mut hasher = Sha256::new();
+            hasher.update(b"pulvinus phenotype key 2\0");
+            hasher.update((context.len() as u64).to_le_bytes());
+            hasher.update(&context);
+            hasher
+        });
+        Keyer {
+            scenario,
+            physics,
+            binary,
+        }
+    }
+
+    /// The cache key of `plan`. Binary: the context, then the robot's
+    /// environment, boxes, joints with their controllers, panels and
+    /// segments in postcard's encoding (little-endian floats, varint
+    /// lengths and tags: one byte string per value of these types).
+    pub fn key(&self, plan: &BodyPlan) -> [u8; 32] {
+        #[derive(Serialize)]
+        struct Robot<'a> {
+            environment: pulvinus_common::Environment,
+            shapes: &'a [pulvinus_common::body::PlacedShape],
+            joints: &'a [pulvinus_common::body::ServoJoint],
+            panels: &'a [pulvinus_common::body::Panel],
+            segments: &'a [pulvinus_common::body::Segment],
+        }
+        let Some(context) = &self.binary else {
+            return phenotype_key(plan, self.scenario, self.physics);
+        };
+        let robot = postcard::to_allocvec(&Robot {
+            environment: plan.environment,
+            shapes: &plan.shapes,
+            joints: &plan.joints,
+            panels: &plan.panels,
+            segments: &plan.segments,
+        })
+        .expect("body plans serialise");
+        let mut hasher = context.clone();
+        hasher.update(&robot);
+        hasher.finalize().into()
     }
 }
 
-/// [`KeyEncoding::Binary`]: the run's context (scenario and physics, the
-/// same for every candidate of a run) as its JSON, length-prefixed, then
-/// the robot's environment, boxes, joints with their controllers, panels
-/// and segments in postcard's encoding (little-endian floats, varint
-/// lengths and tags: one byte string per value of these types).
+/// [`KeyEncoding::Binary`]'s key of one robot ([`Keyer`] for many).
 pub fn binary_phenotype_key(
     plan: &BodyPlan,
     scenario: &Scenario,
     physics: &PhysicsSettings,
 ) -> [u8; 32] {
-    #[derive(Serialize)]
-    struct Robot<'a> {
-        environment: pulvinus_common::Environment,
-        shapes: &'a [pulvinus_common::body::PlacedShape],
-        joints: &'a [pulvinus_common::body::ServoJoint],
-        panels: &'a [pulvinus_common::body::Panel],
-        segments: &'a [pulvinus_common::body::Segment],
-    }
-    let context = serde_json::to_vec(&(scenario, physics)).expect("settings serialise");
-    let robot = postcard::to_allocvec(&Robot {
-        environment: plan.environment,
-        shapes: &plan.shapes,
-        joints: &plan.joints,
-        panels: &plan.panels,
-        segments: &plan.segments,
-    })
-    .expect("body plans serialise");
-    let mut hasher = Sha256::new();
-    hasher.update(b"pulvinus phenotype key 2\0");
-    hasher.update((context.len() as u64).to_le_bytes());
-    hasher.update(&context);
-    hasher.update(&robot);
-    hasher.finalize().into()
+    Keyer::new(KeyEncoding::Binary, scenario, physics).key(plan)
 }
 
 /// The cache key of a developed robot in a scenario ([`KeyEncoding::Json`]).
@@ -203,6 +226,7 @@ fn evaluate_batch(
     // their key in the batch (the others are answered from it).
     let mut to_simulate = Vec::new();
     let mut first_of_key: HashMap<[u8; 32], usize> = HashMap::new();
+    let keyer = Keyer::new(config.cache_key, &config.scenario, &config.physics);
     for (i, c) in batch.iter().enumerate() {
         let plan = develop(
             &c.genome,
@@ -211,7 +235,7 @@ fn evaluate_batch(
         )
         .map_err(|e| e.to_string());
         let key: [u8; 32] = match &plan {
-            Ok(plan) => cache_key(config.cache_key, plan, &config.scenario, &config.physics),
+            Ok(plan) => keyer.key(plan),
             Err(e) => Sha256::digest(e.as_bytes()).into(),
         };
         if let Ok(plan) = &plan {
