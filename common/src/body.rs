@@ -7,7 +7,7 @@
 //! frame with every servo at 0 rad; [`BodyPlan::segment_poses`] moves the
 //! rigid segments for other joint angles.
 
-use crate::catalogue::{ModuleKind, Part};
+use crate::catalogue::{JointKind, ModuleKind, Part, servo};
 use crate::controller::Network;
 use crate::environment::Environment;
 use crate::geometry::{Obb, Pose, plain_pose};
@@ -41,6 +41,9 @@ pub struct PlacedModule {
     pub bracket_segment: Option<usize>,
     /// For a servo: its bus ID (1..N in creation order).
     pub servo_id: Option<u32>,
+    /// For a flower: the segments its five petals turn with.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub petal_segments: Vec<usize>,
 }
 
 /// One box of the robot, in the world at zero joint angles.
@@ -54,11 +57,16 @@ pub struct PlacedShape {
     pub is_panel: bool,
 }
 
-/// One servo hinge.
+/// One hinge: a servo's, or a flower petal's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ServoJoint {
     pub module: usize,
-    /// Bus ID: 1..N in the order servos were created.
+    /// What drives it (left out of a stored plan for a servo, so plans and
+    /// cache keys of robots without flowers are what they were).
+    #[serde(default, skip_serializing_if = "JointKind::is_servo")]
+    pub kind: JointKind,
+    /// Bus ID: 1..N in the order servos were created; 0 for a petal,
+    /// which is not on the bus.
     pub servo_id: u32,
     pub state: u32,
     pub parent_segment: usize,
@@ -70,8 +78,43 @@ pub struct ServoJoint {
     pub upper_limit: f64,
     pub max_torque: f64,
     pub max_speed: f64,
-    /// The network this servo runs (a copy of its state's).
+    /// The network this servo runs (a copy of its state's; a petal runs
+    /// its flower's).
     pub controller: Network,
+}
+
+impl ServoJoint {
+    pub fn is_servo(&self) -> bool {
+        self.kind.is_servo()
+    }
+
+    /// The target angle for a network output `out` ∈ [−1, 1]: a servo's
+    /// 0.5·π·out (±90°); a petal's π/4·(out + 1), from closed at −1 to
+    /// fully open at 1.
+    pub fn target_angle(&self, out: f64) -> f64 {
+        match self.kind {
+            JointKind::Servo => crate::controller::Controller::target_angle(out),
+            JointKind::Petal(_) => std::f64::consts::FRAC_PI_4 * (out + 1.0),
+        }
+    }
+
+    /// This hinge's torque cap over a servo's: exactly 1 for a servo. A
+    /// petal's motor is the servo model scaled by it (its stiffness and
+    /// damping too, so that it tracks like a servo of that torque).
+    pub fn torque_share(&self) -> f64 {
+        match self.kind {
+            JointKind::Servo => 1.0,
+            JointKind::Petal(_) => self.max_torque / servo::MAX_TORQUE,
+        }
+    }
+
+    /// What a radian of this hinge costs, relative to a servo's radian: its
+    /// [`torque_share`](Self::torque_share). The paper's energy term prices
+    /// servo turns; a petal's hinge, with a fifth of a micro servo's
+    /// torque, costs that much less per radian.
+    pub fn energy_weight(&self) -> f64 {
+        self.torque_share()
+    }
 }
 
 /// One light-harvesting surface.
@@ -164,8 +207,14 @@ impl BodyPlan {
         self.counts.get(&kind).copied().unwrap_or(0)
     }
 
+    /// Servos on the bus (petal hinges are not counted).
     pub fn servo_count(&self) -> usize {
-        self.joints.len()
+        self.joints.iter().filter(|j| j.is_servo()).count()
+    }
+
+    /// Hinges of flower petals.
+    pub fn petal_joint_count(&self) -> usize {
+        self.joints.len() - self.servo_count()
     }
 
     /// World poses of every segment frame for the given joint angles (one
@@ -219,6 +268,11 @@ impl BodyPlan {
         match part {
             Part::Bracket => module.bracket_segment.unwrap_or(module.segment),
             Part::Fixed => module.segment,
+            Part::Petal(i) => module
+                .petal_segments
+                .get(i as usize)
+                .copied()
+                .unwrap_or(module.segment),
         }
     }
 }

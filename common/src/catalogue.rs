@@ -59,6 +59,12 @@ impl ModuleKind {
         &CATALOGUE[self.index()]
     }
 
+    /// Whether a state of this kind carries a controller network: a
+    /// servo's drives its hinge, a flower's its petals' actuator.
+    pub fn has_controller(self) -> bool {
+        matches!(self, ModuleKind::Servo | ModuleKind::Flower)
+    }
+
     /// Number of female faces, i.e. the most rules a state of this kind can hold.
     pub fn female_faces(self) -> usize {
         self.spec().faces.len()
@@ -83,8 +89,9 @@ impl FromStr for ModuleKind {
     }
 }
 
-/// Which rigid part of a module a shape or face belongs to. Only a servo
-/// has two: its chassis stays with the parent, its bracket turns with the shaft.
+/// Which rigid part of a module a shape or face belongs to. A servo has
+/// two: its chassis stays with the parent, its bracket turns with the
+/// shaft. A flower has six: its hub and five petals, each on its own hinge.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Part {
@@ -92,6 +99,8 @@ pub enum Part {
     Fixed,
     /// A servo's U bracket, turning about the hinge.
     Bracket,
+    /// A flower's petal (0-4), turning about its hinge on the hub.
+    Petal(u8),
 }
 
 /// One box of a module, in the module frame.
@@ -123,11 +132,40 @@ pub struct PanelSpec {
     pub ray_origins: [Point3<f64>; 5],
 }
 
-/// A servo hinge in the module frame.
+/// What drives a hinge.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JointKind {
+    /// A Dynamixel servo on the bus, driven by its state's network.
+    #[default]
+    Servo,
+    /// Petal `i` (0-4) of a flower: the flower's one actuator, driven by
+    /// its state's network, opens all five together (docs/model.md §2).
+    Petal(u8),
+}
+
+impl JointKind {
+    pub fn is_servo(&self) -> bool {
+        *self == JointKind::Servo
+    }
+}
+
+/// A hinge in the module frame: `part` turns about `axis` through `anchor`.
 #[derive(Clone, Copy, Debug)]
 pub struct JointSpec {
+    pub kind: JointKind,
+    pub part: Part,
     pub anchor: Point3<f64>,
     pub axis: Vector3<f64>,
+    /// The hinge frame's rotation in the module frame (its x along the
+    /// axis), or None where the module frame's x already is the axis.
+    pub rotation: Option<nalgebra::UnitQuaternion<f64>>,
+    /// Range, rad.
+    pub lower_limit: f64,
+    pub upper_limit: f64,
+    /// The motor's torque cap on this hinge, N·m, and its speed, rad/s.
+    pub max_torque: f64,
+    pub max_speed: f64,
 }
 
 /// Everything the system knows about one kind of module.
@@ -137,7 +175,8 @@ pub struct ModuleSpec {
     pub shapes: Vec<ShapeSpec>,
     pub faces: Vec<FaceSpec>,
     pub panels: Vec<PanelSpec>,
-    pub joint: Option<JointSpec>,
+    /// Its hinges: a servo's one, a flower's five petals'.
+    pub joints: Vec<JointSpec>,
     /// How many of this module exist in the lab (docs/model.md §1).
     pub inventory: u32,
 }
@@ -163,6 +202,30 @@ pub mod servo {
     pub const MAX_SPEED: f64 = 5.236;
     /// Height of the hinge above the mounting face, m.
     pub const HINGE_HEIGHT: f64 = 0.045;
+}
+
+/// The flower's petal actuator and sizes (docs/model.md §1-2; all ours).
+///
+/// One micro servo (the SG90 class: 1.8 kgf·cm = 0.176 N·m at 4.8 V,
+/// 0.1 s per 60° = 10.47 rad/s) opens the five petals together through a
+/// linkage. Each petal is simulated on its own hinge with a fifth of that
+/// torque, all five driven by the same command: without an obstruction
+/// they move as one. The worst gravity load, all five petals held
+/// horizontal, is 5 × 0.010 kg × 9.81 m/s² × 0.032 m = 0.016 N·m, a
+/// tenth of the torque.
+pub mod flower {
+    /// The actuator's torque, N·m (each petal's hinge gets a fifth).
+    pub const ACTUATOR_TORQUE: f64 = 0.176;
+    /// Its speed, rad/s (0.1 s per 60°).
+    pub const MAX_SPEED: f64 = 10.47;
+    /// Closed (0: petals upright, panels facing in) to fully open (π/2:
+    /// petals flat, panels facing up), rad.
+    pub const OPEN: f64 = std::f64::consts::FRAC_PI_2;
+    pub const PETALS: usize = 5;
+    /// Hub 55 × 55 × 30 mm of 0.080 kg.
+    pub const HUB_HEIGHT: f64 = 0.030;
+    /// Petal 64 × 37 × 3 mm (the SP3-37 panel) of 0.010 kg.
+    pub const PETAL_SIZE: [f64; 3] = [0.064, 0.037, 0.003];
 }
 
 /// Solar panel sizes (docs/model.md §1, §6).
@@ -259,7 +322,7 @@ fn base() -> ModuleSpec {
             ),
         ],
         panels: vec![],
-        joint: None,
+        joints: vec![],
         inventory: 1,
     }
 }
@@ -288,7 +351,7 @@ fn cube() -> ModuleSpec {
             face("back", Part::Fixed, [-HALF_FACE, 0.0, HALF_FACE], -x(), z()),
         ],
         panels: vec![],
-        joint: None,
+        joints: vec![],
         inventory: 1,
     }
 }
@@ -356,10 +419,17 @@ fn servo_module() -> ModuleSpec {
             face("right", Part::Bracket, [leg_outer, 0.0, hinge], x(), z()),
         ],
         panels: vec![],
-        joint: Some(JointSpec {
+        joints: vec![JointSpec {
+            kind: JointKind::Servo,
+            part: Part::Bracket,
             anchor: Point3::new(0.0, 0.0, hinge),
             axis: x(),
-        }),
+            rotation: None,
+            lower_limit: -servo::ANGLE_LIMIT,
+            upper_limit: servo::ANGLE_LIMIT,
+            max_torque: servo::MAX_TORQUE,
+            max_speed: servo::MAX_SPEED,
+        }],
         inventory: 8,
     }
 }
@@ -404,20 +474,20 @@ fn solar_module() -> ModuleSpec {
                 Point3::new(-ox, -oy, lift),
             ],
         }],
-        joint: None,
+        joints: vec![],
         inventory: 5,
     }
 }
 
-/// The flower (a stretch goal, docs/model.md §1): a hub with five petals, each a
-/// solar panel with 5 rays. Its sizes and masses are ours: a 55 × 55 × 30
-/// hub of 0.080 kg and five 64 × 37 × 3 petals (the SP3-37 panel) of
-/// 0.010 kg each, opened 30° above the horizontal. The petals' actuator is
-/// not modelled: the flower is rigid and always open.
+/// The flower (docs/model.md §1-2): a hub with five petals round its top,
+/// each a solar panel with 5 rays on its own hinge. The sizes, masses and
+/// actuator are ours ([`flower`]). In the module frame, petal i hinges on
+/// the hub's top edge at radius 27.5 mm in the direction 72°·i. At 0 rad
+/// (closed, as developed) it stands upright with its panel facing the
+/// flower's axis; at π/2 (open) it lies flat, panel up.
 fn flower() -> ModuleSpec {
-    let hub_height = 0.030;
-    let petal = [0.064, 0.037, 0.003];
-    let opening = PI / 6.0;
+    let hub_height = flower::HUB_HEIGHT;
+    let petal = flower::PETAL_SIZE;
     let mut shapes = vec![shape(
         "hub",
         Part::Fixed,
@@ -426,32 +496,48 @@ fn flower() -> ModuleSpec {
         0.080,
     )];
     let mut panels = Vec::new();
-    for i in 0..5 {
-        let around = 2.0 * PI * i as f64 / 5.0;
-        // Petal frame: x radially outward, tilted up by `opening`; z its normal.
+    let mut joints = Vec::new();
+    for i in 0..flower::PETALS {
+        let part = Part::Petal(i as u8);
+        let around = 2.0 * PI * i as f64 / flower::PETALS as f64;
         let radial = Vector3::new(libm::cos(around), libm::sin(around), 0.0);
-        let (sin_open, cos_open) = (libm::sin(opening), libm::cos(opening));
-        let outward = radial * cos_open + z() * sin_open;
-        let normal = -radial * sin_open + z() * cos_open;
-        let root = Point3::new(0.0, 0.0, hub_height) + radial * HALF_FACE;
-        let centre = root + outward * (petal[0] / 2.0) + normal * (petal[2] / 2.0);
-        let petal_frame = frame(centre, normal, outward);
+        // The hinge runs along z × radial, through the middle of the
+        // petal's root edge; turning about it by +angle tips the petal
+        // from upright (z) to outward (radial).
+        let anchor = Point3::new(0.0, 0.0, hub_height) + radial * HALF_FACE;
+        joints.push(JointSpec {
+            kind: JointKind::Petal(i as u8),
+            part,
+            anchor,
+            axis: z().cross(&radial),
+            rotation: Some(nalgebra::UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                around + FRAC_PI_2,
+            )),
+            lower_limit: 0.0,
+            upper_limit: flower::OPEN,
+            max_torque: flower::ACTUATOR_TORQUE / flower::PETALS as f64,
+            max_speed: flower::MAX_SPEED,
+        });
+        // Closed: the petal's length is up, its panel faces the axis.
+        let (length, normal) = (z(), -radial);
+        let centre = anchor + length * (petal[0] / 2.0);
         shapes.push(ShapeSpec {
             name: "petal",
-            part: Part::Fixed,
+            part,
             local: Obb::new(
-                petal_frame,
+                frame(centre, normal, length),
                 Vector3::new(petal[0] / 2.0, petal[1] / 2.0, petal[2] / 2.0),
             ),
             mass: 0.010,
             is_panel: true,
         });
-        let surface = frame(centre + normal * (petal[2] / 2.0), normal, outward);
+        let surface = frame(centre + normal * (petal[2] / 2.0), normal, length);
         let lift = solar::RAY_LIFT;
         let at = |u: f64, v: f64| surface * Point3::new(u, v, lift);
         let (ou, ov) = (petal[0] / 2.0 - 0.007, petal[1] / 2.0 - 0.006);
         panels.push(PanelSpec {
-            part: Part::Fixed,
+            part,
             frame: surface,
             ray_origins: [
                 at(0.0, 0.0),
@@ -467,7 +553,7 @@ fn flower() -> ModuleSpec {
         shapes,
         faces: vec![],
         panels,
-        joint: None,
+        joints,
         inventory: 2,
     }
 }
@@ -616,7 +702,7 @@ mod tests {
     #[test]
     fn bracket_clears_the_chassis_over_the_whole_range() {
         let spec = ModuleKind::Servo.spec();
-        let joint = spec.joint.unwrap();
+        let joint = spec.joints[0];
         for step in -90..=90 {
             let angle = (step as f64).to_radians();
             let turn = Pose::from_parts(

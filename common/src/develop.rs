@@ -17,7 +17,7 @@
 use crate::body::{
     BodyPlan, Panel, PlacedModule, PlacedShape, Segment, ServoJoint, SkippedRules, state_colour,
 };
-use crate::catalogue::{Caps, ModuleKind, Part, orientation_pose, servo};
+use crate::catalogue::{Caps, JointKind, ModuleKind, Part, orientation_pose};
 use crate::environment::Environment;
 use crate::genome::{Genome, GenomeError};
 use crate::geometry::{CONTACT_TOLERANCE, Obb, Pose};
@@ -216,14 +216,19 @@ impl<'g> Growth<'g> {
         let segment = parent.map_or(0, |(_, _, s)| s);
         let mut bracket_segment = None;
         let mut servo_id = None;
-        if let Some(joint_spec) = spec.joint {
+        let mut petal_segments = Vec::new();
+        for joint_spec in &spec.joints {
             let child_segment = self.plan.segments.len();
             let joint_index = self.plan.joints.len();
             let anchor = pose * joint_spec.anchor;
             let axis = (pose.rotation * joint_spec.axis).normalize();
-            // The hinge frame: the module's rotation has x along the hinge axis.
-            let frame =
-                Pose::from_parts(nalgebra::Translation3::from(anchor.coords), pose.rotation);
+            // The hinge frame: x along the hinge axis (a servo's module
+            // rotation already has it there).
+            let rotation = match joint_spec.rotation {
+                None => pose.rotation,
+                Some(r) => pose.rotation * r,
+            };
+            let frame = Pose::from_parts(nalgebra::Translation3::from(anchor.coords), rotation);
             self.plan.segments.push(Segment {
                 id: child_segment,
                 parent: Some(segment),
@@ -233,31 +238,42 @@ impl<'g> Growth<'g> {
                 mass: 0.0,
                 centre_of_mass: Point3::origin(),
             });
-            let id_on_bus = joint_index as u32 + 1;
             let controller = self.genome.states[state as usize]
                 .controller
                 .clone()
-                .expect("validated: servo states carry a controller");
+                .expect("validated: servo and flower states carry a controller");
+            let on_bus = match joint_spec.kind {
+                JointKind::Servo => {
+                    let id = self.plan.servo_count() as u32 + 1;
+                    bracket_segment = Some(child_segment);
+                    servo_id = Some(id);
+                    id
+                }
+                JointKind::Petal(_) => {
+                    petal_segments.push(child_segment);
+                    0
+                }
+            };
             self.plan.joints.push(ServoJoint {
                 module: id,
-                servo_id: id_on_bus,
+                kind: joint_spec.kind,
+                servo_id: on_bus,
                 state,
                 parent_segment: segment,
                 child_segment,
                 anchor,
                 axis,
-                lower_limit: -servo::ANGLE_LIMIT,
-                upper_limit: servo::ANGLE_LIMIT,
-                max_torque: servo::MAX_TORQUE,
-                max_speed: servo::MAX_SPEED,
+                lower_limit: joint_spec.lower_limit,
+                upper_limit: joint_spec.upper_limit,
+                max_torque: joint_spec.max_torque,
+                max_speed: joint_spec.max_speed,
                 controller,
             });
-            bracket_segment = Some(child_segment);
-            servo_id = Some(id_on_bus);
         }
         let segment_for = |part: Part| match part {
             Part::Bracket => bracket_segment.unwrap_or(segment),
             Part::Fixed => segment,
+            Part::Petal(i) => petal_segments[i as usize],
         };
         for (shape_spec, placed) in spec.shapes.iter().zip(&shapes) {
             self.plan.shapes.push(PlacedShape {
@@ -294,6 +310,7 @@ impl<'g> Growth<'g> {
             segment,
             bracket_segment,
             servo_id,
+            petal_segments,
         });
         *self.plan.counts.entry(kind).or_insert(0) += 1;
         self.placed.extend(shapes);

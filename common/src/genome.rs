@@ -314,26 +314,24 @@ impl Genome {
                     ));
                 }
             }
-            match (state.module, &state.controller) {
-                (ModuleKind::Servo, Some(net)) => {
-                    validate_network(net, &format!("{here}.controller"))?
-                }
-                (ModuleKind::Servo, None) => {
+            match (state.module.has_controller(), &state.controller) {
+                (true, Some(net)) => validate_network(net, &format!("{here}.controller"))?,
+                (true, None) => {
                     return Err(invalid(
                         format!("{here}.controller"),
-                        "a servo state needs a controller network",
+                        format!("a {} state needs a controller network", state.module),
                     ));
                 }
-                (_, Some(_)) => {
+                (false, Some(_)) => {
                     return Err(invalid(
                         format!("{here}.controller"),
                         format!(
-                            "only servo states carry a controller, not a {}",
+                            "only servo and flower states carry a controller, not a {}",
                             state.module
                         ),
                     ));
                 }
-                (_, None) => {}
+                (false, None) => {}
             }
         }
         Ok(())

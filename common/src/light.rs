@@ -146,8 +146,9 @@ impl<'a> LightProbe<'a> {
 /// hardware score through it, so the formula lives in one place. Per step
 /// k (t = k·dt) it takes the measured joint angles, the panel normals and
 /// each panel's harvest (the mean over its rays of visible · max(0, cos)):
-/// light counts from t = 0.2 s, energy is Σ|Δθ| of the angles, the angular
-/// movement is how far the panel normals turn.
+/// light counts from t = 0.2 s, energy is Σ|Δθ| of the angles (each
+/// hinge's weighted by [`crate::body::ServoJoint::energy_weight`]: 1 for
+/// a servo), the angular movement is how far the panel normals turn.
 pub struct Scorer {
     dt: f64,
     episode: f64,
@@ -156,13 +157,16 @@ pub struct Scorer {
     energy: f64,
     movement_per_panel: Vec<f64>,
     movement_trace: Vec<f64>,
+    /// Each hinge's price per radian.
+    energy_weights: Vec<f64>,
     /// The angles and normals of the step before, once there was one.
     previous: Option<(Vec<f64>, Vec<[f64; 3]>)>,
 }
 
 impl Scorer {
-    /// A scorer for a robot with `panels` panels in `scenario`.
-    pub fn new(scenario: &Scenario, panels: usize) -> Self {
+    /// A scorer for `plan`'s robot in `scenario`.
+    pub fn new(scenario: &Scenario, plan: &crate::BodyPlan) -> Self {
+        let panels = plan.panels.len();
         Scorer {
             dt: scenario.control_period,
             episode: scenario.episode_seconds,
@@ -171,6 +175,7 @@ impl Scorer {
             energy: 0.0,
             movement_per_panel: vec![0.0; panels],
             movement_trace: Vec::with_capacity(scenario.steps()),
+            energy_weights: plan.joints.iter().map(|j| j.energy_weight()).collect(),
             previous: None,
         }
     }
@@ -191,7 +196,8 @@ impl Scorer {
             self.energy += angles
                 .iter()
                 .zip(previous_angles.iter())
-                .map(|(a, b)| (a - b).abs())
+                .zip(&self.energy_weights)
+                .map(|((a, b), w)| (a - b).abs() * w)
                 .sum::<f64>();
             for (p, (n, m)) in normals.iter().zip(previous_normals.iter()).enumerate() {
                 let turned = crate::geometry::angle_between(&(*n).into(), &(*m).into());
@@ -258,7 +264,7 @@ pub fn score_motion(
     steps: &[(Vec<f64>, Vec<f64>)],
 ) -> (Evaluation, Trace) {
     let probe = LightProbe::new(plan);
-    let mut scorer = Scorer::new(scenario, plan.panels.len());
+    let mut scorer = Scorer::new(scenario, plan);
     let mut trace = Trace::default();
     for (k, (targets, angles)) in steps.iter().enumerate() {
         let t = k as f64 * scenario.control_period;

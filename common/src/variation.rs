@@ -158,7 +158,7 @@ impl Variation {
                 rules: (0..module.female_faces() as u32)
                     .filter_map(|f| Self::random_slot(f, n, rng))
                     .collect(),
-                controller: (module == ModuleKind::Servo).then(|| random_network(rng)),
+                controller: module.has_controller().then(|| random_network(rng)),
             })
             .collect();
         let mut genome = Genome { states };

@@ -165,6 +165,10 @@ pub enum ReplayError {
     Interrupted { step: usize },
     #[error("time scale {0} is not a positive number")]
     TimeScale(f64),
+    #[error(
+        "the robot has {flowers} flower(s): their petals' actuator is not a Dynamixel on the bus, so it cannot be replayed"
+    )]
+    Flowers { flowers: usize },
 }
 
 /// A finished replay: the measured motion scored like a simulated one.
@@ -190,6 +194,10 @@ pub fn replay(
 ) -> Result<Replay, ReplayError> {
     if !(options.time_scale.is_finite() && options.time_scale > 0.0) {
         return Err(ReplayError::TimeScale(options.time_scale));
+    }
+    let flowers = plan.count(pulvinus_common::ModuleKind::Flower) as usize;
+    if flowers > 0 {
+        return Err(ReplayError::Flowers { flowers });
     }
     if map.servos.len() != plan.servo_count() {
         return Err(ReplayError::MapMismatch {

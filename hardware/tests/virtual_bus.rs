@@ -387,3 +387,47 @@ fn servo_error_bits_are_reported_by_name() {
         "{err}"
     );
 }
+
+/// A robot with a flower is refused before anything moves: its petals'
+/// actuator is not a Dynamixel on the bus.
+#[test]
+fn a_robot_with_a_flower_is_refused_and_nothing_moves() {
+    let genome = Genome {
+        states: vec![
+            State {
+                module: ModuleKind::Base,
+                rules: vec![Rule {
+                    face: 1,
+                    child: 1,
+                    orientation: 0,
+                }],
+                controller: None,
+            },
+            State {
+                module: ModuleKind::Flower,
+                rules: vec![],
+                controller: Some(Network::starting(NeuronKind::Step {
+                    threshold: -1.0,
+                    weight: 1.0,
+                })),
+            },
+        ],
+    };
+    let plan = develop(&genome, Environment::Stationary, &Caps::inventory()).unwrap();
+    let virtual_bus = start(1, Faults::default());
+    let mut bus = open(&virtual_bus);
+    let refused = replay(
+        &mut bus,
+        &plan,
+        &short_scenario(),
+        &ServoMap::identity(0),
+        &ReplayOptions::default(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(refused, ReplayError::Flowers { flowers: 1 }),
+        "{refused}"
+    );
+    assert!(refused.to_string().contains("not a Dynamixel"), "{refused}");
+    assert!(!virtual_bus.servo(1).unwrap().torque_enabled());
+}

@@ -89,6 +89,14 @@ pub fn validate_with(
     let (evaluation, genome) = best_genome(dir)?;
     let plan =
         pulvinus_common::develop(&genome, config.scenario.environment, &config.scenario.caps)?;
+    let flowers = plan.count(pulvinus_common::ModuleKind::Flower);
+    if flowers > 0 {
+        bail!(
+            "the best robot of {} has {}: their petals' actuator is not on the Dynamixel bus, so it cannot be validated on hardware",
+            dir.display(),
+            pulvinus_common::text::count(flowers as u64, "flower"),
+        );
+    }
     if plan.servo_count() == 0 {
         bail!(
             "the best robot of {} has no servos: there is nothing to validate on hardware",

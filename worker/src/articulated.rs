@@ -1,5 +1,5 @@
 //! A purpose-built reduced-coordinate core for these robots: the dynamics
-//! of a fixed-base tree of at most [`MAX_JOINTS`] hinges, each segment one
+//! of a fixed-base tree of at most [`MAX_HINGES`] hinges, each segment one
 //! rigid body, driven by the servo model and held by its ±90° limits.
 //!
 //! Written here rather than taken from a crate because no maintained Rust
@@ -56,19 +56,28 @@ use pulvinus_common::light::score_motion;
 use pulvinus_common::scenario::{Evaluation, Scenario, Status, Trace};
 use std::time::{Duration, Instant};
 
-/// The most hinges a tree may have (the lab's 8 servos).
+/// The hinges of the narrow core, for robots without flowers (the lab's 8
+/// servos).
 pub const MAX_JOINTS: usize = 8;
+/// The most hinges a tree may have: 8 servos and 2 flowers' 5 petals. A
+/// tree of more than [`MAX_JOINTS`] runs on the core built this wide
+/// (every type here takes its width `N`), so robots without flowers keep
+/// the narrow core's 8-wide rows.
+pub const MAX_HINGES: usize = 18;
 
 /// A joint-space vector (entries past the tree's joints stay 0).
-pub type Vec8 = SVector<f64, MAX_JOINTS>;
-type Mat8 = SMatrix<f64, MAX_JOINTS, MAX_JOINTS>;
+pub type VecN<const N: usize> = SVector<f64, N>;
+pub type Vec8 = VecN<MAX_JOINTS>;
+type MatN<const N: usize> = SMatrix<f64, N, N>;
+#[cfg(test)]
+type Mat8 = MatN<MAX_JOINTS>;
 
 const GRAVITY: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
 
 /// Why a body plan cannot be simulated by this core.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum TreeError {
-    #[error("{0} servos: the articulated core takes at most {MAX_JOINTS}")]
+    #[error("{0} hinges: the articulated core takes at most {MAX_HINGES}")]
     TooManyJoints(usize),
     #[error("segment {0} is not ordered after its parent")]
     Unordered(usize),
@@ -92,9 +101,10 @@ impl ServoModel {
     /// Servo `j` of `plan` under `settings`' gains.
     pub fn of(plan: &BodyPlan, j: usize, settings: &PhysicsSettings) -> ServoModel {
         let joint = &plan.joints[j];
+        let share = joint.torque_share();
         ServoModel {
-            stiffness: settings.stiffness as f64,
-            damping: settings.damping as f64,
+            stiffness: settings.stiffness as f64 * share,
+            damping: settings.damping as f64 * share,
             max_torque: joint.max_torque,
             lower: joint.lower_limit,
             upper: joint.upper_limit,
@@ -110,75 +120,75 @@ fn rot_x(angle: f64) -> Matrix3<f64> {
 
 /// The tree: constant data of the robot.
 #[derive(Clone, Debug)]
-pub struct Tree {
+pub struct Tree<const N: usize = MAX_JOINTS> {
     n: usize,
     /// The parent joint of each joint's body (None: hangs on the base).
-    parent: [Option<usize>; MAX_JOINTS],
+    parent: [Option<usize>; N],
     /// The body frame at zero angle in its parent's frame (or the world
     /// for a body on the base): rotation and origin (the hinge).
-    rest_rotation: [Matrix3<f64>; MAX_JOINTS],
-    rest_origin: [Vector3<f64>; MAX_JOINTS],
-    mass: [f64; MAX_JOINTS],
+    rest_rotation: [Matrix3<f64>; N],
+    rest_origin: [Vector3<f64>; N],
+    mass: [f64; N],
     /// Centre of mass and inertia about it, body frame.
-    centre: [Vector3<f64>; MAX_JOINTS],
-    inertia: [Matrix3<f64>; MAX_JOINTS],
-    servo: [ServoModel; MAX_JOINTS],
+    centre: [Vector3<f64>; N],
+    inertia: [Matrix3<f64>; N],
+    servo: [ServoModel; N],
     /// Each body's mean translational inverse mass at zero angles (the
     /// trace of J·M⁻¹·Jᵀ at its centre of mass, over 3): MuJoCo's
     /// `body_invweight0`, which scales its contacts' softness.
-    invweight: [f64; MAX_JOINTS],
+    invweight: [f64; N],
 }
 
 /// Where every body is, world frame.
 #[derive(Clone, Copy, Debug)]
-pub struct Kinematics {
-    pub rotation: [Matrix3<f64>; MAX_JOINTS],
+pub struct Kinematics<const N: usize = MAX_JOINTS> {
+    pub rotation: [Matrix3<f64>; N],
     /// The hinge point (body frame origin).
-    pub origin: [Vector3<f64>; MAX_JOINTS],
+    pub origin: [Vector3<f64>; N],
     /// The hinge axis.
-    pub axis: [Vector3<f64>; MAX_JOINTS],
-    pub centre: [Vector3<f64>; MAX_JOINTS],
+    pub axis: [Vector3<f64>; N],
+    pub centre: [Vector3<f64>; N],
     /// Angular velocity, and the velocity of the centre of mass.
-    pub angular_velocity: [Vector3<f64>; MAX_JOINTS],
-    pub velocity: [Vector3<f64>; MAX_JOINTS],
+    pub angular_velocity: [Vector3<f64>; N],
+    pub velocity: [Vector3<f64>; N],
     /// The inertia about the centre of mass in world axes (R·I·Rᵀ), for
     /// the mass matrix and the bias alike.
-    pub inertia: [Matrix3<f64>; MAX_JOINTS],
+    pub inertia: [Matrix3<f64>; N],
 }
 
 /// The state that moves: joint angles and velocities.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct State {
-    pub angle: Vec8,
-    pub velocity: Vec8,
+pub struct State<const N: usize = MAX_JOINTS> {
+    pub angle: VecN<N>,
+    pub velocity: VecN<N>,
 }
 
-impl Tree {
+impl<const N: usize> Tree<N> {
     /// The tree of a body plan: body j is the segment that servo j turns.
     /// Long because it gathers, once per robot, every constant the step
     /// reads (each body's inertia, joint axis and offsets, the servo
     /// models), checking the plan's tree on the way.
-    pub fn new(plan: &BodyPlan, servo: impl Fn(usize) -> ServoModel) -> Result<Tree, TreeError> {
+    pub fn new(plan: &BodyPlan, servo: impl Fn(usize) -> ServoModel) -> Result<Tree<N>, TreeError> {
         let n = plan.joints.len();
-        if n > MAX_JOINTS {
+        if n > N {
             return Err(TreeError::TooManyJoints(n));
         }
         let mut tree = Tree {
             n,
-            parent: [None; MAX_JOINTS],
-            rest_rotation: [Matrix3::identity(); MAX_JOINTS],
-            rest_origin: [Vector3::zeros(); MAX_JOINTS],
-            mass: [0.0; MAX_JOINTS],
-            centre: [Vector3::zeros(); MAX_JOINTS],
-            inertia: [Matrix3::zeros(); MAX_JOINTS],
+            parent: [None; N],
+            rest_rotation: [Matrix3::identity(); N],
+            rest_origin: [Vector3::zeros(); N],
+            mass: [0.0; N],
+            centre: [Vector3::zeros(); N],
+            inertia: [Matrix3::zeros(); N],
             servo: [ServoModel {
                 stiffness: 0.0,
                 damping: 0.0,
                 max_torque: 0.0,
                 lower: 0.0,
                 upper: 0.0,
-            }; MAX_JOINTS],
-            invweight: [0.0; MAX_JOINTS],
+            }; N],
+            invweight: [0.0; N],
         };
         for (j, joint) in plan.joints.iter().enumerate() {
             let segment = &plan.segments[joint.child_segment];
@@ -229,12 +239,12 @@ impl Tree {
             tree.servo[j] = servo(j);
         }
         let rest = State {
-            angle: Vec8::zeros(),
-            velocity: Vec8::zeros(),
+            angle: VecN::<N>::zeros(),
+            velocity: VecN::<N>::zeros(),
         };
         let k = tree.kinematics(&rest);
         let mut mass = tree.mass_matrix(&k);
-        for j in n..MAX_JOINTS {
+        for j in n..N {
             mass[(j, j)] = 1.0;
         }
         if let Some(factor) = mass.cholesky() {
@@ -265,12 +275,12 @@ impl Tree {
     /// does not move).
     fn point_jacobian(
         &self,
-        k: &Kinematics,
+        k: &Kinematics<N>,
         joint: Option<usize>,
         p: &Vector3<f64>,
         direction: &Vector3<f64>,
-    ) -> Vec8 {
-        let mut row = Vec8::zeros();
+    ) -> VecN<N> {
+        let mut row = VecN::<N>::zeros();
         let mut j = joint;
         while let Some(i) = j {
             row[i] = direction.dot(&k.axis[i].cross(&(p - k.origin[i])));
@@ -281,27 +291,27 @@ impl Tree {
 
     /// Joint accelerations under joint torques `torque` in `state`
     /// (unused entries past the tree's joints are 0).
-    pub fn acceleration(&self, state: &State, torque: &Vec8) -> Vec8 {
+    pub fn acceleration(&self, state: &State<N>, torque: &VecN<N>) -> VecN<N> {
         let k = self.kinematics(state);
         let mass = self.mass_matrix(&k);
         let rhs = torque - self.bias(&k, state);
         match mass.cholesky() {
             Some(c) => c.solve(&rhs),
-            None => Vec8::from_element(f64::NAN),
+            None => VecN::<N>::from_element(f64::NAN),
         }
     }
 
     /// Poses and velocities of every body for `state` (the base frame is
     /// the world's).
-    pub fn kinematics(&self, state: &State) -> Kinematics {
+    pub fn kinematics(&self, state: &State<N>) -> Kinematics<N> {
         let mut k = Kinematics {
-            rotation: [Matrix3::identity(); MAX_JOINTS],
-            origin: [Vector3::zeros(); MAX_JOINTS],
-            axis: [Vector3::zeros(); MAX_JOINTS],
-            centre: [Vector3::zeros(); MAX_JOINTS],
-            angular_velocity: [Vector3::zeros(); MAX_JOINTS],
-            velocity: [Vector3::zeros(); MAX_JOINTS],
-            inertia: [Matrix3::zeros(); MAX_JOINTS],
+            rotation: [Matrix3::identity(); N],
+            origin: [Vector3::zeros(); N],
+            axis: [Vector3::zeros(); N],
+            centre: [Vector3::zeros(); N],
+            angular_velocity: [Vector3::zeros(); N],
+            velocity: [Vector3::zeros(); N],
+            inertia: [Matrix3::zeros(); N],
         };
         for j in 0..self.n {
             let (parent_rotation, parent_origin, parent_omega, parent_centre, parent_velocity) =
@@ -338,10 +348,10 @@ impl Tree {
     }
 
     /// The joint-space mass matrix (composite-rigid-body algorithm).
-    fn mass_matrix(&self, k: &Kinematics) -> Mat8 {
+    fn mass_matrix(&self, k: &Kinematics<N>) -> MatN<N> {
         // Composite of each subtree: mass, centre, inertia about that centre.
-        let mut mass = [0.0; MAX_JOINTS];
-        let mut centre = [Vector3::zeros(); MAX_JOINTS];
+        let mut mass = [0.0; N];
+        let mut centre = [Vector3::zeros(); N];
         for j in 0..self.n {
             mass[j] = self.mass[j];
             centre[j] = k.centre[j] * self.mass[j];
@@ -350,7 +360,7 @@ impl Tree {
         let about_origin = |m: f64, c: &Vector3<f64>, i: &Matrix3<f64>| {
             i + (Matrix3::identity() * c.dot(c) - c * c.transpose()) * m
         };
-        let mut origin_inertia = [Matrix3::zeros(); MAX_JOINTS];
+        let mut origin_inertia = [Matrix3::zeros(); N];
         for (j, slot) in origin_inertia.iter_mut().enumerate().take(self.n) {
             *slot = about_origin(self.mass[j], &k.centre[j], &k.inertia[j]);
         }
@@ -362,7 +372,7 @@ impl Tree {
                 origin_inertia[p] += ij;
             }
         }
-        let mut m = Mat8::zeros();
+        let mut m = MatN::<N>::zeros();
         for i in 0..self.n {
             if mass[i] == 0.0 {
                 continue;
@@ -387,7 +397,7 @@ impl Tree {
                 j = self.parent[p];
             }
         }
-        for i in self.n..MAX_JOINTS {
+        for i in self.n..N {
             m[(i, i)] = 1.0;
         }
         m
@@ -395,11 +405,11 @@ impl Tree {
 
     /// Joint torques that give zero joint acceleration: gravity, Coriolis
     /// and centrifugal terms (recursive Newton–Euler).
-    fn bias(&self, k: &Kinematics, state: &State) -> Vec8 {
-        let mut alpha = [Vector3::zeros(); MAX_JOINTS];
-        let mut accel = [Vector3::zeros(); MAX_JOINTS];
-        let mut force = [Vector3::zeros(); MAX_JOINTS];
-        let mut moment = [Vector3::zeros(); MAX_JOINTS];
+    fn bias(&self, k: &Kinematics<N>, state: &State<N>) -> VecN<N> {
+        let mut alpha = [Vector3::zeros(); N];
+        let mut accel = [Vector3::zeros(); N];
+        let mut force = [Vector3::zeros(); N];
+        let mut moment = [Vector3::zeros(); N];
         for j in 0..self.n {
             let omega = k.angular_velocity[j];
             let (parent_alpha, parent_omega, parent_accel, parent_centre) = match self.parent[j] {
@@ -424,7 +434,7 @@ impl Tree {
             // Moment about the hinge point.
             moment[j] = inertia * alpha[j] + omega.cross(&(inertia * omega)) + arm.cross(&force[j]);
         }
-        let mut tau = Vec8::zeros();
+        let mut tau = VecN::<N>::zeros();
         for j in (0..self.n).rev() {
             tau[j] = k.axis[j].dot(&moment[j]);
             if let Some(p) = self.parent[j] {
@@ -453,17 +463,17 @@ enum Mode {
 /// a saturated one adds nothing. Two sets of modes of the same kinds share
 /// one factorisation.
 #[derive(Clone, Copy, Debug, PartialEq)]
-struct Kinds {
-    tracking: [bool; MAX_JOINTS],
-    pinned: [bool; MAX_JOINTS],
+struct Kinds<const N: usize> {
+    tracking: [bool; N],
+    pinned: [bool; N],
 }
 
-impl Kinds {
+impl<const N: usize> Kinds<N> {
     /// The kinds of `modes`; the unused joints past `n` are pinned at 0.
-    fn of(modes: &[Mode; MAX_JOINTS], n: usize) -> Kinds {
+    fn of(modes: &[Mode; N], n: usize) -> Kinds<N> {
         let mut kinds = Kinds {
-            tracking: [false; MAX_JOINTS],
-            pinned: [true; MAX_JOINTS],
+            tracking: [false; N],
+            pinned: [true; N],
         };
         for (j, mode) in modes.iter().enumerate().take(n) {
             kinds.tracking[j] = *mode == Mode::Tracking;
@@ -475,30 +485,30 @@ impl Kinds {
 
 /// The core: a tree and its state.
 #[derive(Clone, Debug)]
-pub struct Articulated {
-    pub tree: Tree,
-    pub state: State,
+pub struct Articulated<const N: usize = MAX_JOINTS> {
+    pub tree: Tree<N>,
+    pub state: State<N>,
     /// Servo torques applied in the last substep, N·m.
-    pub torque: Vec8,
+    pub torque: VecN<N>,
     /// How each joint was solved in the last substep.
-    modes: [Mode; MAX_JOINTS],
+    modes: [Mode; N],
     /// The contact rows' buffers, reused from step to step.
-    rows: ContactRows,
+    rows: ContactRows<N>,
     /// Whether to time the contact solve, and its time so far.
     timed: bool,
     contact_time: Duration,
 }
 
-impl Articulated {
-    pub fn new(tree: Tree) -> Articulated {
+impl<const N: usize> Articulated<N> {
+    pub fn new(tree: Tree<N>) -> Articulated<N> {
         Articulated {
             tree,
             state: State {
-                angle: Vec8::zeros(),
-                velocity: Vec8::zeros(),
+                angle: VecN::<N>::zeros(),
+                velocity: VecN::<N>::zeros(),
             },
-            torque: Vec8::zeros(),
-            modes: [Mode::Tracking; MAX_JOINTS],
+            torque: VecN::<N>::zeros(),
+            modes: [Mode::Tracking; N],
             rows: ContactRows::default(),
             timed: false,
             contact_time: Duration::ZERO,
@@ -516,7 +526,7 @@ impl Articulated {
         inner: usize,
         setpoint: &[f64],
         slew: &[f64],
-        contacts: &mut [Contact],
+        contacts: &mut [Contact<N>],
         friction: f64,
     ) {
         let k = self.tree.kinematics(&self.state);
@@ -535,12 +545,12 @@ impl Articulated {
     #[allow(clippy::too_many_arguments)]
     fn step_from(
         &mut self,
-        k: &Kinematics,
+        k: &Kinematics<N>,
         h: f64,
         inner: usize,
         setpoint: &[f64],
         slew: &[f64],
-        contacts: &mut [Contact],
+        contacts: &mut [Contact<N>],
         friction: f64,
     ) {
         let n = self.tree.n;
@@ -549,7 +559,7 @@ impl Articulated {
         // The system matrix's factors and the contact rows' responses, kept
         // while the servo and limit modes keep their kinds (the matrix is
         // then the same: the mass matrix is held over the step).
-        let mut system: Option<Reduced> = None;
+        let mut system: Option<Reduced<N>> = None;
         self.rows.reset(contacts.len());
         // Each substep starts from the modes the last one settled on (they
         // seldom change).
@@ -558,7 +568,7 @@ impl Articulated {
             let q = self.state.angle;
             let v0 = self.state.velocity;
             // The setpoints at the end of this substep.
-            let target: [f64; MAX_JOINTS] = std::array::from_fn(|j| {
+            let target: [f64; N] = std::array::from_fn(|j| {
                 if j < n {
                     setpoint[j] + slew[j] * h * (sub + 1) as f64
                 } else {
@@ -570,7 +580,7 @@ impl Articulated {
             // The modes the last solve was made under: if the iterations run
             // out before the modes settle, the motion keeps to those.
             let mut solved = modes;
-            for _ in 0..4 * MAX_JOINTS {
+            for _ in 0..4 * N {
                 solved = modes;
                 let kinds = Kinds::of(&modes, n);
                 if system.as_ref().is_none_or(|s| s.kinds != kinds) {
@@ -596,12 +606,12 @@ impl Articulated {
                         Mode::AtLimit(limit) => velocity[j] = (limit - q[j]) / h,
                     }
                 }
-                for j in n..MAX_JOINTS {
+                for j in n..N {
                     velocity[j] = 0.0;
                 }
                 velocity = system.solve(&rhs, &velocity);
                 let contact_impulse = if contacts.is_empty() {
-                    Vec8::zeros()
+                    VecN::<N>::zeros()
                 } else {
                     let clock = now(self.timed);
                     let impulse = solve_contacts(
@@ -693,9 +703,9 @@ impl Articulated {
 /// the normal (positive: separating) and along two tangents is
 /// `normal · q̇`, `tangent[i] · q̇`.
 #[derive(Clone, Copy, Debug)]
-pub struct Contact {
-    pub normal: Vec8,
-    pub tangent: [Vec8; 2],
+pub struct Contact<const N: usize = MAX_JOINTS> {
+    pub normal: VecN<N>,
+    pub tangent: [VecN<N>; 2],
     /// Signed distance, m (negative: penetrating), carried over substeps.
     pub gap: f64,
     /// Impulses of the last substep (the friction pyramid's edges), to
@@ -750,9 +760,9 @@ fn impedance(penetration: f64) -> f64 {
 /// buffers are kept from step to step: nothing is allocated once they have
 /// grown to the robot's count of contact points.
 #[derive(Clone, Debug, Default)]
-struct ContactRows {
-    jacobian: Vec<Vec8>,
-    response: Vec<Vec8>,
+struct ContactRows<const N: usize> {
+    jacobian: Vec<VecN<N>>,
+    response: Vec<VecN<N>>,
     diagonal: Vec<f64>,
     /// Whether point i's rows are worked out under the current matrix.
     ready: Vec<bool>,
@@ -761,11 +771,11 @@ struct ContactRows {
 /// Rows per contact point: the pyramid's edges.
 const EDGES: usize = 4;
 
-impl ContactRows {
+impl<const N: usize> ContactRows<N> {
     /// Room for `points` contact points, none worked out.
     fn reset(&mut self, points: usize) {
-        self.jacobian.resize(EDGES * points, Vec8::zeros());
-        self.response.resize(EDGES * points, Vec8::zeros());
+        self.jacobian.resize(EDGES * points, VecN::<N>::zeros());
+        self.response.resize(EDGES * points, VecN::<N>::zeros());
         self.diagonal.resize(EDGES * points, 0.0);
         self.ready.clear();
         self.ready.resize(points, false);
@@ -777,7 +787,7 @@ impl ContactRows {
     }
 
     /// Works out point `i`'s rows under `system`.
-    fn prepare(&mut self, i: usize, c: &Contact, system: &Reduced, friction: f64) {
+    fn prepare(&mut self, i: usize, c: &Contact<N>, system: &Reduced<N>, friction: f64) {
         let normal = system.response(&c.normal);
         for t in 0..2 {
             let tangent = system.response(&c.tangent[t]) * friction;
@@ -809,15 +819,15 @@ impl ContactRows {
 /// R = (1 − d)/d · (1 + μ²)/2 · (w₁ + w₂), w the two sides' mean inverse
 /// masses ([`Tree`]'s `invweight`), as MuJoCo's for pyramid edges. A point
 /// not yet touching (r > 0) pushes nothing.
-fn solve_contacts(
-    rows: &mut ContactRows,
-    system: &Reduced,
+fn solve_contacts<const N: usize>(
+    rows: &mut ContactRows<N>,
+    system: &Reduced<N>,
     h: f64,
-    start: &Vec8,
-    velocity: &mut Vec8,
-    contacts: &mut [Contact],
+    start: &VecN<N>,
+    velocity: &mut VecN<N>,
+    contacts: &mut [Contact<N>],
     friction: f64,
-) -> Vec8 {
+) -> VecN<N> {
     let [timeconst, dampratio] = CONTACT_SOLREF;
     let high = CONTACT_SOLIMP[1];
     let damping = 2.0 / (high * timeconst);
@@ -876,7 +886,7 @@ fn solve_contacts(
         }
     }
     // The joint impulse of the rows' impulses.
-    let mut impulse = Vec8::zeros();
+    let mut impulse = VecN::<N>::zeros();
     for (i, c) in contacts.iter().enumerate() {
         if c.gap <= 0.0 {
             for (e, &l) in c.impulse.iter().enumerate() {
@@ -892,9 +902,17 @@ fn solve_contacts(
 /// is a chain of these, and a running sum's eight dependent additions were
 /// most of its time.
 #[inline]
-fn dot(a: &Vec8, b: &Vec8) -> f64 {
-    let p: [f64; MAX_JOINTS] = std::array::from_fn(|i| a[i] * b[i]);
-    ((p[0] + p[4]) + (p[2] + p[6])) + ((p[1] + p[5]) + (p[3] + p[7]))
+fn dot<const N: usize>(a: &VecN<N>, b: &VecN<N>) -> f64 {
+    let p: [f64; N] = std::array::from_fn(|i| a[i] * b[i]);
+    if N == MAX_JOINTS {
+        return ((p[0] + p[4]) + (p[2] + p[6])) + ((p[1] + p[5]) + (p[3] + p[7]));
+    }
+    // The wide core: four running sums, then their pairs.
+    let mut lanes = [0.0; 4];
+    for (i, x) in p.iter().enumerate() {
+        lanes[i % 4] += x;
+    }
+    (lanes[0] + lanes[2]) + (lanes[1] + lanes[3])
 }
 
 /// a·v = rhs restricted to the joints not pinned (joints at a limit keep a
@@ -909,25 +927,25 @@ fn dot(a: &Vec8, b: &Vec8) -> f64 {
 /// tree's joints (written here because no linear-algebra crate exploits a
 /// tree's sparsity; nalgebra's dense Cholesky on the padded 8 × 8 matrix
 /// was most of a step's cost).
-struct Reduced {
+struct Reduced<const N: usize> {
     n: usize,
-    kinds: Kinds,
-    parent: [Option<usize>; MAX_JOINTS],
+    kinds: Kinds<N>,
+    parent: [Option<usize>; N],
     /// The matrix's entries in the pinned joints' columns (for moving their
     /// prescribed velocities to the right-hand side).
-    a: Mat8,
+    a: MatN<N>,
     /// L below the diagonal (row: the descendant), D on it.
-    factor: [[f64; MAX_JOINTS]; MAX_JOINTS],
+    factor: [[f64; N]; N],
     /// False if a pivot was not positive: only for a non-finite state.
     positive: bool,
     /// Whether any of the tree's joints is pinned (most solves have none).
     any_pinned: bool,
 }
 
-impl Reduced {
-    fn new(a: &Mat8, kinds: Kinds, n: usize, parent: &[Option<usize>; MAX_JOINTS]) -> Reduced {
+impl<const N: usize> Reduced<N> {
+    fn new(a: &MatN<N>, kinds: Kinds<N>, n: usize, parent: &[Option<usize>; N]) -> Reduced<N> {
         let pinned = &kinds.pinned;
-        let mut f = [[0.0; MAX_JOINTS]; MAX_JOINTS];
+        let mut f = [[0.0; N]; N];
         for i in 0..n {
             f[i][i] = if pinned[i] { 1.0 } else { a[(i, i)] };
             let mut j = parent[i];
@@ -972,9 +990,9 @@ impl Reduced {
     }
 
     /// The velocities, the pinned ones taken from `v`.
-    fn solve(&self, rhs: &Vec8, v: &Vec8) -> Vec8 {
+    fn solve(&self, rhs: &VecN<N>, v: &VecN<N>) -> VecN<N> {
         if !self.positive {
-            return Vec8::from_element(f64::NAN);
+            return VecN::<N>::from_element(f64::NAN);
         }
         let (n, pinned, f) = (self.n, &self.kinds.pinned, &self.factor);
         let mut x = *rhs;
@@ -994,7 +1012,7 @@ impl Reduced {
                 }
             }
         }
-        for j in n..MAX_JOINTS {
+        for j in n..N {
             x[j] = 0.0;
         }
         // Lᵀ, leaves to root.
@@ -1020,8 +1038,8 @@ impl Reduced {
     }
 
     /// The velocity change of a joint impulse `j` (pinned joints keep theirs).
-    fn response(&self, j: &Vec8) -> Vec8 {
-        self.solve(j, &Vec8::zeros())
+    fn response(&self, j: &VecN<N>) -> VecN<N> {
+        self.solve(j, &VecN::<N>::zeros())
     }
 }
 
@@ -1101,24 +1119,26 @@ fn lap(start: Option<Instant>, to: &mut Duration) {
 /// robot. A connection over [`crate::sim::BREAK_FORCE`] or
 /// [`crate::sim::BREAK_TORQUE`] for [`crate::sim::BREAK_STEPS`] physics
 /// steps in a row breaks.
-struct ConnectionWatch {
+struct ConnectionWatch<const N: usize> {
     /// Each body's centre-of-mass velocity at the last step.
-    previous: Option<[Vector3<f64>; MAX_JOINTS]>,
+    previous: Option<[Vector3<f64>; N]>,
     /// Consecutive overloaded steps per servo connection, and the base's.
-    overload: [u32; MAX_JOINTS + 1],
+    overload: [u32; N],
+    base_overload: u32,
 }
 
-impl ConnectionWatch {
-    fn new() -> ConnectionWatch {
+impl<const N: usize> ConnectionWatch<N> {
+    fn new() -> ConnectionWatch<N> {
         ConnectionWatch {
             previous: None,
-            overload: [0; MAX_JOINTS + 1],
+            overload: [0; N],
+            base_overload: 0,
         }
     }
 
     /// Looks at the step that ended in `k`, `h` seconds long: a broken
     /// connection's description, if one broke.
-    fn check(&mut self, tree: &Tree, k: &Kinematics, h: f64) -> Option<String> {
+    fn check(&mut self, tree: &Tree<N>, k: &Kinematics<N>, h: f64) -> Option<String> {
         let n = tree.n;
         let before = self.previous.replace(k.velocity)?;
         // Squared, to compare without square roots.
@@ -1129,8 +1149,8 @@ impl ConnectionWatch {
         let per_second = 1.0 / h;
         let steps = crate::sim::BREAK_STEPS;
         // Each subtree's force and its moment about the world origin.
-        let mut force = [Vector3::zeros(); MAX_JOINTS];
-        let mut moment = [Vector3::zeros(); MAX_JOINTS];
+        let mut force = [Vector3::zeros(); N];
+        let mut moment = [Vector3::zeros(); N];
         for j in 0..n {
             force[j] = ((k.velocity[j] - before[j]) * per_second - GRAVITY) * tree.mass[j];
             moment[j] = k.centre[j].cross(&force[j]);
@@ -1157,7 +1177,7 @@ impl ConnectionWatch {
                 ));
             }
         }
-        let base = &mut self.overload[MAX_JOINTS];
+        let base = &mut self.base_overload;
         *base = if whole.norm_squared() > limit_force {
             *base + 1
         } else {
@@ -1210,10 +1230,25 @@ fn episode_with(
     servo_substeps: usize,
     timed: bool,
 ) -> Result<CoreOutcome, TreeError> {
+    if plan.joints.len() <= MAX_JOINTS {
+        episode_on::<MAX_JOINTS>(plan, scenario, settings, servo_substeps, timed)
+    } else {
+        episode_on::<MAX_HINGES>(plan, scenario, settings, servo_substeps, timed)
+    }
+}
+
+/// [`episode_with`] on the core `N` hinges wide.
+fn episode_on<const N: usize>(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    servo_substeps: usize,
+    timed: bool,
+) -> Result<CoreOutcome, TreeError> {
     let whole = Instant::now();
     let mut timing = CoreTiming::default();
     let n = plan.joints.len();
-    let tree = Tree::new(plan, |j| ServoModel::of(plan, j, settings))?;
+    let tree = Tree::<N>::new(plan, |j| ServoModel::of(plan, j, settings))?;
     let mut core = Articulated::new(tree);
     core.timed = timed;
     let mut collisions = settings.contacts.then(|| Collisions::new(plan));
@@ -1226,8 +1261,8 @@ fn episode_with(
     let substeps = settings.substeps(scenario.control_period) as usize;
     let outer = scenario.control_period / substeps as f64;
     let inner = servo_substeps.max(1);
-    let mut setpoint = [0.0; MAX_JOINTS];
-    let mut slew = [0.0; MAX_JOINTS];
+    let mut setpoint = [0.0; N];
+    let mut slew = [0.0; N];
     let mut steps = Vec::with_capacity(scenario.steps());
     let mut status = Status::Ok;
     let mut contacts = Vec::new();
@@ -1237,7 +1272,8 @@ fn episode_with(
         let angles: Vec<f64> = core.state.angle.iter().take(n).copied().collect();
         let targets: Vec<f64> = controllers
             .iter_mut()
-            .map(|c| Controller::target_angle(c.step()))
+            .zip(&plan.joints)
+            .map(|(c, joint)| joint.target_angle(c.step()))
             .collect();
         steps.push((targets.clone(), angles));
         lap(clock, &mut timing.control);
@@ -1329,13 +1365,26 @@ pub fn bare_steps(
     settings: &PhysicsSettings,
     servo_substeps: usize,
 ) -> Result<Duration, TreeError> {
+    if plan.joints.len() <= MAX_JOINTS {
+        bare_steps_on::<MAX_JOINTS>(plan, scenario, settings, servo_substeps)
+    } else {
+        bare_steps_on::<MAX_HINGES>(plan, scenario, settings, servo_substeps)
+    }
+}
+
+fn bare_steps_on<const N: usize>(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+    servo_substeps: usize,
+) -> Result<Duration, TreeError> {
     let n = plan.joints.len();
-    let tree = Tree::new(plan, |j| ServoModel::of(plan, j, settings))?;
+    let tree = Tree::<N>::new(plan, |j| ServoModel::of(plan, j, settings))?;
     let mut core = Articulated::new(tree);
     let substeps = settings.substeps(scenario.control_period) as usize;
     let outer = scenario.control_period / substeps as f64;
     let inner = servo_substeps.max(1);
-    let rest = [0.0; MAX_JOINTS];
+    let rest = [0.0; N];
     let start = Instant::now();
     for _ in 0..scenario.steps() * substeps {
         core.step(
@@ -1373,7 +1422,12 @@ impl Collisions {
 
     /// Finds the contacts of the bodies where `k` puts them and writes
     /// every contact point as joint-space rows.
-    fn find(&mut self, tree: &Tree, k: &Kinematics, out: &mut Vec<Contact>) {
+    fn find<const N: usize>(
+        &mut self,
+        tree: &Tree<N>,
+        k: &Kinematics<N>,
+        out: &mut Vec<Contact<N>>,
+    ) {
         self.detector.find(&k.rotation, &k.origin, &mut self.points);
         // Warm starts survive for points that stay (the same pair and
         // features); a new point starts from no impulse.
@@ -1395,12 +1449,12 @@ impl Collisions {
 }
 
 /// A contact point as joint-space rows (normal and two tangents).
-fn contact_rows(
-    tree: &Tree,
-    k: &Kinematics,
+fn contact_rows<const N: usize>(
+    tree: &Tree<N>,
+    k: &Kinematics<N>,
     point: &ContactPoint,
     impulse: [f64; EDGES],
-) -> Contact {
+) -> Contact<N> {
     let [joint1, joint2] = point.joints;
     let row = |direction: &Vector3<f64>| {
         tree.point_jacobian(k, joint2, &point.point, direction)
@@ -1440,10 +1494,10 @@ pub fn contact_points(
     angles: &[f64],
     rapier: bool,
 ) -> Result<Vec<ContactPoint>, TreeError> {
-    let tree = Tree::new(plan, |j| ServoModel::of(plan, j, settings))?;
+    let tree = Tree::<MAX_HINGES>::new(plan, |j| ServoModel::of(plan, j, settings))?;
     let mut state = State {
-        angle: Vec8::zeros(),
-        velocity: Vec8::zeros(),
+        angle: VecN::<MAX_HINGES>::zeros(),
+        velocity: VecN::<MAX_HINGES>::zeros(),
     };
     for (j, a) in angles.iter().enumerate().take(tree.n) {
         state.angle[j] = *a;
@@ -1465,6 +1519,37 @@ mod tests {
     use pulvinus_common::genome::DEFAULT_LAYOUT;
     use pulvinus_common::{Environment, SeededRng, Variation, develop};
     use rand::{RngExt, SeedableRng};
+
+    /// The core is the same code at either width: robots of the paper's
+    /// layout score the same bits on the core 18 hinges wide as on the
+    /// narrow one (the padding's zeros change no sum).
+    #[test]
+    fn the_wide_core_scores_narrow_robots_to_the_bit() {
+        let v = Variation::default();
+        let mut rng = SeededRng::seed_from_u64(5);
+        let settings = PhysicsSettings::default();
+        let scenario = Scenario::default();
+        let mut compared = 0;
+        while compared < 12 {
+            let genome = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+            let plan = develop(&genome, Environment::Moving, &Caps::inventory()).unwrap();
+            if plan.joints.is_empty() {
+                continue;
+            }
+            let run = |wide: bool| {
+                let f = if wide {
+                    episode_on::<MAX_HINGES>
+                } else {
+                    episode_on::<MAX_JOINTS>
+                };
+                f(&plan, &scenario, &settings, 5, false).unwrap()
+            };
+            let (narrow, wide) = (run(false), run(true));
+            assert_eq!(narrow.evaluation, wide.evaluation, "robot {compared}");
+            assert_eq!(narrow.trace, wide.trace);
+            compared += 1;
+        }
+    }
 
     /// The connection watch breaks a connection shaken past the break
     /// force for [`crate::sim::BREAK_STEPS`] steps in a row, and not a

@@ -34,7 +34,7 @@
 //! The base segment is fixed, so its boxes (which touch only fixed things
 //! or are filtered out) are not looked at.
 
-use crate::articulated::MAX_JOINTS;
+use crate::articulated::MAX_HINGES;
 use crate::settings::PhysicsSettings;
 use crate::world::{RobotWorld, excluded_segments, pose};
 use nalgebra::{Isometry3, Matrix3, Vector3};
@@ -87,7 +87,7 @@ struct Pair {
 /// The pairs between one segment and another segment or an obstacle.
 struct Group {
     joint: usize,
-    /// The other segment's joint, or `MAX_JOINTS` + the obstacle's index.
+    /// The other segment's joint, or `MAX_HINGES` + the obstacle's index.
     other: usize,
     pairs: std::ops::Range<usize>,
     /// As a pair's (`Detector::pair_margin`), for the two segments'
@@ -119,10 +119,10 @@ struct Sphere {
 /// The core's collision detector for one robot in its environment.
 pub struct Detector {
     /// Each moving segment's bounding sphere, by the joint that turns it.
-    spheres: [Option<Sphere>; MAX_JOINTS],
+    spheres: [Option<Sphere>; MAX_HINGES],
     groups: Vec<Group>,
     /// Each segment's frame at the last call (None: not seen yet).
-    last: [Option<(Matrix3<f64>, Vector3<f64>)>; MAX_JOINTS],
+    last: [Option<(Matrix3<f64>, Vector3<f64>)>; MAX_HINGES],
     boxes: Vec<RobotBox>,
     obstacles: Vec<Obstacle>,
     pairs: Vec<Pair>,
@@ -218,7 +218,7 @@ impl Detector {
             (
                 boxes[pair.first].joint,
                 match pair.other {
-                    Other::Obstacle(o) => MAX_JOINTS + o,
+                    Other::Obstacle(o) => MAX_HINGES + o,
                     Other::Box(j) => boxes[j].joint,
                 },
             )
@@ -239,7 +239,7 @@ impl Detector {
                 }),
             }
         }
-        let mut spheres = [None; MAX_JOINTS];
+        let mut spheres = [None; MAX_HINGES];
         for (joint, sphere) in spheres.iter_mut().enumerate() {
             let own: Vec<&RobotBox> = boxes.iter().filter(|b| b.joint == joint).collect();
             if own.is_empty() {
@@ -255,7 +255,7 @@ impl Detector {
         Detector {
             spheres,
             groups,
-            last: [None; MAX_JOINTS],
+            last: [None; MAX_HINGES],
             placed: vec![None; boxes.len()],
             floor_margin: vec![0.0; boxes.len()],
             pair_margin: vec![0.0; pairs.len()],
@@ -295,7 +295,7 @@ impl Detector {
         let prediction = self.prediction;
         // How far any point of each segment may have moved since the last
         // call (infinite on the first), with room for rounding.
-        let mut moved = [f64::INFINITY; MAX_JOINTS];
+        let mut moved = [f64::INFINITY; MAX_HINGES];
         for (j, sphere) in self.spheres.iter().enumerate() {
             let Some(s) = sphere else { continue };
             if let Some((r, o)) = self.last[j].filter(|_| self.carry_margins) {
@@ -332,7 +332,7 @@ impl Detector {
             }
         }
         // Each segment's sphere where it is now.
-        let spheres: [Option<(Vector3<f64>, f64)>; MAX_JOINTS] = std::array::from_fn(|j| {
+        let spheres: [Option<(Vector3<f64>, f64)>; MAX_HINGES] = std::array::from_fn(|j| {
             self.spheres
                 .get(j)
                 .copied()
@@ -342,16 +342,16 @@ impl Detector {
         let sphere = |j: usize| spheres[j];
         for group in &mut self.groups {
             let (a, b) = (group.joint, group.other);
-            let step = moved[a] + if b < MAX_JOINTS { moved[b] } else { 0.0 };
+            let step = moved[a] + if b < MAX_HINGES { moved[b] } else { 0.0 };
             group.margin -= step;
             if group.margin > 0.0 {
                 continue;
             }
             let Some(first) = sphere(a) else { continue };
-            let second = if b < MAX_JOINTS {
+            let second = if b < MAX_HINGES {
                 sphere(b)
             } else {
-                let o = &self.obstacles[b - MAX_JOINTS];
+                let o = &self.obstacles[b - MAX_HINGES];
                 Some((o.centre, o.radius))
             };
             let Some(second) = second else { continue };

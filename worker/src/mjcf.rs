@@ -46,9 +46,15 @@ pub fn body_name(s: usize) -> String {
     format!("segment_{s}")
 }
 
-/// Joint and actuator name of servo `servo_id`.
-pub fn joint_name(servo_id: u32) -> String {
-    format!("servo_{servo_id}")
+/// Joint and actuator name of a hinge: `servo_<bus ID>`, or a flower
+/// petal's `flower<module>_petal<i>`.
+pub fn joint_name(joint: &pulvinus_common::body::ServoJoint) -> String {
+    match joint.kind {
+        pulvinus_common::catalogue::JointKind::Servo => format!("servo_{}", joint.servo_id),
+        pulvinus_common::catalogue::JointKind::Petal(i) => {
+            format!("flower{}_petal{i}", joint.module)
+        }
+    }
 }
 
 /// Panels' colour in the viewer (as `master render` draws them).
@@ -68,7 +74,7 @@ pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> Strin
         out,
         "<!-- A pulvinus robot: {} modules, {} servos, {} panels, in the {} environment. -->",
         plan.modules.len(),
-        plan.joints.len(),
+        plan.servo_count(),
         plan.panels.len(),
         plan.environment
     );
@@ -139,7 +145,11 @@ pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> Strin
     let _ = writeln!(out, "  <actuator>");
     let (k, d) = (settings.stiffness as f64, settings.damping as f64);
     for joint in &plan.joints {
-        let name = joint_name(joint.servo_id);
+        let name = joint_name(joint);
+        // A petal's motor is the servo's scaled by its torque share (the
+        // same d/k, which the replay script reads once for every joint).
+        let share = joint.torque_share();
+        let (k, d) = (k * share, d * share);
         let _ = writeln!(
             out,
             "    <general name=\"{name}\" joint=\"{name}\" gaintype=\"fixed\" biastype=\"affine\" gainprm=\"{k}\" biasprm=\"0 {} {}\" forcerange=\"{} {}\"/>",
@@ -221,7 +231,7 @@ fn write_body(out: &mut String, plan: &BodyPlan, s: usize, depth: usize) {
     let _ = writeln!(
         out,
         "{indent}  <joint name=\"{}\" type=\"hinge\" axis=\"1 0 0\" range=\"{} {}\" damping=\"0\" armature=\"0\" frictionloss=\"0\"/>",
-        joint_name(joint.servo_id),
+        joint_name(joint),
         joint.lower_limit,
         joint.upper_limit
     );

@@ -333,7 +333,7 @@ impl<'a> Episode<'a> {
         let scenario = self.scenario;
         let steps = scenario.steps();
         let servos = self.plan.joints.len();
-        let mut scorer = Scorer::new(scenario, self.robot.panels.len());
+        let mut scorer = Scorer::new(scenario, self.plan);
         let mut targets = vec![0.0f32; servos];
         let mut trace = self.options.trace.then(|| Trace {
             steps: Vec::with_capacity(steps),
@@ -474,7 +474,7 @@ impl<'a> Episode<'a> {
     fn control(&mut self, targets: &mut [f32]) {
         let control_start = Instant::now();
         for (j, c) in self.controllers.iter_mut().enumerate() {
-            targets[j] = Controller::target_angle(c.step()) as f32;
+            targets[j] = self.plan.joints[j].target_angle(c.step()) as f32;
         }
         self.timing.control += control_start.elapsed();
     }

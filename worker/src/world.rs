@@ -61,6 +61,9 @@ pub(crate) struct LocalJoint {
     /// The hinge point in the parent body's frame and in the child's.
     pub anchor_in_parent: Vector,
     pub anchor_in_child: Vector,
+    /// The hinge's torque share: its motor's gains are the servo model's
+    /// times this (1 for a servo).
+    pub gain_scale: f32,
 }
 
 /// The simulated robot and its world.
@@ -293,7 +296,12 @@ fn insert_servo_joints(
                 [joint.lower_limit as f32, joint.upper_limit as f32],
             )
             .motor_model(JointAxis::AngX, MotorModel::ForceBased)
-            .motor_position(JointAxis::AngX, 0.0, settings.stiffness, settings.damping)
+            .motor_position(
+                JointAxis::AngX,
+                0.0,
+                settings.stiffness * joint.torque_share() as f32,
+                settings.damping * joint.torque_share() as f32,
+            )
             .motor_max_force(JointAxis::AngX, joint.max_torque as f32)
             .contacts_enabled(false)
             .build();
@@ -313,6 +321,7 @@ fn insert_servo_joints(
             child_segment: joint.child_segment,
             anchor_in_parent: point3(&(parent.frame.inverse() * joint.anchor)),
             anchor_in_child: Vector::ZERO,
+            gain_scale: joint.torque_share() as f32,
         });
     }
     // rapier gives every free angular dof of a multibody a damping of
@@ -456,6 +465,7 @@ impl RobotWorld {
         velocity: f32,
         settings: &PhysicsSettings,
     ) {
+        let scale = self.joints[j].gain_scale;
         if let Some((mb, link)) = self.world.multibody_joints.get_mut(self.joints[j].handle)
             && let Some(l) = mb.link_mut(link)
         {
@@ -463,8 +473,8 @@ impl RobotWorld {
                 JointAxis::AngX,
                 position,
                 velocity,
-                settings.stiffness,
-                settings.damping,
+                settings.stiffness * scale,
+                settings.damping * scale,
             );
         }
     }

@@ -99,15 +99,16 @@ pub struct ExportMjcfArgs {
     pub episode: EpisodeFlags,
 }
 
-/// The episode's control sequence as CSV: `step,time` then each servo's
-/// `target_servo_<id>` and `angle_servo_<id>` (rad), one row per control
-/// step, the angles measured at the step before its targets apply.
+/// The episode's control sequence as CSV: `step,time` then each hinge's
+/// `target_<joint>` and `angle_<joint>` (rad; `servo_<id>`, or a petal's
+/// `flower<module>_petal<i>`), one row per control step, the angles
+/// measured at the step before its targets apply.
 pub fn control_sequence(plan: &pulvinus_common::BodyPlan, trace: &Trace) -> String {
     use std::fmt::Write as _;
     let names: Vec<String> = plan
         .joints
         .iter()
-        .map(|j| pulvinus_worker::mjcf::joint_name(j.servo_id))
+        .map(pulvinus_worker::mjcf::joint_name)
         .collect();
     let mut out = String::from("step,time");
     for prefix in ["target", "angle"] {

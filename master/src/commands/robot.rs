@@ -93,7 +93,7 @@ pub fn summary(plan: &pulvinus_common::BodyPlan) -> String {
         "{} ({}), {}, {} in the {} environment",
         count(plan.modules.len() as u64, "module"),
         kinds.join(", "),
-        count(plan.joints.len() as u64, "servo"),
+        count(plan.servo_count() as u64, "servo"),
         count(plan.panels.len() as u64, "panel"),
         plan.environment
     )

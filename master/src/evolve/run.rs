@@ -633,7 +633,7 @@ fn traits(r: &Evaluated) -> Option<Traits> {
     let plan = r.plan.as_ref()?;
     r.evaluation.status.is_ok().then_some(Traits {
         panels: plan.panels.len(),
-        servos: plan.joints.len(),
+        servos: plan.servo_count(),
         modules: plan.modules.len(),
         movement: r.evaluation.angular_movement,
     })
@@ -644,7 +644,7 @@ fn evaluation_row(c: &Candidate, r: &Evaluated, accepted: bool) -> Result<Evalua
     let (modules, servos, panels) = r.plan.as_ref().map_or((0, 0, 0), |p| {
         (
             p.modules.len() as u32,
-            p.joints.len() as u32,
+            p.servo_count() as u32,
             p.panels.len() as u32,
         )
     });

@@ -115,7 +115,7 @@ pub fn record(
         ghost: true,
     }));
     let probe = LightProbe::new(plan);
-    let mut scorer = Scorer::new(scenario, plan.panels.len());
+    let mut scorer = Scorer::new(scenario, plan);
     let mut steps = Vec::with_capacity(trace.steps.len());
     let mut angles = Vec::with_capacity(trace.steps.len());
     for s in &trace.steps {

@@ -109,10 +109,17 @@ fn introduction(out: &mut String, plan: &BodyPlan, title: &str, pictures: &Pictu
     let _ = writeln!(out, "# Build sheet: {title}\n");
     let _ = writeln!(
         out,
-        "A robot of {} modules ({} servos, {} solar panels), developed in the {} environment. \
+        "A robot of {} modules ({} servos, {}{} solar panels), developed in the {} environment. \
          Module numbers are development order; module 0 is the base.\n",
         plan.modules.len(),
-        plan.joints.len(),
+        plan.servo_count(),
+        match plan.count(ModuleKind::Flower) {
+            0 => String::new(),
+            n => format!(
+                "{} with 5 petals each, ",
+                pulvinus_common::text::count(n as u64, "flower")
+            ),
+        },
         plan.panels.len(),
         plan.environment
     );
@@ -181,6 +188,32 @@ fn model_parts(out: &mut String, plan: &BodyPlan, kinds: &[ModuleKind]) {
         }
         let _ = writeln!(out);
     }
+    flower_parts(out, plan);
+}
+
+/// A flower's hub, petals and actuator: the model's sizes, to be made.
+fn flower_parts(out: &mut String, plan: &BodyPlan) {
+    let flowers = plan.count(ModuleKind::Flower);
+    if flowers == 0 {
+        return;
+    }
+    use pulvinus_common::catalogue::flower;
+    let [l, w, t] = flower::PETAL_SIZE.map(|x| x * 1000.0);
+    let _ = writeln!(out, "## Flowers (make these)\n");
+    let _ = writeln!(
+        out,
+        "Each of the {flowers} flower(s) is a 55 × 55 × {:.0} mm hub (80 g) with five petals \
+         round its top, each a {l:.0} × {w:.0} × {t:.0} mm solar panel (10 g) hinged on the \
+         hub's top edge, 27.5 mm from its centre, at 72° spacing. One actuator opens all five \
+         together through a linkage, from closed (0°: petals upright, panels facing each \
+         other) to fully open (90°: petals flat, panels up): a micro servo of {:.3} N·m and \
+         {:.2} rad/s (the SG90 class). It is not a Dynamixel and not on the servo bus: it \
+         needs its own driver, and the hardware worker refuses robots with flowers. The \
+         petals start closed.\n",
+        flower::HUB_HEIGHT * 1000.0,
+        flower::ACTUATOR_TORQUE,
+        flower::MAX_SPEED,
+    );
 }
 
 /// Each used module kind's faces, with their diagrams.
@@ -210,6 +243,7 @@ fn faces(out: &mut String, kinds: &[ModuleKind], pictures: &Pictures) {
             let moves = match f.part {
                 Part::Fixed => "the module",
                 Part::Bracket => "the servo's bracket (turns)",
+                Part::Petal(_) => "a petal (turns)",
             };
             let _ = writeln!(
                 out,
@@ -228,7 +262,7 @@ fn faces(out: &mut String, kinds: &[ModuleKind], pictures: &Pictures) {
 
 /// The servo IDs to set, by module.
 fn servo_ids(out: &mut String, plan: &BodyPlan) {
-    if !plan.joints.is_empty() {
+    if plan.servo_count() > 0 {
         let _ = writeln!(out, "## Servo IDs\n");
         let _ = writeln!(
             out,
@@ -237,7 +271,7 @@ fn servo_ids(out: &mut String, plan: &BodyPlan) {
         );
         let _ = writeln!(out, "| servo ID | module | state | colour |");
         let _ = writeln!(out, "|---:|---:|---:|---|");
-        for j in &plan.joints {
+        for j in plan.joints.iter().filter(|j| j.is_servo()) {
             let m = &plan.modules[j.module];
             let _ = writeln!(
                 out,
@@ -375,5 +409,54 @@ mod tests {
                 8 - plan.joints.len() as i64
             )
         );
+    }
+
+    /// A flower on the base's top site, its network's output held at 1.
+    fn flower_on_base() -> BodyPlan {
+        use pulvinus_common::controller::{Network, NeuronKind};
+        use pulvinus_common::genome::{Rule, State};
+        let genome = pulvinus_common::Genome {
+            states: vec![
+                State {
+                    module: pulvinus_common::ModuleKind::Base,
+                    rules: vec![Rule {
+                        face: 1,
+                        child: 1,
+                        orientation: 0,
+                    }],
+                    controller: None,
+                },
+                State {
+                    module: pulvinus_common::ModuleKind::Flower,
+                    rules: vec![],
+                    controller: Some(Network::starting(NeuronKind::Step {
+                        threshold: -1.0,
+                        weight: 1.0,
+                    })),
+                },
+            ],
+        };
+        pulvinus_common::develop(
+            &genome,
+            pulvinus_common::Environment::Stationary,
+            &pulvinus_common::Caps::inventory(),
+        )
+        .unwrap()
+    }
+
+    /// A robot with a flower: no servo IDs to set, and the flower's parts
+    /// and off-bus actuator described.
+    #[test]
+    fn a_sheet_describes_the_flower_and_its_actuator() {
+        let plan = flower_on_base();
+        let sheet = build_sheet(&plan, "flower", &Pictures::default());
+        assert!(
+            sheet.contains("0 servos, 1 flower with 5 petals each, 5 solar panels"),
+            "{sheet}"
+        );
+        assert!(!sheet.contains("## Servo IDs"), "{sheet}");
+        assert!(sheet.contains("## Flowers (make these)"));
+        assert!(sheet.contains("0.176 N·m"));
+        assert!(sheet.contains("not on the servo bus"));
     }
 }

@@ -13,6 +13,7 @@
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use pulvinus_common::BodyPlan;
+use pulvinus_common::catalogue::JointKind;
 use pulvinus_common::geometry::Pose;
 use std::fmt::Write;
 
@@ -83,6 +84,9 @@ pub fn link_name(s: usize) -> String {
 /// visuals and collisions), a revolute joint per servo, the base fixed to
 /// the world. Long because the document is written top to bottom in the
 /// order URDF readers expect, each element where it appears.
+///
+/// A servo's joint is `servo_<bus ID>`; a flower's petals' are
+/// `flower<module>_petal<i>`, petals 1-4 mimicking petal 0.
 pub fn urdf(plan: &BodyPlan, name: &str) -> String {
     let mut out = String::new();
     let name: String = name
@@ -94,7 +98,7 @@ pub fn urdf(plan: &BodyPlan, name: &str) -> String {
         out,
         "<!-- A pulvinus robot: {} modules, {} servos, {} panels, developed in the {} environment. -->",
         plan.modules.len(),
-        plan.joints.len(),
+        plan.servo_count(),
         plan.panels.len(),
         plan.environment
     );
@@ -198,10 +202,18 @@ pub fn urdf(plan: &BodyPlan, name: &str) -> String {
         let child = &plan.segments[joint.child_segment];
         let parent = &plan.segments[joint.parent_segment];
         let relative = parent.frame.inverse() * child.frame;
+        // A flower's petals 1-4 mimic its petal 0: one actuator drives them.
+        let mimic = match joint.kind {
+            JointKind::Petal(i) if i > 0 => format!(
+                "\n    <mimic joint=\"{}\" multiplier=\"1\" offset=\"0\"/>",
+                joint_name(JointKind::Petal(0), joint.module, 0)
+            ),
+            _ => String::new(),
+        };
         let _ = writeln!(
             out,
-            "  <joint name=\"servo_{}\" type=\"revolute\">\n    <parent link=\"{}\"/>\n    <child link=\"{}\"/>\n    <origin {}/>\n    <axis xyz=\"1 0 0\"/>\n    <limit lower=\"{}\" upper=\"{}\" effort=\"{}\" velocity=\"{}\"/>\n  </joint>",
-            joint.servo_id,
+            "  <joint name=\"{}\" type=\"revolute\">\n    <parent link=\"{}\"/>\n    <child link=\"{}\"/>\n    <origin {}/>\n    <axis xyz=\"1 0 0\"/>\n    <limit lower=\"{}\" upper=\"{}\" effort=\"{}\" velocity=\"{}\"/>{mimic}\n  </joint>",
+            joint_name(joint.kind, joint.module, joint.servo_id),
             link_name(joint.parent_segment),
             link_name(joint.child_segment),
             origin(&relative),
@@ -213,6 +225,14 @@ pub fn urdf(plan: &BodyPlan, name: &str) -> String {
     }
     let _ = writeln!(out, "</robot>");
     out
+}
+
+/// A joint's name: `servo_<bus ID>`, or `flower<module>_petal<i>`.
+pub fn joint_name(kind: JointKind, module: usize, servo_id: u32) -> String {
+    match kind {
+        JointKind::Servo => format!("servo_{servo_id}"),
+        JointKind::Petal(i) => format!("flower{module}_petal{i}"),
+    }
 }
 
 #[cfg(test)]
@@ -391,6 +411,70 @@ mod tests {
                 }
             }
             assert_eq!(panels, plan.panels.len());
+        }
+    }
+
+    /// A flower on the base's top site, its network's output held at 1.
+    fn flower_on_base() -> BodyPlan {
+        use pulvinus_common::controller::{Network, NeuronKind};
+        use pulvinus_common::genome::{Rule, State};
+        let genome = pulvinus_common::Genome {
+            states: vec![
+                State {
+                    module: pulvinus_common::ModuleKind::Base,
+                    rules: vec![Rule {
+                        face: 1,
+                        child: 1,
+                        orientation: 0,
+                    }],
+                    controller: None,
+                },
+                State {
+                    module: pulvinus_common::ModuleKind::Flower,
+                    rules: vec![],
+                    controller: Some(Network::starting(NeuronKind::Step {
+                        threshold: -1.0,
+                        weight: 1.0,
+                    })),
+                },
+            ],
+        };
+        pulvinus_common::develop(
+            &genome,
+            pulvinus_common::Environment::Stationary,
+            &pulvinus_common::Caps::inventory(),
+        )
+        .unwrap()
+    }
+
+    /// A flower's five petal hinges are revolute joints of 0-90° at a fifth
+    /// of its actuator's torque, petals 1-4 mimicking petal 0.
+    #[test]
+    fn a_flowers_petals_are_hinges_that_mimic_the_first() {
+        let plan = flower_on_base();
+        let text = urdf(&plan, "flower");
+        let doc = roxmltree::Document::parse(&text).expect("well-formed XML");
+        let petals: Vec<_> = doc
+            .descendants()
+            .filter(|n| n.has_tag_name("joint") && n.attribute("type") == Some("revolute"))
+            .collect();
+        assert_eq!(petals.len(), 5);
+        for (i, j) in petals.iter().enumerate() {
+            assert_eq!(
+                j.attribute("name"),
+                Some(format!("flower1_petal{i}").as_str())
+            );
+            let limit = j.children().find(|c| c.has_tag_name("limit")).unwrap();
+            let get = |a| limit.attribute(a).unwrap().parse::<f64>().unwrap();
+            assert_eq!(get("lower"), 0.0);
+            assert!((get("upper") - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+            assert!((get("effort") - 0.176 / 5.0).abs() < 1e-12);
+            let mimic = j.children().find(|c| c.has_tag_name("mimic"));
+            assert_eq!(
+                mimic.and_then(|m| m.attribute("joint")),
+                (i > 0).then_some("flower1_petal0"),
+                "petal {i}"
+            );
         }
     }
 }

@@ -93,7 +93,7 @@ fn accelerations_match_the_lagrangian_model() {
 /// slewed per physics step of `outer` seconds, `inner` servo substeps in each.
 fn run_core(plan: &BodyPlan, scenario: &Scenario, outer: f64, inner: usize) -> Vec<Vec<f64>> {
     let n = plan.joints.len();
-    let tree = Tree::new(plan, |j| servo(plan, j)).unwrap();
+    let tree = Tree::<8>::new(plan, |j| servo(plan, j)).unwrap();
     let mut core = Articulated::new(tree);
     let mut controllers: Vec<Controller> = plan
         .joints

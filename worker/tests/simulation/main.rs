@@ -2,6 +2,7 @@
 //! references they share (the support files, which the accuracy bench
 //! reads too):
 //! - [`golden`]: answers worked out by hand, determinism, failures;
+//! - [`flower`]: the actuated flower on both engines;
 //! - [`articulated`]: the articulated core against the Lagrangian model,
 //!   and its scoring against rapier's;
 //! - [`references`]: both engines against MuJoCo at 0.1 ms and the
@@ -17,5 +18,6 @@ mod robots;
 mod stats;
 
 mod articulated;
+mod flower;
 mod golden;
 mod references;

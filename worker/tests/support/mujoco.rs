@@ -34,7 +34,7 @@ pub fn job(
     control_period: f64,
     trace: &Trace,
 ) -> Value {
-    let joints: Vec<String> = plan.joints.iter().map(|j| joint_name(j.servo_id)).collect();
+    let joints: Vec<String> = plan.joints.iter().map(joint_name).collect();
     let targets: Vec<&Vec<f64>> = trace.steps.iter().map(|s| &s.targets).collect();
     json!({
         "mjcf": mjcf(plan, settings, TIMESTEP),
