@@ -523,7 +523,8 @@ fn flower() -> ModuleSpec {
         let (length, normal) = (z(), -radial);
         let centre = anchor + length * (petal[0] / 2.0);
         shapes.push(ShapeSpec {
-            name: "petal",
+            // Named apart: exports name every box by module and name.
+            name: ["petal_0", "petal_1", "petal_2", "petal_3", "petal_4"][i],
             part,
             local: Obb::new(
                 frame(centre, normal, length),

@@ -12,7 +12,7 @@ before its targets apply, as the simulator measures them.
 
     {"jobs": [{"mjcf": "<mujoco …>", "joints": ["servo_1", …],
                "control_period": 0.05, "stiffness": 20, "damping": 0.5,
-               "max_speed": 5.236, "targets": [[t_1, …], …]}]}
+               "max_speed": [5.236, …], "targets": [[t_1, …], …]}]}
  -> {"mujoco": "4.0.1", "results": [{"angles": [[…], …],
                "contact_steps": n, "largest_angle": rad, "seconds": s}]}
 
@@ -47,7 +47,9 @@ def run(job):
     h = model.opt.timestep
     period = job["control_period"]
     substeps = max(1, round(period / h))
-    k, d, top = job["stiffness"], job["damping"], job["max_speed"]
+    # The top speed: one for every joint, or one per joint (a flower's
+    # petals run faster than the servos).
+    k, d, top = job["stiffness"], job["damping"], np.asarray(job["max_speed"], dtype=float)
     qpos = np.array([model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in job["joints"]])
     actuators = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name) for name in job["joints"]])
     n = len(job["joints"])

@@ -107,7 +107,7 @@ fn a_flower_is_five_petal_hinges_that_open_from_upright_to_flat() {
             .shapes
             .iter()
             .zip(&shapes)
-            .filter(|(s, _)| s.name == "petal")
+            .filter(|(s, _)| s.name.starts_with("petal_"))
             .map(|(_, b)| *b)
             .collect();
         for a in 0..5 {

@@ -254,3 +254,67 @@ fn two_flowers_and_servos_run_on_the_wide_core_as_on_rapier() {
         differences[2]
     );
 }
+
+/// The core's petals against MuJoCo at 0.1 ms running the exported MJCF
+/// (its petal actuators are the scaled servo model) on the core's own
+/// targets: the flower on the base opening to 45° and to 90°, and random
+/// robots with flowers that touch nothing but their base, 3 s each.
+#[test]
+fn the_petals_follow_mujoco() {
+    let settings = PhysicsSettings::default();
+    let scenario = Scenario {
+        environment: Environment::Moving,
+        episode_seconds: 3.0,
+        ..Scenario::default()
+    };
+    let mut robots = vec![flower_on_base(0.0), flower_on_base(1.0)];
+    robots.extend(flowered(60, 3).into_iter().filter(|plan| {
+        pulvinus_worker::articulated::episode(plan, &scenario, &settings, 5)
+            .is_ok_and(|o| o.evaluation.status.is_ok() && o.contact_steps == 0)
+    }));
+    robots.truncate(10);
+    let cores: Vec<_> = robots
+        .iter()
+        .map(|plan| pulvinus_worker::articulated::episode(plan, &scenario, &settings, 5).unwrap())
+        .collect();
+    let jobs = robots
+        .iter()
+        .zip(&cores)
+        .map(|(plan, core)| {
+            crate::mujoco::job(plan, &settings, scenario.control_period, &core.trace)
+        })
+        .collect();
+    let (version, runs) = crate::mujoco::run(jobs);
+    let (mut petals, mut servos) = (vec![], vec![]);
+    for ((plan, core), reference) in robots.iter().zip(&cores).zip(&runs) {
+        let ours: Vec<Vec<f64>> = core.trace.steps.iter().map(|s| s.angles.clone()).collect();
+        for (joint, rms) in plan
+            .joints
+            .iter()
+            .zip(crate::mujoco::servo_rms(&ours, &reference.angles))
+        {
+            if joint.is_servo() {
+                servos.push(rms.to_degrees());
+            } else {
+                petals.push(rms.to_degrees());
+            }
+        }
+    }
+    let worst = |x: &[f64]| x.iter().copied().fold(0.0, f64::max);
+    let median = |x: &mut Vec<f64>| {
+        x.sort_by(f64::total_cmp);
+        x[x.len() / 2]
+    };
+    eprintln!(
+        "MuJoCo {version}, {} robots: petal RMS median {:.3}° max {:.3}° ({} petals); servo RMS median {:.3}° max {:.3}° ({} servos)",
+        robots.len(),
+        median(&mut petals),
+        worst(&petals),
+        petals.len(),
+        median(&mut servos),
+        worst(&servos),
+        servos.len()
+    );
+    assert!(robots.len() >= 6, "{} robots", robots.len());
+    assert!(median(&mut petals) < 0.1 && worst(&petals) < 0.5);
+}

@@ -42,7 +42,7 @@ pub fn job(
         "control_period": control_period,
         "stiffness": settings.stiffness as f64,
         "damping": settings.damping as f64,
-        "max_speed": plan.joints.first().map_or(0.0, |j| j.max_speed),
+        "max_speed": plan.joints.iter().map(|j| j.max_speed).collect::<Vec<f64>>(),
         "targets": targets,
     })
 }
