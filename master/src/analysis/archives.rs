@@ -13,6 +13,7 @@ use super::charts::{heat_map, number};
 use super::load::{Grid, RunData};
 use super::report::{Comparison, Figure, compare, median};
 use crate::evolve::archive::{self, Axis, SearchKind};
+use crate::evolve::experiment::Condition;
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
@@ -164,12 +165,10 @@ pub(super) fn strategy_comparisons(grid: &Grid<'_>) -> Vec<Comparison> {
         if c.search != SearchKind::Ga {
             continue;
         }
-        let Some(elites) = grid.find_search(
-            c.environment,
-            c.max_solar,
-            c.energy_cost,
-            SearchKind::MapElites,
-        ) else {
+        let Some(elites) = grid.find_like(&Condition {
+            search: SearchKind::MapElites,
+            ..*c
+        }) else {
             continue;
         };
         let (ga, elites): (Vec<&RunData>, Vec<&RunData>) = (
@@ -183,8 +182,11 @@ pub(super) fn strategy_comparisons(grid: &Grid<'_>) -> Vec<Comparison> {
             continue;
         }
         let label = format!(
-            "GA vs MAP-Elites, {}, ≤{} panel(s), cost {}",
-            c.environment, c.max_solar, c.energy_cost
+            "GA vs MAP-Elites, {}, ≤{} panel(s), cost {}{}",
+            c.environment,
+            c.max_solar,
+            c.energy_cost,
+            if c.flowers { ", flowers" } else { "" }
         );
         let measures: [(&'static str, Measure); 3] = [
             ("best fitness", |r| r.final_fitness),
@@ -204,10 +206,62 @@ pub(super) fn strategy_comparisons(grid: &Grid<'_>) -> Vec<Comparison> {
     out
 }
 
+/// Each condition run both without and with flowers (the same search on
+/// one grid): best fitness, coverage and QD-score.
+pub(super) fn flower_comparisons(grid: &Grid<'_>) -> Vec<Comparison> {
+    let mut out = vec![];
+    for (c, without) in grid.conditions() {
+        if c.flowers {
+            continue;
+        }
+        let Some(with) = grid.find_like(&Condition {
+            flowers: true,
+            ..*c
+        }) else {
+            continue;
+        };
+        let (without, with): (Vec<&RunData>, Vec<&RunData>) = (
+            without.iter().filter(|r| r.complete).copied().collect(),
+            with.iter().filter(|r| r.complete).copied().collect(),
+        );
+        let label = format!(
+            "without vs with flowers, {}, ≤{} panel(s), cost {}{}",
+            c.environment,
+            c.max_solar,
+            c.energy_cost,
+            match c.search {
+                SearchKind::Ga => String::new(),
+                other => format!(", {}", other.describe()),
+            }
+        );
+        let same_grid = without
+            .first()
+            .is_some_and(|first| without.iter().chain(&with).all(|r| r.axes == first.axes));
+        let mut measures: Vec<(&'static str, Measure)> =
+            vec![("best fitness", |r| r.final_fitness)];
+        if same_grid {
+            measures.push(("coverage", coverage));
+            measures.push(("QD-score", qd_score));
+        }
+        for (measure, of) in measures {
+            out.extend(compare(
+                label.clone(),
+                measure,
+                (
+                    "without flowers".into(),
+                    without.iter().map(|r| of(r)).collect(),
+                ),
+                ("with flowers".into(), with.iter().map(|r| of(r)).collect()),
+                None,
+            ));
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::evolve::experiment::Condition;
     use pulvinus_common::Environment;
 
     fn run(search: SearchKind, seed: u64, cells: &[(u32, f64)]) -> RunData {
@@ -218,6 +272,7 @@ mod tests {
                 max_solar: 1,
                 energy_cost: 0.0,
                 search,
+                flowers: false,
             },
             seed,
             budget: 92,
@@ -276,5 +331,40 @@ mod tests {
             (a - 0.6).abs() < 1e-12 && (b - 1.7).abs() < 1e-12,
             "{a} {b}"
         );
+    }
+
+    /// Runs without and with flowers under one condition are compared on
+    /// all three measures, their medians by hand; the GA-vs-MAP-Elites
+    /// tests leave them alone.
+    #[test]
+    fn runs_with_flowers_are_compared_with_runs_without() {
+        let flowered = |seed, cells: &[(u32, f64)]| {
+            let mut r = run(SearchKind::Ga, seed, cells);
+            r.condition.flowers = true;
+            r.dir = format!("flowers-{seed}").into();
+            r
+        };
+        let runs = [
+            run(SearchKind::Ga, 0, &[(0, 0.1)]),
+            run(SearchKind::Ga, 1, &[(0, 0.3)]),
+            flowered(0, &[(0, 0.5), (11, 1.5)]),
+            flowered(1, &[(0, 0.7), (12, 2.5)]),
+        ];
+        let grid = Grid::of(&runs).unwrap();
+        assert!(strategy_comparisons(&grid).is_empty());
+        let comparisons = flower_comparisons(&grid);
+        let measures: Vec<&str> = comparisons.iter().map(|c| c.measure).collect();
+        assert_eq!(measures, ["best fitness", "coverage", "QD-score"]);
+        assert!(
+            comparisons[0]
+                .name
+                .starts_with("without vs with flowers, moving")
+        );
+        assert_eq!(
+            (comparisons[0].a.as_str(), comparisons[0].b.as_str()),
+            ("without flowers", "with flowers")
+        );
+        assert_eq!(comparisons[0].medians, (0.2, 2.0));
+        assert_eq!(comparisons[2].medians, (0.2, 2.6));
     }
 }

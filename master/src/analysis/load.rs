@@ -130,7 +130,7 @@ pub(super) fn load_all(dirs: &[PathBuf]) -> Result<Vec<RunData>> {
 }
 
 /// A condition's place in a report ([`Condition::order`]).
-type ConditionOrder = (usize, u32, u64, u8);
+type ConditionOrder = (usize, u32, u64, bool, u8);
 
 /// The runs by condition, each condition's seeds in order, with the panel
 /// caps and (moving-light) energy costs they span.
@@ -202,7 +202,8 @@ impl<'r> Grid<'r> {
         self.find_search(environment, max_solar, cost, SearchKind::Ga)
     }
 
-    /// The runs of one condition under one search, if there are any.
+    /// The runs of one condition under one search (the paper's layout,
+    /// without flowers), if there are any.
     pub fn find_search(
         &self,
         environment: Environment,
@@ -210,14 +211,20 @@ impl<'r> Grid<'r> {
         cost: f64,
         search: SearchKind,
     ) -> Option<&[&'r RunData]> {
+        self.find_like(&Condition {
+            environment,
+            max_solar,
+            energy_cost: cost,
+            search,
+            flowers: false,
+        })
+    }
+
+    /// The runs of exactly `condition`, if there are any.
+    pub fn find_like(&self, condition: &Condition) -> Option<&[&'r RunData]> {
         self.by_condition
             .values()
-            .find(|(c, _)| {
-                c.environment == environment
-                    && c.max_solar == max_solar
-                    && c.energy_cost == cost
-                    && c.search == search
-            })
+            .find(|(c, _)| c == condition)
             .map(|(_, rs)| rs.as_slice())
     }
 

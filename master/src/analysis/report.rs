@@ -17,7 +17,9 @@
 use super::charts::{PALETTE, Series, box_chart, line_chart};
 use super::load::{Grid, RunData, best_at, load_all};
 use super::paper;
-use crate::analysis::archives::{archive_figures, archive_table, strategy_comparisons};
+use crate::analysis::archives::{
+    archive_figures, archive_table, flower_comparisons, strategy_comparisons,
+};
 use crate::analysis::stats::{MannWhitney, mann_whitney};
 use crate::export::render;
 use anyhow::{Context, Result};
@@ -352,7 +354,8 @@ pub(super) fn compare(
 /// cost 0 against the highest cost, per panel cap; movement between panel
 /// caps at cost 0 and at the highest cost; and best fitness between
 /// environments at cost 0 (all among the GA's runs); then the GA against
-/// MAP-Elites where both ran ([`strategy_comparisons`]).
+/// MAP-Elites where both ran ([`strategy_comparisons`]); and without
+/// against with flowers where both ran ([`flower_comparisons`]).
 fn comparisons(grid: &Grid<'_>) -> Vec<Comparison> {
     let mut out = vec![];
     let moving = |k: u32, cost: f64| grid.find(Environment::Moving, k, cost);
@@ -399,6 +402,7 @@ fn comparisons(grid: &Grid<'_>) -> Vec<Comparison> {
         }
     }
     out.extend(strategy_comparisons(grid));
+    out.extend(flower_comparisons(grid));
     let ps: Vec<f64> = out.iter().map(|c| c.result.p).collect();
     for (c, holm_p) in out.iter_mut().zip(crate::analysis::stats::holm(&ps)) {
         c.holm_p = holm_p;
@@ -473,6 +477,7 @@ mod tests {
                 max_solar: 1,
                 energy_cost: 0.0,
                 search: Default::default(),
+                flowers: false,
             },
             seed,
             budget: 92,

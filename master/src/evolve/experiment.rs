@@ -48,6 +48,11 @@ pub struct Group {
     /// "map-elites", or both.
     #[serde(default = "ga_only")]
     pub strategies: Vec<SearchKind>,
+    /// Whether the genomes may grow the lab's flowers: `[false, true]`
+    /// runs each condition with the file's layout and with a flower state
+    /// added to it. Left out: as the file's layout has it.
+    #[serde(default)]
+    pub flowers: Option<Vec<bool>>,
 }
 
 fn ga_only() -> Vec<SearchKind> {
@@ -134,6 +139,10 @@ pub struct Condition {
     /// the GA).
     #[serde(default, skip_serializing_if = "SearchKind::is_ga")]
     pub search: SearchKind,
+    /// Whether the genome layout has a flower state (absent in manifests
+    /// from before it could: no).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub flowers: bool,
 }
 
 impl Condition {
@@ -145,19 +154,24 @@ impl Condition {
             max_solar: scenario.caps.solar,
             energy_cost: scenario.energy_cost,
             search: SearchKind::of(&config.ga.strategy),
+            flowers: config
+                .ga
+                .layout
+                .contains(&pulvinus_common::ModuleKind::Flower),
         }
     }
 
     /// Its directory name in a grid (and file stem in a report):
-    /// `moving-solar2-cost8`, and `moving-solar2-cost8-map-elites` for
-    /// MAP-Elites.
+    /// `moving-solar2-cost8`, with `-flowers` where the layout has a
+    /// flower state and `-map-elites` for MAP-Elites.
     pub fn label(&self) -> String {
         let search = match self.search {
             SearchKind::Ga => "",
             SearchKind::MapElites => "-map-elites",
         };
+        let flowers = if self.flowers { "-flowers" } else { "" };
         format!(
-            "{}-solar{}-cost{}{search}",
+            "{}-solar{}-cost{}{flowers}{search}",
             self.environment, self.max_solar, self.energy_cost
         )
     }
@@ -168,8 +182,9 @@ impl Condition {
             SearchKind::Ga => String::new(),
             other => format!(", {}", other.describe()),
         };
+        let flowers = if self.flowers { ", flowers" } else { "" };
         format!(
-            "{}, ≤{}, cost {}{search}",
+            "{}, ≤{}, cost {}{flowers}{search}",
             self.environment,
             pulvinus_common::text::count(self.max_solar as u64, "panel"),
             self.energy_cost
@@ -177,9 +192,9 @@ impl Condition {
     }
 
     /// The order reports list conditions in: environment as in
-    /// [`Environment::ALL`], then panel cap, then cost, then the GA before
-    /// MAP-Elites.
-    pub fn order(&self) -> (usize, u32, u64, u8) {
+    /// [`Environment::ALL`], then panel cap, then cost, then without
+    /// flowers before with, then the GA before MAP-Elites.
+    pub fn order(&self) -> (usize, u32, u64, bool, u8) {
         let env = Environment::ALL
             .iter()
             .position(|e| *e == self.environment)
@@ -188,6 +203,7 @@ impl Condition {
             env,
             self.max_solar,
             (self.energy_cost * 1e6).round() as u64,
+            self.flowers,
             self.search as u8,
         )
     }
@@ -257,6 +273,16 @@ impl Experiment {
                     g.name
                 );
             }
+            let file_has_flowers = self.file_layout_has_flowers();
+            match &g.flowers {
+                Some(f) if f.is_empty() => bail!("group {:?} has an empty list of flowers", g.name),
+                Some(f) if file_has_flowers && f.contains(&false) => bail!(
+                    "group {:?} asks for runs without flowers, but the layout {:?} has a flower state",
+                    g.name,
+                    self.layout
+                ),
+                _ => {}
+            }
             for &k in &g.max_solar {
                 Caps::with_max_solar(k)
                     .with_context(|| format!("group {:?}: max_solar {k}", g.name))?;
@@ -285,7 +311,8 @@ impl Experiment {
             let product = (g.environments.len() as u64)
                 .saturating_mul(g.max_solar.len() as u64)
                 .saturating_mul(g.energy_cost.len() as u64)
-                .saturating_mul(g.strategies.len() as u64);
+                .saturating_mul(g.strategies.len() as u64)
+                .saturating_mul(g.flowers.as_ref().map_or(1, |f| f.len() as u64));
             sum.saturating_add(product)
         });
         let cells = conditions.saturating_mul(seeds);
@@ -339,23 +366,33 @@ impl Experiment {
         }
     }
 
+    fn file_layout_has_flowers(&self) -> bool {
+        pulvinus_common::genome::parse_layout(&self.layout)
+            .is_ok_and(|l| l.contains(&pulvinus_common::ModuleKind::Flower))
+    }
+
     /// The distinct conditions, in file order, with the groups holding each.
     pub fn conditions(&self) -> Vec<(Condition, Vec<String>)> {
         let mut out: Vec<(Condition, Vec<String>)> = Vec::new();
+        let file_flowers = [self.file_layout_has_flowers()];
         for g in &self.groups {
+            let flowers = g.flowers.as_deref().unwrap_or(&file_flowers);
             for &environment in &g.environments {
                 for &max_solar in &g.max_solar {
                     for &energy_cost in &g.energy_cost {
-                        for &search in &g.strategies {
-                            let c = Condition {
-                                environment,
-                                max_solar,
-                                energy_cost,
-                                search,
-                            };
-                            match out.iter_mut().find(|(o, _)| *o == c) {
-                                Some((_, groups)) => groups.push(g.name.clone()),
-                                None => out.push((c, vec![g.name.clone()])),
+                        for &with_flowers in flowers {
+                            for &search in &g.strategies {
+                                let c = Condition {
+                                    environment,
+                                    max_solar,
+                                    energy_cost,
+                                    search,
+                                    flowers: with_flowers,
+                                };
+                                match out.iter_mut().find(|(o, _)| *o == c) {
+                                    Some((_, groups)) => groups.push(g.name.clone()),
+                                    None => out.push((c, vec![g.name.clone()])),
+                                }
                             }
                         }
                     }
@@ -363,6 +400,17 @@ impl Experiment {
             }
         }
         out
+    }
+
+    /// A cell's genome layout: the file's, with a flower state added when
+    /// the cell has flowers and the file's layout has none.
+    fn layout(&self, condition: &Condition) -> Result<Vec<pulvinus_common::ModuleKind>> {
+        let mut layout = pulvinus_common::genome::parse_layout(&self.layout)
+            .map_err(|e| anyhow::anyhow!("layout {:?}: {e}", self.layout))?;
+        if condition.flowers && !layout.contains(&pulvinus_common::ModuleKind::Flower) {
+            layout.push(pulvinus_common::ModuleKind::Flower);
+        }
+        Ok(layout)
     }
 
     /// Every cell, with its run directory under `out`.
@@ -400,8 +448,7 @@ impl Experiment {
                     .condition
                     .search
                     .strategy(&self.descriptors, cell.condition.max_solar)?,
-                layout: pulvinus_common::genome::parse_layout(&self.layout)
-                    .map_err(|e| anyhow::anyhow!("layout {:?}: {e}", self.layout))?,
+                layout: self.layout(&cell.condition)?,
                 ..GaConfig::default()
             },
             seed: cell.seed,
@@ -808,8 +855,8 @@ mod tests {
     fn the_beyond_grid_runs_both_searches() {
         let beyond = shipped("beyond.toml");
         let cells = beyond.cells(Path::new("runs"));
-        assert_eq!(beyond.conditions().len(), 4);
-        assert_eq!(cells.len(), 24);
+        assert_eq!(beyond.conditions().len(), 6);
+        assert_eq!(cells.len(), 36);
         let elites: Vec<&Cell> = cells
             .iter()
             .filter(|c| c.condition.search == SearchKind::MapElites)
@@ -831,6 +878,37 @@ mod tests {
         );
         let ga = cells.iter().find(|c| c.condition.search.is_ga()).unwrap();
         assert!(ga.dir.ends_with("moving-solar5-cost0/seed-0"));
+        let config = beyond.config(ga, PhysicsSettings::default()).unwrap();
+        assert_eq!(
+            config.ga.layout,
+            pulvinus_common::genome::DEFAULT_LAYOUT.to_vec()
+        );
+        // The flowers group: the GA with a flower state added, labelled
+        // apart; its runs without flowers are the search group's.
+        let flowered: Vec<&Cell> = cells.iter().filter(|c| c.condition.flowers).collect();
+        assert_eq!(flowered.len(), 12);
+        assert!(
+            flowered[0]
+                .dir
+                .ends_with("moving-solar5-cost0-flowers/seed-0")
+        );
+        assert_eq!(flowered[0].groups, vec!["flowers".to_string()]);
+        let config = beyond
+            .config(flowered[0], PhysicsSettings::default())
+            .unwrap();
+        assert_eq!(
+            config.ga.layout.last(),
+            Some(&pulvinus_common::ModuleKind::Flower)
+        );
+        assert_eq!(
+            config.ga.layout.len(),
+            pulvinus_common::genome::DEFAULT_LAYOUT.len() + 1
+        );
+        assert_eq!(Condition::of(&config), flowered[0].condition);
+        assert_eq!(
+            cells.iter().find(|c| c.dir == ga.dir).unwrap().groups,
+            vec!["search".to_string(), "flowers".to_string()]
+        );
         let bad = |text: &str| Experiment::parse(text).map_err(|e| format!("{e:#}"));
         let group = "[[group]]\nname='g'\nenvironments=['moving']\nmax_solar=[5]\n";
         let e = bad(&format!(
@@ -843,6 +921,16 @@ mod tests {
         ))
         .unwrap_err();
         assert!(e.contains("descriptors: unknown descriptor"), "{e}");
+        let e = bad(&format!(
+            "name='x'\nevaluations=100\nseeds=1\nlayout='flowers'\n{group}flowers=[false]\n"
+        ))
+        .unwrap_err();
+        assert!(e.contains("asks for runs without flowers"), "{e}");
+        let e = bad(&format!(
+            "name='x'\nevaluations=100\nseeds=1\n{group}flowers=[]\n"
+        ))
+        .unwrap_err();
+        assert!(e.contains("empty list of flowers"), "{e}");
     }
 
     #[test]
