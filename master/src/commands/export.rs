@@ -26,17 +26,50 @@ pub struct RenderArgs {
     /// (the moving light crosses the sky; the others stay put).
     #[arg(long, default_value_t = 2.5)]
     pub light_time: f64,
+    /// Pose the robot as its simulated episode has it at this time, s (the
+    /// control step nearest it), with the light there too. Without it the
+    /// robot is drawn as developed: every servo at 0°, flowers closed.
+    #[arg(long)]
+    pub at: Option<f64>,
+    #[command(flatten)]
+    pub episode: EpisodeFlags,
 }
 
 pub fn render(args: RenderArgs) -> Result<()> {
     let RenderArgs {
-        genome,
+        genome: path,
         out,
         conditions,
         light_time,
+        at,
+        episode,
     } = args;
-    let plan = load_and_develop(&genome, &conditions)?;
-    let picture = render::render(&plan, &[], light_time, 5.0);
+    let (genome, stored) = load_genome(&path)?;
+    let (env, caps) = conditions.for_genome(&path, stored.as_ref())?;
+    let plan = develop(&genome, env, &caps)?;
+    let (angles, light_time, seconds) = match at {
+        None => (vec![], light_time, 5.0),
+        Some(t) => {
+            let (scenario, physics) = episode.resolve(stored.as_ref(), env, caps)?;
+            anyhow::ensure!(
+                t.is_finite() && (0.0..=scenario.episode_seconds).contains(&t),
+                "--at {t}: expected a time from 0 to the episode's {} s",
+                scenario.episode_seconds
+            );
+            let outcome =
+                pulvinus_worker::run(&plan, &scenario, &physics, RunOptions { trace: true });
+            anyhow::ensure!(
+                outcome.evaluation.status.is_ok(),
+                "the episode did not end ok ({}): there is no pose to draw",
+                outcome.evaluation.status.name()
+            );
+            let trace = outcome.trace.context("the simulator returned no trace")?;
+            let k = ((t / scenario.control_period).round() as usize).min(trace.steps.len() - 1);
+            let step = &trace.steps[k];
+            (step.angles.clone(), step.time, scenario.episode_seconds)
+        }
+    };
+    let picture = render::render(&plan, &angles, light_time, seconds);
     let bytes = match out.extension().and_then(|e| e.to_str()) {
         Some("svg") => picture.svg.into_bytes(),
         Some("png") => render::png(&picture)?,

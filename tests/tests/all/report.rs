@@ -197,6 +197,26 @@ fn render_urdf_and_build_sheet_from_the_command_line() {
         .arg("-o")
         .arg(dir.path().join("robot.gif")));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("give a .svg or .png file"));
+    // --at poses the robot where its episode has it: not as developed.
+    let posed = dir.path().join("posed.svg");
+    run_ok(
+        master()
+            .arg("render")
+            .arg(&genome)
+            .args(["--at", "2.5", "-o"])
+            .arg(&posed),
+    );
+    let rest = std::fs::read(dir.path().join("pictures/robot.svg")).unwrap();
+    assert_ne!(std::fs::read(&posed).unwrap(), rest);
+    let late = run(master()
+        .arg("render")
+        .arg(&genome)
+        .args(["--at", "9", "-o"])
+        .arg(&posed));
+    assert!(
+        String::from_utf8_lossy(&late.stderr)
+            .contains("--at 9: expected a time from 0 to the episode's 5 s")
+    );
 
     let urdf = dir.path().join("robot.urdf");
     run_ok(
