@@ -282,6 +282,16 @@ impl Scheduler {
         self.workers_of(WorkerKind::Simulation)
     }
 
+    /// Slots of the connected simulation workers: the tasks they run at once.
+    pub fn simulation_slots(&self) -> usize {
+        self.lock()
+            .workers
+            .values()
+            .filter(|w| w.kind == WorkerKind::Simulation)
+            .map(|w| w.slots)
+            .sum()
+    }
+
     /// Number of connected workers of one kind.
     pub fn workers_of(&self, kind: WorkerKind) -> usize {
         self.lock()

@@ -27,12 +27,14 @@ pub struct ExperimentArgs {
     /// changed budget, population, episode or rate always is.
     #[arg(long)]
     pub add_cells: bool,
-    /// Run this many cells at once over the one worker pool, so that a
-    /// pool with more slots than a population (92) stays busy. Each cell's
-    /// run is the same whatever the number. With --threads each cell gets
-    /// that many threads of its own.
-    #[arg(long, default_value_t = 1, value_name = "K")]
-    pub concurrent_cells: usize,
+    /// How many cells run at once over the one worker pool, so that a pool
+    /// with more slots than a population (92) stays busy: a number, or
+    /// `auto` (one cell, and another whenever the connected workers have
+    /// more slots than the running cells' rounds fill: slots ÷ population,
+    /// rounded up, plus one). Each cell's run is the same whatever the
+    /// number. With --threads each cell gets that many threads of its own.
+    #[arg(long, default_value = "auto", value_name = "K|auto")]
+    pub concurrent_cells: experiment::Concurrency,
     #[command(flatten)]
     pub exec: ExecArgs,
 }
@@ -47,10 +49,6 @@ pub fn experiment(args: ExperimentArgs) -> Result<()> {
         concurrent_cells,
         exec,
     } = args;
-    anyhow::ensure!(
-        concurrent_cells >= 1,
-        "--concurrent-cells {concurrent_cells}: at least 1"
-    );
     cell.sort_unstable();
     cell.dedup();
     let experiment = experiment::Experiment::load(&file)?;

@@ -43,6 +43,12 @@ pub trait Backend: Send + Sync {
     fn evaluate(&self, config: &RunConfig, jobs: &[Job<'_>]) -> Vec<Done>;
     /// Where evaluations run, e.g. "2 workers", for logs and summaries.
     fn describe(&self) -> String;
+    /// How many evaluations it can run at once now (a cluster's connected
+    /// simulation workers' slots): what a grid's automatic concurrency
+    /// fills.
+    fn slots(&self) -> usize {
+        1
+    }
     /// The cluster behind this backend, if it is one (a run validated on
     /// hardware serves its task through it).
     fn cluster(&self) -> Option<&Cluster> {
@@ -54,6 +60,10 @@ pub trait Backend: Send + Sync {
 pub struct Threads(pub usize);
 
 impl Backend for Threads {
+    fn slots(&self) -> usize {
+        self.0.max(1)
+    }
+
     fn evaluate(&self, config: &RunConfig, jobs: &[Job<'_>]) -> Vec<Done> {
         let next = AtomicUsize::new(0);
         let slots: Vec<Mutex<Option<Done>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
@@ -148,6 +158,10 @@ impl Backend for Cluster {
 
     fn describe(&self) -> String {
         count(self.scheduler.workers() as u64, "worker")
+    }
+
+    fn slots(&self) -> usize {
+        self.scheduler.simulation_slots()
     }
 
     fn cluster(&self) -> Option<&Cluster> {

@@ -209,6 +209,47 @@ impl Condition {
     }
 }
 
+/// How many of a grid's cells run at once over its one worker pool.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Concurrency {
+    /// This many from the start.
+    Cells(usize),
+    /// As the pool's slots call for: one cell, and another whenever the
+    /// connected workers have more slots than the running cells' rounds
+    /// fill ([`Concurrency::cells_for`]).
+    Auto,
+}
+
+impl Concurrency {
+    /// The cells `slots` call for, rounds of `population`: one while the
+    /// slots fit in one round; past that, enough rounds to cover them and
+    /// one more, so that the slots stay busy while a cell is between its
+    /// rounds (telling, storing, developing the next).
+    pub fn cells_for(slots: usize, population: usize) -> usize {
+        let population = population.max(1);
+        if slots <= population {
+            1
+        } else {
+            slots.div_ceil(population) + 1
+        }
+    }
+}
+
+impl std::str::FromStr for Concurrency {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s == "auto" {
+            return Ok(Concurrency::Auto);
+        }
+        match s.parse::<usize>() {
+            Ok(k) if k >= 1 => Ok(Concurrency::Cells(k)),
+            _ => Err(format!(
+                "{s:?}: expected a number of cells (at least 1) or auto"
+            )),
+        }
+    }
+}
+
 /// One run of the grid.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Cell {
@@ -686,7 +727,7 @@ pub fn run_grid(
     execution: &Execution,
     only: &[usize],
     add_cells: bool,
-    concurrent: usize,
+    concurrent: Concurrency,
 ) -> Result<usize> {
     let cells = experiment.cells(out);
     if let Some(&bad) = only.iter().find(|&&i| i >= cells.len()) {
@@ -695,7 +736,9 @@ pub fn run_grid(
             cells.len().saturating_sub(1)
         );
     }
-    anyhow::ensure!(concurrent >= 1, "--concurrent-cells must be at least 1");
+    if let Concurrency::Cells(k) = concurrent {
+        anyhow::ensure!(k >= 1, "--concurrent-cells must be at least 1");
+    }
     check_directory(experiment, out, add_cells)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     crate::store::files::write_json(&out.join(MANIFEST), &Manifest::of(experiment, &cells))?;
@@ -712,46 +755,69 @@ pub fn run_grid(
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
     let failure: Mutex<Option<anyhow::Error>> = Mutex::new(None);
-    // Each of `concurrent` threads takes the next cell in order until none
-    // is left; a cell's run is the same whatever runs beside it.
+    // Each of the cell threads takes the next cell in order until none is
+    // left; a cell's run is the same whatever runs beside it. Fixed: that
+    // many threads from the start. Automatic: one, then more while the
+    // pool's slots outnumber what the running cells fill.
+    let several = !matches!(concurrent, Concurrency::Cells(1));
     std::thread::scope(|scope| {
-        for _ in 0..concurrent.min(chosen.len()).max(1) {
-            scope.spawn(|| {
-                loop {
-                    if execution.stop.load(Ordering::SeqCst) {
-                        break;
+        let work = || {
+            loop {
+                if execution.stop.load(Ordering::SeqCst) {
+                    break;
+                }
+                let Some(&(i, cell)) = chosen.get(next.fetch_add(1, Ordering::SeqCst)) else {
+                    break;
+                };
+                let inner = Execution {
+                    progress_bar: false,
+                    progress: bar.clone(),
+                    // Cells at once on one pool: tasks numbered apart.
+                    task_base: if several { (i as u64 + 1) << 40 } else { 0 },
+                    ..execution.clone()
+                };
+                match run_cell(experiment, &cells, i, cell, physics, &inner, bar.as_ref()) {
+                    Ok(true) => {
+                        finished.fetch_add(1, Ordering::SeqCst);
                     }
-                    let Some(&(i, cell)) = chosen.get(next.fetch_add(1, Ordering::SeqCst)) else {
+                    Ok(false) => {}
+                    Err(e) => {
+                        // The others stop after their round (resumable).
+                        execution.stop.store(true, Ordering::SeqCst);
+                        failure
+                            .lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .get_or_insert(e);
                         break;
-                    };
-                    let inner = Execution {
-                        progress_bar: false,
-                        progress: bar.clone(),
-                        // Cells at once on one pool: tasks numbered apart.
-                        task_base: if concurrent > 1 {
-                            (i as u64 + 1) << 40
-                        } else {
-                            0
-                        },
-                        ..execution.clone()
-                    };
-                    match run_cell(experiment, &cells, i, cell, physics, &inner, bar.as_ref()) {
-                        Ok(true) => {
-                            finished.fetch_add(1, Ordering::SeqCst);
-                        }
-                        Ok(false) => {}
-                        Err(e) => {
-                            // The others stop after their round (resumable).
-                            execution.stop.store(true, Ordering::SeqCst);
-                            failure
-                                .lock()
-                                .unwrap_or_else(|p| p.into_inner())
-                                .get_or_insert(e);
-                            break;
-                        }
                     }
                 }
-            });
+            }
+        };
+        let mut running = match concurrent {
+            Concurrency::Cells(k) => k.min(chosen.len()).max(1),
+            Concurrency::Auto => 1,
+        };
+        for _ in 0..running {
+            scope.spawn(work);
+        }
+        if concurrent == Concurrency::Auto {
+            while !execution.stop.load(Ordering::SeqCst)
+                && next.load(Ordering::SeqCst) < chosen.len()
+            {
+                std::thread::sleep(std::time::Duration::from_millis(100));
+                let wanted =
+                    Concurrency::cells_for(execution.backend.slots(), experiment.population)
+                        .min(chosen.len());
+                while running < wanted {
+                    scope.spawn(work);
+                    running += 1;
+                    tracing::info!(
+                        cells = running,
+                        slots = execution.backend.slots(),
+                        "running more cells at once"
+                    );
+                }
+            }
         }
     });
     if let Some(bar) = &bar {

@@ -324,6 +324,22 @@ fn cells_at_once_over_one_pool_are_the_cells_run_in_turn() {
         assert_eq!(a.file_name(), b.file_name());
         assert_eq!(cell_rows(a), cell_rows(b), "{}", b.display());
     }
+    // The default, auto: 13 one-slot workers outnumber a round of 12, so
+    // more cells start as the workers connect; the runs are the same.
+    let auto = dir.path().join("auto");
+    let out = master()
+        .arg("experiment")
+        .arg(&file)
+        .args(["--workers", "13", "--out"])
+        .arg(&auto)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("running more cells at once"), "{log}");
+    for (a, b) in cells(&in_turn).iter().zip(&cells(&auto)) {
+        assert_eq!(cell_rows(a), cell_rows(b), "{}", b.display());
+    }
     let zero = master()
         .arg("experiment")
         .arg(&file)
@@ -333,4 +349,8 @@ fn cells_at_once_over_one_pool_are_the_cells_run_in_turn() {
         .unwrap();
     assert!(!zero.status.success());
     assert!(String::from_utf8_lossy(&zero.stderr).contains("--concurrent-cells"));
+    assert!(
+        String::from_utf8_lossy(&zero.stderr)
+            .contains("expected a number of cells (at least 1) or auto")
+    );
 }
