@@ -11,11 +11,13 @@
 //! Then the pool: an experiment of several cells at once
 //! (`--concurrent-cells`) on the large fleet, each evaluation taking
 //! `--work-ms` on its slot, and the pool's utilisation, busy slot-seconds ÷
-//! (slots × wall).
+//! (slots × wall): `--cells K` at once, and then automatic concurrency
+//! over a grid of `--grid-cells` cells.
 //!
-//! `cargo bench -p pulvinus-master --bench capacity -- [--evaluations N] [--work-ms M] [--cells K]`
+//! `cargo bench -p pulvinus-master --bench capacity -- [--evaluations N] [--work-ms M] [--cells K] [--grid-cells G] [--pool-only]`
 //! (defaults: 46 000 evaluations, fleets of 4 × 23 and 8 × 64 slots;
-//! 20 ms of work, 6 cells of 4 600 on the 8 × 64 fleet).
+//! 20 ms of work, 6 cells of 4 600 at once on the 8 × 64 fleet, then
+//! `auto` over 24).
 //!
 //! The fleet shares the machine with the master: on a 2-core machine the
 //! figures are what one master manages while its workers' connection
@@ -172,7 +174,7 @@ fn capacity(evaluations: u64, connections: u32, slots: u32) {
     );
 }
 
-fn utilisation(cells: u64, connections: u32, slots: u32, work: Duration) {
+fn utilisation(cells: u64, concurrency: &str, connections: u32, slots: u32, work: Duration) {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("pool.toml");
     std::fs::write(
@@ -190,13 +192,13 @@ fn utilisation(cells: u64, connections: u32, slots: u32, work: Duration) {
         "--out".into(),
         out.display().to_string(),
         "--concurrent-cells".into(),
-        cells.to_string(),
+        concurrency.to_string(),
     ];
     let (answered, wall) = with_fleet(&args, connections, slots, work);
     let busy = answered as f64 * work.as_secs_f64();
     let pool = (connections * slots) as f64;
     println!(
-        "pool of {connections} × {slots} slots, {cells} cells at once, {} ms a task: {answered} tasks in {wall:.2} s (start-up included), utilisation {:.1} % (busy slot-seconds {busy:.1} ÷ {pool} slots × {wall:.2} s)",
+        "pool of {connections} × {slots} slots, {cells} cells, --concurrent-cells {concurrency}, {} ms a task: {answered} tasks in {wall:.2} s (start-up included), utilisation {:.1} % (busy slot-seconds {busy:.1} ÷ {pool} slots × {wall:.2} s)",
         work.as_millis(),
         100.0 * busy / (pool * wall)
     );
@@ -212,8 +214,11 @@ fn main() {
         eprintln!("--cells must be at least 1 and --evaluations at least 92 (a population)");
         std::process::exit(2);
     }
-    capacity(evaluations, 4, 23);
-    capacity(evaluations, 8, 64);
+    if !std::env::args().any(|a| a == "--pool-only") {
+        capacity(evaluations, 4, 23);
+        capacity(evaluations, 8, 64);
+    }
     let work = Duration::from_millis(arg("--work-ms", 20));
-    utilisation(cells, 8, 64, work);
+    utilisation(cells, &cells.to_string(), 8, 64, work);
+    utilisation(arg("--grid-cells", 24), "auto", 8, 64, work);
 }

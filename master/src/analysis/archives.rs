@@ -48,10 +48,7 @@ pub(super) fn archive_table(grid: &Grid<'_>) -> String {
                 out,
                 "{},{},{},{},{},{},{},{},{},{},{},{},{}",
                 c.label(),
-                match c.search {
-                    SearchKind::Ga => "ga",
-                    SearchKind::MapElites => "map-elites",
-                },
+                c.search.name(),
                 c.environment,
                 c.max_solar,
                 c.energy_cost,

@@ -137,16 +137,23 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Report> {
     })
 }
 
+/// The last columns of `final.csv` and `curves.csv`: the condition's
+/// label, its search and whether its layout has flowers (after the older
+/// columns, so that readers by position still read those).
+fn condition_columns(c: &crate::evolve::experiment::Condition) -> String {
+    format!("{},{},{}", c.label(), c.search.name(), c.flowers)
+}
+
 /// `final.csv`: every run's final best robot.
 fn final_table(grid: &Grid<'_>) -> String {
     let mut table = String::from(
-        "environment,max_solar,energy_cost,seed,complete,best_fitness,angular_movement,dir\n",
+        "environment,max_solar,energy_cost,seed,complete,best_fitness,angular_movement,dir,condition,search,flowers\n",
     );
     for (c, rs) in grid.conditions() {
         for r in rs {
             let _ = writeln!(
                 table,
-                "{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{}",
                 c.environment,
                 c.max_solar,
                 c.energy_cost,
@@ -154,7 +161,8 @@ fn final_table(grid: &Grid<'_>) -> String {
                 r.complete,
                 r.final_fitness,
                 r.movement,
-                r.dir.display()
+                r.dir.display(),
+                condition_columns(c)
             );
         }
     }
@@ -164,8 +172,9 @@ fn final_table(grid: &Grid<'_>) -> String {
 /// `curves.csv`: each run's best fitness over evaluations, on about 200
 /// points (and its last).
 fn curve_table(grid: &Grid<'_>) -> String {
-    let mut table =
-        String::from("environment,max_solar,energy_cost,seed,evaluations,best_fitness\n");
+    let mut table = String::from(
+        "environment,max_solar,energy_cost,seed,evaluations,best_fitness,condition,search,flowers\n",
+    );
     for (c, rs) in grid.conditions() {
         for r in rs {
             let step = (r.best_so_far.len() / 200).max(1);
@@ -173,8 +182,12 @@ fn curve_table(grid: &Grid<'_>) -> String {
                 if i % step == 0 || i + 1 == r.best_so_far.len() {
                     let _ = writeln!(
                         table,
-                        "{},{},{},{},{e},{b}",
-                        c.environment, c.max_solar, c.energy_cost, r.seed
+                        "{},{},{},{},{e},{b},{}",
+                        c.environment,
+                        c.max_solar,
+                        c.energy_cost,
+                        r.seed,
+                        condition_columns(c)
                     );
                 }
             }

@@ -42,6 +42,14 @@ impl SearchKind {
         *self == SearchKind::Ga
     }
 
+    /// The search's name in files: `ga` or `map-elites`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            SearchKind::Ga => "ga",
+            SearchKind::MapElites => "map-elites",
+        }
+    }
+
     /// The search's name for people.
     pub fn describe(&self) -> &'static str {
         match self {

@@ -63,6 +63,13 @@ fn a_grid_report_is_self_contained_with_figures_tables_and_robots() {
     let finals = csv_rows(&out.join("final.csv"));
     assert_eq!(finals.len(), 18);
     assert!(finals.iter().all(|r| r[4] == "true"), "every run complete");
+    // Each row ends with its condition's label, search and flowers.
+    assert!(
+        finals
+            .iter()
+            .all(|r| r[7].contains(&r[8]) && r[9] == "ga" && r[10] == "false"),
+        "{finals:?}"
+    );
     // The paper's comparisons that this grid allows: cost 0 vs 8 for 1 and
     // 5 panels, 1 vs 5 panels at cost 0 and 8, stationary vs blocked.
     let tests = csv_rows(&out.join("mann_whitney.csv"));
