@@ -465,6 +465,18 @@ impl Scheduler {
     fn dispatch(state: &mut State) {
         let mut ids: Vec<u64> = state.workers.keys().copied().collect();
         ids.sort_unstable();
+        // One clock reading and one look for stragglers per dispatch, not
+        // one per running task per idle worker: with a pool larger than
+        // the tasks in flight, that scan was a quarter of the master's CPU.
+        let now = Instant::now();
+        let straggler = |e: &TaskEntry| {
+            e.kind == WorkerKind::Simulation
+                && e.leases.len() < MAX_LEASES
+                && e.leases.first().is_some_and(|(_, since)| {
+                    now.saturating_duration_since(*since) >= STRAGGLER_AFTER
+                })
+        };
+        let mut any_straggler = state.tasks.values().any(straggler);
         for w in ids {
             while let Some(worker) = state.workers.get(&w) {
                 if worker.free == 0 {
@@ -491,17 +503,13 @@ impl Scheduler {
                 }
                 let next = match queued.and_then(|i| state.queue.remove(i)) {
                     Some(t) => Some(t),
-                    None if ready_task => None,
+                    None if ready_task || !any_straggler => None,
                     None => state
                         .tasks
                         .iter()
                         .filter(|(id, e)| {
-                            e.kind == WorkerKind::Simulation
-                                && kind == WorkerKind::Simulation
-                                && e.leases.len() < MAX_LEASES
-                                && e.leases
-                                    .first()
-                                    .is_some_and(|(_, since)| since.elapsed() >= STRAGGLER_AFTER)
+                            kind == WorkerKind::Simulation
+                                && straggler(e)
                                 && !worker.leased.contains_key(id)
                         })
                         .min_by_key(|(id, e)| (e.leases[0].1, **id))
@@ -545,6 +553,10 @@ impl Scheduler {
                 worker.free -= 1;
                 state.sent += 1;
                 worker.leased.insert(task_id, state.sent);
+                if entry.leases.len() > 1 {
+                    // A copy went out: there may be no straggler left.
+                    any_straggler = state.tasks.values().any(straggler);
+                }
             }
         }
     }
