@@ -159,6 +159,37 @@ fn parse_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, GenomeErr
 }
 
 impl Genome {
+    /// The smallest robot with a flower: the base and one flower on its
+    /// top site, whose network holds its output at `out` (a step neuron
+    /// over the constant input, always firing), so that the petals go to
+    /// π/4·(out + 1) and stay. For the tests of the flower everywhere it
+    /// goes (simulators, exports, the hardware worker's refusal).
+    pub fn flower_on_base(out: f64) -> Genome {
+        Genome {
+            states: vec![
+                State {
+                    module: ModuleKind::Base,
+                    rules: vec![Rule {
+                        face: 1,
+                        child: 1,
+                        orientation: 0,
+                    }],
+                    controller: None,
+                },
+                State {
+                    module: ModuleKind::Flower,
+                    rules: vec![],
+                    controller: Some(Network::starting(crate::controller::NeuronKind::Step {
+                        threshold: -1.0,
+                        weight: out,
+                    })),
+                },
+            ],
+        }
+    }
+}
+
+impl Genome {
     /// Parses and validates a genome from JSON text.
     pub fn from_json(text: &str) -> Result<Genome, GenomeError> {
         let genome: Genome = parse_json(text)?;

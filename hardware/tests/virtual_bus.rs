@@ -392,27 +392,7 @@ fn servo_error_bits_are_reported_by_name() {
 /// actuator is not a Dynamixel on the bus.
 #[test]
 fn a_robot_with_a_flower_is_refused_and_nothing_moves() {
-    let genome = Genome {
-        states: vec![
-            State {
-                module: ModuleKind::Base,
-                rules: vec![Rule {
-                    face: 1,
-                    child: 1,
-                    orientation: 0,
-                }],
-                controller: None,
-            },
-            State {
-                module: ModuleKind::Flower,
-                rules: vec![],
-                controller: Some(Network::starting(NeuronKind::Step {
-                    threshold: -1.0,
-                    weight: 1.0,
-                })),
-            },
-        ],
-    };
+    let genome = Genome::flower_on_base(1.0);
     let plan = develop(&genome, Environment::Stationary, &Caps::inventory()).unwrap();
     let virtual_bus = start(1, Faults::default());
     let mut bus = open(&virtual_bus);

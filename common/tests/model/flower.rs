@@ -5,38 +5,17 @@
 
 use nalgebra::{Point3, Vector3};
 use pulvinus_common::catalogue::{Caps, JointKind, ModuleKind, flower, servo};
-use pulvinus_common::controller::{Network, NeuronKind};
-use pulvinus_common::genome::{Rule, State};
 use pulvinus_common::light::LightProbe;
 use pulvinus_common::{BodyPlan, Environment, Genome, develop};
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
-/// A flower on the base's flat top site (site 1), its network's output
-/// held at `out` by a step neuron that always fires.
 fn flower_on_base(out: f64, environment: Environment) -> BodyPlan {
-    let network = Network::starting(NeuronKind::Step {
-        threshold: -1.0,
-        weight: out,
-    });
-    let genome = Genome {
-        states: vec![
-            State {
-                module: ModuleKind::Base,
-                rules: vec![Rule {
-                    face: 1,
-                    child: 1,
-                    orientation: 0,
-                }],
-                controller: None,
-            },
-            State {
-                module: ModuleKind::Flower,
-                rules: vec![],
-                controller: Some(network),
-            },
-        ],
-    };
-    develop(&genome, environment, &Caps::inventory()).unwrap()
+    develop(
+        &Genome::flower_on_base(out),
+        environment,
+        &Caps::inventory(),
+    )
+    .unwrap()
 }
 
 /// Petal i's hand-worked pose at opening `angle`, in the flower's module

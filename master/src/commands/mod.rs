@@ -121,13 +121,15 @@ pub enum Command {
     /// step from the measured joint angles.
     Animate(export::AnimateArgs),
     /// Write a robot as URDF (links with masses and inertias, box visuals and
-    /// collisions, revolute joints with the servo limits, the base fixed to
-    /// the world), for ROS tools, PyBullet or MuJoCo.
+    /// collisions, revolute joints with the servo limits and a flower's
+    /// petals 0-90°, petals 1-4 mimicking petal 0, the base fixed to the
+    /// world), for ROS tools, PyBullet or MuJoCo.
     ExportUrdf(export::ExportUrdfArgs),
     /// Write a robot as MJCF for MuJoCo, with the simulator's physics: one
     /// body per rigid segment with its boxes and masses, a hinge per servo
-    /// (±90°, no joint damping), the servo model as a general actuator
-    /// (force 20·ctrl − 20·q − 0.5·q̇ within ±1.5 N·m: feed it
+    /// (±90°, no joint damping) and per flower petal (0-90°), the servo
+    /// model as a general actuator (force 20·ctrl − 20·q − 0.5·q̇ within
+    /// ±1.5 N·m, a petal's scaled to its torque share: feed it
     /// ctrl = s + (d/k)·ṡ for a setpoint s), the floor, the environment's
     /// obstacles and the simulator's contact filter. The project's MuJoCo
     /// reference runs exactly this file (see docs/physics.md).

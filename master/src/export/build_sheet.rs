@@ -411,44 +411,11 @@ mod tests {
         );
     }
 
-    /// A flower on the base's top site, its network's output held at 1.
-    fn flower_on_base() -> BodyPlan {
-        use pulvinus_common::controller::{Network, NeuronKind};
-        use pulvinus_common::genome::{Rule, State};
-        let genome = pulvinus_common::Genome {
-            states: vec![
-                State {
-                    module: pulvinus_common::ModuleKind::Base,
-                    rules: vec![Rule {
-                        face: 1,
-                        child: 1,
-                        orientation: 0,
-                    }],
-                    controller: None,
-                },
-                State {
-                    module: pulvinus_common::ModuleKind::Flower,
-                    rules: vec![],
-                    controller: Some(Network::starting(NeuronKind::Step {
-                        threshold: -1.0,
-                        weight: 1.0,
-                    })),
-                },
-            ],
-        };
-        pulvinus_common::develop(
-            &genome,
-            pulvinus_common::Environment::Stationary,
-            &pulvinus_common::Caps::inventory(),
-        )
-        .unwrap()
-    }
-
     /// A robot with a flower: no servo IDs to set, and the flower's parts
     /// and off-bus actuator described.
     #[test]
     fn a_sheet_describes_the_flower_and_its_actuator() {
-        let plan = flower_on_base();
+        let plan = super::super::flower_on_base();
         let sheet = build_sheet(&plan, "flower", &Pictures::default());
         assert!(
             sheet.contains("0 servos, 1 flower with 5 petals each, 5 solar panels"),

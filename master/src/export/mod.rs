@@ -23,3 +23,15 @@ pub(crate) fn escape(text: &str) -> String {
         .replace('>', "&gt;")
         .replace('"', "&quot;")
 }
+
+/// For the exports' tests: a flower on the base's top site, its petals
+/// opening fully.
+#[cfg(test)]
+fn flower_on_base() -> pulvinus_common::BodyPlan {
+    pulvinus_common::develop(
+        &pulvinus_common::Genome::flower_on_base(1.0),
+        pulvinus_common::Environment::Stationary,
+        &pulvinus_common::Caps::inventory(),
+    )
+    .unwrap()
+}

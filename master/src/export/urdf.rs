@@ -414,44 +414,11 @@ mod tests {
         }
     }
 
-    /// A flower on the base's top site, its network's output held at 1.
-    fn flower_on_base() -> BodyPlan {
-        use pulvinus_common::controller::{Network, NeuronKind};
-        use pulvinus_common::genome::{Rule, State};
-        let genome = pulvinus_common::Genome {
-            states: vec![
-                State {
-                    module: pulvinus_common::ModuleKind::Base,
-                    rules: vec![Rule {
-                        face: 1,
-                        child: 1,
-                        orientation: 0,
-                    }],
-                    controller: None,
-                },
-                State {
-                    module: pulvinus_common::ModuleKind::Flower,
-                    rules: vec![],
-                    controller: Some(Network::starting(NeuronKind::Step {
-                        threshold: -1.0,
-                        weight: 1.0,
-                    })),
-                },
-            ],
-        };
-        pulvinus_common::develop(
-            &genome,
-            pulvinus_common::Environment::Stationary,
-            &pulvinus_common::Caps::inventory(),
-        )
-        .unwrap()
-    }
-
     /// A flower's five petal hinges are revolute joints of 0-90° at a fifth
     /// of its actuator's torque, petals 1-4 mimicking petal 0.
     #[test]
     fn a_flowers_petals_are_hinges_that_mimic_the_first() {
-        let plan = flower_on_base();
+        let plan = super::super::flower_on_base();
         let text = urdf(&plan, "flower");
         let doc = roxmltree::Document::parse(&text).expect("well-formed XML");
         let petals: Vec<_> = doc

@@ -3,7 +3,6 @@
 //! a robot of 8 servos and 2 flowers (18 hinges, the wide core) runs, and
 //! random robots of the flowers layout stay stable.
 
-use crate::robots::{constant, state};
 use pulvinus_common::catalogue::{Caps, ModuleKind, flower, servo};
 use pulvinus_common::genome::parse_layout;
 use pulvinus_common::scenario::{Scenario, Trace};
@@ -12,15 +11,28 @@ use pulvinus_worker::{PhysicsSettings, RunOptions, run};
 use rand::SeedableRng;
 use std::f64::consts::FRAC_PI_4;
 
-/// A flower on the base's top site, its network's output held at `out`.
 fn flower_on_base(out: f64) -> BodyPlan {
-    let genome = Genome {
-        states: vec![
-            state(ModuleKind::Base, &[(1, 1, 0)], None),
-            state(ModuleKind::Flower, &[], constant(out)),
-        ],
-    };
-    develop(&genome, Environment::Stationary, &Caps::inventory()).unwrap()
+    develop(
+        &Genome::flower_on_base(out),
+        Environment::Stationary,
+        &Caps::inventory(),
+    )
+    .unwrap()
+}
+
+/// Runs `plan` twice on the default engine: it ends ok, with the same
+/// evaluation both times.
+fn ok_and_repeatable(plan: &BodyPlan, scenario: &Scenario) -> pulvinus_worker::Outcome {
+    let settings = PhysicsSettings::default();
+    let first = run(plan, scenario, &settings, RunOptions::default());
+    assert!(
+        first.evaluation.status.is_ok(),
+        "{:?}",
+        first.evaluation.status
+    );
+    let again = run(plan, scenario, &settings, RunOptions::default());
+    assert_eq!(first.evaluation, again.evaluation);
+    first
 }
 
 fn traced(plan: &BodyPlan, settings: &PhysicsSettings) -> (f64, f64, Trace) {
@@ -132,27 +144,7 @@ fn robots_with_flowers_are_stable_deterministic_and_alike_on_both_engines() {
     let (mut core_fitness, mut rapier_fitness) = (vec![], vec![]);
     let mut rapier_failures = 0;
     for plan in &plans {
-        let core = run(
-            plan,
-            &scenario,
-            &PhysicsSettings::default(),
-            RunOptions::default(),
-        );
-        assert!(
-            core.evaluation.status.is_ok(),
-            "{:?}",
-            core.evaluation.status
-        );
-        let again = run(
-            plan,
-            &scenario,
-            &PhysicsSettings::default(),
-            RunOptions::default(),
-        );
-        assert_eq!(
-            core.evaluation.fitness.to_bits(),
-            again.evaluation.fitness.to_bits()
-        );
+        let core = ok_and_repeatable(plan, &scenario);
         let rapier = run(
             plan,
             &scenario,
@@ -206,24 +198,7 @@ fn two_flowers_and_servos_run_on_the_wide_core_as_on_rapier() {
     let mut differences = vec![];
     for plan in &wide {
         assert!(plan.joints.len() > pulvinus_worker::articulated::MAX_JOINTS);
-        let core = run(
-            plan,
-            &scenario,
-            &PhysicsSettings::default(),
-            RunOptions::default(),
-        );
-        assert!(
-            core.evaluation.status.is_ok(),
-            "{:?}",
-            core.evaluation.status
-        );
-        let again = run(
-            plan,
-            &scenario,
-            &PhysicsSettings::default(),
-            RunOptions::default(),
-        );
-        assert_eq!(core.evaluation, again.evaluation);
+        let core = ok_and_repeatable(plan, &scenario);
         let rapier = run(
             plan,
             &scenario,
