@@ -21,7 +21,10 @@
 //!
 //! The fleet shares the machine with the master: on a 2-core machine the
 //! figures are what one master manages while its workers' connection
-//! loops take the other core.
+//! loops take the other core. So each figure comes with the master
+//! process's own CPU time (all its threads: the main loop, the store's
+//! thread, its gRPC runtime) per result, which is what a master on a node
+//! of its own would spend.
 
 use pulvinus_common::proto::v1 as wire;
 use pulvinus_common::scenario::{Evaluation, Status};
@@ -72,9 +75,33 @@ fn free_port() -> u16 {
         .port()
 }
 
+/// The CPU seconds (user + system) of this process's waited-for children
+/// so far: the master processes the bench has run.
+fn children_cpu_seconds() -> f64 {
+    // SAFETY: getrusage only writes the struct it is given.
+    let usage = unsafe {
+        let mut usage: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage);
+        usage
+    };
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    seconds(usage.ru_utime) + seconds(usage.ru_stime)
+}
+
+/// What one master process did against the fleet.
+struct FleetRun {
+    /// Tasks the fleet answered.
+    answered: u64,
+    /// Wall seconds from the master's start to its exit.
+    wall: f64,
+    /// The master process's CPU seconds, all its threads.
+    master_cpu: f64,
+}
+
 /// Runs `master ARGS --workers 0 --listen …` against `connections` workers
-/// of `slots` slots each; returns the fleet's answer count and wall time.
-fn with_fleet(args: &[String], connections: u32, slots: u32, work: Duration) -> (u64, f64) {
+/// of `slots` slots each.
+fn with_fleet(args: &[String], connections: u32, slots: u32, work: Duration) -> FleetRun {
+    let cpu_before = children_cpu_seconds();
     let port = free_port();
     let token = "capacity-bench";
     let started = Instant::now();
@@ -122,10 +149,11 @@ fn with_fleet(args: &[String], connections: u32, slots: u32, work: Duration) -> 
         }
     });
     assert!(master.wait().expect("master").success(), "master failed");
-    (
-        evaluator.answered.load(Ordering::Relaxed),
-        started.elapsed().as_secs_f64(),
-    )
+    FleetRun {
+        answered: evaluator.answered.load(Ordering::Relaxed),
+        wall: started.elapsed().as_secs_f64(),
+        master_cpu: children_cpu_seconds() - cpu_before,
+    }
 }
 
 fn summary(dir: &Path) -> serde_json::Value {
@@ -150,7 +178,11 @@ fn capacity(evaluations: u64, connections: u32, slots: u32) {
     .map(|s| s.to_string())
     .chain([out.display().to_string()])
     .collect();
-    let (answered, process) = with_fleet(&args, connections, slots, Duration::ZERO);
+    let FleetRun {
+        answered,
+        wall: process,
+        master_cpu,
+    } = with_fleet(&args, connections, slots, Duration::ZERO);
     let s = summary(&out);
     let wall = s["wall_seconds"].as_f64().unwrap();
     let rounds = s["rounds"].as_f64().unwrap();
@@ -159,8 +191,9 @@ fn capacity(evaluations: u64, connections: u32, slots: u32) {
     let per_round = |k: &str| m[k].as_f64().unwrap() / rounds * 1e3;
     let bytes = std::fs::metadata(out.join("run.db")).map_or(0, |m| m.len());
     println!(
-        "{connections} × {slots} slots: {done} evaluations ({answered} answered by the fleet) in {wall:.2} s of run ({process:.2} s with start-up): {:.0} results/s",
-        done as f64 / wall
+        "{connections} × {slots} slots: {done} evaluations ({answered} answered by the fleet) in {wall:.2} s of run ({process:.2} s with start-up): {:.0} results/s; the master process used {master_cpu:.2} CPU s, {:.0} µs a result",
+        done as f64 / wall,
+        master_cpu / done as f64 * 1e6
     );
     println!(
         "  per round (ms): ask {:.2}, evaluate {:.2}, tell {:.2}, store (waited) {:.2}, files {:.2}; the store thread {:.2}; run.db {:.0} bytes per evaluation",
@@ -194,13 +227,19 @@ fn utilisation(cells: u64, concurrency: &str, connections: u32, slots: u32, work
         "--concurrent-cells".into(),
         concurrency.to_string(),
     ];
-    let (answered, wall) = with_fleet(&args, connections, slots, work);
+    let FleetRun {
+        answered,
+        wall,
+        master_cpu,
+    } = with_fleet(&args, connections, slots, work);
     let busy = answered as f64 * work.as_secs_f64();
     let pool = (connections * slots) as f64;
     println!(
-        "pool of {connections} × {slots} slots, {cells} cells, --concurrent-cells {concurrency}, {} ms a task: {answered} tasks in {wall:.2} s (start-up included), utilisation {:.1} % (busy slot-seconds {busy:.1} ÷ {pool} slots × {wall:.2} s)",
+        "pool of {connections} × {slots} slots, {cells} cells, --concurrent-cells {concurrency}, {} ms a task: {answered} tasks in {wall:.2} s (start-up included), utilisation {:.1} % (busy slot-seconds {busy:.1} ÷ {pool} slots × {wall:.2} s); the master process used {master_cpu:.2} CPU s ({:.2} cores, {:.0} µs a task)",
         work.as_millis(),
-        100.0 * busy / (pool * wall)
+        100.0 * busy / (pool * wall),
+        master_cpu / wall,
+        master_cpu / answered.max(1) as f64 * 1e6
     );
 }
 
