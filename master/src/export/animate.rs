@@ -214,3 +214,48 @@ pub fn gif(plan: &BodyPlan, recording: &Recording, scale: f32) -> Result<Vec<u8>
     }
     Ok(bytes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The angle, radians, that turns one unit quaternion (w, x, y, z)
+    /// into another.
+    fn turn(a: &Placement, b: &Placement) -> f64 {
+        let dot: f64 = (3..7).map(|i| a[i] * b[i]).sum();
+        2.0 * dot.abs().min(1.0).acos()
+    }
+
+    #[test]
+    fn an_animated_flower_opens_its_petals() {
+        let plan = super::super::flower_on_base();
+        let recording = record(
+            &plan,
+            &Scenario::default(),
+            &PhysicsSettings::default(),
+            "a flower",
+        )
+        .unwrap();
+        assert!(recording.evaluation.status.is_ok());
+        let petals: Vec<usize> = plan
+            .shapes
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.is_panel)
+            .map(|(i, _)| i)
+            .collect();
+        assert_eq!(petals.len(), 5, "a flower's five petal panels");
+        let (first, last) = (&recording.steps[0], recording.steps.last().unwrap());
+        for &p in &petals {
+            // Closed (upright) at the start, fully open (90°) by the end.
+            let turned = turn(&first.boxes[p], &last.boxes[p]).to_degrees();
+            assert!(
+                (turned - 90.0).abs() < 2.0,
+                "petal box {p} turned {turned:.1}°"
+            );
+        }
+        // The page carries the petals' poses, and the GIF draws them.
+        assert!(html(&recording).unwrap().contains("\"panel\":true"));
+        assert!(!gif(&plan, &recording, 0.25).unwrap().is_empty());
+    }
+}
