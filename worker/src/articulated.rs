@@ -714,9 +714,6 @@ pub struct Contact<const N: usize = MAX_JOINTS> {
     /// Which point this is ([`ContactPoint`]'s key: the pair and its
     /// features), to carry its impulses over to the next physics step.
     pub key: [u32; 4],
-    /// This substep's target velocity, regulariser, and 1 / (the row's
-    /// effective inverse mass + its regulariser), per row.
-    soft: [[f64; 3]; EDGES],
     /// The two sides' mean inverse masses ([`Tree`]'s `invweight`), 1/kg.
     weight: f64,
 }
@@ -766,6 +763,25 @@ struct ContactRows<const N: usize> {
     diagonal: Vec<f64>,
     /// Whether point i's rows are worked out under the current matrix.
     ready: Vec<bool>,
+    /// The solve's rows (those of the touching points, in sweep order):
+    /// their index, and each row's coupling with the row swept before it.
+    active: Vec<ActiveRow>,
+}
+
+/// A row of one contact solve.
+#[derive(Clone, Copy, Debug, Default)]
+struct ActiveRow {
+    /// Its index in [`ContactRows`]' rows.
+    row: usize,
+    /// Its target velocity, regulariser and gain (1 / (its effective
+    /// inverse mass + its regulariser)).
+    target: f64,
+    regulariser: f64,
+    gain: f64,
+    /// J·A⁻¹·Jᵀ between it and the row swept before it (the last row, for
+    /// the first: how much that row's impulse moves this row's velocity),
+    /// times its gain.
+    coupling: f64,
 }
 
 /// Rows per contact point: the pyramid's edges.
@@ -831,6 +847,7 @@ fn solve_contacts<const N: usize>(
     let [timeconst, dampratio] = CONTACT_SOLREF;
     let high = CONTACT_SOLIMP[1];
     let damping = 2.0 / (high * timeconst);
+    rows.active.clear();
     for (i, c) in contacts.iter_mut().enumerate() {
         if c.gap > 0.0 {
             c.impulse = [0.0; EDGES];
@@ -839,60 +856,72 @@ fn solve_contacts<const N: usize>(
         if !rows.ready[i] {
             rows.prepare(i, c, system, friction);
         }
-        let (jacobian, response, diagonal) = (&rows.jacobian, &rows.response, &rows.diagonal);
         let d = impedance(-c.gap);
         let stiffness = d / (high * high * timeconst * timeconst * dampratio * dampratio);
         let regulariser = (1.0 - d) / d * (1.0 + friction * friction) / 2.0 * c.weight;
-        for (e, row) in c.soft.iter_mut().enumerate() {
+        for e in 0..EDGES {
             let r = EDGES * i + e;
-            let u0 = jacobian[r].dot(start);
-            let inverse = diagonal[r] + regulariser;
-            *row = [
-                u0 - h * (damping * u0 + stiffness * c.gap),
+            let u0 = rows.jacobian[r].dot(start);
+            let inverse = rows.diagonal[r] + regulariser;
+            rows.active.push(ActiveRow {
+                row: r,
+                target: u0 - h * (damping * u0 + stiffness * c.gap),
                 regulariser,
-                if inverse > 0.0 { 1.0 / inverse } else { 0.0 },
-            ];
-        }
-        // Start from the last substep's impulses.
-        for (e, &l) in c.impulse.iter().enumerate() {
-            *velocity += response[EDGES * i + e] * l;
+                gain: if inverse > 0.0 { 1.0 / inverse } else { 0.0 },
+                coupling: 0.0,
+            });
+            // Start from the last substep's impulses.
+            *velocity += rows.response[r] * c.impulse[e];
         }
     }
-    let (jacobian, response) = (&rows.jacobian, &rows.response);
+    let (jacobian, response, active) = (&rows.jacobian, &rows.response, &mut rows.active);
+    let m = active.len();
+    if m == 0 {
+        return VecN::<N>::zeros();
+    }
+    for a in 0..m {
+        let before = active[(a + m - 1) % m].row;
+        active[a].coupling = active[a].gain * dot(&jacobian[active[a].row], &response[before]);
+    }
+    // The sweeps, pipelined: a row's velocity J·q̇ is taken as
+    // J·base + λ′·c, where q̇ = base + r′·λ′ after the row before it (its
+    // response r′, new impulse λ′, coupling c), so that a row waits on the
+    // last row's impulse for a multiply and a subtraction, not for the
+    // update of every joint velocity and a dot product with them: the
+    // sweeps are a chain of dependent rows, and that was most of its
+    // length (docs/physics.md).
+    let mut base = *velocity;
+    let (mut last_impulse, mut last_response) = (0.0, VecN::<N>::zeros());
     for _ in 0..CONTACT_SWEEPS {
         // The sweep's largest impulse change and largest impulse.
         let (mut moved, mut largest) = (0.0f64, 0.0f64);
-        for (i, c) in contacts.iter_mut().enumerate() {
-            if c.gap > 0.0 {
-                continue;
-            }
-            for e in 0..EDGES {
-                let r = EDGES * i + e;
-                let [target, regulariser, gain] = c.soft[e];
-                let u = dot(&jacobian[r], velocity);
-                let lambda = c.impulse[e];
-                let new = (lambda - (u + regulariser * lambda - target) * gain).max(0.0);
-                let change = new - lambda;
-                if change != 0.0 {
-                    *velocity += response[r] * change;
-                    c.impulse[e] = new;
-                }
-                moved = moved.max(change.abs());
-                largest = largest.max(new);
-            }
+        for row in active.iter() {
+            let (i, e) = (row.row / EDGES, row.row % EDGES);
+            let lambda = contacts[i].impulse[e];
+            // λ − (u + R·λ − target)·gain, u = J·base + λ′·c, arranged so
+            // that λ′ comes in last.
+            let settled = lambda - (row.regulariser * lambda - row.target) * row.gain;
+            let new =
+                (settled - row.gain * dot(&jacobian[row.row], &base) - row.coupling * last_impulse)
+                    .max(0.0);
+            // The joint velocities after the last row, less this row's
+            // impulse so far.
+            base = (base - response[row.row] * lambda) + last_response * last_impulse;
+            last_impulse = new;
+            last_response = response[row.row];
+            contacts[i].impulse[e] = new;
+            moved = moved.max((new - lambda).abs());
+            largest = largest.max(new);
         }
         if moved <= CONTACT_TOLERANCE * largest {
             break;
         }
     }
+    *velocity = base + last_response * last_impulse;
     // The joint impulse of the rows' impulses.
     let mut impulse = VecN::<N>::zeros();
-    for (i, c) in contacts.iter().enumerate() {
-        if c.gap <= 0.0 {
-            for (e, &l) in c.impulse.iter().enumerate() {
-                impulse += jacobian[EDGES * i + e] * l;
-            }
-        }
+    for row in active.iter() {
+        impulse += jacobian[row.row] * contacts[row.row / EDGES].impulse[row.row % EDGES];
     }
     impulse
 }
@@ -1474,7 +1503,6 @@ fn contact_rows<const N: usize>(
         gap: point.gap,
         impulse,
         key: point.key,
-        soft: [[0.0; 3]; EDGES],
         weight: point
             .joints
             .iter()
