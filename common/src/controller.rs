@@ -49,25 +49,27 @@ pub enum NeuronKind {
 }
 
 impl NeuronKind {
-    /// The parameters with their names and ranges, for validation and mutation.
-    pub fn parameters(&self) -> Vec<(&'static str, f64, f64, f64)> {
-        match *self {
+    /// The parameters with their names and ranges, for validation and mutation
+    /// (an iterator over a fixed array: validation runs on every genome the
+    /// master develops, so it allocates nothing).
+    pub fn parameters(&self) -> impl Iterator<Item = (&'static str, f64, f64, f64)> {
+        let all = match *self {
             NeuronKind::Sine {
                 amplitude,
                 frequency,
                 phase,
-            } => vec![
-                ("amplitude", amplitude, 0.0, 1.0),
-                ("frequency", frequency, -1.0, 1.0),
-                ("phase", phase, -1.0, 1.0),
+            } => [
+                Some(("amplitude", amplitude, 0.0, 1.0)),
+                Some(("frequency", frequency, -1.0, 1.0)),
+                Some(("phase", phase, -1.0, 1.0)),
             ],
-            NeuronKind::Step { threshold, weight } => {
-                vec![
-                    ("threshold", threshold, -1.0, 1.0),
-                    ("weight", weight, -1.0, 1.0),
-                ]
-            }
-        }
+            NeuronKind::Step { threshold, weight } => [
+                Some(("threshold", threshold, -1.0, 1.0)),
+                Some(("weight", weight, -1.0, 1.0)),
+                None,
+            ],
+        };
+        all.into_iter().flatten()
     }
 
     /// Mutable access to parameter `i` with its range.

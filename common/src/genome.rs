@@ -15,7 +15,6 @@ use crate::bounded;
 use crate::catalogue::ModuleKind;
 use crate::controller::{MAX_INTERNEURONS, MAX_TARGETS, Network, Target};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeSet;
 use std::io;
 use std::path::{Path, PathBuf};
 
@@ -267,18 +266,20 @@ impl Genome {
             ));
         }
         for (i, state) in self.states.iter().enumerate() {
-            let here = format!("states[{i}]");
+            // Paths are written out only for an error: the master validates
+            // every genome it develops, and formatting them took most of the time.
+            let here = || format!("states[{i}]");
             match (i, state.module) {
                 (0, ModuleKind::Base) => {}
                 (0, other) => {
                     return Err(invalid(
-                        format!("{here}.module"),
+                        format!("{}.module", here()),
                         format!("the axiom must be the base, not {other}"),
                     ));
                 }
                 (_, ModuleKind::Base) => {
                     return Err(invalid(
-                        format!("{here}.module"),
+                        format!("{}.module", here()),
                         "only state 0 (the axiom) may be the base",
                     ));
                 }
@@ -287,7 +288,7 @@ impl Genome {
             let faces = state.module.female_faces();
             if state.rules.len() > faces {
                 return Err(invalid(
-                    format!("{here}.rules"),
+                    format!("{}.rules", here()),
                     format!(
                         "{} rules, but a {} has {faces} female faces",
                         state.rules.len(),
@@ -297,10 +298,10 @@ impl Genome {
             }
             let mut previous: Option<u32> = None;
             for (j, rule) in state.rules.iter().enumerate() {
-                let at = format!("{here}.rules[{j}]");
+                let at = || format!("{}.rules[{j}]", here());
                 if rule.face as usize >= faces {
                     return Err(invalid(
-                        format!("{at}.face"),
+                        format!("{}.face", at()),
                         format!(
                             "face {} does not exist: a {} has faces 0-{}",
                             rule.face,
@@ -311,7 +312,7 @@ impl Genome {
                 }
                 if previous.is_some_and(|p| p >= rule.face) {
                     return Err(invalid(
-                        format!("{at}.face"),
+                        format!("{}.face", at()),
                         format!(
                             "face {} repeats or is out of order: rules are sorted by face, one per face",
                             rule.face
@@ -321,7 +322,7 @@ impl Genome {
                 previous = Some(rule.face);
                 if rule.child as usize >= self.states.len() {
                     return Err(invalid(
-                        format!("{at}.child"),
+                        format!("{}.child", at()),
                         format!(
                             "state {} does not exist: the genome has states 0-{}",
                             rule.child,
@@ -331,13 +332,13 @@ impl Genome {
                 }
                 if rule.child == 0 {
                     return Err(invalid(
-                        format!("{at}.child"),
+                        format!("{}.child", at()),
                         "state 0 is the axiom (the base) and cannot be placed",
                     ));
                 }
                 if rule.orientation > 3 {
                     return Err(invalid(
-                        format!("{at}.orientation"),
+                        format!("{}.orientation", at()),
                         format!(
                             "orientation {} is outside 0-3 (quarter turns)",
                             rule.orientation
@@ -346,16 +347,16 @@ impl Genome {
                 }
             }
             match (state.module.has_controller(), &state.controller) {
-                (true, Some(net)) => validate_network(net, &format!("{here}.controller"))?,
+                (true, Some(net)) => check_network(net, &|| format!("{}.controller", here()))?,
                 (true, None) => {
                     return Err(invalid(
-                        format!("{here}.controller"),
+                        format!("{}.controller", here()),
                         format!("a {} state needs a controller network", state.module),
                     ));
                 }
                 (false, Some(_)) => {
                     return Err(invalid(
-                        format!("{here}.controller"),
+                        format!("{}.controller", here()),
                         format!(
                             "only servo and flower states carry a controller, not a {}",
                             state.module
@@ -372,58 +373,65 @@ impl Genome {
 fn validate_targets(
     targets: &[Target],
     interneurons: usize,
-    path: &str,
+    path: &dyn Fn() -> String,
 ) -> Result<(), GenomeError> {
     if targets.len() > MAX_TARGETS {
         return Err(invalid(
-            path,
+            path(),
             format!("{} connections, more than {MAX_TARGETS}", targets.len()),
         ));
     }
-    let mut seen = BTreeSet::new();
     for (k, t) in targets.iter().enumerate() {
         if let Target::Interneuron(j) = *t
             && j as usize >= interneurons
         {
             return Err(invalid(
-                format!("{path}[{k}]"),
+                format!("{}[{k}]", path()),
                 format!("interneuron {j} does not exist: the network has {interneurons}"),
             ));
         }
-        if !seen.insert(*t) {
-            return Err(invalid(format!("{path}[{k}]"), "the same target twice"));
+        // At most MAX_TARGETS (2) of them: a scan beats a set.
+        if targets[..k].contains(t) {
+            return Err(invalid(format!("{}[{k}]", path()), "the same target twice"));
         }
     }
     Ok(())
 }
 
-/// Checks a network's shape and parameters.
+/// Checks a network's shape and parameters; `path` names it in an error.
 pub fn validate_network(net: &Network, path: &str) -> Result<(), GenomeError> {
+    check_network(net, &|| path.to_owned())
+}
+
+/// [`validate_network`] with the path written out only for an error.
+fn check_network(net: &Network, path: &dyn Fn() -> String) -> Result<(), GenomeError> {
     let n = net.interneurons.len();
     if n > MAX_INTERNEURONS {
         return Err(invalid(
-            format!("{path}.interneurons"),
+            format!("{}.interneurons", path()),
             format!("{n} interneurons, more than {MAX_INTERNEURONS}"),
         ));
     }
-    validate_targets(&net.input_targets, n, &format!("{path}.input_targets"))?;
+    validate_targets(&net.input_targets, n, &|| {
+        format!("{}.input_targets", path())
+    })?;
     for (i, neuron) in net.interneurons.iter().enumerate() {
-        let at = format!("{path}.interneurons[{i}]");
+        let at = || format!("{}.interneurons[{i}]", path());
         for (name, value, low, high) in neuron.kind.parameters() {
             if !value.is_finite() {
                 return Err(invalid(
-                    format!("{at}.{name}"),
+                    format!("{}.{name}", at()),
                     format!("{value} is not a finite number"),
                 ));
             }
             if value < low || value > high {
                 return Err(invalid(
-                    format!("{at}.{name}"),
+                    format!("{}.{name}", at()),
                     format!("{value} is outside [{low}, {high}]"),
                 ));
             }
         }
-        validate_targets(&neuron.targets, n, &format!("{at}.targets"))?;
+        validate_targets(&neuron.targets, n, &|| format!("{}.targets", at()))?;
     }
     Ok(())
 }
