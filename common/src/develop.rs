@@ -21,7 +21,7 @@ use crate::catalogue::{Caps, JointKind, ModuleKind, Part, orientation_pose};
 use crate::environment::Environment;
 use crate::genome::{Genome, GenomeError};
 use crate::geometry::{CONTACT_TOLERANCE, Obb, Pose};
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 use std::collections::{BTreeMap, HashSet};
 
 /// Development iterations (docs/model.md §3).
@@ -32,20 +32,47 @@ struct Placed {
     obb: Obb,
     centre: Point3<f64>,
     radius: f64,
+    /// Half the box's extent along each world axis (its bounding box).
+    extent: Vector3<f64>,
 }
+
+/// How much farther apart than [`CONTACT_TOLERANCE`] two bounding boxes
+/// must be for [`Placed::overlaps`] to answer without the exact test: far
+/// above the exact test's round-off (~1e-17 m), far below any clearance.
+const SURELY_APART: f64 = 1e-9;
 
 impl Placed {
     fn new(obb: Obb) -> Self {
+        let extent = Vector3::from_fn(|k, _| {
+            let mut axis = Vector3::zeros();
+            axis[k] = 1.0;
+            obb.projected_radius(&axis)
+        });
         Placed {
             centre: obb.centre(),
             radius: obb.half_extents.norm(),
+            extent,
             obb,
         }
     }
 
+    /// [`Obb::overlaps`], after two cheap tests that can only say "apart":
+    /// bounding spheres, then bounding boxes. A world axis on which the
+    /// bounding boxes are apart is a direction along which the boxes'
+    /// penetration is below the tolerance, and the separating-axis test's
+    /// 15 axes include the direction of least penetration, so the exact test
+    /// would say "apart" too; [`SURELY_APART`] keeps round-off out of it.
+    /// Most pairs a module is tested against are flush neighbours or far.
     fn overlaps(&self, other: &Placed) -> bool {
         let reach = self.radius + other.radius - CONTACT_TOLERANCE;
-        (self.centre - other.centre).norm_squared() < reach * reach && self.obb.overlaps(&other.obb)
+        let gap = other.centre - self.centre;
+        if gap.norm_squared() >= reach * reach {
+            return false;
+        }
+        let apart = (0..3).any(|k| {
+            gap[k].abs() >= self.extent[k] + other.extent[k] - CONTACT_TOLERANCE + SURELY_APART
+        });
+        !apart && self.obb.overlaps(&other.obb)
     }
 }
 
@@ -372,6 +399,51 @@ mod tests {
 
     fn close(a: Vector3<f64>, b: Vector3<f64>) -> bool {
         (a - b).norm() < 1e-9
+    }
+
+    /// The bounding tests in front of the exact one change no answer: on
+    /// every pair of boxes of 300 random robots, and on the same pairs
+    /// nudged by up to ±2 mm and turned by up to ±3° (flush, touching and
+    /// just-overlapping pairs all among them), `Placed::overlaps` says what
+    /// the exact separating-axis test says.
+    #[test]
+    fn the_bounding_tests_agree_with_the_exact_one() {
+        use crate::genome::DEFAULT_LAYOUT;
+        use crate::variation::Variation;
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut pairs, mut overlapping) = (0u64, 0u64);
+        for _ in 0..300 {
+            let genome = Variation::default().random_genome(&DEFAULT_LAYOUT, &mut rng);
+            let plan = develop(&genome, Environment::Moving, &Caps::inventory()).unwrap();
+            let boxes: Vec<Obb> = plan.shapes.iter().map(|s| s.obb).collect();
+            for (i, a) in boxes.iter().enumerate() {
+                for b in &boxes[i + 1..] {
+                    let nudged = {
+                        let shift = Vector3::from_fn(|_, _| rng.random_range(-0.002..0.002));
+                        let axis = Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+                        let turn = rng.random_range(-3.0..3.0f64).to_radians();
+                        Obb::new(
+                            crate::geometry::pose(shift.into(), axis, turn) * b.pose,
+                            b.half_extents,
+                        )
+                    };
+                    for b in [*b, nudged] {
+                        let (pa, pb) = (Placed::new(*a), Placed::new(b));
+                        let reach = pa.radius + pb.radius - CONTACT_TOLERANCE;
+                        let exact = (pb.centre - pa.centre).norm_squared() < reach * reach
+                            && a.overlaps(&b);
+                        assert_eq!(pa.overlaps(&pb), exact, "{a:?} and {b:?}");
+                        pairs += 1;
+                        overlapping += exact as u64;
+                    }
+                }
+            }
+        }
+        assert!(
+            pairs > 100_000 && overlapping > 1_000,
+            "{pairs} pairs, {overlapping} overlapping"
+        );
     }
 
     #[test]

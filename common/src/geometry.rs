@@ -130,6 +130,11 @@ impl Obb {
         let a = self.axes();
         let b = other.axes();
         let offset = other.centre() - self.centre();
+        // `projected_radius` with each box's axes worked out once, not once
+        // per candidate axis: the same arithmetic, so the same bits.
+        let radius = |h: &Vector3<f64>, [x, y, z]: &[Vector3<f64>; 3], axis: &Vector3<f64>| {
+            h.x * x.dot(axis).abs() + h.y * y.dot(axis).abs() + h.z * z.dot(axis).abs()
+        };
         let separates = |axis: Vector3<f64>| -> bool {
             let norm = axis.norm();
             // Cross products of (nearly) parallel edges carry no new
@@ -140,7 +145,8 @@ impl Obb {
             let axis = axis / norm;
             let distance = offset.dot(&axis).abs();
             distance
-                >= self.projected_radius(&axis) + other.projected_radius(&axis) - CONTACT_TOLERANCE
+                >= radius(&self.half_extents, &a, &axis) + radius(&other.half_extents, &b, &axis)
+                    - CONTACT_TOLERANCE
         };
         for axis in a.iter().chain(b.iter()) {
             if separates(*axis) {
