@@ -37,6 +37,7 @@ use super::archive::{self, Strategy, Traits};
 use pulvinus_common::{Genome, ModuleKind, SeededRng, Variation};
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// The GA's parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -232,7 +233,9 @@ fn with_random_networks<R: rand::Rng + ?Sized>(body: &Genome, rng: &mut R) -> Ge
 pub struct Ga {
     config: GaConfig,
     state: GaState,
-    pending: Option<Vec<Candidate>>,
+    /// The batch asked and not yet told, shared with the asker (cloning its
+    /// genomes each round was a tenth of the master's main thread).
+    pending: Option<Arc<Vec<Candidate>>>,
 }
 
 impl Ga {
@@ -287,13 +290,13 @@ impl Ga {
     /// (the last one cut to the budget; the rest of a cut round first, when
     /// the budget has grown since). Empty when the budget is spent. Asking
     /// again before telling returns the same batch.
-    pub fn ask(&mut self) -> Vec<Candidate> {
+    pub fn ask(&mut self) -> Arc<Vec<Candidate>> {
         if let Some(p) = &self.pending {
-            return p.clone();
+            return Arc::clone(p);
         }
         let remaining = self.config.budget.saturating_sub(self.state.evaluations) as usize;
         if remaining == 0 {
-            return vec![];
+            return Arc::default();
         }
         let round = self.state.rounds;
         let first = self.state.evaluations;
@@ -353,7 +356,8 @@ impl Ga {
                 })
                 .collect()
         };
-        self.pending = Some(batch.clone());
+        let batch = Arc::new(batch);
+        self.pending = Some(Arc::clone(&batch));
         batch
     }
 
@@ -411,27 +415,28 @@ impl Ga {
             None => (None, true),
         };
         let mut accepted = Vec::with_capacity(batch.len());
-        for (c, &(_, fitness, traits)) in batch.into_iter().zip(results) {
-            let member = Member {
-                genome: c.genome,
+        for (c, &(_, fitness, traits)) in batch.iter().zip(results) {
+            // Only a member that enters the population takes a copy of its genome.
+            let member = || Member {
+                genome: c.genome.clone(),
                 fitness,
                 evaluation: c.id,
             };
             if let Strategy::MapElites { axes } = &self.config.strategy {
                 let cell = traits.map(|t| archive::cell(axes, &t));
-                accepted.push(cell.is_some_and(|cell| self.place(cell, member)));
+                accepted.push(cell.is_some_and(|cell| self.place(cell, fitness, member)));
                 self.state.evaluations += 1;
                 continue;
             }
             match c.origin {
                 Origin::Initial { .. } => {
-                    self.state.population.push(member);
+                    self.state.population.push(member());
                     accepted.push(true);
                 }
                 Origin::Offspring { rival, .. } => {
                     let wins = fitness >= self.state.population[rival].fitness;
                     if wins {
-                        self.state.population[rival] = member;
+                        self.state.population[rival] = member();
                     }
                     accepted.push(wins);
                 }
@@ -446,19 +451,19 @@ impl Ga {
         Ok(Folded { accepted })
     }
 
-    /// MAP-Elites: puts `member` in `cell` if the cell is empty or its
-    /// elite's fitness is no higher; whether it went in.
-    fn place(&mut self, cell: u32, member: Member) -> bool {
+    /// MAP-Elites: puts the member of `fitness` in `cell` if the cell is
+    /// empty or its elite's fitness is no higher; whether it went in.
+    fn place(&mut self, cell: u32, fitness: f64, member: impl FnOnce() -> Member) -> bool {
         let state = &mut self.state;
         match state.cells.binary_search(&cell) {
-            Ok(i) if member.fitness >= state.population[i].fitness => {
-                state.population[i] = member;
+            Ok(i) if fitness >= state.population[i].fitness => {
+                state.population[i] = member();
                 true
             }
             Ok(_) => false,
             Err(i) => {
                 state.cells.insert(i, cell);
-                state.population.insert(i, member);
+                state.population.insert(i, member());
                 true
             }
         }
@@ -550,7 +555,7 @@ mod tests {
                 assert_eq!(batch[0].genome, body, "the body's own controller first");
             }
             let mut results = vec![];
-            for c in &batch {
+            for c in batch.iter() {
                 for (mine, given) in c.genome.states.iter().zip(&body.states) {
                     assert_eq!((mine.module, &mine.rules), (given.module, &given.rules));
                 }

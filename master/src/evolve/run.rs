@@ -589,8 +589,9 @@ fn drive(
         // Written on the store's thread while the next round is evaluated.
         writer.commit(Commit {
             rows,
+            batch: Arc::clone(&batch),
             round: summary,
-            state: ga.state().clone(),
+            state: crate::store::StoredState::slim(ga.state()),
             best: best_file,
             summary: running,
         })?;
@@ -657,7 +658,8 @@ fn evaluation_row(c: &Candidate, r: &Evaluated, accepted: bool) -> Result<Evalua
         modules,
         servos,
         panels,
-        genome_json: serde_json::to_string(&c.genome)?,
+        // Written on the store's thread, from the commit's batch.
+        genome_json: String::new(),
         phenotype: r.key,
         cache_hit: r.cache_hit,
         worker: r.worker.clone(),

@@ -165,7 +165,7 @@ pub struct EvaluationRow {
 /// writes them so: the genomes are stored once, not again every round);
 /// a checkpoint migrated from schema 1 carries them.
 #[derive(Serialize, Deserialize)]
-struct StoredState {
+pub(crate) struct StoredState {
     rng: pulvinus_common::SeededRng,
     population: Vec<StoredMember>,
     evaluations: u64,
@@ -192,8 +192,9 @@ struct StoredCut {
 }
 
 impl StoredState {
-    /// `state` without its genomes.
-    fn slim(state: &GaState) -> StoredState {
+    /// `state` without its genomes (what a round's commit needs of it: the
+    /// master hands this, not the whole state, to the store's thread).
+    pub(crate) fn slim(state: &GaState) -> StoredState {
         let members = |ms: &[Member]| {
             ms.iter()
                 .map(|m| StoredMember {
@@ -581,6 +582,17 @@ impl RunStore {
         summary: &RoundSummary,
         state: &GaState,
     ) -> Result<()> {
+        self.commit_slim_round(rows, summary, &StoredState::slim(state))
+    }
+
+    /// [`commit_round`](Self::commit_round) with the GA's state already
+    /// slimmed to what is stored.
+    pub(crate) fn commit_slim_round(
+        &mut self,
+        rows: &[EvaluationRow],
+        summary: &RoundSummary,
+        state: &StoredState,
+    ) -> Result<()> {
         anyhow::ensure!(
             self.version == SCHEMA_VERSION,
             "a store of schema version {} is only read; open it with open_to_continue to migrate it",
@@ -598,7 +610,7 @@ impl RunStore {
         let genomes = packed::pack_genomes(rows.iter().map(|r| r.genome_json.as_str()));
         let traces =
             packed::pack_traces(rows.iter().map(|r| r.evaluation.movement_trace.as_slice()));
-        let checkpoint = packed::pack_text(&serde_json::to_string(&StoredState::slim(state))?);
+        let checkpoint = packed::pack_text(&serde_json::to_string(state)?);
         let tx = self.conn.transaction()?;
         {
             let mut insert = tx.prepare_cached(

@@ -8,18 +8,25 @@
 //! master waits for it before handing over the next.
 
 use super::files::{BestFile, Summary};
-use super::{EvaluationRow, RoundSummary, RunStore};
-use crate::evolve::ga::GaState;
+use super::{EvaluationRow, RoundSummary, RunStore, StoredState};
+use crate::evolve::ga::Candidate;
 use anyhow::{Result, anyhow};
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::sync::mpsc;
 use std::time::Instant;
 
 /// One round to write.
 pub struct Commit {
+    /// The rows without their genomes' JSON, which is written here, on
+    /// the store's thread, from `batch` (row i is candidate i).
     pub rows: Vec<EvaluationRow>,
+    pub batch: Arc<Vec<Candidate>>,
     pub round: RoundSummary,
-    pub state: GaState,
+    /// The GA's state after the round, without its genomes
+    /// ([`StoredState::slim`]): cloning the whole state took a tenth of
+    /// the master's main thread.
+    pub(crate) state: StoredState,
     /// The new best robot, when the round raised the best fitness.
     pub best: Option<BestFile>,
     pub summary: Summary,
@@ -42,9 +49,16 @@ impl StoreWriter {
                 .spawn(move || -> Result<f64> {
                     let mut store = store;
                     let mut busy = 0.0;
-                    for c in from_master {
+                    for mut c in from_master {
                         let started = Instant::now();
-                        store.commit_round(&c.rows, &c.round, &c.state)?;
+                        anyhow::ensure!(
+                            c.rows.len() == c.batch.len(),
+                            "a commit's rows and batch differ in length"
+                        );
+                        for (row, candidate) in c.rows.iter_mut().zip(c.batch.iter()) {
+                            row.genome_json = serde_json::to_string(&candidate.genome)?;
+                        }
+                        store.commit_slim_round(&c.rows, &c.round, &c.state)?;
                         if let Some(best) = &c.best {
                             best.write(&dir)?;
                         }
