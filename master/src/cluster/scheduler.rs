@@ -212,6 +212,12 @@ struct State {
     charged: HashMap<String, u32>,
     /// Workers that left, oldest first.
     departed: VecDeque<Departed>,
+    /// Before this time no task can be a straggler: set by a look that
+    /// found none, from the oldest lease then running (a lease given out
+    /// later is newer still). Saves looking over every task each time an
+    /// idle slot finds the queue empty, which a grid's cells, submitting
+    /// task by task to a shared pool, made once per task.
+    no_straggler_before: Option<Instant>,
 }
 
 impl State {
@@ -476,7 +482,13 @@ impl Scheduler {
                     now.saturating_duration_since(*since) >= STRAGGLER_AFTER
                 })
         };
-        let mut any_straggler = state.tasks.values().any(straggler);
+        // Whether any task is a straggler, and per kind the queued tasks and
+        // the slots: each worked out when first needed in this dispatch and
+        // kept up to date as tasks go out, not once per task handed out
+        // (with a grid's cells sharing a pool, hundreds of tasks are queued
+        // or running, and those scans under the lock held the pool back).
+        let mut any_straggler: Option<bool> = None;
+        let mut per_kind: [Option<(usize, usize)>; 2] = [None, None];
         for w in ids {
             while let Some(worker) = state.workers.get(&w) {
                 if worker.free == 0 {
@@ -491,19 +503,47 @@ impl Scheduler {
                 // holds a task for every slot of this kind.
                 let ready_task = worker.leased.len() >= worker.slots;
                 if ready_task {
-                    let slots: usize = state
-                        .workers
-                        .values()
-                        .filter(|x| x.kind == kind)
-                        .map(|x| x.slots)
-                        .sum();
-                    if state.queue.iter().filter(|t| of_kind(t)).count() <= slots {
+                    let (queued_of_kind, slots) =
+                        *per_kind[kind as usize].get_or_insert_with(|| {
+                            let slots = state
+                                .workers
+                                .values()
+                                .filter(|x| x.kind == kind)
+                                .map(|x| x.slots)
+                                .sum();
+                            (state.queue.iter().filter(|t| of_kind(t)).count(), slots)
+                        });
+                    if queued_of_kind <= slots {
                         break;
                     }
                 }
                 let next = match queued.and_then(|i| state.queue.remove(i)) {
-                    Some(t) => Some(t),
-                    None if ready_task || !any_straggler => None,
+                    Some(t) => {
+                        if let Some((queued_of_kind, _)) = &mut per_kind[kind as usize] {
+                            *queued_of_kind -= 1;
+                        }
+                        Some(t)
+                    }
+                    None if ready_task => None,
+                    None if !*any_straggler.get_or_insert_with(|| {
+                        if state.no_straggler_before.is_some_and(|t| now < t) {
+                            return false;
+                        }
+                        let any = state.tasks.values().any(straggler);
+                        state.no_straggler_before = (!any).then(|| {
+                            let oldest = state
+                                .tasks
+                                .values()
+                                .filter(|e| e.kind == WorkerKind::Simulation)
+                                .filter_map(|e| e.leases.first().map(|(_, since)| *since))
+                                .fold(now, Instant::min);
+                            oldest + STRAGGLER_AFTER
+                        });
+                        any
+                    }) =>
+                    {
+                        None
+                    }
                     None => state
                         .tasks
                         .iter()
@@ -546,6 +586,9 @@ impl Scheduler {
                     // (A straggler copy is still running elsewhere.)
                     if entry.leases.is_empty() {
                         state.queue.push_front(task_id);
+                        if let Some((queued_of_kind, _)) = &mut per_kind[kind as usize] {
+                            *queued_of_kind += 1;
+                        }
                     }
                     break;
                 }
@@ -555,7 +598,7 @@ impl Scheduler {
                 worker.leased.insert(task_id, state.sent);
                 if entry.leases.len() > 1 {
                     // A copy went out: there may be no straggler left.
-                    any_straggler = state.tasks.values().any(straggler);
+                    any_straggler = None;
                 }
             }
         }
