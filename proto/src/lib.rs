@@ -14,7 +14,7 @@ pub mod v1 {
 pub use pulvinus_common::proto::v1 as messages;
 
 /// The protocol version this build speaks.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// Largest message either side accepts, bytes. Genomes are a few KB and a
 /// full trace of a 5 s episode under 100 KB.

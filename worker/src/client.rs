@@ -539,12 +539,18 @@ async fn session(
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
     let (tx, rx) = mpsc::channel::<wire::WorkerMessage>(256);
     let send = |m: wire::worker_message::Message| wire::WorkerMessage { message: Some(m) };
+    let kind = evaluator.kind();
     tx.send(send(wire::worker_message::Message::Hello(wire::Hello {
-        kind: evaluator.kind() as i32,
+        kind: kind as i32,
         slots: options.slots,
         protocol_version: PROTOCOL_VERSION,
         token: options.token.clone(),
         name: options.name.clone(),
+        physics_fingerprint: if kind == wire::WorkerKind::Simulation {
+            crate::fingerprint::physics_fingerprint().to_vec()
+        } else {
+            vec![]
+        },
     })))
     .await?;
     let answer_within = connect_within.min(WELCOME_TIMEOUT);

@@ -6,7 +6,9 @@
 //! engine they name: by default [`articulated`], the reduced-coordinate
 //! core with MuJoCo's contacts, whose collision detection is [`collide`];
 //! or a rapier3d world built from the body plan (`world.rs`). [`mjcf`]
-//! exports a robot for the MuJoCo reference.
+//! exports a robot for the MuJoCo reference. [`fingerprint`] hashes what
+//! this build's physics computes, so that a master refuses workers of
+//! other physics.
 //!
 //! The simulator knows nothing of gRPC; [`client`] is the worker's
 //! connection loop to the master, generic over an `Evaluator`, and the
@@ -16,6 +18,7 @@ pub mod articulated;
 pub mod cli;
 pub mod client;
 pub mod collide;
+pub mod fingerprint;
 pub mod mjcf;
 pub mod settings;
 pub mod sim;

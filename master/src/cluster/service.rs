@@ -90,7 +90,8 @@ impl Master for WorkService {
 }
 
 impl WorkService {
-    /// Checks a hello (the protocol version, the token) and returns the
+    /// Checks a hello (the protocol version, the token, a simulation
+    /// worker's physics fingerprint) and returns the
     /// worker's kind; the status refuses it.
     fn admit(&self, hello: &wire::Hello) -> Result<WorkerKind, RpcStatus> {
         if hello.protocol_version != PROTOCOL_VERSION {
@@ -114,6 +115,17 @@ impl WorkService {
                 )));
             }
         };
+        // A simulation worker of other physics would change the run's
+        // results without a word (`pulvinus_worker::fingerprint`).
+        let ours = pulvinus_worker::fingerprint::physics_fingerprint();
+        if kind == WorkerKind::Simulation && hello.physics_fingerprint != ours {
+            use pulvinus_worker::fingerprint::short;
+            return Err(RpcStatus::failed_precondition(format!(
+                "this worker's physics fingerprint is {}, the master's {}: its simulator computes other bits, so it would change the run's results; run workers of the master's pulvinus build",
+                short(&hello.physics_fingerprint),
+                short(&ours)
+            )));
+        }
         Ok(kind)
     }
 }

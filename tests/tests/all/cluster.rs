@@ -276,16 +276,29 @@ fn hello(token: &str, version: u32) -> wire::WorkerMessage {
             protocol_version: version,
             token: token.into(),
             name: "test-client".into(),
+            physics_fingerprint: pulvinus_worker::fingerprint::physics_fingerprint().to_vec(),
         })),
     }
 }
 
+fn hello_with_fingerprint(fingerprint: Vec<u8>) -> wire::WorkerMessage {
+    let mut greeting = hello("sesame", pulvinus_proto::PROTOCOL_VERSION);
+    if let Some(wire::worker_message::Message::Hello(h)) = &mut greeting.message {
+        h.physics_fingerprint = fingerprint;
+    }
+    greeting
+}
+
 async fn try_join(port: u16, token: &str, version: u32) -> Result<(), tonic::Status> {
+    join_with(port, hello(token, version)).await
+}
+
+async fn join_with(port: u16, greeting: wire::WorkerMessage) -> Result<(), tonic::Status> {
     let mut client = MasterClient::connect(format!("http://127.0.0.1:{port}"))
         .await
         .unwrap();
     let (tx, rx) = tokio::sync::mpsc::channel(4);
-    tx.send(hello(token, version)).await.unwrap();
+    tx.send(greeting).await.unwrap();
     let mut inbound = client.work(ReceiverStream::new(rx)).await?.into_inner();
     inbound.message().await.map(|_| ())
 }
@@ -308,6 +321,24 @@ fn wrong_token_or_version_is_refused_and_health_is_served() {
             "{}",
             e.message()
         );
+        // A simulation worker whose physics computes other bits (another
+        // build's), or that does not say, would change the run's results.
+        for fingerprint in [vec![0u8; 32], vec![]] {
+            let e = join_with(port, hello_with_fingerprint(fingerprint.clone()))
+                .await
+                .unwrap_err();
+            assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e}");
+            let named = pulvinus_worker::fingerprint::short(&fingerprint);
+            assert!(
+                e.message()
+                    .contains(&format!("physics fingerprint is {named}"))
+                    && e.message().contains(&pulvinus_worker::fingerprint::short(
+                        &pulvinus_worker::fingerprint::physics_fingerprint()
+                    )),
+                "{}",
+                e.message()
+            );
+        }
         let channel = tonic::transport::Endpoint::from_shared(format!("http://127.0.0.1:{port}"))
             .unwrap()
             .connect()
