@@ -16,7 +16,7 @@
 //! The robots: the speed bench's evolved robot (servos, panels, leaning
 //! on the floor: contacts and rays) and a flower on the base (the wide
 //! core, petals), each for one second of the moving light on both engines,
-//! about 20 ms in all.
+//! 10–20 ms in all on a release build.
 
 use crate::{PhysicsSettings, RunOptions, run};
 use pulvinus_common::scenario::Scenario;
