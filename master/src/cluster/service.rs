@@ -117,14 +117,17 @@ impl WorkService {
         };
         // A simulation worker of other physics would change the run's
         // results without a word (`pulvinus_worker::fingerprint`).
-        let ours = pulvinus_worker::fingerprint::physics_fingerprint();
-        if kind == WorkerKind::Simulation && hello.physics_fingerprint != ours {
-            use pulvinus_worker::fingerprint::short;
-            return Err(RpcStatus::failed_precondition(format!(
-                "this worker's physics fingerprint is {}, the master's {}: its simulator computes other bits, so it would change the run's results; run workers of the master's pulvinus build",
-                short(&hello.physics_fingerprint),
-                short(&ours)
-            )));
+        // Worked out (once per process) only when a simulation worker comes.
+        if kind == WorkerKind::Simulation {
+            let ours = pulvinus_worker::fingerprint::physics_fingerprint();
+            if hello.physics_fingerprint != ours {
+                use pulvinus_worker::fingerprint::short;
+                return Err(RpcStatus::failed_precondition(format!(
+                    "this worker's physics fingerprint is {}, the master's {}: its simulator computes other bits, so it would change the run's results; run workers of the master's pulvinus build",
+                    short(&hello.physics_fingerprint),
+                    short(&ours)
+                )));
+            }
         }
         Ok(kind)
     }

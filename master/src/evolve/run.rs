@@ -547,7 +547,7 @@ fn drive(
                 best = Some((c.id, r.evaluation.fitness));
                 new_best = Some((c, r));
             }
-            rows.push(evaluation_row(c, r, *accepted)?);
+            rows.push(evaluation_row(c, r, *accepted));
         }
         let summary = round_summary(&ga, batch[0].round);
         let best_file = new_best.and_then(|(c, r)| {
@@ -641,7 +641,7 @@ fn traits(r: &Evaluated) -> Option<Traits> {
 }
 
 /// The store's row of a candidate's evaluation.
-fn evaluation_row(c: &Candidate, r: &Evaluated, accepted: bool) -> Result<EvaluationRow> {
+fn evaluation_row(c: &Candidate, r: &Evaluated, accepted: bool) -> EvaluationRow {
     let (modules, servos, panels) = r.plan.as_ref().map_or((0, 0, 0), |p| {
         (
             p.modules.len() as u32,
@@ -649,7 +649,7 @@ fn evaluation_row(c: &Candidate, r: &Evaluated, accepted: bool) -> Result<Evalua
             p.panels.len() as u32,
         )
     });
-    Ok(EvaluationRow {
+    EvaluationRow {
         id: c.id,
         round: c.round,
         origin: c.origin,
@@ -664,7 +664,7 @@ fn evaluation_row(c: &Candidate, r: &Evaluated, accepted: bool) -> Result<Evalua
         cache_hit: r.cache_hit,
         worker: r.worker.clone(),
         seconds: r.seconds,
-    })
+    }
 }
 
 /// The population's best and mean fitness after `round`.
