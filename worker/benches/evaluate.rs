@@ -22,8 +22,12 @@
 //! 5. With `--genome FILE` (a genome, or a run's best.json), the same for
 //!    that robot.
 //!
+//! 6. With `--core-only`, only the default engine's speed on the random
+//!    robots and the evolved one (a quick whole process, to compare
+//!    builds by).
+//!
 //! `cargo bench -p pulvinus-worker --bench evaluate -- [--genomes N] [--reps R]
-//! [--genome FILE] [--no-revolve2]`.
+//! [--genome FILE] [--no-revolve2] [--core-only]`.
 //! Speeds are medians of R repetitions (these machines are shared).
 
 use pulvinus_common::catalogue::Caps;
@@ -124,8 +128,40 @@ fn main() {
     let settings = PhysicsSettings::rapier();
     let scenario = Scenario::default();
     let plans = random_robots(genomes, &scenario);
+    if std::env::args().any(|a| a == "--core-only") {
+        time_core_only(&plans, &scenario, &core, reps);
+        return;
+    }
     time_random(&plans, &scenario, &core, &settings, reps);
     time_robots(&scenario, &core, &settings, reps);
+}
+
+/// `--core-only`: the default engine alone, through the simulator's `run`,
+/// on the random robots and on the evolved one (20 evaluations a
+/// repetition), medians: quick, and a whole process to compare builds by.
+fn time_core_only(plans: &[BodyPlan], scenario: &Scenario, core: &PhysicsSettings, reps: usize) {
+    let evolved = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
+        .expect("the evolved robot's genome");
+    let evolved = develop(&evolved, scenario.environment, &Caps::inventory()).expect("valid");
+    let (mut random, mut robot) = (Vec::new(), Vec::new());
+    for _ in 0..reps {
+        let start = Instant::now();
+        for plan in plans {
+            let _ = run(plan, scenario, core, RunOptions::default());
+        }
+        random.push(plans.len() as f64 / start.elapsed().as_secs_f64());
+        let start = Instant::now();
+        for _ in 0..20 {
+            let _ = run(&evolved, scenario, core, RunOptions::default());
+        }
+        robot.push(start.elapsed().as_secs_f64() / 20.0);
+    }
+    println!(
+        "the articulated core alone: {} random genomes at {:.1} evaluations/s, the evolved robot at {:.2} ms per evaluation (medians of {reps})",
+        plans.len(),
+        median(random),
+        median(robot) * 1e3
+    );
 }
 
 /// `genomes` random genomes at the paper's caps, through three rounds of
@@ -436,5 +472,15 @@ fn where_the_time_goes(parts: &[articulated::CoreTiming]) -> String {
     for (name, x) in named {
         text += &format!(" {name} {x:.1}%,");
     }
-    text + &format!(" other {:.1}%", 100.0 - listed)
+    let solves: u64 = parts.iter().map(|p| p.contact_solves).sum();
+    let swept: u64 = parts.iter().map(|p| p.swept_solves).sum();
+    text += &format!(" other {:.1}%", 100.0 - listed);
+    if solves > 0 {
+        text += &format!(
+            "; {:.0} contact solves per evaluation, {:.2}% of them left to the sweeps",
+            solves as f64 / parts.len() as f64,
+            100.0 * swept as f64 / solves as f64
+        );
+    }
+    text
 }
