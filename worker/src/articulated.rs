@@ -613,10 +613,12 @@ impl<const N: usize> Articulated<N> {
                 for j in n..N {
                     velocity[j] = 0.0;
                 }
-                velocity = system.solve(&rhs, &velocity);
                 let contact_impulse = if contacts.is_empty() {
+                    velocity = system.solve(&rhs, &velocity);
                     VecN::<N>::zeros()
                 } else {
+                    // The velocities without contacts are solved for there,
+                    // if they are needed.
                     let clock = now(self.timed);
                     let impulse = solve_contacts(
                         &mut self.rows,
@@ -880,8 +882,9 @@ impl<const N: usize> ContactRows<N> {
 /// does not settle, by projected Gauss–Seidel on the joint velocities
 /// (each row's impulse change moves them by its response) from the last
 /// substep's impulses, and returns the joint impulse the contacts apply.
-/// `rhs` is the substep's right-hand side without contacts (the system
-/// matrix times the velocities `velocity` holds on entry).
+/// `rhs` is the substep's right-hand side without contacts, and
+/// `velocity` holds the pinned joints' velocities on entry (the rest are
+/// solved for).
 ///
 /// Each row (an edge of a point's friction pyramid) is MuJoCo's soft
 /// constraint in impulse form: with the row's velocity u₀ at the
@@ -931,6 +934,7 @@ fn solve_contacts<const N: usize>(
         }
     }
     if rows.active.is_empty() {
+        *velocity = system.solve(rhs, velocity);
         return VecN::<N>::zeros();
     }
     rows.solves += 1;
@@ -938,6 +942,7 @@ fn solve_contacts<const N: usize>(
         return impulse;
     }
     rows.swept += 1;
+    *velocity = system.solve(rhs, velocity);
     for a in 0..rows.active.len() {
         let row = rows.active[a];
         let i = row.row / EDGES;
@@ -2048,7 +2053,7 @@ mod tests {
             let mut rows = ContactRows::default();
             rows.reset(points);
             let free = system.solve(&rhs, &given);
-            let mut velocity = free;
+            let mut velocity = given;
             let impulse = solve_contacts(
                 &mut rows,
                 &system,
