@@ -236,7 +236,7 @@ fn time_random(
     println!(
         "  the articulated core (the default): {core_rate:.1} evaluations/s on one core (median of {reps}; {:.2} ms each); {}",
         1000.0 / core_rate,
-        where_the_time_goes(&[whole_run])
+        where_the_time_goes(&[whole_run], plans.len())
     );
     let share = |d: Duration| 100.0 * d.as_secs_f64() / timing.total.as_secs_f64();
     println!(
@@ -438,7 +438,7 @@ fn time_core(
         bare * 1e6 / steps,
         whole / bare
     );
-    println!("  {}", where_the_time_goes(&parts));
+    println!("  {}", where_the_time_goes(&parts, parts.len()));
 }
 
 /// "median (min–max) of N": a ratio's spread over its pairs.
@@ -452,8 +452,9 @@ fn spread(ratios: &[f64]) -> String {
     )
 }
 
-/// The parts of timed core episodes as shares of their total (medians).
-fn where_the_time_goes(parts: &[articulated::CoreTiming]) -> String {
+/// The parts of timed core episodes as shares of their total (medians),
+/// and the contact solves of their `evaluations` evaluations.
+fn where_the_time_goes(parts: &[articulated::CoreTiming], evaluations: usize) -> String {
     let part = |f: fn(&articulated::CoreTiming) -> Duration| {
         median(parts.iter().map(|p| f(p).as_secs_f64()).collect())
     };
@@ -478,7 +479,7 @@ fn where_the_time_goes(parts: &[articulated::CoreTiming]) -> String {
     if solves > 0 {
         text += &format!(
             "; {:.0} contact solves per evaluation, {:.2}% of them left to the sweeps",
-            solves as f64 / parts.len() as f64,
+            solves as f64 / evaluations as f64,
             100.0 * swept as f64 / solves as f64
         );
     }
