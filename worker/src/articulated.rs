@@ -1873,29 +1873,39 @@ mod tests {
         assert!(broken.contains("overloaded"), "{broken}");
     }
 
+    /// A random tree of 1 to 8 joints and a symmetric positive definite
+    /// matrix with its sparsity: a = Lᵀ·D·L, L unit lower-triangular on the
+    /// tree's ancestors (entries within ±`coupling`), D's pivots drawn from
+    /// `pivots`.
+    fn random_tree(
+        rng: &mut rand::rngs::StdRng,
+        coupling: f64,
+        pivots: std::ops::Range<f64>,
+    ) -> (usize, [Option<usize>; MAX_JOINTS], Mat8) {
+        let n = rng.random_range(1..=MAX_JOINTS);
+        let mut parent = [None; MAX_JOINTS];
+        for (j, p) in parent.iter_mut().enumerate().take(n).skip(1) {
+            *p = rng.random_bool(0.8).then(|| rng.random_range(0..j));
+        }
+        let mut l = Mat8::identity();
+        for i in 0..n {
+            let mut j = parent[i];
+            while let Some(p) = j {
+                l[(i, p)] = rng.random_range(-coupling..coupling);
+                j = parent[p];
+            }
+        }
+        let d = Mat8::from_diagonal(&Vec8::from_fn(|_, _| rng.random_range(pivots.clone())));
+        (n, parent, l.transpose() * d * l)
+    }
+
     /// The tree factorisation solves what nalgebra's dense Cholesky solves,
     /// pinned joints and all, on random trees with tree-sparse SPD matrices.
     #[test]
     fn the_tree_factorisation_matches_a_dense_solve() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(6);
         for case in 0..500 {
-            let n = rng.random_range(1..=MAX_JOINTS);
-            let mut parent = [None; MAX_JOINTS];
-            for (j, p) in parent.iter_mut().enumerate().take(n).skip(1) {
-                *p = rng.random_bool(0.8).then(|| rng.random_range(0..j));
-            }
-            // a = Lᵀ·D·L with L unit lower-triangular on the tree's
-            // ancestors: symmetric positive definite with its sparsity.
-            let mut l = Mat8::identity();
-            for i in 0..n {
-                let mut j = parent[i];
-                while let Some(p) = j {
-                    l[(i, p)] = rng.random_range(-2.0..2.0);
-                    j = parent[p];
-                }
-            }
-            let d = Mat8::from_diagonal(&Vec8::from_fn(|_, _| rng.random_range(0.01..3.0)));
-            let a = l.transpose() * d * l;
+            let (n, parent, a) = random_tree(&mut rng, 2.0, 0.01..3.0);
             let mut kinds = Kinds {
                 tracking: [false; MAX_JOINTS],
                 pinned: [true; MAX_JOINTS],
@@ -1953,27 +1963,7 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
         let (mut exact, mut touching, mut off_path) = (0, 0, 0);
         for case in 0..2000 {
-            let n = rng.random_range(1..=MAX_JOINTS);
-            let mut parent = [None; MAX_JOINTS];
-            for (j, p) in parent.iter_mut().enumerate().take(n).skip(1) {
-                *p = rng.random_bool(0.8).then(|| rng.random_range(0..j));
-            }
-            let mut l = Mat8::identity();
-            for i in 0..n {
-                let mut j = parent[i];
-                while let Some(p) = j {
-                    l[(i, p)] = rng.random_range(-1.0..1.0);
-                    j = parent[p];
-                }
-            }
-            let d = Mat8::from_diagonal(&Vec8::from_fn(|i, _| {
-                if i < n {
-                    rng.random_range(1e-4..1e-2)
-                } else {
-                    1.0
-                }
-            }));
-            let a = l.transpose() * d * l;
+            let (n, parent, a) = random_tree(&mut rng, 1.0, 1e-4..1e-2);
             let mut kinds = Kinds {
                 tracking: [false; MAX_JOINTS],
                 pinned: [true; MAX_JOINTS],
