@@ -1071,8 +1071,8 @@ fn solve_in_joint_space<const N: usize>(
         }
         let parent = if on_paths { &system.parent } else { &chain };
         // The factors are kept while the same rows push and their springs
-        // 1/R stay within `SPRING_DRIFT` of those factored; the difference
-        // is then made up by refinement (below).
+        // 1/R stay within `SPRING_DRIFT` of those factored; the solve then
+        // keeps the factored springs (right-hand side and impulses alike).
         let drifted = || {
             rows.springs_for != rows.pushed
                 || active
