@@ -140,9 +140,7 @@ fn main() {
 /// on the random robots and on the evolved one (20 evaluations a
 /// repetition), medians: quick, and a whole process to compare builds by.
 fn time_core_only(plans: &[BodyPlan], scenario: &Scenario, core: &PhysicsSettings, reps: usize) {
-    let evolved = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
-        .expect("the evolved robot's genome");
-    let evolved = develop(&evolved, scenario.environment, &Caps::inventory()).expect("valid");
+    let evolved = evolved_robot(scenario);
     let (mut random, mut robot) = (Vec::new(), Vec::new());
     for _ in 0..reps {
         let start = Instant::now();
@@ -162,6 +160,13 @@ fn time_core_only(plans: &[BodyPlan], scenario: &Scenario, core: &PhysicsSetting
         median(random),
         median(robot) * 1e3
     );
+}
+
+/// The evolved robot's body plan ([`EVOLVED_ROBOT`]).
+fn evolved_robot(scenario: &Scenario) -> BodyPlan {
+    let genome = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
+        .expect("the evolved robot's genome");
+    develop(&genome, scenario.environment, &Caps::inventory()).expect("valid")
 }
 
 /// `genomes` random genomes at the paper's caps, through three rounds of
@@ -283,9 +288,7 @@ fn time_robots(
     time_core(&robot, scenario, core, reps, revolve2, settings);
     // The fixed robot never touches anything; evolved ones lean on the
     // floor, and contacts cost.
-    let evolved = Genome::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(EVOLVED_ROBOT))
-        .expect("the evolved robot's genome");
-    let plan = develop(&evolved, scenario.environment, &caps).expect("valid");
+    let plan = evolved_robot(scenario);
     time_robot(
         &format!("evolved {}-module robot", plan.modules.len()),
         &plan,

@@ -782,14 +782,15 @@ struct ContactRows<const N: usize> {
     pushing: Vec<bool>,
     /// Whether point i's rows are worked out this step.
     shaped: Vec<bool>,
-    /// The system matrix with the pushing rows' springs added, factored,
-    /// and the rows (in `jacobian`) it was made with: held while they push
-    /// and the system matrix stays (the rows and their regulariser are
-    /// held over the step's substeps).
+    /// The system matrix with the pushing rows' springs added, factored:
+    /// kept while they push, their springs stay near those factored and
+    /// the system matrix stays (the rows are held over the step's
+    /// substeps).
     springs: Option<Reduced<N>>,
-    springs_for: Vec<usize>,
-    /// The springs 1/R of those rows in the factored matrix.
-    springs_gain: Vec<f64>,
+    /// The rows `springs` was made with (indices in `jacobian`) and their
+    /// springs 1/R in it.
+    springs_of: Vec<(usize, f64)>,
+    /// The pushing rows of the current guess (positions in `active`).
     pushed: Vec<usize>,
     /// Contact solves made, and those left to the sweeps.
     solves: u64,
@@ -1057,38 +1058,37 @@ fn solve_in_joint_space<const N: usize>(
     // of no sparsity is factored whole.
     let chain: [Option<usize>; N] = std::array::from_fn(|i| i.checked_sub(1));
     for _ in 0..ACTIVE_SET_TRIES {
-        let mut on_paths = true;
-        rows.pushed.clear();
-        for (a, row) in active.iter().enumerate() {
-            if !pushing[a] {
-                continue;
-            }
-            if row.regulariser <= 0.0 {
-                return None;
-            }
-            on_paths &= rows.on_a_path[row.row / EDGES];
-            rows.pushed.push(row.row);
+        // The pushing rows, as positions in `active`.
+        let pushed = &mut rows.pushed;
+        pushed.clear();
+        pushed.extend((0..active.len()).filter(|&a| pushing[a]));
+        if pushed.iter().any(|&a| active[a].regulariser <= 0.0) {
+            return None;
         }
-        let parent = if on_paths { &system.parent } else { &chain };
         // The factors are kept while the same rows push and their springs
         // 1/R stay within `SPRING_DRIFT` of those factored; the solve then
         // keeps the factored springs (right-hand side and impulses alike).
-        let drifted = || {
-            rows.springs_for != rows.pushed
-                || active
-                    .iter()
-                    .zip(pushing.iter())
-                    .filter(|(_, p)| **p)
-                    .zip(&rows.springs_gain)
-                    .any(|((row, _), &g)| (1.0 / row.regulariser - g).abs() > SPRING_DRIFT * g)
-        };
-        if rows.springs.is_none() || drifted() {
+        let kept = rows.springs.is_some()
+            && rows.springs_of.len() == pushed.len()
+            && rows
+                .springs_of
+                .iter()
+                .zip(pushed.iter())
+                .all(|(&(r, g), &a)| {
+                    let row = &active[a];
+                    r == row.row && (1.0 / row.regulariser - g).abs() <= SPRING_DRIFT * g
+                });
+        if !kept {
+            let on_paths = pushed
+                .iter()
+                .all(|&a| rows.on_a_path[active[a].row / EDGES]);
+            let parent = if on_paths { &system.parent } else { &chain };
             let mut matrix = system.a;
-            for (a, row) in active.iter().enumerate() {
-                if !pushing[a] {
-                    continue;
-                }
+            rows.springs_of.clear();
+            for &a in pushed.iter() {
+                let row = &active[a];
                 let (j, g) = (&jacobian[row.row], 1.0 / row.regulariser);
+                rows.springs_of.push((row.row, g));
                 for i in 0..n {
                     if j[i] == 0.0 {
                         continue;
@@ -1105,15 +1105,6 @@ fn solve_in_joint_space<const N: usize>(
                 }
             }
             rows.springs = Some(Reduced::new(&matrix, system.kinds, n, parent));
-            rows.springs_for.clone_from(&rows.pushed);
-            rows.springs_gain.clear();
-            rows.springs_gain.extend(
-                active
-                    .iter()
-                    .zip(pushing.iter())
-                    .filter(|(_, p)| **p)
-                    .map(|(row, _)| 1.0 / row.regulariser),
-            );
         }
         let springs = rows.springs.as_ref().expect("just made");
         if !springs.positive {
@@ -1121,13 +1112,8 @@ fn solve_in_joint_space<const N: usize>(
         }
         // The pushing rows' springs as factored.
         let mut right = *rhs;
-        for ((row, _), &g) in active
-            .iter()
-            .zip(pushing.iter())
-            .filter(|(_, p)| **p)
-            .zip(&rows.springs_gain)
-        {
-            right += jacobian[row.row] * (row.target * g);
+        for (&a, &(_, g)) in pushed.iter().zip(&rows.springs_of) {
+            right += jacobian[active[a].row] * (active[a].target * g);
         }
         let solved = springs.solve(&right, velocity);
         let mut changed = false;
@@ -1144,17 +1130,14 @@ fn solve_in_joint_space<const N: usize>(
         if changed {
             continue;
         }
+        for row in active.iter() {
+            contacts[row.row / EDGES].impulse[row.row % EDGES] = 0.0;
+        }
         let mut impulse = VecN::<N>::zeros();
-        let mut gains = rows.springs_gain.iter();
-        for (a, row) in active.iter().enumerate() {
-            let lambda = if pushing[a] {
-                let g = gains.next().expect("a spring per pushing row");
-                (row.target - dot(&jacobian[row.row], &solved)) * g
-            } else {
-                0.0
-            };
-            contacts[row.row / EDGES].impulse[row.row % EDGES] = lambda;
-            impulse += jacobian[row.row] * lambda;
+        for (&a, &(r, g)) in pushed.iter().zip(&rows.springs_of) {
+            let lambda = (active[a].target - dot(&jacobian[r], &solved)) * g;
+            contacts[r / EDGES].impulse[r % EDGES] = lambda;
+            impulse += jacobian[r] * lambda;
         }
         *velocity = solved;
         return Some(impulse);
@@ -1913,20 +1896,8 @@ mod tests {
             for p in kinds.pinned.iter_mut().take(n) {
                 *p = rng.random_bool(0.25);
             }
-            let rhs = Vec8::from_fn(|i, _| {
-                if i < n {
-                    rng.random_range(-1.0..1.0)
-                } else {
-                    0.0
-                }
-            });
-            let given = Vec8::from_fn(|i, _| {
-                if i < n && kinds.pinned[i] {
-                    rng.random_range(-1.0..1.0)
-                } else {
-                    0.0
-                }
-            });
+            let rhs = random_joints(&mut rng, n, -1.0..1.0, |_| true);
+            let given = random_joints(&mut rng, n, -1.0..1.0, |i| kinds.pinned[i]);
             let ours = Reduced::new(&a, kinds, n, &parent).solve(&rhs, &given);
             // The same system, dense: the free joints' rows with the pinned
             // velocities moved to the right.
@@ -1952,16 +1923,37 @@ mod tests {
         }
     }
 
+    /// A joint-space vector with random entries from `range` where `pick`
+    /// says, among the first `n`, and 0 elsewhere.
+    fn random_joints(
+        rng: &mut rand::rngs::StdRng,
+        n: usize,
+        range: std::ops::Range<f64>,
+        pick: impl Fn(usize) -> bool,
+    ) -> Vec8 {
+        Vec8::from_fn(|i, _| {
+            if i < n && pick(i) {
+                rng.random_range(range.clone())
+            } else {
+                0.0
+            }
+        })
+    }
+
     /// The joint-space contact solve's impulses are the soft rows'
     /// complementarity solution (λ ≥ 0, J·q̇ + R·λ ≥ target, the two
     /// complementary, q̇ = A⁻¹·(rhs + Jᵀ·λ)), on random trees with pinned
     /// joints and random contact points, those that move joints off one
     /// path from the root (between branches) included; and it is the
-    /// solve taken in most cases, the sweeps left the rest.
+    /// solve taken in most cases, the sweeps left the rest. Each case
+    /// solves two substeps, the second with the points moved on and a new
+    /// start, so that it also solves with the factors kept from the first:
+    /// there R is the factored spring's, within `SPRING_DRIFT` of the row's
+    /// own.
     #[test]
     fn the_joint_space_contact_solve_meets_the_complementarity_conditions() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-        let (mut exact, mut touching, mut off_path) = (0, 0, 0);
+        let (mut exact, mut touching, mut off_path, mut kept) = (0, 0, 0, 0);
         for case in 0..2000 {
             let (n, parent, a) = random_tree(&mut rng, 1.0, 1e-4..1e-2);
             let mut kinds = Kinds {
@@ -1972,27 +1964,6 @@ mod tests {
                 *p = rng.random_bool(0.15);
             }
             let system = Reduced::new(&a, kinds, n, &parent);
-            let rhs = Vec8::from_fn(|i, _| {
-                if i < n {
-                    rng.random_range(-1e-3..1e-3)
-                } else {
-                    0.0
-                }
-            });
-            let given = Vec8::from_fn(|i, _| {
-                if i < n && kinds.pinned[i] {
-                    rng.random_range(-1.0..1.0)
-                } else {
-                    0.0
-                }
-            });
-            let start = Vec8::from_fn(|i, _| {
-                if i < n {
-                    rng.random_range(-1.0..1.0)
-                } else {
-                    0.0
-                }
-            });
             // A point moves the joints above one segment, or above two
             // (a point between two segments).
             let above = |j: usize| {
@@ -2014,15 +1985,7 @@ mod tests {
                             on[j] |= other[j];
                         }
                     }
-                    let mut row = || {
-                        Vec8::from_fn(|i, _| {
-                            if on[i] {
-                                rng.random_range(-0.2..0.2)
-                            } else {
-                                0.0
-                            }
-                        })
-                    };
+                    let mut row = || random_joints(&mut rng, n, -0.2..0.2, |i| on[i]);
                     let (normal, tangent) = (row(), [row(), row()]);
                     Contact {
                         normal,
@@ -2042,49 +2005,72 @@ mod tests {
                 .collect();
             let mut rows = ContactRows::default();
             rows.reset(points);
-            let free = system.solve(&rhs, &given);
-            let mut velocity = given;
-            let impulse = solve_contacts(
-                &mut rows,
-                &system,
-                &rhs,
-                1e-3,
-                &start,
-                &mut velocity,
-                &mut contacts,
-                0.5,
-            );
-            if rows.active.is_empty() {
-                assert_eq!(velocity, free, "case {case}: nothing touches");
-                continue;
-            }
-            touching += 1;
-            off_path += usize::from(rows.on_a_path.iter().any(|&on| !on));
-            if rows.swept > 0 {
-                continue;
-            }
-            exact += 1;
-            let mut joint_impulse = Vec8::zeros();
-            for row in &rows.active {
-                let lambda = contacts[row.row / EDGES].impulse[row.row % EDGES];
-                let j = &rows.jacobian[row.row];
-                joint_impulse += j * lambda;
-                let slack = j.dot(&velocity) + row.regulariser * lambda - row.target;
-                let scale = row.target.abs().max(1e-6);
-                assert!(lambda >= 0.0, "case {case}: λ {lambda}");
-                assert!(slack >= -1e-9 * scale, "case {case}: slack {slack}");
-                assert!(
-                    (lambda * slack).abs() <= 1e-9 * scale * lambda.max(1e-6),
-                    "case {case}: λ {lambda}, slack {slack}"
+            let h = 1e-3;
+            for substep in 0..2 {
+                let rhs = random_joints(&mut rng, n, -1e-3..1e-3, |_| true);
+                let given = random_joints(&mut rng, n, -1.0..1.0, |i| kinds.pinned[i]);
+                let start = random_joints(&mut rng, n, -1.0..1.0, |_| true);
+                let free = system.solve(&rhs, &given);
+                let mut velocity = given;
+                let swept = rows.swept;
+                let impulse = solve_contacts(
+                    &mut rows,
+                    &system,
+                    &rhs,
+                    h,
+                    &start,
+                    &mut velocity,
+                    &mut contacts,
+                    0.5,
                 );
+                let label = format!("case {case}, substep {substep}");
+                if rows.active.is_empty() {
+                    assert_eq!(velocity, free, "{label}: nothing touches");
+                    break;
+                }
+                touching += 1;
+                off_path += usize::from(rows.on_a_path.iter().any(|&on| !on));
+                if rows.swept > swept {
+                    continue;
+                }
+                exact += 1;
+                let mut joint_impulse = Vec8::zeros();
+                for row in &rows.active {
+                    let lambda = contacts[row.row / EDGES].impulse[row.row % EDGES];
+                    let j = &rows.jacobian[row.row];
+                    joint_impulse += j * lambda;
+                    // A pushing row's R is the spring it was solved with.
+                    let regulariser = rows
+                        .springs_of
+                        .iter()
+                        .find(|&&(r, _)| r == row.row)
+                        .map_or(row.regulariser, |&(_, g)| 1.0 / g);
+                    if lambda > 0.0 {
+                        let drift = (regulariser / row.regulariser - 1.0).abs();
+                        assert!(drift <= 1.1 * SPRING_DRIFT, "{label}: R drifted {drift}");
+                        kept += usize::from(regulariser != row.regulariser);
+                    }
+                    let slack = j.dot(&velocity) + regulariser * lambda - row.target;
+                    let scale = row.target.abs().max(1e-6);
+                    assert!(lambda >= 0.0, "{label}: λ {lambda}");
+                    assert!(slack >= -1e-9 * scale, "{label}: slack {slack}");
+                    assert!(
+                        (lambda * slack).abs() <= 1e-9 * scale * lambda.max(1e-6),
+                        "{label}: λ {lambda}, slack {slack}"
+                    );
+                }
+                assert!((joint_impulse - impulse).amax() <= 1e-12, "{label}");
+                let expected = system.solve(&(rhs + joint_impulse), &given);
+                let scale = expected.amax().max(1.0);
+                assert!(
+                    (velocity - expected).amax() <= 1e-9 * scale,
+                    "{label}: {velocity} vs {expected}"
+                );
+                // The points move on by the substep's velocities.
+                for c in contacts.iter_mut() {
+                    c.gap += h * c.normal.dot(&velocity);
+                }
             }
-            assert!((joint_impulse - impulse).amax() <= 1e-12, "case {case}");
-            let expected = system.solve(&(rhs + joint_impulse), &given);
-            let scale = expected.amax().max(1.0);
-            assert!(
-                (velocity - expected).amax() <= 1e-9 * scale,
-                "case {case}: {velocity} vs {expected}"
-            );
         }
         // (These first guesses are random impulses; in episodes, where
         // they are the last substep's, the sweeps take about 1 solve in
@@ -2097,6 +2083,9 @@ mod tests {
             off_path >= touching / 10,
             "{off_path} of {touching} off one path"
         );
-        eprintln!("{exact} of {touching} solved exactly, {off_path} off one path");
+        assert!(kept >= 100, "{kept} rows solved with kept factors");
+        eprintln!(
+            "{exact} of {touching} solved exactly, {off_path} off one path, {kept} pushing rows on kept factors"
+        );
     }
 }
