@@ -70,7 +70,7 @@ cleanup() {
         podman logs "$master" 2>&1 | tail -25 || true
         for w in 1 2 3; do
             say "worker $w's last lines:"
-            podman logs "${project}_worker_$w" 2>&1 | grep -v 'level=error' | tail -5 || true
+            podman logs "${project}_worker_$w" 2>&1 | grep -v "level=error" | tail -40 || true
         done
     fi
     down

@@ -294,6 +294,15 @@ impl ConnectArgs {
 const KEEPALIVE_INTERVAL: Duration = Duration::from_secs(10);
 const KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// How long one dial may take, the name lookup included. tonic's connect
+/// timeout covers only the TCP handshake: a lookup whose query was lost
+/// (a compose network's DNS reloading as the master's container restarts)
+/// waits out the resolver's own retries, 40 s in a podman network, while
+/// the master is back within a second. The lookup cannot be cancelled (it
+/// is getaddrinfo on a blocking thread), but the next try starts a fresh
+/// one.
+const DIAL_TIMEOUT: Duration = Duration::from_secs(5);
+
 /// How long a master may take to answer the hello: a live one answers at
 /// once, and one that accepted the connection as it went down never will
 /// (the worker then tries again, within its retry period).
@@ -513,7 +522,7 @@ async fn session(
                 options.master
             )
         })?
-        .connect_timeout(Duration::from_secs(5).min(connect_within))
+        .connect_timeout(DIAL_TIMEOUT.min(connect_within))
         // A master whose host vanished (a restarted container's old
         // address, a cut link) sends no reset: HTTP/2 pings notice it.
         .http2_keep_alive_interval(KEEPALIVE_INTERVAL)
@@ -530,9 +539,15 @@ async fn session(
         }
         endpoint = endpoint.tls_config(tls).context("configuring TLS")?;
     }
-    let channel = endpoint
-        .connect()
+    let dial_within = DIAL_TIMEOUT.min(connect_within);
+    let channel = tokio::time::timeout(dial_within, endpoint.connect())
         .await
+        .map_err(|_| {
+            anyhow!(
+                "connecting to {} took over {dial_within:?} (looking up its name included)",
+                options.master
+            )
+        })?
         .with_context(|| format!("connecting to {}", options.master))?;
     let mut client = MasterClient::new(channel)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)

@@ -12,7 +12,7 @@
 
 use pulvinus_tests::deterministic_rows as rows;
 use pulvinus_tests::{Log, binary, committed, master, run_ok, wait_for_line};
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -48,25 +48,29 @@ fn ip(args: &[&str]) {
     );
 }
 
-/// The namespaces and links of one test, removed on drop.
+/// The namespaces and links of one test, removed on drop, with any
+/// per-namespace /etc files (`ip netns exec` mounts /etc/netns/NS/F over
+/// /etc/F).
 struct Network {
     master: String,
     hosts: Vec<String>,
 }
 
 impl Network {
-    fn new(hosts: usize) -> Network {
+    /// A master namespace and `hosts` host namespaces, named after the
+    /// test (`tag`, a letter: tests run at once) and the process.
+    fn new(tag: char, hosts: usize) -> Network {
         let id = std::process::id() % 100_000;
         let net = Network {
-            master: format!("pvm{id}"),
-            hosts: (1..=hosts).map(|k| format!("pvh{k}-{id}")).collect(),
+            master: format!("pvm{tag}{id}"),
+            hosts: (1..=hosts).map(|k| format!("pvh{tag}{k}-{id}")).collect(),
         };
         ip(&["netns", "add", &net.master]);
         ip(&["-n", &net.master, "link", "set", "lo", "up"]);
         for (k, host) in net.hosts.iter().enumerate().map(|(k, h)| (k + 1, h)) {
             ip(&["netns", "add", host]);
             ip(&["-n", host, "link", "set", "lo", "up"]);
-            let (m_end, h_end) = (net.master_end(k), format!("pvh{k}-{id}e"));
+            let (m_end, h_end) = (net.master_end(k), format!("pvh{tag}{k}-{id}e"));
             ip(&[
                 "link",
                 "add",
@@ -122,6 +126,13 @@ impl Network {
         ]);
     }
 
+    /// Writes namespace `ns`'s own /etc/`file`, seen by what it runs.
+    fn etc(ns: &str, file: &str, text: &str) {
+        let dir = Path::new("/etc/netns").join(ns);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join(file), text).unwrap();
+    }
+
     /// A command run in namespace `ns`.
     fn command(ns: &str, program: &Path) -> Command {
         let mut c = Command::new("ip");
@@ -136,6 +147,7 @@ impl Drop for Network {
         // killed by the test before.
         for ns in self.hosts.iter().chain([&self.master]) {
             let _ = Command::new("ip").args(["netns", "del", ns]).status();
+            let _ = std::fs::remove_dir_all(Path::new("/etc/netns").join(ns));
         }
     }
 }
@@ -200,7 +212,7 @@ fn a_cluster_of_hosts_survives_a_cut_link() {
             .arg(&whole),
     );
 
-    let net = Network::new(3);
+    let net = Network::new('c', 3);
     let key = rcgen::generate_simple_self_signed(vec!["master.test".to_string()]).unwrap();
     let (cert, private) = (dir.path().join("cert.pem"), dir.path().join("key.pem"));
     std::fs::write(&cert, key.cert.pem()).unwrap();
@@ -309,4 +321,106 @@ fn a_cluster_of_hosts_survives_a_cut_link() {
         csv.lines().count() - 1
     );
     drop(workers);
+}
+
+/// A name server that takes queries and never answers, as one whose
+/// queries are lost: it prints a line once it listens.
+const SILENT_NAME_SERVER: &str = "import socket, sys, time
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(('0.0.0.0', 53))
+print('listening', flush=True)
+while True:
+    s.recvfrom(512)
+";
+
+/// A worker whose first lookup of the master's name hangs (its query lost,
+/// as in a compose network whose name server reloads while the master's
+/// container restarts) gives up on that dial and dials again, finding the
+/// master at once, instead of waiting out the resolver (30 s here, 40 s in
+/// podman's network: a short resumed run was over before such a worker
+/// came back).
+#[test]
+#[ignore = "needs root for network namespaces: deploy/ci/test.sh runs it"]
+fn a_worker_whose_name_lookup_hangs_dials_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let net = Network::new('d', 1);
+    let host = &net.hosts[0];
+    let mut silent = Command::new("ip");
+    silent
+        .args(["netns", "exec", &net.master, "python3", "-c"])
+        .arg(SILENT_NAME_SERVER)
+        .stdout(Stdio::piped());
+    let mut silent = Reaped(silent.spawn().expect("python3 for the silent name server"));
+    let mut listening = String::new();
+    BufReader::new(silent.0.stdout.take().unwrap())
+        .read_line(&mut listening)
+        .unwrap();
+    assert_eq!(listening.trim(), "listening", "the silent name server");
+    // The host asks only the silent server, and waits for it as long as
+    // glibc allows; its hosts file does not name the master yet.
+    Network::etc(
+        host,
+        "resolv.conf",
+        &format!("nameserver {SUBNET}.1.1\noptions timeout:30 attempts:1\n"),
+    );
+    Network::etc(host, "hosts", "127.0.0.1 localhost\n");
+
+    let mut cmd = Network::command(&net.master, &binary("master"));
+    cmd.args(["run", "--evaluations", "920", "--seed", "1"])
+        .args([
+            "--workers",
+            "0",
+            "--listen",
+            "0.0.0.0:50051",
+            "--token",
+            "t0ken",
+        ])
+        .arg("--out")
+        .arg(dir.path().join("run"));
+    let (_master, master_log) = logged(cmd);
+    assert!(
+        wait_for_line(&master_log, Duration::from_secs(60), |l| l
+            .contains("listening for remote workers")),
+        "the master did not listen: {:?}",
+        master_log.lock().unwrap()
+    );
+    let mut cmd = Network::command(host, &binary("worker"));
+    cmd.args(["--master", "http://pulvinus-master.test:50051"])
+        .args([
+            "--token",
+            "t0ken",
+            "--name",
+            "host1",
+            "--retry-seconds",
+            "120",
+        ]);
+    let started = Instant::now();
+    let (_worker, worker_log) = logged(cmd);
+    // The first lookup is under way, at the silent server; the name is
+    // then made known (in place: the file is mounted in the namespace).
+    std::thread::sleep(Duration::from_secs(1));
+    std::fs::OpenOptions::new()
+        .append(true)
+        .open(Path::new("/etc/netns").join(host).join("hosts"))
+        .unwrap()
+        .write_all(format!("{SUBNET}.1.1 pulvinus-master.test\n").as_bytes())
+        .unwrap();
+    assert!(
+        wait_for_line(&master_log, Duration::from_secs(20), |l| l
+            .contains("worker joined")
+            && l.contains("worker=\"host1\"")),
+        "the worker did not join within 20 s of its hanging lookup; its log: {:?}",
+        worker_log.lock().unwrap()
+    );
+    let joined_after = started.elapsed();
+    assert!(
+        worker_log
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|l| l.contains("looking up its name included")),
+        "the worker joined without its first dial giving up: {:?}",
+        worker_log.lock().unwrap()
+    );
+    eprintln!("the worker gave up its hanging lookup and joined after {joined_after:.1?}");
 }
