@@ -20,9 +20,19 @@ use std::io::{Read, Write};
 /// genome file).
 const MAX_GENOME_BYTES: u64 = 1 << 20;
 
-fn deflate(bytes: &[u8]) -> Vec<u8> {
-    // Level 6 (zlib's default): level 9 saves ~2 % more for ~2× the time.
-    let mut encoder = ZlibEncoder::new(Vec::with_capacity(bytes.len() / 3), Compression::new(6));
+/// zlib's default level, for the traces and texts: level 9 saves ~2 % more
+/// for ~2× the time.
+const LEVEL: u32 = 6;
+
+/// The genomes' level: deflating them was half the store thread's time at
+/// level 6 (the thread that keeps up with the master's rounds), and level 3
+/// does it in about half the time, for about a third more bytes (~40 bytes
+/// an evaluation; docs/data.md).
+const GENOME_LEVEL: u32 = 3;
+
+fn deflate(bytes: &[u8], level: u32) -> Vec<u8> {
+    let mut encoder =
+        ZlibEncoder::new(Vec::with_capacity(bytes.len() / 3), Compression::new(level));
     encoder.write_all(bytes).expect("writing to memory");
     encoder.finish().expect("writing to memory")
 }
@@ -54,7 +64,7 @@ pub fn pack_genomes<'a>(genomes: impl IntoIterator<Item = &'a str>) -> Vec<u8> {
         }
         text.push_str(g);
     }
-    deflate(text.as_bytes())
+    deflate(text.as_bytes(), GENOME_LEVEL)
 }
 
 /// Unpacks a batch of `count` genomes.
@@ -81,7 +91,7 @@ pub fn pack_traces<'a>(traces: impl IntoIterator<Item = &'a [f64]>) -> Vec<u8> {
         .flatten()
         .flat_map(|x| x.to_le_bytes())
         .collect();
-    deflate(&bytes)
+    deflate(&bytes, LEVEL)
 }
 
 /// Unpacks a batch's traces, `steps[i]` values for its i-th evaluation.
@@ -104,7 +114,7 @@ pub fn unpack_traces(bytes: &[u8], steps: &[usize]) -> Result<Vec<Vec<f64>>> {
 
 /// Packs a checkpoint's JSON.
 pub fn pack_text(text: &str) -> Vec<u8> {
-    deflate(text.as_bytes())
+    deflate(text.as_bytes(), LEVEL)
 }
 
 /// Unpacks a checkpoint's JSON (at most 1 GiB: a population of 100 000
@@ -150,7 +160,7 @@ mod tests {
             .to_string();
         assert!(e.contains("damaged"), "{e}");
         // A stream that unpacks to far more than its rows allow.
-        let bomb = deflate(&vec![0u8; 1 << 20]);
+        let bomb = deflate(&vec![0u8; 1 << 20], LEVEL);
         let e = unpack_traces(&bomb, &[10]).unwrap_err().to_string();
         assert!(e.contains("more than 80 bytes"), "{e}");
     }
