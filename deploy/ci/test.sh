@@ -12,7 +12,8 @@ cd "$(dirname "$0")/../.."
 deploy/ci/install-test-deps.sh
 cargo test --workspace "$@"
 # The tests that need root: a cluster of hosts in network namespaces.
-cargo test -p pulvinus-tests --test all "$@" -- --ignored hosts::
+# `--workspace --tests`: the same features as above, so nothing is rebuilt.
+cargo test --workspace --tests "$@" -- --ignored hosts::
 # The tests built the binaries (test profile, target/debug).
 PULVINUS_BIN=$PWD/target/debug deploy/slurm/test-local-slurm.sh
 PULVINUS_BIN=$PWD/target/debug deploy/ci/check-deploy.sh

@@ -25,7 +25,32 @@ pub fn binary(name: &str) -> PathBuf {
         let profile = profile_dir();
         let release = profile.file_name().is_some_and(|n| n == "release");
         let mut cmd = Command::new(cargo);
-        cmd.args(["build", "--workspace", "--bins", "--quiet"]);
+        // `--tests` resolves features as `cargo test --workspace` does (the
+        // master's dev-dependencies turn on tokio's test-util), so the
+        // binaries reuse the tests' build of every dependency instead of a
+        // second build of each crate that depends on tokio.
+        cmd.args(["build", "--workspace", "--bins", "--tests", "--quiet"]);
+        // What cargo sets for this test process is not this build's: ring's
+        // build script reruns when CARGO_MANIFEST_DIR or CARGO_PKG_* differ
+        // from the last build's, and every crate above it is then rebuilt,
+        // here and again by the next `cargo test`.
+        for (key, _) in std::env::vars_os() {
+            let key = key.to_string_lossy();
+            if key.starts_with("CARGO_PKG_")
+                || [
+                    "CARGO_MANIFEST_DIR",
+                    "CARGO_MANIFEST_PATH",
+                    "CARGO_MANIFEST_LINKS",
+                    "CARGO_CRATE_NAME",
+                    "CARGO_PRIMARY_PACKAGE",
+                    "CARGO_TARGET_TMPDIR",
+                    "OUT_DIR",
+                ]
+                .contains(&&*key)
+            {
+                cmd.env_remove(&*key);
+            }
+        }
         if release {
             cmd.arg("--release");
         }
