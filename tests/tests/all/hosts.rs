@@ -31,6 +31,17 @@ const RUN: [&str; 9] = [
     "5",
 ];
 
+/// The master's options here: remote workers only, on every address of
+/// its namespace, with the token its workers give.
+const SERVE: [&str; 6] = [
+    "--workers",
+    "0",
+    "--listen",
+    "0.0.0.0:50051",
+    "--token",
+    "t0ken",
+];
+
 /// The private test network: link k is 10.231.k.0/30, the master 10.231.k.1
 /// and host k 10.231.k.2.
 const SUBNET: &str = "10.231";
@@ -220,14 +231,7 @@ fn a_cluster_of_hosts_survives_a_cut_link() {
     let out = dir.path().join("cluster");
     let mut cmd = Network::command(&net.master, &binary("master"));
     cmd.args(RUN)
-        .args([
-            "--workers",
-            "0",
-            "--listen",
-            "0.0.0.0:50051",
-            "--token",
-            "t0ken",
-        ])
+        .args(SERVE)
         .arg("--tls-cert")
         .arg(&cert)
         .arg("--tls-key")
@@ -367,14 +371,7 @@ fn a_worker_whose_name_lookup_hangs_dials_again() {
 
     let mut cmd = Network::command(&net.master, &binary("master"));
     cmd.args(["run", "--evaluations", "920", "--seed", "1"])
-        .args([
-            "--workers",
-            "0",
-            "--listen",
-            "0.0.0.0:50051",
-            "--token",
-            "t0ken",
-        ])
+        .args(SERVE)
         .arg("--out")
         .arg(dir.path().join("run"));
     let (_master, master_log) = logged(cmd);
