@@ -26,7 +26,8 @@ command -v docker-compose >/dev/null || missing+=(docker-compose)
 command -v systemd-analyze >/dev/null || missing+=(systemd)
 # The animation's page is checked in a real browser, headless.
 command -v chromium >/dev/null || missing+=(chromium)
-# The namespace test makes its hosts with iproute2's `ip netns`.
+# The namespace tests make their hosts with iproute2's `ip netns` (one of
+# them runs a silent name server in python3).
 command -v ip >/dev/null || missing+=(iproute2)
 # The compose cluster runs in podman (with runc) on a locally made base.
 for tool in podman runc podman-compose debootstrap; do

@@ -515,6 +515,7 @@ async fn session(
     connect_within: Duration,
     welcomed: &mut bool,
 ) -> Result<SessionEnd> {
+    let dial_within = DIAL_TIMEOUT.min(connect_within);
     let mut endpoint = tonic::transport::Endpoint::from_shared(options.master.clone())
         .with_context(|| {
             format!(
@@ -522,7 +523,7 @@ async fn session(
                 options.master
             )
         })?
-        .connect_timeout(DIAL_TIMEOUT.min(connect_within))
+        .connect_timeout(dial_within)
         // A master whose host vanished (a restarted container's old
         // address, a cut link) sends no reset: HTTP/2 pings notice it.
         .http2_keep_alive_interval(KEEPALIVE_INTERVAL)
@@ -539,7 +540,6 @@ async fn session(
         }
         endpoint = endpoint.tls_config(tls).context("configuring TLS")?;
     }
-    let dial_within = DIAL_TIMEOUT.min(connect_within);
     let channel = tokio::time::timeout(dial_within, endpoint.connect())
         .await
         .map_err(|_| {

@@ -26,8 +26,8 @@ const LEVEL: u32 = 6;
 
 /// The genomes' level: deflating them was half the store thread's time at
 /// level 6 (the thread that keeps up with the master's rounds), and level 3
-/// does it in about half the time, for about a third more bytes (~40 bytes
-/// an evaluation; docs/data.md).
+/// does it in about half the time, for 18 bytes more an evaluation in a
+/// default run's store (docs/data.md).
 const GENOME_LEVEL: u32 = 3;
 
 fn deflate(bytes: &[u8], level: u32) -> Vec<u8> {

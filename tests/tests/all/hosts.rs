@@ -329,7 +329,7 @@ fn a_cluster_of_hosts_survives_a_cut_link() {
 
 /// A name server that takes queries and never answers, as one whose
 /// queries are lost: it prints a line once it listens.
-const SILENT_NAME_SERVER: &str = "import socket, sys, time
+const SILENT_NAME_SERVER: &str = "import socket
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.bind(('0.0.0.0', 53))
 print('listening', flush=True)
