@@ -28,7 +28,8 @@
 //!
 //! `cargo bench -p pulvinus-worker --bench accuracy -- [--genomes N] [--seed S]
 //!  [--candidates SPEC;SPEC;...]`, a SPEC being the `key=value,...` form of
-//! [`PhysicsSettings::from_spec`] (e.g. `dt=10,it=1`).
+//! [`PhysicsSettings::from_spec`] over rapier's defaults (e.g. `dt=10,it=1`),
+//! or `core` (the default engine), or `core,SPEC` (e.g. `core,sub=5`).
 
 #[path = "../tests/support/lagrangian.rs"]
 mod lagrangian;
@@ -132,21 +133,26 @@ struct Tally {
 /// each setting's differences tallied; the table.
 fn main() {
     let args = args();
-    // "core" is the articulated core (5 ms steps, 5 servo substeps) at the
-    // default settings; anything else is a rapier setting over rapier's
-    // defaults.
+    // "core" is the articulated core at the default settings, "core,SPEC"
+    // the core with SPEC over them (e.g. "core,sub=5"); anything else is a
+    // rapier setting over rapier's defaults.
+    let is_core: Vec<bool> = args
+        .candidates
+        .iter()
+        .map(|c| c == "core" || c.starts_with("core,"))
+        .collect();
     let settings: Vec<PhysicsSettings> = args
         .candidates
         .iter()
-        .map(|c| {
-            if c == "core" {
-                PhysicsSettings::default()
-            } else {
-                PhysicsSettings::from_spec(&format!("engine=rapier,{c}")).expect("--candidates")
-            }
+        .zip(&is_core)
+        .map(|(c, &core)| {
+            let spec = match core {
+                true => c.trim_start_matches("core").to_string(),
+                false => format!("engine=rapier,{c}"),
+            };
+            PhysicsSettings::from_spec(&spec).expect("--candidates")
         })
         .collect();
-    let is_core: Vec<bool> = args.candidates.iter().map(|c| c == "core").collect();
     let (robots, reference_unstable) = sample(&args, &settings, &is_core);
     let jobs = robots
         .iter()
@@ -497,8 +503,8 @@ fn arm_errors(settings: &PhysicsSettings, core: bool) -> (f64, f64) {
 
 /// An episode on the articulated core, as an `Outcome` with its trace.
 fn on_core(plan: &BodyPlan, scenario: &Scenario, settings: &PhysicsSettings) -> Outcome {
-    let outcome = pulvinus_worker::articulated::episode(plan, scenario, settings, 5)
-        .expect("at most 8 servos");
+    let outcome =
+        pulvinus_worker::articulated::episode(plan, scenario, settings).expect("at most 8 servos");
     Outcome {
         trace: outcome.evaluation.status.is_ok().then_some(outcome.trace),
         evaluation: outcome.evaluation,

@@ -234,7 +234,7 @@ fn time_random(
     let core_rate = median(core_rates);
     let mut whole_run = articulated::CoreTiming::default();
     for plan in plans {
-        if let Ok(o) = articulated::timed_episode(plan, scenario, core, core.core_substeps()) {
+        if let Ok(o) = articulated::timed_episode(plan, scenario, core) {
             whole_run += o.timing;
         }
     }
@@ -415,12 +415,12 @@ fn time_core(
             outcome.evaluation.status
         );
         bare.push(
-            articulated::bare_steps(robot, scenario, settings, settings.core_substeps())
+            articulated::bare_steps(robot, scenario, settings)
                 .expect("at most 8 servos")
                 .as_secs_f64(),
         );
         parts.push(
-            articulated::timed_episode(robot, scenario, settings, settings.core_substeps())
+            articulated::timed_episode(robot, scenario, settings)
                 .expect("at most 8 servos")
                 .timing,
         );

@@ -15,16 +15,18 @@
 //!   kept over the substeps while the servos' modes keep their kinds.
 //! - **Steps.** The mass matrix and the bias forces are built once per
 //!   physics step (`h_outer`, 5 ms by default) and held over
-//!   `inner` substeps (1 ms), in which the servo, the stiff part of the
-//!   motion, is integrated implicitly. A first-order step of the whole
-//!   dynamics at 5 ms errs by 7° on a torque-saturated arm; holding the
-//!   slowly varying terms and substepping the servo brings that under 2°
-//!   for a fifth of the cost of 1 ms steps throughout (measured with the
+//!   `inner` servo substeps (2 by default, 2.5 ms each), in which the
+//!   servo, the stiff part of the motion, is integrated implicitly, and a
+//!   saturated servo's angle by the trapezoid of its velocities. A
+//!   first-order step of the whole dynamics at 5 ms errs by 7° on a
+//!   torque-saturated arm; holding the slowly varying terms and
+//!   substepping the servo brings that under 2° (measured with the
 //!   Lagrangian model of the tests).
 //! - **The servo** is exactly the model's: the torque
 //!   τ = clamp(k·(s − θ) + d·(ṡ − θ̇), ±τmax), taken at the end of each
 //!   substep (implicit in θ and θ̇), with the clamp solved exactly: each joint
-//!   is either tracking (implicit spring), saturated (constant ±τmax) or
+//!   is either tracking (implicit spring), saturated (constant ±τmax, its
+//!   angle moving by the mean of its velocities over the substep) or
 //!   held at a limit (velocity prescribed), and the set is settled by
 //!   iterating the coupled solve until no joint changes.
 //! - **Limits** are inelastic stops: a substep that would carry a joint
@@ -646,7 +648,7 @@ impl<const N: usize> Articulated<N> {
                     let s = &self.tree.servo[j];
                     let spring = s.stiffness * (target[j] - q[j] - h * velocity[j])
                         + s.damping * (slew[j] - velocity[j]);
-                    let next = q[j] + h * velocity[j];
+                    let next = q[j] + h * displacement_rate(modes[j], v0[j], velocity[j]);
                     let mode = match modes[j] {
                         Mode::Tracking | Mode::Saturated(_) if next > s.upper => {
                             Mode::AtLimit(s.upper)
@@ -693,15 +695,35 @@ impl<const N: usize> Articulated<N> {
                         .clamp(-s.max_torque, s.max_torque),
                 };
             }
-            self.state.velocity = velocity;
+            let mut rate = velocity;
             for j in 0..n {
-                self.state.angle[j] = q[j] + h * velocity[j];
+                rate[j] = displacement_rate(modes[j], v0[j], velocity[j]);
+                self.state.angle[j] = q[j] + h * rate[j];
             }
+            self.state.velocity = velocity;
             for c in contacts.iter_mut() {
-                c.gap += h * c.normal.dot(&velocity);
+                c.gap += h * c.normal.dot(&rate);
             }
         }
         self.modes = modes;
+    }
+}
+
+/// How fast a joint's angle moves over a substep in which its velocity
+/// goes from `start` to `end`, by its mode: a saturated servo's torque is
+/// constant over the substep, so its angle follows the trapezoid of the
+/// two velocities (exact for a constant acceleration); a tracking servo's
+/// is implicit (backward Euler, `end`, which its spring and damper are
+/// solved with), and a joint at a limit lands on it at `end`.
+///
+/// The trapezoid halves the saturated arm's error against the Lagrangian
+/// reference at every substep count (docs/physics.md), so 2 substeps a
+/// physics step err less than 5 did with backward Euler throughout.
+#[inline]
+fn displacement_rate(mode: Mode, start: f64, end: f64) -> f64 {
+    match mode {
+        Mode::Saturated(_) => 0.5 * (start + end),
+        Mode::Tracking | Mode::AtLimit(_) => end,
     }
 }
 
@@ -1298,13 +1320,12 @@ pub fn contact_free_episode(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
-    servo_substeps: usize,
 ) -> Result<(Evaluation, Trace), TreeError> {
     let settings = PhysicsSettings {
         contacts: false,
         ..*settings
     };
-    episode(plan, scenario, &settings, servo_substeps).map(|o| (o.evaluation, o.trace))
+    episode(plan, scenario, &settings).map(|o| (o.evaluation, o.trace))
 }
 
 /// What an episode on the core gives.
@@ -1445,7 +1466,8 @@ impl<const N: usize> ConnectionWatch<N> {
 }
 
 /// One episode on the core: the servo setpoints slewed per physics step
-/// of `settings.physics_dt`, `servo_substeps` servo substeps in each; with
+/// of `settings.physics_dt`, `settings.core_substeps()` servo substeps in
+/// each; with
 /// `settings.contacts`, rapier finds the contacts of the robot's boxes (the
 /// simulator's filtered colliders, moved to the core's poses) at every
 /// physics step and the core resolves them with friction
@@ -1457,9 +1479,8 @@ pub fn episode(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
-    servo_substeps: usize,
 ) -> Result<CoreOutcome, TreeError> {
-    episode_with(plan, scenario, settings, servo_substeps, false)
+    episode_with(plan, scenario, settings, false)
 }
 
 /// [`episode`] with its time taken apart ([`CoreOutcome::timing`]): for
@@ -1468,9 +1489,8 @@ pub fn timed_episode(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
-    servo_substeps: usize,
 ) -> Result<CoreOutcome, TreeError> {
-    episode_with(plan, scenario, settings, servo_substeps, true)
+    episode_with(plan, scenario, settings, true)
 }
 
 /// The episode of [`episode`] and [`timed_episode`]: per control step the
@@ -1481,13 +1501,12 @@ fn episode_with(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
-    servo_substeps: usize,
     timed: bool,
 ) -> Result<CoreOutcome, TreeError> {
     if plan.joints.len() <= MAX_JOINTS {
-        episode_on::<MAX_JOINTS>(plan, scenario, settings, servo_substeps, timed)
+        episode_on::<MAX_JOINTS>(plan, scenario, settings, timed)
     } else {
-        episode_on::<MAX_HINGES>(plan, scenario, settings, servo_substeps, timed)
+        episode_on::<MAX_HINGES>(plan, scenario, settings, timed)
     }
 }
 
@@ -1496,7 +1515,6 @@ fn episode_on<const N: usize>(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
-    servo_substeps: usize,
     timed: bool,
 ) -> Result<CoreOutcome, TreeError> {
     let whole = Instant::now();
@@ -1514,7 +1532,7 @@ fn episode_on<const N: usize>(
         .collect();
     let substeps = settings.substeps(scenario.control_period) as usize;
     let outer = scenario.control_period / substeps as f64;
-    let inner = servo_substeps.max(1);
+    let inner = settings.core_substeps();
     let mut setpoint = [0.0; N];
     let mut slew = [0.0; N];
     let mut steps = Vec::with_capacity(scenario.steps());
@@ -1619,12 +1637,11 @@ pub fn bare_steps(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
-    servo_substeps: usize,
 ) -> Result<Duration, TreeError> {
     if plan.joints.len() <= MAX_JOINTS {
-        bare_steps_on::<MAX_JOINTS>(plan, scenario, settings, servo_substeps)
+        bare_steps_on::<MAX_JOINTS>(plan, scenario, settings)
     } else {
-        bare_steps_on::<MAX_HINGES>(plan, scenario, settings, servo_substeps)
+        bare_steps_on::<MAX_HINGES>(plan, scenario, settings)
     }
 }
 
@@ -1632,14 +1649,13 @@ fn bare_steps_on<const N: usize>(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
-    servo_substeps: usize,
 ) -> Result<Duration, TreeError> {
     let n = plan.joints.len();
     let tree = Tree::<N>::new(plan, |j| ServoModel::of(plan, j, settings))?;
     let mut core = Articulated::new(tree);
     let substeps = settings.substeps(scenario.control_period) as usize;
     let outer = scenario.control_period / substeps as f64;
-    let inner = servo_substeps.max(1);
+    let inner = settings.core_substeps();
     let rest = [0.0; N];
     let start = Instant::now();
     for _ in 0..scenario.steps() * substeps {
@@ -1797,7 +1813,7 @@ mod tests {
                 } else {
                     episode_on::<MAX_JOINTS>
                 };
-                f(&plan, &scenario, &settings, 5, false).unwrap()
+                f(&plan, &scenario, &settings, false).unwrap()
             };
             let (narrow, wide) = (run(false), run(true));
             assert_eq!(narrow.evaluation, wide.evaluation, "robot {compared}");

@@ -102,6 +102,7 @@ impl From<&PhysicsSettings> for wire::PhysicsSettings {
             max_linear_speed: s.max_linear_speed,
             max_angular_speed: s.max_angular_speed,
             step_budget: s.step_budget,
+            servo_substeps: s.servo_substeps,
             engine: match s.engine {
                 crate::settings::Engine::Rapier => wire::Engine::Rapier,
                 crate::settings::Engine::Core => wire::Engine::Core,
@@ -125,6 +126,7 @@ impl TryFrom<&wire::PhysicsSettings> for PhysicsSettings {
             max_linear_speed: w.max_linear_speed,
             max_angular_speed: w.max_angular_speed,
             step_budget: w.step_budget,
+            servo_substeps: w.servo_substeps,
             engine: match wire::Engine::try_from(w.engine) {
                 Ok(wire::Engine::Unspecified | wire::Engine::Rapier) => {
                     crate::settings::Engine::Rapier

@@ -13,7 +13,7 @@ pub enum Engine {
     /// of runs made before the core, kept for studies and as a reference.
     Rapier,
     /// The articulated core (`articulated.rs`): reduced coordinates, the
-    /// servo solved implicitly in 1 ms substeps, MuJoCo's soft contacts in
+    /// servo solved implicitly in substeps, MuJoCo's soft contacts in
     /// joint space. The default: the most accurate against MuJoCo and the
     /// fastest (docs/physics.md).
     #[default]
@@ -115,6 +115,14 @@ pub struct PhysicsSettings {
     /// keys) of earlier runs stay valid and resume as they ran.
     #[serde(default = "Engine::unnamed", skip_serializing_if = "Engine::is_rapier")]
     pub engine: Engine,
+    /// The core's servo substeps in each physics step; 0 means one per
+    /// millisecond of it (5 at 5 ms), the count of runs stored before this
+    /// setting existed, which resume with it. 2 by default: with a
+    /// saturated servo's angle integrated by the trapezoid, 2 substeps err
+    /// less on the saturated arm than 5 did before (docs/physics.md).
+    /// rapier ignores it.
+    #[serde(default)]
+    pub servo_substeps: u32,
 }
 
 impl Default for PhysicsSettings {
@@ -132,9 +140,14 @@ impl Default for PhysicsSettings {
             max_angular_speed: 100.0,
             step_budget: 10_000_000,
             engine: Engine::Core,
+            servo_substeps: DEFAULT_SERVO_SUBSTEPS,
         }
     }
 }
+
+/// The core's servo substeps per physics step by default (2.5 ms each at
+/// the default 5 ms step).
+pub const DEFAULT_SERVO_SUBSTEPS: u32 = 2;
 
 impl PhysicsSettings {
     /// rapier's own fine setting: 1 ms steps, 4 solver iterations, the same
@@ -160,7 +173,8 @@ impl PhysicsSettings {
     /// Parses `key=value` pairs separated by commas, over the defaults:
     /// `dt` (ms), `it` (solver iterations), `unit` (length unit, m), `hz`
     /// (contact frequency), `mu` (friction), `k`, `d` (motor gains),
-    /// `contacts` (0 or 1), `engine` (`rapier` or `core`). For studies and
+    /// `contacts` (0 or 1), `engine` (`rapier` or `core`), `sub` (the
+    /// core's servo substeps per step; 0: one per ms). For studies and
     /// benches.
     pub fn from_spec(spec: &str) -> Result<Self, String> {
         let mut s = PhysicsSettings::default();
@@ -195,9 +209,13 @@ impl PhysicsSettings {
                 "k" => s.stiffness = number as f32,
                 "d" => s.damping = number as f32,
                 "contacts" => s.contacts = number != 0.0,
+                "sub" => {
+                    s.servo_substeps = u32::try_from(whole(number)?)
+                        .map_err(|_| format!("sub: {value:?} is too large"))?
+                }
                 _ => {
                     return Err(format!(
-                        "unknown physics setting {key:?} (known: dt, it, unit, hz, mu, k, d, contacts, engine)"
+                        "unknown physics setting {key:?} (known: dt, it, unit, hz, mu, k, d, contacts, engine, sub)"
                     ));
                 }
             }
@@ -243,14 +261,24 @@ impl PhysicsSettings {
                 self.solver_iterations
             ));
         }
+        if self.servo_substeps > 1000 {
+            return Err(format!(
+                "physics.servo_substeps is {}; expected 0 (one per ms) to 1000",
+                self.servo_substeps
+            ));
+        }
         if self.step_budget == 0 {
             return Err("physics.step_budget is 0; it must be at least 1".into());
         }
         Ok(())
     }
 
-    /// Servo substeps of the core in one physics step: 1 ms each.
+    /// Servo substeps of the core in one physics step: `servo_substeps`,
+    /// or one per millisecond when it is 0.
     pub fn core_substeps(&self) -> usize {
+        if self.servo_substeps > 0 {
+            return self.servo_substeps as usize;
+        }
         ((self.physics_dt / 0.001).round() as usize).max(1)
     }
 

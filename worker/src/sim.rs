@@ -169,7 +169,7 @@ fn core_episode(
 ) -> Outcome {
     let start = Instant::now();
     let (evaluation, trace, contact_steps) =
-        match crate::articulated::episode(plan, scenario, settings, settings.core_substeps()) {
+        match crate::articulated::episode(plan, scenario, settings) {
             Ok(o) => (o.evaluation, Some(o.trace), o.contact_steps),
             Err(e) => (
                 Evaluation::failed(Status::Failed(format!(

@@ -198,7 +198,7 @@ pub struct EpisodeFlags {
     #[arg(long)]
     pub episode: Option<f64>,
     /// Physics settings for studies, as key=value pairs (dt in ms, it,
-    /// unit, hz, mu, k, d, contacts, engine), e.g. "engine=rapier,dt=1",
+    /// unit, hz, mu, k, d, contacts, engine, sub), e.g. "engine=rapier,dt=1",
     /// over the measured defaults. Default: a run's best.json's own,
     /// else those defaults (the articulated core, 5 ms steps).
     #[arg(long)]

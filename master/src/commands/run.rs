@@ -42,8 +42,9 @@ pub struct RunArgs {
     /// articulated core at 5 ms steps), e.g. "engine=rapier" (rapier's
     /// multibodies, the engine of earlier runs) or "engine=rapier,dt=1";
     /// keys: dt (ms), it, unit, hz, mu, k, d, contacts, engine (core or
-    /// rapier; it, unit and hz are rapier's). Stored with the run: `resume`
-    /// keeps them.
+    /// rapier; it, unit and hz are rapier's), sub (the core's servo
+    /// substeps per step, 2 by default; 0: one per ms). Stored with the
+    /// run: `resume` keeps them.
     #[arg(long, default_value = "")]
     pub physics: String,
     #[command(flatten)]

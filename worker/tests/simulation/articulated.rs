@@ -91,6 +91,11 @@ fn accelerations_match_the_lagrangian_model() {
 
 /// Runs the plan's controllers through `scenario` on the core: the setpoint
 /// slewed per physics step of `outer` seconds, `inner` servo substeps in each.
+/// The core's servo substeps per physics step at the default settings.
+fn default_substeps() -> usize {
+    PhysicsSettings::default().core_substeps()
+}
+
 fn run_core(plan: &BodyPlan, scenario: &Scenario, outer: f64, inner: usize) -> Vec<Vec<f64>> {
     let n = plan.joints.len();
     let tree = Tree::<8>::new(plan, |j| servo(plan, j)).unwrap();
@@ -134,9 +139,9 @@ fn worst_deg(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The saturated arm on the core at 5 ms steps with 1 ms servo substeps:
-/// within 2° of the Lagrangian model through the first 0.6 s and 0.5° at
-/// rest (a first-order 5 ms step of everything errs by 7°).
+/// The saturated arm on the core at its default 5 ms steps and servo
+/// substeps: within 2° of the Lagrangian model through the first 0.6 s and
+/// 0.5° at rest (a first-order 5 ms step of everything errs by 7°).
 #[test]
 fn the_core_follows_the_saturated_arm() {
     let plan = robots::saturated_arm();
@@ -146,7 +151,7 @@ fn the_core_follows_the_saturated_arm() {
         ..Scenario::default()
     };
     let reference = lagrangian::simulate(&plan, &scenario, servo_model(&plan), 1e-4);
-    let ours = run_core(&plan, &scenario, 0.005, 5);
+    let ours = run_core(&plan, &scenario, 0.005, default_substeps());
     let early = ours
         .iter()
         .zip(&reference.angles)
@@ -172,7 +177,7 @@ fn the_core_follows_random_chains() {
     let mut compared = 0;
     let mut worst = 0.0f64;
     for plan in random_robots(17, 1..=3) {
-        let ours = run_core(&plan, &scenario, 0.005, 5);
+        let ours = run_core(&plan, &scenario, 0.005, default_substeps());
         for step in &ours {
             assert!(
                 step.iter()
@@ -219,7 +224,7 @@ fn engine_core_is_the_core_behind_the_simulator() {
         .take(5)
         .collect();
     for plan in with_panels {
-        let direct = pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
+        let direct = pulvinus_worker::articulated::episode(&plan, &scenario, &settings).unwrap();
         let through = pulvinus_worker::sim::run(
             &plan,
             &scenario,
@@ -253,7 +258,7 @@ fn random_episode(
         environment,
         ..Scenario::default()
     };
-    let outcome = pulvinus_worker::articulated::episode(&plan, &scenario, settings, 5).unwrap();
+    let outcome = pulvinus_worker::articulated::episode(&plan, &scenario, settings).unwrap();
     outcome.evaluation.status.is_ok().then_some((plan, outcome))
 }
 

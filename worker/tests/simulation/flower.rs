@@ -244,13 +244,13 @@ fn the_petals_follow_mujoco() {
     };
     let mut robots = vec![flower_on_base(0.0), flower_on_base(1.0)];
     robots.extend(flowered(60, 3).into_iter().filter(|plan| {
-        pulvinus_worker::articulated::episode(plan, &scenario, &settings, 5)
+        pulvinus_worker::articulated::episode(plan, &scenario, &settings)
             .is_ok_and(|o| o.evaluation.status.is_ok() && o.contact_steps == 0)
     }));
     robots.truncate(10);
     let cores: Vec<_> = robots
         .iter()
-        .map(|plan| pulvinus_worker::articulated::episode(plan, &scenario, &settings, 5).unwrap())
+        .map(|plan| pulvinus_worker::articulated::episode(plan, &scenario, &settings).unwrap())
         .collect();
     let jobs = robots
         .iter()

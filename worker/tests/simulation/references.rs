@@ -48,7 +48,7 @@ fn ok_on_core(
     scenario: &Scenario,
     settings: &PhysicsSettings,
 ) -> pulvinus_worker::articulated::CoreOutcome {
-    let core = pulvinus_worker::articulated::episode(plan, scenario, settings, 5).unwrap();
+    let core = pulvinus_worker::articulated::episode(plan, scenario, settings).unwrap();
     assert!(
         core.evaluation.status.is_ok(),
         "{:?}",
@@ -310,8 +310,7 @@ fn the_articulated_core_follows_mujoco_on_contact_free_robots() {
             continue;
         }
         let (evaluation, trace) =
-            pulvinus_worker::articulated::contact_free_episode(plan, &scenario, &settings, 5)
-                .unwrap();
+            pulvinus_worker::articulated::contact_free_episode(plan, &scenario, &settings).unwrap();
         assert!(evaluation.status.is_ok(), "{:?}", evaluation.status);
         let ours: Vec<Vec<f64>> = trace.steps.iter().map(|s| s.angles.clone()).collect();
         rms.extend(mujoco::servo_rms(&ours, &reference.angles));
@@ -416,7 +415,7 @@ fn the_evolved_robot_against_mujoco() {
     let scenario = Scenario::default();
     let plan = develop(&genome, scenario.environment, &Caps::inventory()).unwrap();
     let settings = PhysicsSettings::rapier();
-    let core = pulvinus_worker::articulated::episode(&plan, &scenario, &settings, 5).unwrap();
+    let core = pulvinus_worker::articulated::episode(&plan, &scenario, &settings).unwrap();
     let (_, runs) = mujoco::run(vec![mujoco::job(
         &plan,
         &settings,
