@@ -27,7 +27,9 @@
 //!    builds by).
 //!
 //! `cargo bench -p pulvinus-worker --bench evaluate -- [--genomes N] [--reps R]
-//! [--genome FILE] [--no-revolve2] [--core-only]`.
+//! [--genome FILE] [--no-revolve2] [--core-only] [--physics SPEC]`, SPEC the
+//! core's settings over its defaults (`PhysicsSettings::from_spec`, e.g.
+//! `sub=5`).
 //! Speeds are medians of R repetitions (these machines are shared).
 
 use pulvinus_common::catalogue::Caps;
@@ -123,8 +125,14 @@ fn fifteen_module_robot() -> (Genome, BodyPlan) {
 fn main() {
     let genomes = arg("--genomes", 200);
     let reps = arg("--reps", 5);
-    // The default engine (the articulated core), and rapier's multibodies.
-    let core = PhysicsSettings::default();
+    // The default engine (the articulated core, or `--physics SPEC` over
+    // its defaults), and rapier's multibodies.
+    let core = match arg_text("--physics") {
+        Some(spec) => {
+            PhysicsSettings::from_spec(&spec).unwrap_or_else(|e| panic!("--physics: {e}"))
+        }
+        None => PhysicsSettings::default(),
+    };
     let settings = PhysicsSettings::rapier();
     let scenario = Scenario::default();
     let plans = random_robots(genomes, &scenario);
