@@ -162,6 +162,22 @@ pub struct Kinematics<const N: usize = MAX_JOINTS> {
     pub inertia: [Matrix3<f64>; N],
 }
 
+impl<const N: usize> Kinematics<N> {
+    /// Every body at the origin, unturned and at rest, before the tree's
+    /// joints are written in.
+    pub fn unset() -> Kinematics<N> {
+        Kinematics {
+            rotation: [Matrix3::identity(); N],
+            origin: [Vector3::zeros(); N],
+            axis: [Vector3::zeros(); N],
+            centre: [Vector3::zeros(); N],
+            angular_velocity: [Vector3::zeros(); N],
+            velocity: [Vector3::zeros(); N],
+            inertia: [Matrix3::zeros(); N],
+        }
+    }
+}
+
 /// The state that moves: joint angles and velocities.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct State<const N: usize = MAX_JOINTS> {
@@ -310,15 +326,17 @@ impl<const N: usize> Tree<N> {
     /// Poses and velocities of every body for `state` (the base frame is
     /// the world's).
     pub fn kinematics(&self, state: &State<N>) -> Kinematics<N> {
-        let mut k = Kinematics {
-            rotation: [Matrix3::identity(); N],
-            origin: [Vector3::zeros(); N],
-            axis: [Vector3::zeros(); N],
-            centre: [Vector3::zeros(); N],
-            angular_velocity: [Vector3::zeros(); N],
-            velocity: [Vector3::zeros(); N],
-            inertia: [Matrix3::zeros(); N],
-        };
+        let mut k = Kinematics::unset();
+        self.kinematics_into(state, &mut k);
+        k
+    }
+
+    /// [`Tree::kinematics`] written into `k` (the episode keeps one and
+    /// overwrites the tree's joints in it every step: a `Kinematics` is
+    /// some 2 KB, and building and returning it anew was a tenth of a
+    /// contact-bound evaluation in copies). Entries past the tree's joints
+    /// are left as they are.
+    pub fn kinematics_into(&self, state: &State<N>, k: &mut Kinematics<N>) {
         for j in 0..self.n {
             let (parent_rotation, parent_origin, parent_omega, parent_centre, parent_velocity) =
                 match self.parent[j] {
@@ -350,7 +368,6 @@ impl<const N: usize> Tree<N> {
             k.velocity[j] =
                 hinge_velocity + k.angular_velocity[j].cross(&(k.centre[j] - k.origin[j]));
         }
-        k
     }
 
     /// The joint-space mass matrix (composite-rigid-body algorithm).
@@ -498,6 +515,9 @@ pub struct Articulated<const N: usize = MAX_JOINTS> {
     pub torque: VecN<N>,
     /// How each joint was solved in the last substep.
     modes: [Mode; N],
+    /// The system matrix (the mass matrix with the servos' implicit terms)
+    /// and its factors, refactored in place when the modes' kinds change.
+    system: Reduced<N>,
     /// The contact rows' buffers, reused from step to step.
     rows: ContactRows<N>,
     /// Whether to time the contact solve, and its time so far.
@@ -515,6 +535,7 @@ impl<const N: usize> Articulated<N> {
             },
             torque: VecN::<N>::zeros(),
             modes: [Mode::Tracking; N],
+            system: Reduced::default(),
             rows: ContactRows::default(),
             timed: false,
             contact_time: Duration::ZERO,
@@ -565,7 +586,7 @@ impl<const N: usize> Articulated<N> {
         // The system matrix's factors and the contact rows' responses, kept
         // while the servo and limit modes keep their kinds (the matrix is
         // then the same: the mass matrix is held over the step).
-        let mut system: Option<Reduced<N>> = None;
+        let mut factored = false;
         self.rows.reset(contacts.len());
         // Each substep starts from the modes the last one settled on (they
         // seldom change).
@@ -589,18 +610,20 @@ impl<const N: usize> Articulated<N> {
             for _ in 0..4 * N {
                 solved = modes;
                 let kinds = Kinds::of(&modes, n);
-                if system.as_ref().is_none_or(|s| s.kinds != kinds) {
-                    let mut a = mass;
+                if !factored || self.system.kinds != kinds {
+                    let a = &mut self.system.a;
+                    *a = mass;
                     for j in 0..n {
                         if modes[j] == Mode::Tracking {
                             let s = &self.tree.servo[j];
                             a[(j, j)] += h * (h * s.stiffness + s.damping);
                         }
                     }
-                    system = Some(Reduced::new(&a, kinds, n, &self.tree.parent));
+                    self.system.factor(kinds, n, &self.tree.parent);
+                    factored = true;
                     self.rows.invalidate();
                 }
-                let system = system.as_ref().expect("just built");
+                let system = &self.system;
                 let mut rhs = momentum;
                 for j in 0..n {
                     let s = &self.tree.servo[j];
@@ -808,7 +831,9 @@ struct ContactRows<const N: usize> {
     /// kept while they push, their springs stay near those factored and
     /// the system matrix stays (the rows are held over the step's
     /// substeps).
-    springs: Option<Reduced<N>>,
+    springs: Reduced<N>,
+    /// Whether `springs` holds the factors of the current guess's matrix.
+    springs_factored: bool,
     /// The rows `springs` was made with (indices in `jacobian`) and their
     /// springs 1/R in it.
     springs_of: Vec<(usize, f64)>,
@@ -849,13 +874,13 @@ impl<const N: usize> ContactRows<N> {
         self.on_a_path.resize(points, false);
         self.shaped.clear();
         self.shaped.resize(points, false);
-        self.springs = None;
+        self.springs_factored = false;
     }
 
     /// The system matrix changed: every point's responses are stale.
     fn invalidate(&mut self) {
         self.ready.iter_mut().for_each(|r| *r = false);
-        self.springs = None;
+        self.springs_factored = false;
     }
 
     /// Works out point `i`'s rows (its pyramid's edges), and whether they
@@ -1090,7 +1115,7 @@ fn solve_in_joint_space<const N: usize>(
         // The factors are kept while the same rows push and their springs
         // 1/R stay within `SPRING_DRIFT` of those factored; the solve then
         // keeps the factored springs (right-hand side and impulses alike).
-        let kept = rows.springs.is_some()
+        let kept = rows.springs_factored
             && rows.springs_of.len() == pushed.len()
             && rows
                 .springs_of
@@ -1105,7 +1130,8 @@ fn solve_in_joint_space<const N: usize>(
                 .iter()
                 .all(|&a| rows.on_a_path[active[a].row / EDGES]);
             let parent = if on_paths { &system.parent } else { &chain };
-            let mut matrix = system.a;
+            let matrix = &mut rows.springs.a;
+            *matrix = system.a;
             rows.springs_of.clear();
             for &a in pushed.iter() {
                 let row = &active[a];
@@ -1126,9 +1152,10 @@ fn solve_in_joint_space<const N: usize>(
                     }
                 }
             }
-            rows.springs = Some(Reduced::new(&matrix, system.kinds, n, parent));
+            rows.springs.factor(system.kinds, n, parent);
+            rows.springs_factored = true;
         }
-        let springs = rows.springs.as_ref().expect("just made");
+        let springs = &rows.springs;
         if !springs.positive {
             return None;
         }
@@ -1213,10 +1240,43 @@ struct Reduced<const N: usize> {
     any_pinned: bool,
 }
 
+impl<const N: usize> Default for Reduced<N> {
+    /// No joints, nothing factored.
+    fn default() -> Reduced<N> {
+        Reduced {
+            n: 0,
+            kinds: Kinds {
+                tracking: [false; N],
+                pinned: [true; N],
+            },
+            parent: [None; N],
+            a: MatN::<N>::zeros(),
+            factor: [[0.0; N]; N],
+            positive: false,
+            any_pinned: false,
+        }
+    }
+}
+
 impl<const N: usize> Reduced<N> {
+    #[cfg(test)]
     fn new(a: &MatN<N>, kinds: Kinds<N>, n: usize, parent: &[Option<usize>; N]) -> Reduced<N> {
+        let mut reduced = Reduced {
+            a: *a,
+            ..Reduced::default()
+        };
+        reduced.factor(kinds, n, parent);
+        reduced
+    }
+
+    /// Factors the matrix in `self.a` for joints of `kinds`, in place (the
+    /// core keeps one of these per matrix and refactors it; built anew and
+    /// moved, its 1 KB was copied twice a factorisation). Only the entries
+    /// the tree of `parent` reads are written; the others are never read.
+    fn factor(&mut self, kinds: Kinds<N>, n: usize, parent: &[Option<usize>; N]) {
         let pinned = &kinds.pinned;
-        let mut f = [[0.0; N]; N];
+        let a = &self.a;
+        let f = &mut self.factor;
         for i in 0..n {
             f[i][i] = if pinned[i] { 1.0 } else { a[(i, i)] };
             let mut j = parent[i];
@@ -1249,15 +1309,11 @@ impl<const N: usize> Reduced<N> {
                 i = parent[ii];
             }
         }
-        Reduced {
-            n,
-            kinds,
-            parent: *parent,
-            a: *a,
-            factor: f,
-            positive,
-            any_pinned: pinned.iter().take(n).any(|&p| p),
-        }
+        self.n = n;
+        self.kinds = kinds;
+        self.parent = *parent;
+        self.positive = positive;
+        self.any_pinned = pinned.iter().take(n).any(|&p| p);
     }
 
     /// The velocities, the pinned ones taken from `v`.
@@ -1539,6 +1595,7 @@ fn episode_on<const N: usize>(
     let mut status = Status::Ok;
     let mut contacts = Vec::new();
     let mut contact_steps = 0;
+    let mut kinematics = Kinematics::unset();
     'episode: for k in 0..scenario.steps() {
         let clock = now(timed);
         let angles: Vec<f64> = core.state.angle.iter().take(n).copied().collect();
@@ -1557,7 +1614,7 @@ fn episode_on<const N: usize>(
             }
             lap(clock, &mut timing.control);
             let clock = now(timed);
-            let kinematics = core.tree.kinematics(&core.state);
+            core.tree.kinematics_into(&core.state, &mut kinematics);
             lap(clock, &mut timing.dynamics);
             let clock = now(timed);
             if let Some(broken) = watch.check(&core.tree, &kinematics, outer) {
@@ -1657,9 +1714,12 @@ fn bare_steps_on<const N: usize>(
     let outer = scenario.control_period / substeps as f64;
     let inner = settings.core_substeps();
     let rest = [0.0; N];
+    let mut kinematics = Kinematics::unset();
     let start = Instant::now();
     for _ in 0..scenario.steps() * substeps {
-        core.step(
+        core.tree.kinematics_into(&core.state, &mut kinematics);
+        core.step_from(
+            &kinematics,
             outer / inner as f64,
             inner,
             &rest[..n],
