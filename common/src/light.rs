@@ -331,6 +331,93 @@ mod tests {
         plan
     }
 
+    /// The panels' exposure with every ray tested against every box and
+    /// obstacle: what `LightProbe::expose` must give, its culling aside.
+    fn exposure_tested_against_everything(
+        plan: &BodyPlan,
+        angles: &[f64],
+        light: &Point3<f64>,
+    ) -> (Vec<u8>, Vec<f64>) {
+        let boxes: Vec<Obb> = plan
+            .shapes_at(angles)
+            .into_iter()
+            .chain(plan.environment.obstacles())
+            .collect();
+        let poses = plan.segment_poses(angles);
+        let (mut visible_rays, mut harvest) = (Vec::new(), Vec::new());
+        for panel in &plan.panels {
+            let moved = plan.displacement(&poses, panel.segment);
+            let normal = moved * panel.normal;
+            let (mut visible, mut sum) = (0u8, 0.0);
+            for origin in &panel.ray_origins {
+                let from = moved * origin;
+                let distance = (light - from).norm();
+                let direction = (light - from) / distance;
+                let cos = normal.dot(&direction);
+                if distance <= 0.0 || cos <= 0.0 {
+                    continue;
+                }
+                if !boxes
+                    .iter()
+                    .any(|b| b.ray_hit(&from, &direction, distance).is_some())
+                {
+                    visible += 1;
+                    sum += cos;
+                }
+            }
+            visible_rays.push(visible);
+            harvest.push(sum / panel.ray_origins.len() as f64);
+        }
+        (visible_rays, harvest)
+    }
+
+    /// The culling (a ray is tested against a segment's boxes only if it
+    /// passes its sphere, and against a box only if it passes the box's)
+    /// changes no ray: on random robots in every environment, at random
+    /// angles and light positions, the exposure is the one of every ray
+    /// tested against every box, bit for bit, with many rays blocked.
+    #[test]
+    fn culling_changes_no_ray() {
+        use crate::genome::DEFAULT_LAYOUT;
+        use crate::variation::Variation;
+        use rand::{RngExt, SeedableRng};
+        let mut rng = crate::SeededRng::seed_from_u64(7);
+        let (mut rays, mut blocked) = (0, 0);
+        for i in 0..400 {
+            let environment = Environment::ALL[i % Environment::ALL.len()];
+            let genome = Variation::default().random_genome(&DEFAULT_LAYOUT, &mut rng);
+            let Ok(plan) = crate::develop(&genome, environment, &Caps::inventory()) else {
+                continue;
+            };
+            if plan.panels.is_empty() {
+                continue;
+            }
+            let probe = LightProbe::new(&plan);
+            for _ in 0..5 {
+                let angles: Vec<f64> = (0..plan.joints.len())
+                    .map(|_| rng.random_range(-1.5..1.5))
+                    .collect();
+                let light = Point3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(0.05..1.5),
+                );
+                let exposure = probe.expose(&angles, &light);
+                let (visible, harvest) = exposure_tested_against_everything(&plan, &angles, &light);
+                assert_eq!(exposure.visible_rays, visible, "robot {i}");
+                assert_eq!(exposure.harvest, harvest, "robot {i}");
+                for (panel, &v) in plan.panels.iter().zip(&visible) {
+                    rays += panel.ray_origins.len();
+                    blocked += panel.ray_origins.len() - v as usize;
+                }
+            }
+        }
+        assert!(
+            rays > 2000 && blocked > rays / 10,
+            "{blocked} of {rays} rays blocked or facing away"
+        );
+    }
+
     #[test]
     fn still_robot_scores_its_rest_pose_every_counted_step() {
         let plan = plan_of(Environment::Stationary);
