@@ -311,6 +311,30 @@ impl<const N: usize> Tree<N> {
         row
     }
 
+    /// [`Tree::point_jacobian`] along three directions at once, walking the
+    /// path once: each joint's axis × (p − hinge) is worked out once and
+    /// dotted with each direction (the same bits as three walks; a contact
+    /// point's normal and tangents, found every step for every point,
+    /// made the three walks a noticeable share of collision handling).
+    fn point_jacobians(
+        &self,
+        k: &Kinematics<N>,
+        joint: Option<usize>,
+        p: &Vector3<f64>,
+        directions: &[Vector3<f64>; 3],
+    ) -> [VecN<N>; 3] {
+        let mut rows = [VecN::<N>::zeros(); 3];
+        let mut j = joint;
+        while let Some(i) = j {
+            let moment = k.axis[i].cross(&(p - k.origin[i]));
+            for (row, direction) in rows.iter_mut().zip(directions) {
+                row[i] = direction.dot(&moment);
+            }
+            j = self.parent[i];
+        }
+        rows
+    }
+
     /// Joint accelerations under joint torques `torque` in `state`
     /// (unused entries past the tree's joints are 0).
     pub fn acceleration(&self, state: &State<N>, torque: &VecN<N>) -> VecN<N> {
@@ -619,11 +643,13 @@ impl<const N: usize> Articulated<N> {
                             a[(j, j)] += h * (h * s.stiffness + s.damping);
                         }
                     }
-                    self.system.factor(kinds, n, &self.tree.parent);
+                    // Factored only if a solve needs it: with contacts the
+                    // joint-space solve factors the matrix with its
+                    // springs instead, and mostly needs nothing else.
+                    self.system.defer(kinds, n, &self.tree.parent);
                     factored = true;
                     self.rows.invalidate();
                 }
-                let system = &self.system;
                 let mut rhs = momentum;
                 for j in 0..n {
                     let s = &self.tree.servo[j];
@@ -639,7 +665,7 @@ impl<const N: usize> Articulated<N> {
                     velocity[j] = 0.0;
                 }
                 let contact_impulse = if contacts.is_empty() {
-                    velocity = system.solve(&rhs, &velocity);
+                    velocity = self.system.factored().solve(&rhs, &velocity);
                     VecN::<N>::zeros()
                 } else {
                     // The velocities without contacts are solved for there,
@@ -647,7 +673,7 @@ impl<const N: usize> Articulated<N> {
                     let clock = now(self.timed);
                     let impulse = solve_contacts(
                         &mut self.rows,
-                        system,
+                        &mut self.system,
                         &rhs,
                         h,
                         &v0,
@@ -946,7 +972,7 @@ impl<const N: usize> ContactRows<N> {
 #[allow(clippy::too_many_arguments)]
 fn solve_contacts<const N: usize>(
     rows: &mut ContactRows<N>,
-    system: &Reduced<N>,
+    system: &mut Reduced<N>,
     rhs: &VecN<N>,
     h: f64,
     start: &VecN<N>,
@@ -982,7 +1008,7 @@ fn solve_contacts<const N: usize>(
         }
     }
     if rows.active.is_empty() {
-        *velocity = system.solve(rhs, velocity);
+        *velocity = system.factored().solve(rhs, velocity);
         return VecN::<N>::zeros();
     }
     rows.solves += 1;
@@ -990,6 +1016,7 @@ fn solve_contacts<const N: usize>(
         return impulse;
     }
     rows.swept += 1;
+    let system = system.factored();
     *velocity = system.solve(rhs, velocity);
     for a in 0..rows.active.len() {
         let row = rows.active[a];
@@ -1238,6 +1265,9 @@ struct Reduced<const N: usize> {
     positive: bool,
     /// Whether any of the tree's joints is pinned (most solves have none).
     any_pinned: bool,
+    /// Whether `a`, `kinds`, `n` and `parent` are set but `factor` is not
+    /// worked out yet ([`Reduced::defer`]).
+    pending: bool,
 }
 
 impl<const N: usize> Default for Reduced<N> {
@@ -1254,6 +1284,7 @@ impl<const N: usize> Default for Reduced<N> {
             factor: [[0.0; N]; N],
             positive: false,
             any_pinned: false,
+            pending: false,
         }
     }
 }
@@ -1314,6 +1345,26 @@ impl<const N: usize> Reduced<N> {
         self.parent = *parent;
         self.positive = positive;
         self.any_pinned = pinned.iter().take(n).any(|&p| p);
+        self.pending = false;
+    }
+
+    /// Records the joints of `kinds` on the tree of `parent` for the matrix
+    /// in `self.a`, to be factored by [`Reduced::factored`] when a solve
+    /// first needs it.
+    fn defer(&mut self, kinds: Kinds<N>, n: usize, parent: &[Option<usize>; N]) {
+        self.n = n;
+        self.kinds = kinds;
+        self.parent = *parent;
+        self.pending = true;
+    }
+
+    /// The factors, worked out now if they were deferred.
+    fn factored(&mut self) -> &Reduced<N> {
+        if self.pending {
+            let (kinds, n, parent) = (self.kinds, self.n, self.parent);
+            self.factor(kinds, n, &parent);
+        }
+        self
     }
 
     /// The velocities, the pinned ones taken from `v`.
@@ -1788,10 +1839,6 @@ fn contact_rows<const N: usize>(
     impulse: [f64; EDGES],
 ) -> Contact<N> {
     let [joint1, joint2] = point.joints;
-    let row = |direction: &Vector3<f64>| {
-        tree.point_jacobian(k, joint2, &point.point, direction)
-            - tree.point_jacobian(k, joint1, &point.point, direction)
-    };
     let normal = point.normal;
     let helper = if normal.x.abs() < 0.9 {
         Vector3::x()
@@ -1800,9 +1847,12 @@ fn contact_rows<const N: usize>(
     };
     let t1 = normal.cross(&helper).normalize();
     let t2 = normal.cross(&t1);
+    let directions = [normal, t1, t2];
+    let second = tree.point_jacobians(k, joint2, &point.point, &directions);
+    let first = tree.point_jacobians(k, joint1, &point.point, &directions);
     Contact {
-        normal: row(&normal),
-        tangent: [row(&t1), row(&t2)],
+        normal: second[0] - first[0],
+        tangent: [second[1] - first[1], second[2] - first[2]],
         gap: point.gap,
         impulse,
         key: point.key,
@@ -2039,7 +2089,7 @@ mod tests {
             for p in kinds.pinned.iter_mut().take(n) {
                 *p = rng.random_bool(0.15);
             }
-            let system = Reduced::new(&a, kinds, n, &parent);
+            let mut system = Reduced::new(&a, kinds, n, &parent);
             // A point moves the joints above one segment, or above two
             // (a point between two segments).
             let above = |j: usize| {
@@ -2091,7 +2141,7 @@ mod tests {
                 let swept = rows.swept;
                 let impulse = solve_contacts(
                     &mut rows,
-                    &system,
+                    &mut system,
                     &rhs,
                     h,
                     &start,
