@@ -42,14 +42,15 @@ impl Engine {
 /// How the simulator steps the robot inside each control period (on the
 /// articulated core by default, or rapier), and the servo model's gains.
 ///
-/// **The default engine**, the articulated core at 5 ms steps with 1 ms
-/// servo substeps, against MuJoCo at 0.1 ms on the same 297 robots
-/// (2026-12-17, `cargo bench -p pulvinus-worker --bench accuracy`), servo
-/// RMS in degrees: touch nothing p95 / max 0.046 / 0.32, not chaotic
-/// median / p95 0.002 / 0.10, chaotic 0.062 / 1.46, the saturated arm
-/// 1.70 / 0.000, ρ light 0.9999, 9.3 ms per evaluation where rapier's 5 ms
-/// step took 18.2 in the same run (docs/physics.md). The table below chose
-/// rapier's settings, which `engine=rapier` runs:
+/// **The default engine**, the articulated core at 5 ms steps with two
+/// 2.5 ms servo substeps, against MuJoCo at 0.1 ms on the same 297 robots
+/// (2026-12-22, `cargo bench -p pulvinus-worker --bench accuracy`), servo
+/// RMS in degrees: touch nothing p95 / max 0.048 / 0.32, not chaotic
+/// median / p95 0.003 / 0.12, chaotic 0.074 / 2.26, the saturated arm
+/// 1.84 / 0.000, ρ light 0.9999, 2.64 ms per evaluation where rapier's
+/// 5 ms step took 13.2 in the same run (docs/physics.md; `sub=5`, five
+/// substeps, is closer still and costs about a third more). The table
+/// below chose rapier's settings, which `engine=rapier` runs:
 ///
 /// **The servo model** (docs/model.md): torque
 /// τ = clamp(k·(s − θ) + d·(ṡ − θ̇), ±1.5 N·m) with k = [`stiffness`],
