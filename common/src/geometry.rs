@@ -82,6 +82,17 @@ impl Obb {
         Obb::new(by * self.pose, self.half_extents)
     }
 
+    /// The box's farthest reach along the unit vector `n`: the largest
+    /// n · x over its points x.
+    pub fn reach_along(&self, n: &Vector3<f64>) -> f64 {
+        let centre = n.dot(&self.pose.translation.vector);
+        let local = self.pose.rotation.inverse_transform_vector(n);
+        centre
+            + local.x.abs() * self.half_extents.x
+            + local.y.abs() * self.half_extents.y
+            + local.z.abs() * self.half_extents.z
+    }
+
     /// The box's own axes as unit vectors in the outer frame.
     pub fn axes(&self) -> [Vector3<f64>; 3] {
         let m = self.pose.rotation.to_rotation_matrix();

@@ -12,6 +12,11 @@ use crate::geometry::{Obb, ray_passes_sphere};
 use crate::scenario::{Evaluation, LIGHT_FROM_SECONDS, Scenario, Status, Trace, TraceStep};
 use nalgebra::Point3;
 
+/// How far behind the plane of a panel's ray origins a box must lie to be
+/// left out of its rays' tests, m (the robots' coordinates are exact to
+/// about 1e-16 m; a box this close is tested as before).
+const BEHIND_MARGIN: f64 = 1e-9;
+
 /// What the panels see at one pose of the robot.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Exposure {
@@ -99,10 +104,28 @@ impl<'a> LightProbe<'a> {
             visible_rays: Vec::with_capacity(plan.panels.len()),
             harvest: Vec::with_capacity(plan.panels.len()),
         };
+        // Per panel, whether each box lies wholly behind the plane through
+        // its lowest ray origin (along its normal), worked out the first
+        // time a ray comes near the box.
+        let mut behind: Vec<Option<bool>> = vec![None; plan.shapes.len()];
         for panel in &plan.panels {
             let moved = plan.displacement(&poses, panel.segment);
             let normal = moved * panel.normal;
             let (mut visible, mut sum) = (0u8, 0.0);
+            // A ray that counts leaves its origin towards the panel's side
+            // (cos > 0), so it never comes nearer this plane than its
+            // origin: a box wholly behind it (the panel's own box and
+            // plate, the bracket below it) cannot block any of its rays,
+            // and is not tested (most of a ray's tests were such boxes).
+            // The margin is far above rounding, so no result changes
+            // (`tests::culling_changes_no_ray`).
+            let plane = panel
+                .ray_origins
+                .iter()
+                .map(|o| normal.dot(&(moved * o).coords))
+                .fold(f64::INFINITY, f64::min)
+                - BEHIND_MARGIN;
+            behind.iter_mut().for_each(|b| *b = None);
             for origin in &panel.ray_origins {
                 let from = moved * origin;
                 let to_light = light - from;
@@ -123,9 +146,12 @@ impl<'a> LightProbe<'a> {
                     ray_passes_sphere(&from, &direction, distance, &sphere.0, sphere.1)
                         && s.shapes.iter().any(|&i| {
                             let shape = &plan.shapes[i];
-                            hits(shapes[i].get_or_insert_with(|| {
+                            let obb = shapes[i].get_or_insert_with(|| {
                                 shape.obb.transformed(&moves[shape.segment])
-                            }))
+                            });
+                            let behind =
+                                *behind[i].get_or_insert_with(|| obb.reach_along(&normal) < plane);
+                            !behind && hits(obb)
                         })
                 }) || self.obstacles.iter().any(hits);
                 if !blocked {

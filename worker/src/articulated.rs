@@ -118,9 +118,10 @@ impl ServoModel {
     }
 }
 
-/// Rotation about x by `angle`.
+/// Rotation about x by `angle` (libm's `sincos`: one argument reduction
+/// for both, the same bits as `sin` and `cos` apart, tested).
 fn rot_x(angle: f64) -> Matrix3<f64> {
-    let (s, c) = (libm::sin(angle), libm::cos(angle));
+    let (s, c) = libm::sincos(angle);
     Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
 }
 
@@ -1904,6 +1905,32 @@ mod tests {
     /// The core is the same code at either width: robots of the paper's
     /// layout score the same bits on the core 18 hinges wide as on the
     /// narrow one (the padding's zeros change no sum).
+    /// `rot_x` takes libm's `sincos`; the core's results were made with
+    /// `sin` and `cos` apart, and must not move.
+    #[test]
+    fn sincos_gives_the_bits_of_sin_and_cos() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = pulvinus_common::SeededRng::seed_from_u64(3);
+        let mut angles: Vec<f64> = vec![
+            0.0,
+            -0.0,
+            1e-300,
+            1e-9,
+            std::f64::consts::FRAC_PI_4,
+            std::f64::consts::FRAC_PI_2,
+            std::f64::consts::PI,
+            -100.0,
+            1e6,
+        ];
+        angles.extend((0..200_000).map(|_| rng.random_range(-4.0..4.0)));
+        angles.extend((0..20_000).map(|_| rng.random_range(-1e4..1e4)));
+        for x in angles {
+            let (s, c) = libm::sincos(x);
+            assert_eq!(s.to_bits(), libm::sin(x).to_bits(), "sin {x}");
+            assert_eq!(c.to_bits(), libm::cos(x).to_bits(), "cos {x}");
+        }
+    }
+
     #[test]
     fn the_wide_core_scores_narrow_robots_to_the_bit() {
         let v = Variation::default();
