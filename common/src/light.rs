@@ -149,8 +149,19 @@ impl<'a> LightProbe<'a> {
                             let obb = shapes[i].get_or_insert_with(|| {
                                 shape.obb.transformed(&moves[shape.segment])
                             });
-                            let behind =
-                                *behind[i].get_or_insert_with(|| obb.reach_along(&normal) < plane);
+                            let behind = *behind[i].get_or_insert_with(|| {
+                                // The box's centre, then its sphere, settle
+                                // most boxes without turning the normal
+                                // into the box's frame.
+                                let centre = normal.dot(&obb.pose.translation.vector);
+                                if centre >= plane {
+                                    false
+                                } else if centre + obb.half_extents.norm() < plane {
+                                    true
+                                } else {
+                                    obb.reach_along(&normal) < plane
+                                }
+                            });
                             !behind && hits(obb)
                         })
                 }) || self.obstacles.iter().any(hits);
