@@ -389,6 +389,9 @@ pub fn resume_with_budget(
     let config = resumed_config(dir, budget)?;
     let _lock = crate::store::RunLock::acquire(dir)?;
     let mut store = RunStore::open_to_continue(dir)?;
+    if let Some(warning) = other_physics(&store)? {
+        tracing::warn!(dir = %dir.display(), "{warning}");
+    }
     let stored = parse_config(&store)?;
     if stored.ga.budget != config.ga.budget {
         store.set_config_json(&serde_json::to_string_pretty(&config)?)?;
@@ -417,6 +420,29 @@ pub fn resume_with_budget(
         "run resumed"
     );
     drive(dir, store, ga, config, cache, execution)
+}
+
+/// Why a resumed run will not be the run it would have been, if the
+/// build that made its evaluations so far computed other physics than
+/// this one (its recorded fingerprint differs, or it recorded none): the
+/// rest of the run is simulated differently, and the phenotype cache
+/// hands back the old build's results for robots seen before. None when
+/// the fingerprints agree.
+pub fn other_physics(store: &RunStore) -> Result<Option<String>> {
+    let ours = crate::store::physics_fingerprint_hex();
+    let short = |f: &str| f.chars().take(12).collect::<String>();
+    Ok(match store.physics_fingerprint()? {
+        Some(theirs) if theirs == ours => None,
+        Some(theirs) => Some(format!(
+            "this run's evaluations so far were made by a pulvinus build whose physics fingerprint is {}; this build's is {}: its simulator computes other bits, so the rest of the run is simulated differently and will not match the run uninterrupted (cached robots keep the old results); resume with the build that began the run to keep it exact",
+            short(&theirs),
+            short(&ours)
+        )),
+        None => Some(format!(
+            "this run was made before runs recorded their physics fingerprint, so it may have been simulated by a build whose physics differ from this one's ({}); if so, the rest of the run will not match the run uninterrupted",
+            short(&ours)
+        )),
+    })
 }
 
 struct Progress {
@@ -735,6 +761,37 @@ mod tests {
             cache: true,
             cache_key: KeyEncoding::Binary,
         }
+    }
+
+    /// A run records the physics fingerprint of the build that made it; a
+    /// resume by that build says nothing, and one whose fingerprint
+    /// differs (or a run that recorded none) is told, both fingerprints
+    /// named.
+    #[test]
+    fn a_resume_under_other_physics_is_told() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = RunStore::create(dir.path(), "{}").unwrap();
+        let ours = crate::store::physics_fingerprint_hex();
+        assert_eq!(ours.len(), 64);
+        assert_eq!(store.physics_fingerprint().unwrap(), Some(ours.clone()));
+        assert_eq!(other_physics(&store).unwrap(), None);
+        drop(store);
+        let db = rusqlite::Connection::open(RunStore::path(dir.path())).unwrap();
+        db.execute(
+            "UPDATE meta SET value = 'ab12cd34ef56ab12cd34ef56' WHERE key = 'physics_fingerprint'",
+            [],
+        )
+        .unwrap();
+        let store = RunStore::open(dir.path()).unwrap();
+        let warning = other_physics(&store).unwrap().unwrap();
+        assert!(warning.contains("ab12cd34ef56"), "{warning}");
+        assert!(warning.contains(&ours[..12]), "{warning}");
+        drop(store);
+        db.execute("DELETE FROM meta WHERE key = 'physics_fingerprint'", [])
+            .unwrap();
+        let store = RunStore::open(dir.path()).unwrap();
+        let warning = other_physics(&store).unwrap().unwrap();
+        assert!(warning.contains("before runs recorded"), "{warning}");
     }
 
     /// The binary key tells robots apart exactly as the JSON key does: over

@@ -87,6 +87,15 @@ pub struct RunLock {
 }
 
 /// This machine's name, for lock messages.
+/// This build's physics fingerprint in hex: what a run store records of
+/// the simulator that made its evaluations.
+pub fn physics_fingerprint_hex() -> String {
+    pulvinus_worker::fingerprint::physics_fingerprint()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
 fn host_name() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .ok()
@@ -334,7 +343,7 @@ impl StoredColumns {
 }
 
 impl RunStore {
-    fn path(dir: &Path) -> PathBuf {
+    pub(crate) fn path(dir: &Path) -> PathBuf {
         dir.join(DATABASE)
     }
 
@@ -374,6 +383,10 @@ impl RunStore {
         conn.execute(
             "INSERT INTO meta (key, value) VALUES ('config', ?1)",
             params![config_json],
+        )?;
+        conn.execute(
+            "INSERT INTO meta (key, value) VALUES ('physics_fingerprint', ?1)",
+            params![physics_fingerprint_hex()],
         )?;
         drop(conn);
         std::fs::write(dir.join(EVALUATIONS_CSV), csv::HEADER)
@@ -496,6 +509,20 @@ impl RunStore {
                 r.get(0)
             })
             .context("the run database has no configuration")
+    }
+
+    /// The physics fingerprint of the build that created the run
+    /// (`pulvinus_worker::fingerprint`, in hex), or None for a run
+    /// created before runs recorded it.
+    pub fn physics_fingerprint(&self) -> Result<Option<String>> {
+        self.conn
+            .query_row(
+                "SELECT value FROM meta WHERE key = 'physics_fingerprint'",
+                [],
+                |r| r.get(0),
+            )
+            .optional()
+            .context("reading the run's physics fingerprint")
     }
 
     /// Replaces the run's stored configuration (`master resume

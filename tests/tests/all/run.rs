@@ -49,6 +49,40 @@ fn small_run(out: &Path, extra: &[&str]) {
     );
 }
 
+/// `master resume` by the build that made a run says nothing of its
+/// physics; when the run's recorded physics fingerprint is another
+/// build's, it warns, naming both, and still resumes.
+#[test]
+fn a_resume_under_other_physics_warns() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    small_run(&out, &["--threads", "1"]);
+    let resume = |budget: &str| {
+        let output =
+            run(master()
+                .arg("resume")
+                .arg(&out)
+                .args(["--evaluations", budget, "--threads", "1"]));
+        assert!(output.status.success(), "{output:?}");
+        String::from_utf8_lossy(&output.stderr).into_owned()
+    };
+    let quiet = resume("165");
+    assert!(!quiet.contains("physics fingerprint"), "{quiet}");
+    let db = rusqlite::Connection::open(out.join("run.db")).unwrap();
+    db.execute(
+        "UPDATE meta SET value = 'ab12cd34ef56' WHERE key = 'physics_fingerprint'",
+        [],
+    )
+    .unwrap();
+    drop(db);
+    let told = resume("180");
+    assert!(
+        told.contains("physics fingerprint is ab12cd34ef56") && told.contains("other bits"),
+        "{told}"
+    );
+    assert_eq!(deterministic(&out, true).len(), 181, "resumed to 180");
+}
+
 #[test]
 fn one_thread_or_two_give_the_same_run() {
     let dir = tempfile::tempdir().unwrap();
