@@ -272,16 +272,15 @@ impl<const N: usize> Tree<N> {
         }
         if let Some(factor) = mass.cholesky() {
             for j in 0..n {
-                tree.invweight[j] = (0..3)
-                    .map(|axis| {
-                        let row = tree.point_jacobian(
-                            &k,
-                            Some(j),
-                            &k.centre[j],
-                            &Vector3::ith(axis, 1.0),
-                        );
-                        row.dot(&factor.solve(&row))
-                    })
+                let rows = tree.point_jacobians(
+                    &k,
+                    Some(j),
+                    &k.centre[j],
+                    &[Vector3::x(), Vector3::y(), Vector3::z()],
+                );
+                tree.invweight[j] = rows
+                    .iter()
+                    .map(|row| row.dot(&factor.solve(row)))
                     .sum::<f64>()
                     / 3.0;
             }
@@ -293,30 +292,12 @@ impl<const N: usize> Tree<N> {
         self.n
     }
 
-    /// The joint-space row of the velocity, along `direction`, of the point
-    /// `p` (world) carried by the body of `joint` (None: the base, which
-    /// does not move).
-    fn point_jacobian(
-        &self,
-        k: &Kinematics<N>,
-        joint: Option<usize>,
-        p: &Vector3<f64>,
-        direction: &Vector3<f64>,
-    ) -> VecN<N> {
-        let mut row = VecN::<N>::zeros();
-        let mut j = joint;
-        while let Some(i) = j {
-            row[i] = direction.dot(&k.axis[i].cross(&(p - k.origin[i])));
-            j = self.parent[i];
-        }
-        row
-    }
-
-    /// [`Tree::point_jacobian`] along three directions at once, walking the
-    /// path once: each joint's axis × (p − hinge) is worked out once and
-    /// dotted with each direction (the same bits as three walks; a contact
-    /// point's normal and tangents, found every step for every point,
-    /// made the three walks a noticeable share of collision handling).
+    /// The joint-space rows of the velocity of the point `p` (world)
+    /// carried by the body of `joint` (None: the base, which does not
+    /// move), along each of three `directions`: the path to the root is
+    /// walked once, each joint's axis × (p − hinge) worked out once and
+    /// dotted with each direction (a contact point's normal and tangents
+    /// are found every step for every point).
     fn point_jacobians(
         &self,
         k: &Kinematics<N>,
@@ -1301,12 +1282,21 @@ impl<const N: usize> Reduced<N> {
         reduced
     }
 
-    /// Factors the matrix in `self.a` for joints of `kinds`, in place (the
-    /// core keeps one of these per matrix and refactors it; built anew and
-    /// moved, its 1 KB was copied twice a factorisation). Only the entries
-    /// the tree of `parent` reads are written; the others are never read.
+    /// Factors the matrix in `self.a` for joints of `kinds` on the tree of
+    /// `parent`, now.
     fn factor(&mut self, kinds: Kinds<N>, n: usize, parent: &[Option<usize>; N]) {
-        let pinned = &kinds.pinned;
+        self.defer(kinds, n, parent);
+        self.factorise();
+    }
+
+    /// Factors the matrix in `self.a` for the joints `defer` recorded, in
+    /// place (the core keeps one of these per matrix and refactors it;
+    /// built anew and moved, its 1 KB was copied twice a factorisation).
+    /// Only the entries the tree of `self.parent` reads are written; the
+    /// others are never read.
+    fn factorise(&mut self) {
+        let (n, parent) = (self.n, &self.parent);
+        let pinned = &self.kinds.pinned;
         let a = &self.a;
         let f = &mut self.factor;
         for i in 0..n {
@@ -1341,11 +1331,8 @@ impl<const N: usize> Reduced<N> {
                 i = parent[ii];
             }
         }
-        self.n = n;
-        self.kinds = kinds;
-        self.parent = *parent;
-        self.positive = positive;
         self.any_pinned = pinned.iter().take(n).any(|&p| p);
+        self.positive = positive;
         self.pending = false;
     }
 
@@ -1362,8 +1349,7 @@ impl<const N: usize> Reduced<N> {
     /// The factors, worked out now if they were deferred.
     fn factored(&mut self) -> &Reduced<N> {
         if self.pending {
-            let (kinds, n, parent) = (self.kinds, self.n, self.parent);
-            self.factor(kinds, n, &parent);
+            self.factorise();
         }
         self
     }
@@ -1902,9 +1888,6 @@ mod tests {
     use pulvinus_common::{Environment, SeededRng, Variation, develop};
     use rand::{RngExt, SeedableRng};
 
-    /// The core is the same code at either width: robots of the paper's
-    /// layout score the same bits on the core 18 hinges wide as on the
-    /// narrow one (the padding's zeros change no sum).
     /// `rot_x` takes libm's `sincos`; the core's results were made with
     /// `sin` and `cos` apart, and must not move.
     #[test]
@@ -1931,6 +1914,9 @@ mod tests {
         }
     }
 
+    /// The core is the same code at either width: robots of the paper's
+    /// layout score the same bits on the core 18 hinges wide as on the
+    /// narrow one (the padding's zeros change no sum).
     #[test]
     fn the_wide_core_scores_narrow_robots_to_the_bit() {
         let v = Variation::default();

@@ -33,16 +33,17 @@ pub fn physics_fingerprint() -> [u8; 32] {
     *FINGERPRINT.get_or_init(compute)
 }
 
+/// A fingerprint in hex (as a run store records it).
+pub fn hex(fingerprint: &[u8]) -> String {
+    fingerprint.iter().map(|b| format!("{b:02x}")).collect()
+}
+
 /// The first bytes of a fingerprint in hex, to name it in a message.
 pub fn short(fingerprint: &[u8]) -> String {
     if fingerprint.is_empty() {
         return "none".into();
     }
-    fingerprint
-        .iter()
-        .take(6)
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    hex(&fingerprint[..fingerprint.len().min(6)])
 }
 
 fn compute() -> [u8; 32] {

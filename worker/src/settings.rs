@@ -306,6 +306,12 @@ mod tests {
             }
         );
         assert_eq!(PhysicsSettings::default().engine, Engine::Core);
+        assert_eq!(PhysicsSettings::default().core_substeps(), 2);
+        let five = PhysicsSettings::from_spec("sub=5").unwrap();
+        assert_eq!(five.core_substeps(), 5);
+        // 0, what configurations stored before the setting carry: one per ms.
+        let legacy = PhysicsSettings::from_spec("sub=0,dt=10").unwrap();
+        assert_eq!(legacy.core_substeps(), 10);
         assert_eq!(
             PhysicsSettings::from_spec("engine=rapier").unwrap(),
             PhysicsSettings::rapier()
@@ -329,6 +335,15 @@ mod tests {
             serde_json::from_str::<PhysicsSettings>(&json).unwrap(),
             core
         );
+        // A configuration stored before the substeps were a setting keeps
+        // the one per ms it ran with.
+        let mut old: serde_json::Value = serde_json::from_str(&json).unwrap();
+        old.as_object_mut()
+            .unwrap()
+            .remove("servo_substeps")
+            .unwrap();
+        let old: PhysicsSettings = serde_json::from_value(old).unwrap();
+        assert_eq!((old.servo_substeps, old.core_substeps()), (0, 5));
     }
 
     /// Found by review: `--physics dt=-1`, `dt=nan`, `it=0` were accepted
@@ -348,6 +363,8 @@ mod tests {
             ("unit=0", "length_unit"),
             ("warp=9", "unknown physics setting"),
             ("engine=mujoco", "not rapier or core"),
+            ("sub=1.5", "whole number"),
+            ("sub=2000", "servo_substeps"),
             ("dt", "not key=value"),
         ] {
             let e = PhysicsSettings::from_spec(spec).unwrap_err();

@@ -86,16 +86,14 @@ pub struct RunLock {
     _file: std::fs::File,
 }
 
-/// This machine's name, for lock messages.
 /// This build's physics fingerprint in hex: what a run store records of
 /// the simulator that made its evaluations.
 pub fn physics_fingerprint_hex() -> String {
-    pulvinus_worker::fingerprint::physics_fingerprint()
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    use pulvinus_worker::fingerprint::{hex, physics_fingerprint};
+    hex(&physics_fingerprint())
 }
 
+/// This machine's name, for lock messages.
 fn host_name() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .ok()
