@@ -4,7 +4,7 @@
 #   - `master health` passes inside the master's container;
 #   - a worker container is stopped mid-run, and the run goes on;
 #   - the master container is restarted mid-run, and resumes its run
-#     (--resume-existing), its workers rejoining;
+#     (--resume-existing), its workers rejoining (one at least: see below);
 #   - the run completes with evaluations identical to the same run made
 #     without containers;
 #   - everything is taken down: containers, the volume, the network (also
@@ -138,20 +138,31 @@ wait_for $((budget / 2)) 300
 at=$(committed)
 podman restart -t 60 "$master" >/dev/null
 say "restarted the master container at $at evaluations"
-# Both running workers rejoin while the run still goes.
-deadline=$(($(date +%s) + 90))
-rejoined=0
-until ((rejoined == 2)); do
-    (($(date +%s) < deadline)) || { say "$rejoined of the 2 running workers rejoined the restarted master in 90 s"; exit 1; }
-    sleep 0.5
-    rejoined=$(podman logs "$master" 2>&1 | sed -n '/holds a run; resuming it/,$p' | grep -c "worker joined" || true)
-done
-say "both running workers rejoined the restarted master at $(committed) evaluations"
+# The workers rejoin the restarted master: the run completes only with
+# one (the master has none of its own). A worker may wait longer: podman
+# 4.3's name server (aardvark-dns 1.4) leaves some containers' lookups
+# unanswered for 30-80 s after the network changes, a restart included,
+# so a worker that has not rejoined by the end must still be trying.
+rejoined_count() {
+    podman logs "$master" 2>&1 | sed -n '/holds a run; resuming it/,$p' | grep -c "worker joined" || true
+}
 deadline=$(($(date +%s) + 300))
 until [[ "$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["status"])' "$run/summary.json" 2>/dev/null)" == complete ]]; do
-    (($(date +%s) < deadline)) || { say "the run did not complete (at $(committed))"; exit 1; }
+    (($(date +%s) < deadline)) || { say "the run did not complete (at $(committed)); $(rejoined_count) workers rejoined"; exit 1; }
     sleep 0.5
 done
+rejoined=$(rejoined_count)
+say "$rejoined of the 2 running workers rejoined the restarted master before the run completed"
+if ((rejoined < 2)); then
+    for w in 2 3; do
+        last=$(podman logs "${project}_worker_$w" 2>&1 | grep -v "level=" | tail -1)
+        case "$last" in
+        *"master shut down; worker exiting"* | *"retrying in"*) ;;
+        *) say "worker $w neither rejoined nor kept trying; its last line: $last"; exit 1 ;;
+        esac
+    done
+    say "the other was still retrying when the run completed"
+fi
 podman logs "$master" >"$work/master.log" 2>&1
 grep -q "holds a run; resuming it" "$work/master.log" || { say "the restarted master did not resume"; exit 1; }
 say "the run is complete: $(committed) evaluations"
