@@ -38,6 +38,12 @@ use std::time::{Duration, Instant};
 mod support;
 use support::arg;
 
+/// The fleet's connection loops share this machine's cores with the
+/// master they stand in front of; mimalloc (the master's allocator too)
+/// keeps their share small, so the figures are more the master's.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Answers every task with a valid result after `work` (0: at once).
 struct Answering {
     work: Duration,

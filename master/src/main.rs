@@ -8,6 +8,13 @@
 use clap::Parser;
 use pulvinus_master::commands::{Cli, dispatch};
 
+/// mimalloc, not glibc's malloc: the master's main loop, its store thread
+/// and its gRPC threads allocate and free each round's genomes, plans,
+/// messages and traces, and glibc's arenas made a fifth of the main
+/// thread's time (frees, consolidation, lock waits between threads).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> std::process::ExitCode {
     pulvinus_worker::cli::init_logging();
     pulvinus_worker::cli::exit_code(dispatch(Cli::parse()))
