@@ -20,15 +20,22 @@ use std::io::{Read, Write};
 /// genome file).
 const MAX_GENOME_BYTES: u64 = 1 << 20;
 
-/// zlib's default level, for the traces and texts: level 9 saves ~2 % more
-/// for ~2× the time.
+/// zlib's default level, for the checkpoint's text: level 9 saves ~2 %
+/// more for ~2× the time.
 const LEVEL: u32 = 6;
 
-/// The genomes' level: deflating them was half the store thread's time at
-/// level 6 (the thread that keeps up with the master's rounds), and level 3
-/// does it in about half the time, for 18 bytes more an evaluation in a
-/// default run's store (docs/data.md).
-const GENOME_LEVEL: u32 = 3;
+/// The traces' level: movement traces are little-endian floats that
+/// deflate finds few matches in, so level 1 keeps them within 10 % of
+/// level 6's size (413 against 377 bytes an evaluation over a default
+/// run's 46 000) in a third of the time (0.31 against 0.85 ms a round).
+const TRACE_LEVEL: u32 = 1;
+
+/// The genomes' level: relatives in a round share most of their JSON, and
+/// level 4 packs it to 249 bytes an evaluation in 1.08 ms a round, where
+/// level 3 took 296 bytes and 0.97 ms, and level 6 211 bytes and 1.6 ms
+/// (zlib-rs over a default run's genomes). With the traces at level 1 a
+/// round is packed smaller and in 0.4 ms less than at levels 3 and 6.
+const GENOME_LEVEL: u32 = 4;
 
 fn deflate(bytes: &[u8], level: u32) -> Vec<u8> {
     let mut encoder =
@@ -91,7 +98,7 @@ pub fn pack_traces<'a>(traces: impl IntoIterator<Item = &'a [f64]>) -> Vec<u8> {
         .flatten()
         .flat_map(|x| x.to_le_bytes())
         .collect();
-    deflate(&bytes, LEVEL)
+    deflate(&bytes, TRACE_LEVEL)
 }
 
 /// Unpacks a batch's traces, `steps[i]` values for its i-th evaluation.
