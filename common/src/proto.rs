@@ -24,10 +24,15 @@ fn invalid(path: impl Into<String>, problem: impl Into<String>) -> GenomeError {
     }
 }
 
-fn bound<T>(items: &[T], limit: usize, path: &str, what: &str) -> Result<(), GenomeError> {
+/// Where in a message a value is, written out only for an error: a
+/// genome's every field on every task, formatted eagerly, was a worker's
+/// busiest code outside its physics.
+type At<'a> = &'a dyn Fn() -> String;
+
+fn bound<T>(items: &[T], limit: usize, path: At<'_>, what: &str) -> Result<(), GenomeError> {
     if items.len() > limit {
         return Err(invalid(
-            path,
+            path(),
             format!("{} {what}, more than the {limit} allowed", items.len()),
         ));
     }
@@ -46,15 +51,15 @@ impl From<ModuleKind> for v1::ModuleKind {
     }
 }
 
-fn kind_from_wire(raw: i32, path: &str) -> Result<ModuleKind, GenomeError> {
+fn kind_from_wire(raw: i32, path: At<'_>) -> Result<ModuleKind, GenomeError> {
     match v1::ModuleKind::try_from(raw) {
         Ok(v1::ModuleKind::Base) => Ok(ModuleKind::Base),
         Ok(v1::ModuleKind::Cube) => Ok(ModuleKind::Cube),
         Ok(v1::ModuleKind::Servo) => Ok(ModuleKind::Servo),
         Ok(v1::ModuleKind::Solar) => Ok(ModuleKind::Solar),
         Ok(v1::ModuleKind::Flower) => Ok(ModuleKind::Flower),
-        Ok(v1::ModuleKind::Unspecified) => Err(invalid(path, "module kind is unspecified")),
-        Err(_) => Err(invalid(path, format!("unknown module kind {raw}"))),
+        Ok(v1::ModuleKind::Unspecified) => Err(invalid(path(), "module kind is unspecified")),
+        Err(_) => Err(invalid(path(), format!("unknown module kind {raw}"))),
     }
 }
 
@@ -67,7 +72,7 @@ fn target_to_wire(t: &Target) -> v1::Target {
     }
 }
 
-fn targets_from_wire(targets: &[v1::Target], path: &str) -> Result<Vec<Target>, GenomeError> {
+fn targets_from_wire(targets: &[v1::Target], path: At<'_>) -> Result<Vec<Target>, GenomeError> {
     bound(targets, MAX_TARGETS, path, "connections")?;
     targets
         .iter()
@@ -75,7 +80,10 @@ fn targets_from_wire(targets: &[v1::Target], path: &str) -> Result<Vec<Target>, 
         .map(|(k, t)| match &t.target {
             Some(v1::target::Target::Interneuron(i)) => Ok(Target::Interneuron(*i)),
             Some(v1::target::Target::Output(_)) => Ok(Target::Output),
-            None => Err(invalid(format!("{path}[{k}]"), "connection has no target")),
+            None => Err(invalid(
+                format!("{}[{k}]", path()),
+                "connection has no target",
+            )),
         })
         .collect()
 }
@@ -109,20 +117,21 @@ impl From<&Network> for v1::Network {
     }
 }
 
-fn network_from_wire(net: &v1::Network, path: &str) -> Result<Network, GenomeError> {
+fn network_from_wire(net: &v1::Network, path: At<'_>) -> Result<Network, GenomeError> {
     bound(
         &net.interneurons,
         MAX_INTERNEURONS,
-        &format!("{path}.interneurons"),
+        &|| format!("{}.interneurons", path()),
         "interneurons",
     )?;
-    let input_targets = targets_from_wire(&net.input_targets, &format!("{path}.input_targets"))?;
+    let input_targets =
+        targets_from_wire(&net.input_targets, &|| format!("{}.input_targets", path()))?;
     let interneurons = net
         .interneurons
         .iter()
         .enumerate()
         .map(|(i, n)| {
-            let at = format!("{path}.interneurons[{i}]");
+            let at = || format!("{}.interneurons[{i}]", path());
             let kind = match &n.kind {
                 Some(v1::neuron::Kind::Sine(s)) => NeuronKind::Sine {
                     amplitude: s.amplitude,
@@ -135,14 +144,14 @@ fn network_from_wire(net: &v1::Network, path: &str) -> Result<Network, GenomeErr
                 },
                 None => {
                     return Err(invalid(
-                        format!("{at}.kind"),
+                        format!("{}.kind", at()),
                         "neuron has no kind (sine or step)",
                     ));
                 }
             };
             Ok(Neuron {
                 kind,
-                targets: targets_from_wire(&n.targets, &format!("{at}.targets"))?,
+                targets: targets_from_wire(&n.targets, &|| format!("{}.targets", at()))?,
             })
         })
         .collect::<Result<_, _>>()?;
@@ -181,16 +190,21 @@ impl TryFrom<&v1::Genome> for Genome {
 
     /// Converts and validates; errors name the field (`states[2].rules[0].face`).
     fn try_from(wire: &v1::Genome) -> Result<Self, Self::Error> {
-        bound(&wire.states, MAX_STATES, "states", "states")?;
+        bound(&wire.states, MAX_STATES, &|| "states".into(), "states")?;
         let states = wire
             .states
             .iter()
             .enumerate()
             .map(|(i, s)| {
-                let here = format!("states[{i}]");
-                bound(&s.rules, MAX_RULES, &format!("{here}.rules"), "rules")?;
+                let here = || format!("states[{i}]");
+                bound(
+                    &s.rules,
+                    MAX_RULES,
+                    &|| format!("{}.rules", here()),
+                    "rules",
+                )?;
                 Ok(State {
-                    module: kind_from_wire(s.module, &format!("{here}.module"))?,
+                    module: kind_from_wire(s.module, &|| format!("{}.module", here()))?,
                     rules: s
                         .rules
                         .iter()
@@ -203,7 +217,7 @@ impl TryFrom<&v1::Genome> for Genome {
                     controller: s
                         .controller
                         .as_ref()
-                        .map(|n| network_from_wire(n, &format!("{here}.controller")))
+                        .map(|n| network_from_wire(n, &|| format!("{}.controller", here())))
                         .transpose()?,
                 })
             })
@@ -476,6 +490,62 @@ mod evaluation {
     #[cfg(test)]
     mod tests {
         use super::*;
+
+        /// A damaged genome's error names the nested field, written out
+        /// only when there is an error.
+        #[test]
+        fn a_genome_error_names_the_nested_field() {
+            use crate::genome::{DEFAULT_LAYOUT, Genome};
+            use crate::variation::Variation;
+            use rand::SeedableRng;
+            let genome = Variation::default().random_genome(
+                &DEFAULT_LAYOUT,
+                &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
+            );
+            let wire = v1::Genome::from(&genome);
+            assert_eq!(Genome::try_from(&wire).unwrap(), genome);
+            let (s, _) = wire
+                .states
+                .iter()
+                .enumerate()
+                .find(|(_, s)| {
+                    s.controller
+                        .as_ref()
+                        .is_some_and(|c| !c.interneurons.is_empty())
+                })
+                .expect("a random genome has a servo with interneurons");
+            let error = |damage: &dyn Fn(&mut v1::Genome)| {
+                let mut w = wire.clone();
+                damage(&mut w);
+                Genome::try_from(&w).unwrap_err().to_string()
+            };
+            let e =
+                error(&|w| w.states[s].controller.as_mut().unwrap().interneurons[0].kind = None);
+            assert!(
+                e.contains(&format!("states[{s}].controller.interneurons[0].kind")),
+                "{e}"
+            );
+            let e = error(&|w| {
+                let n = &mut w.states[s].controller.as_mut().unwrap().interneurons[0];
+                n.targets = vec![v1::Target { target: None }];
+            });
+            assert!(
+                e.contains(&format!(
+                    "states[{s}].controller.interneurons[0].targets[0]"
+                )),
+                "{e}"
+            );
+            let e = error(&|w| {
+                w.states[s].controller.as_mut().unwrap().input_targets =
+                    vec![v1::Target { target: None }];
+            });
+            assert!(
+                e.contains(&format!("states[{s}].controller.input_targets[0]")),
+                "{e}"
+            );
+            let e = error(&|w| w.states[1].module = 99);
+            assert!(e.contains("states[1].module") && e.contains("99"), "{e}");
+        }
 
         #[test]
         fn scenario_round_trips_and_refuses_bad_caps() {
