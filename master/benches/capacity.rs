@@ -24,7 +24,9 @@
 //! loops take the other core. So each figure comes with the master
 //! process's own CPU time (all its threads: the main loop, the store's
 //! thread, its gRPC runtime) per result, which is what a master on a node
-//! of its own would spend.
+//! of its own would spend, and with the fleet's CPU time and the share of
+//! the machine's cores the two kept busy: near 100 %, the figure is the
+//! shared cores', not the master's own limit.
 
 use pulvinus_common::proto::v1 as wire;
 use pulvinus_common::scenario::{Evaluation, Status};
@@ -84,10 +86,19 @@ fn free_port() -> u16 {
 /// The CPU seconds (user + system) of this process's waited-for children
 /// so far: the master processes the bench has run.
 fn children_cpu_seconds() -> f64 {
+    cpu_seconds(libc::RUSAGE_CHILDREN)
+}
+
+/// The CPU seconds (user + system) of this process so far: the fleet.
+fn own_cpu_seconds() -> f64 {
+    cpu_seconds(libc::RUSAGE_SELF)
+}
+
+fn cpu_seconds(who: libc::c_int) -> f64 {
     // SAFETY: getrusage only writes the struct it is given.
     let usage = unsafe {
         let mut usage: libc::rusage = std::mem::zeroed();
-        libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage);
+        libc::getrusage(who, &mut usage);
         usage
     };
     let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
@@ -102,12 +113,29 @@ struct FleetRun {
     wall: f64,
     /// The master process's CPU seconds, all its threads.
     master_cpu: f64,
+    /// The fleet's CPU seconds (this process's, over the same time).
+    fleet_cpu: f64,
+}
+
+impl FleetRun {
+    /// How busy the machine's cores were with the master and the fleet:
+    /// near 100 %, the bench measures the cores they share, not a limit of
+    /// the master's own.
+    fn cores_busy(&self) -> String {
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        format!(
+            "the fleet {:.2} CPU s; master and fleet kept {:.0} % of the {cores} cores busy",
+            self.fleet_cpu,
+            100.0 * (self.master_cpu + self.fleet_cpu) / (cores as f64 * self.wall)
+        )
+    }
 }
 
 /// Runs `master ARGS --workers 0 --listen …` against `connections` workers
 /// of `slots` slots each.
 fn with_fleet(args: &[String], connections: u32, slots: u32, work: Duration) -> FleetRun {
     let cpu_before = children_cpu_seconds();
+    let fleet_before = own_cpu_seconds();
     let port = free_port();
     let token = "capacity-bench";
     let started = Instant::now();
@@ -159,6 +187,7 @@ fn with_fleet(args: &[String], connections: u32, slots: u32, work: Duration) -> 
         answered: evaluator.answered.load(Ordering::Relaxed),
         wall: started.elapsed().as_secs_f64(),
         master_cpu: children_cpu_seconds() - cpu_before,
+        fleet_cpu: own_cpu_seconds() - fleet_before,
     }
 }
 
@@ -184,11 +213,13 @@ fn capacity(evaluations: u64, connections: u32, slots: u32) {
     .map(|s| s.to_string())
     .chain([out.display().to_string()])
     .collect();
+    let run = with_fleet(&args, connections, slots, Duration::ZERO);
     let FleetRun {
         answered,
         wall: process,
         master_cpu,
-    } = with_fleet(&args, connections, slots, Duration::ZERO);
+        ..
+    } = run;
     let s = summary(&out);
     let wall = s["wall_seconds"].as_f64().unwrap();
     let rounds = s["rounds"].as_f64().unwrap();
@@ -197,9 +228,10 @@ fn capacity(evaluations: u64, connections: u32, slots: u32) {
     let per_round = |k: &str| m[k].as_f64().unwrap() / rounds * 1e3;
     let bytes = std::fs::metadata(out.join("run.db")).map_or(0, |m| m.len());
     println!(
-        "{connections} × {slots} slots: {done} evaluations ({answered} answered by the fleet) in {wall:.2} s of run ({process:.2} s with start-up): {:.0} results/s; the master process used {master_cpu:.2} CPU s, {:.0} µs a result",
+        "{connections} × {slots} slots: {done} evaluations ({answered} answered by the fleet) in {wall:.2} s of run ({process:.2} s with start-up): {:.0} results/s; the master process used {master_cpu:.2} CPU s, {:.0} µs a result; {}",
         done as f64 / wall,
-        master_cpu / done as f64 * 1e6
+        master_cpu / done as f64 * 1e6,
+        run.cores_busy()
     );
     println!(
         "  per round (ms): ask {:.2}, evaluate {:.2}, tell {:.2}, store (waited) {:.2}, files {:.2}; the store thread {:.2}; run.db {:.0} bytes per evaluation",
@@ -233,19 +265,22 @@ fn utilisation(cells: u64, concurrency: &str, connections: u32, slots: u32, work
         "--concurrent-cells".into(),
         concurrency.to_string(),
     ];
+    let run = with_fleet(&args, connections, slots, work);
     let FleetRun {
         answered,
         wall,
         master_cpu,
-    } = with_fleet(&args, connections, slots, work);
+        ..
+    } = run;
     let busy = answered as f64 * work.as_secs_f64();
     let pool = (connections * slots) as f64;
     println!(
-        "pool of {connections} × {slots} slots, {cells} cells, --concurrent-cells {concurrency}, {} ms a task: {answered} tasks in {wall:.2} s (start-up included), utilisation {:.1} % (busy slot-seconds {busy:.1} ÷ {pool} slots × {wall:.2} s); the master process used {master_cpu:.2} CPU s ({:.2} cores, {:.0} µs a task)",
+        "pool of {connections} × {slots} slots, {cells} cells, --concurrent-cells {concurrency}, {} ms a task: {answered} tasks in {wall:.2} s (start-up included), utilisation {:.1} % (busy slot-seconds {busy:.1} ÷ {pool} slots × {wall:.2} s); the master process used {master_cpu:.2} CPU s ({:.2} cores, {:.0} µs a task); {}",
         work.as_millis(),
         100.0 * busy / (pool * wall),
         master_cpu / wall,
-        master_cpu / answered.max(1) as f64 * 1e6
+        master_cpu / answered.max(1) as f64 * 1e6,
+        run.cores_busy()
     );
 }
 
