@@ -143,7 +143,12 @@ fn with_fleet(args: &[String], connections: u32, slots: u32, work: Duration) -> 
         .args(args)
         .args(["--workers", "0", "--listen", &format!("127.0.0.1:{port}")])
         .args(["--token", token])
-        .env("RUST_LOG", "warn")
+        // CAPACITY_MASTER_LOG=info shows the master's log (when a grid
+        // runs more cells at once, say); warnings only by default.
+        .env(
+            "RUST_LOG",
+            std::env::var("CAPACITY_MASTER_LOG").unwrap_or("warn".into()),
+        )
         .spawn()
         .expect("starting master");
     let evaluator = Arc::new(Answering {

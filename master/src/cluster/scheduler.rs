@@ -298,6 +298,30 @@ impl Scheduler {
             .sum()
     }
 
+    /// Slots of the connected simulation workers that have nothing to run
+    /// and nothing queued to be sent to them: what a grid's automatic
+    /// concurrency samples to see whether its cells keep the pool busy. A
+    /// slot counts as busy while its worker holds a task for it (running,
+    /// or on its way); 0 while simulation tasks wait in the queue.
+    pub fn idle_simulation_slots(&self) -> usize {
+        let state = self.lock();
+        let waiting = state.queue.iter().any(|t| {
+            state
+                .tasks
+                .get(t)
+                .is_some_and(|e| e.kind == WorkerKind::Simulation)
+        });
+        if waiting {
+            return 0;
+        }
+        state
+            .workers
+            .values()
+            .filter(|w| w.kind == WorkerKind::Simulation)
+            .map(|w| w.slots.saturating_sub(w.leased.len()))
+            .sum()
+    }
+
     /// Number of connected workers of one kind.
     pub fn workers_of(&self, kind: WorkerKind) -> usize {
         self.lock()
@@ -1063,6 +1087,25 @@ mod tests {
         assert_eq!(held(&scheduler, a).len(), 2);
         assert_eq!(held(&scheduler, b).len(), 2);
         assert_eq!(scheduler.lock().queue.len(), 6);
+        check_invariant(&scheduler.lock());
+    }
+
+    /// Idle slots are those with no task held for them while nothing
+    /// waits in the queue; a queued task makes none idle.
+    #[test]
+    fn idle_slots_are_free_slots_with_an_empty_queue() {
+        let scheduler = Scheduler::new();
+        let (a, _ia) = join(&scheduler, "a", 3);
+        let (b, _ib) = join(&scheduler, "b", 2);
+        assert_eq!(scheduler.idle_simulation_slots(), 5);
+        submit(&scheduler, tasks(0..3));
+        request(&scheduler, a, 3).unwrap();
+        assert_eq!(held(&scheduler, a).len(), 3);
+        assert_eq!(scheduler.idle_simulation_slots(), 2, "b's two");
+        submit(&scheduler, tasks(3..10));
+        request(&scheduler, b, 1).unwrap();
+        assert!(!scheduler.lock().queue.is_empty());
+        assert_eq!(scheduler.idle_simulation_slots(), 0, "tasks wait to go out");
         check_invariant(&scheduler.lock());
     }
 

@@ -49,6 +49,13 @@ pub trait Backend: Send + Sync {
     fn slots(&self) -> usize {
         1
     }
+    /// Of those, how many have nothing to run now and nothing waiting for
+    /// them: a grid's automatic concurrency adds cells while this stays
+    /// above 0. A backend whose slots are its own threads (filled by each
+    /// round it is given) says 0.
+    fn idle_slots(&self) -> usize {
+        0
+    }
     /// The cluster behind this backend, if it is one (a run validated on
     /// hardware serves its task through it).
     fn cluster(&self) -> Option<&Cluster> {
@@ -162,6 +169,10 @@ impl Backend for Cluster {
 
     fn slots(&self) -> usize {
         self.scheduler.simulation_slots()
+    }
+
+    fn idle_slots(&self) -> usize {
+        self.scheduler.idle_simulation_slots()
     }
 
     fn cluster(&self) -> Option<&Cluster> {

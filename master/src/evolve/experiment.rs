@@ -214,9 +214,11 @@ impl Condition {
 pub enum Concurrency {
     /// This many from the start.
     Cells(usize),
-    /// As the pool's slots call for: one cell, and another whenever the
-    /// connected workers have more slots than the running cells' rounds
-    /// fill ([`Concurrency::cells_for`]).
+    /// As the pool's slots call for: one cell, then as many as the
+    /// connected workers' slots take in rounds of a population
+    /// ([`Concurrency::cells_for`]), then more while slots stay idle
+    /// ([`AutoCells`]): a round's repeats are answered from the cache, so
+    /// its tasks are often fewer than a population.
     Auto,
 }
 
@@ -232,6 +234,55 @@ impl Concurrency {
         } else {
             slots.div_ceil(population) + 1
         }
+    }
+
+    /// The most cells automatic concurrency runs at once on `slots`:
+    /// twice the rounds that cover them, and one more. Past that, idle
+    /// slots come from something more cells do not mend (a master that
+    /// cannot keep up), and each cell costs its population's memory.
+    pub fn most_cells(slots: usize, population: usize) -> usize {
+        2 * slots.div_ceil(population.max(1)) + 1
+    }
+}
+
+/// Automatic concurrency's choice, made from looks at the pool while the
+/// grid runs: at least [`Concurrency::cells_for`] the connected slots;
+/// and when the slots left idle, on average over a window of looks, are
+/// more than [`AutoCells::IDLE_SHARE`] of them, enough cells more to fill
+/// them a population each (at least one), up to
+/// [`Concurrency::most_cells`].
+#[derive(Debug, Default)]
+pub struct AutoCells {
+    /// Idle slots at each look since the last decision.
+    idle: Vec<usize>,
+}
+
+impl AutoCells {
+    /// Looks a decision to add cells is made over.
+    pub const WINDOW: usize = 5;
+    /// The share of slots idle on average that calls for more cells.
+    pub const IDLE_SHARE: f64 = 0.05;
+
+    /// Cells to run after a look that found `idle` of `slots` idle with
+    /// `running` cells running, rounds of `population`.
+    pub fn look(&mut self, running: usize, slots: usize, idle: usize, population: usize) -> usize {
+        let floor = Concurrency::cells_for(slots, population);
+        if running < floor {
+            self.idle.clear();
+            return floor;
+        }
+        self.idle.push(idle.min(slots));
+        if self.idle.len() < Self::WINDOW {
+            return running;
+        }
+        let mean = self.idle.iter().sum::<usize>() as f64 / self.idle.len() as f64;
+        self.idle.clear();
+        let most = Concurrency::most_cells(slots, population);
+        if running >= most || mean <= Self::IDLE_SHARE * slots as f64 {
+            return running;
+        }
+        let more = ((mean / population.max(1) as f64).ceil() as usize).max(1);
+        (running + more).min(most)
     }
 }
 
@@ -801,13 +852,19 @@ pub fn run_grid(
             scope.spawn(work);
         }
         if concurrent == Concurrency::Auto {
+            let mut auto = AutoCells::default();
             while !execution.stop.load(Ordering::SeqCst)
                 && next.load(Ordering::SeqCst) < chosen.len()
             {
                 std::thread::sleep(std::time::Duration::from_millis(100));
-                let wanted =
-                    Concurrency::cells_for(execution.backend.slots(), experiment.population)
-                        .min(chosen.len());
+                let wanted = auto
+                    .look(
+                        running,
+                        execution.backend.slots(),
+                        execution.backend.idle_slots(),
+                        experiment.population,
+                    )
+                    .min(chosen.len());
                 while running < wanted {
                     scope.spawn(work);
                     running += 1;
@@ -867,6 +924,50 @@ fn run_cell(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Automatic concurrency: the slots' rounds at once; then more cells
+    /// only after a window of looks that found slots idle on average, as
+    /// many as fill them, never past the most; a busy pool adds none.
+    #[test]
+    fn automatic_concurrency_adds_cells_while_slots_stay_idle() {
+        let (slots, population) = (512, 92);
+        let mut auto = AutoCells::default();
+        assert_eq!(
+            auto.look(1, slots, 400, population),
+            7,
+            "the rounds at once"
+        );
+        for _ in 1..AutoCells::WINDOW {
+            assert_eq!(auto.look(7, slots, 112, population), 7, "within a window");
+        }
+        assert_eq!(
+            auto.look(7, slots, 112, population),
+            9,
+            "112 idle: two more"
+        );
+        // A busy pool: idle only now and then, under 5 % on average.
+        for i in 0..3 * AutoCells::WINDOW {
+            let idle = if i % AutoCells::WINDOW == 0 { 100 } else { 0 };
+            assert_eq!(auto.look(9, slots, idle, population), 9);
+        }
+        // A master that cannot keep up leaves slots idle however many
+        // cells run: they stop at the most.
+        let mut cells = 9;
+        for _ in 0..20 * AutoCells::WINDOW {
+            cells = auto.look(cells, slots, slots, population);
+        }
+        assert_eq!(cells, Concurrency::most_cells(slots, population));
+        assert_eq!(cells, 13);
+        // A pool of one population's slots: one cell, then a second when
+        // the cache leaves a third of them idle.
+        let mut auto = AutoCells::default();
+        assert_eq!(auto.look(0, 92, 92, population), 1);
+        let mut cells = 1;
+        for _ in 0..AutoCells::WINDOW {
+            cells = auto.look(cells, 92, 30, population);
+        }
+        assert_eq!(cells, 2);
+    }
 
     /// A grid begun on rapier starts its remaining cells on rapier; a new
     /// grid takes the defaults.
