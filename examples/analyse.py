@@ -6,12 +6,14 @@
 
 It loads every evaluation of DIR/run.db (SQLite; its schema is in
 docs/data.md) into a DataFrame with each one's genome and angular-movement
-trace (unpacked from their zlib batches: genomes as JSON lines, traces as
-little-endian f64, one value per control step), checks the traces
+trace (unpacked from their compressed batches: genomes as JSON lines,
+traces as little-endian f64, one value per control step), checks the traces
 against the stored angular movement (the paper's measure is their sum),
 and draws the best fitness so far, evaluation by evaluation, with each
 round's population mean and best from the `rounds` table. It prints a
-short summary. Needs pandas, numpy and matplotlib.
+short summary. Needs pandas, numpy and matplotlib, and for stores since
+schema version 3 zstd: Python 3.14's compression.zstd, or before 3.14
+`pip install zstandard`.
 """
 
 import argparse
@@ -20,6 +22,16 @@ import sqlite3
 import sys
 import zlib
 from pathlib import Path
+
+try:  # Python 3.14 and later
+    from compression.zstd import decompress as zstd_decompress
+except ImportError:
+    try:
+        import zstandard
+
+        zstd_decompress = zstandard.ZstdDecompressor().decompress
+    except ImportError:
+        zstd_decompress = None
 
 import matplotlib
 
@@ -70,18 +82,32 @@ def load(run_dir: Path):
     return evaluations, rounds, json.loads(config)
 
 
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
+
+
+def decompress(blob):
+    """A packed column: a zstd frame (schema version 3) or a zlib stream
+    (version 2, and the batches a version-2 run had before it was
+    continued), told apart by zstd's magic number."""
+    if blob[:4] != ZSTD_MAGIC:
+        return zlib.decompress(blob)
+    if zstd_decompress is None:
+        sys.exit("error: this run is packed with zstd: pip install zstandard (or use Python 3.14+)")
+    return zstd_decompress(blob)
+
+
 def unpack(db, trace_steps):
     """Every evaluation's genome (JSON text) and movement trace, in id order,
     from the packed batches of evaluation_data (docs/data.md): each holds
-    `count` evaluations from `first`, its genomes zlib-compressed one JSON per
-    line, its traces zlib-compressed little-endian f64, trace_steps each."""
+    `count` evaluations from `first`, its genomes compressed one JSON per
+    line, its traces compressed little-endian f64, trace_steps each."""
     genomes, traces = [], []
     for first, count, packed_genomes, packed_traces in db.execute(
         "SELECT first, count, genomes, traces FROM evaluation_data ORDER BY first"
     ):
         assert first == len(genomes), "batches follow one another"
-        genomes.extend(zlib.decompress(packed_genomes).decode().split("\n"))
-        values = np.frombuffer(zlib.decompress(packed_traces), dtype="<f8")
+        genomes.extend(decompress(packed_genomes).decode().split("\n"))
+        values = np.frombuffer(decompress(packed_traces), dtype="<f8")
         ends = np.cumsum(trace_steps[first : first + count])
         traces.extend(np.split(values, ends[:-1]))
     return genomes, traces

@@ -41,15 +41,17 @@ fi
 # (exported URDF and MJCF are loaded and stepped in it; it is the
 # simulator's reference in worker/tests/simulation/references.rs), SciPy (our rank
 # correlation against MuJoCo's is held against scipy.stats'), and pandas
-# with matplotlib (examples/analyse.py, which a test runs on a real run).
+# with matplotlib and zstandard (examples/analyse.py, which a test runs on a
+# real run; the run store's batches are zstd, which Python's standard
+# library reads only from 3.14).
 # Debian's own python3 refuses pip installs outside a venv (PEP 668); the tests run
 # `python3`, so on such a system the packages go in with
 # --break-system-packages. The check asks for the versions and numpy, not
 # just the import: a half-removed package leaves a directory that still
 # imports.
-if ! python3 -c "import dynamixel_sdk, numpy, mujoco, scipy.stats, pandas, matplotlib; assert mujoco.__version__ == '4.0.1' and scipy.__version__ == '1.17.1' and pandas.__version__ == '3.1.2' and matplotlib.__version__ == '3.11.2'" 2>/dev/null; then
+if ! python3 -c "import dynamixel_sdk, numpy, mujoco, scipy.stats, pandas, matplotlib, zstandard; assert mujoco.__version__ == '4.0.1' and scipy.__version__ == '1.17.1' and pandas.__version__ == '3.1.2' and matplotlib.__version__ == '3.11.2' and zstandard.__version__ == '0.26.0'" 2>/dev/null; then
     pip=(python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore --no-warn-script-location)
-    packages=(dynamixel-sdk==4.1.0 mujoco==4.0.1 scipy==1.17.1 pandas==3.1.2 matplotlib==3.11.2)
+    packages=(dynamixel-sdk==4.1.0 mujoco==4.0.1 scipy==1.17.1 pandas==3.1.2 matplotlib==3.11.2 zstandard==0.26.0)
     "${pip[@]}" "${packages[@]}" 2>/dev/null \
         || "${pip[@]}" --break-system-packages "${packages[@]}"
 fi

@@ -1,10 +1,15 @@
-//! Migrating a run store of schema version 1 to version 2: every value
-//! kept, the genomes and traces moved from each evaluation's row into one
-//! packed batch per round ([`super::packed`]), the checkpoint packed.
+//! Migrating a run store to the current schema version. The caller holds
+//! the run's lock.
 //!
-//! The new store is built beside the old one (`run.db.migrating`), checked,
-//! synced, and renamed over it, so a crash at any moment leaves either the
-//! old store or the new one, whole. The caller holds the run's lock.
+//! - Version 1: every value kept, the genomes and traces moved from each
+//!   evaluation's row into one packed batch per round
+//!   ([`super::packed`]), the checkpoint packed. The new store is built
+//!   beside the old one (`run.db.migrating`), checked, synced, and renamed
+//!   over it, so a crash at any moment leaves either the old store or the
+//!   new one, whole.
+//! - Version 2: its tables are version 3's and its zlib streams still
+//!   read, so only its number changes (one SQLite transaction); what is
+//!   committed after is zstd.
 
 use super::{APPLICATION_ID, DATABASE, RunStore, SCHEMA, SCHEMA_VERSION, packed};
 use anyhow::{Context, Result, ensure};
@@ -14,7 +19,18 @@ use std::path::Path;
 /// The scalar columns both versions share, copied as they are.
 const SHARED: &str = "id, round, origin, parent, second_parent, rival, accepted, status, reason, fitness, light, energy, angular_movement, modules, servos, panels, phenotype, cache_hit, worker, seconds";
 
-pub(super) fn v1_to_v2(dir: &Path) -> Result<()> {
+pub(super) fn v2_to_v3(conn: &Connection) -> Result<()> {
+    let version: i32 = conn.query_row("PRAGMA user_version", [], |r| r.get(0))?;
+    ensure!(
+        version == 2,
+        "the store is at schema version {version}, not 2"
+    );
+    conn.execute_batch("PRAGMA user_version = 3;")
+        .context("renumbering the store to schema version 3")?;
+    Ok(())
+}
+
+pub(super) fn v1_to_current(dir: &Path) -> Result<()> {
     let path = dir.join(DATABASE);
     let fresh = dir.join(format!("{DATABASE}.migrating"));
     let _ = std::fs::remove_file(&fresh);

@@ -33,12 +33,14 @@ use std::path::{Path, PathBuf};
 
 /// `PRAGMA application_id` of a pulvinus run database ("PLVN").
 const APPLICATION_ID: i32 = 0x504c_564e;
-/// Schema version (`PRAGMA user_version`). Version 1 (until 2026-12)
+/// Schema version (`PRAGMA user_version`). Version 1 (until 2026-12-18)
 /// kept each evaluation's genome JSON and trace in its row; version 2
-/// packs them per committed batch (`evaluation_data`, see [`packed`]).
-/// Version 1 stores are read as they are and migrated when a run is
-/// continued.
-const SCHEMA_VERSION: i32 = 2;
+/// packs them per committed batch (`evaluation_data`, see [`packed`]) as
+/// zlib streams; version 3 (since 2026-12-22) writes zstd frames there,
+/// each stream telling by its first bytes which it is. Older stores are
+/// read as they are and migrated when a run is continued: version 1
+/// rebuilt, version 2 only renumbered (its zlib streams stay and read).
+const SCHEMA_VERSION: i32 = 3;
 const OLDEST_SCHEMA: i32 = 1;
 
 /// The tables of a new store (version [`SCHEMA_VERSION`]).
@@ -411,12 +413,17 @@ impl RunStore {
             return Ok(store);
         }
         let from = store.version;
-        drop(store);
         tracing::info!(
             dir = %dir.display(),
             "migrating {DATABASE} from schema version {from} to {SCHEMA_VERSION}"
         );
-        migrate::v1_to_v2(dir)?;
+        if from == 1 {
+            drop(store);
+            migrate::v1_to_current(dir)?;
+        } else {
+            migrate::v2_to_v3(&store.conn)?;
+            drop(store);
+        }
         let store = Self::open(dir)?;
         anyhow::ensure!(
             store.version == SCHEMA_VERSION,
@@ -1307,6 +1314,98 @@ mod tests {
         );
     }
 
+    /// A version-2 store (zlib streams) reads as it is; continued, it is
+    /// renumbered in place, its old batches still read beside the new
+    /// zstd ones, and its checkpoint and rows are unchanged.
+    #[test]
+    fn a_version_2_store_reads_and_continues() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut store = RunStore::create(dir.path(), "{\"x\":1}").unwrap();
+        let summary = |round: u64| RoundSummary {
+            round,
+            evaluations: round + 1,
+            best_fitness: 0.3,
+            mean_fitness: 0.3,
+        };
+        let mut first = row(0);
+        first.genome_json = "{\"states\":[0]}".into();
+        store
+            .commit_round(&[first.clone()], &summary(0), &state())
+            .unwrap();
+        // As version 2 wrote it: zlib streams, user_version 2.
+        let zlib = |bytes: &[u8]| {
+            let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(4));
+            e.write_all(bytes).unwrap();
+            e.finish().unwrap()
+        };
+        let trace: Vec<u8> = first
+            .evaluation
+            .movement_trace
+            .iter()
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
+        let checkpoint = serde_json::to_string(&StoredState::slim(&state())).unwrap();
+        store
+            .conn
+            .execute(
+                "UPDATE evaluation_data SET genomes = ?1, traces = ?2",
+                params![zlib(first.genome_json.as_bytes()), zlib(&trace)],
+            )
+            .unwrap();
+        store
+            .conn
+            .execute(
+                "UPDATE checkpoint SET state = ?1",
+                params![zlib(checkpoint.as_bytes())],
+            )
+            .unwrap();
+        store
+            .conn
+            .execute_batch("PRAGMA user_version = 2;")
+            .unwrap();
+        drop(store);
+
+        let mut old = RunStore::open(dir.path()).unwrap();
+        assert_eq!(old.version, 2);
+        assert_eq!(old.checkpoint().unwrap().unwrap(), state());
+        let back = (
+            first.genome_json.clone(),
+            first.evaluation.movement_trace.clone(),
+        );
+        assert_eq!(old.genome_and_trace(0).unwrap().unwrap(), back);
+        let e = old
+            .commit_round(&[row(1)], &summary(1), &state())
+            .unwrap_err();
+        assert!(e.to_string().contains("migrate"), "{e}");
+        drop(old);
+
+        let mut store = RunStore::open_to_continue(dir.path()).unwrap();
+        assert_eq!(store.version, SCHEMA_VERSION);
+        assert_eq!(store.genome_and_trace(0).unwrap().unwrap(), back);
+        let mut next = row(1);
+        next.round = 1;
+        store
+            .commit_round(&[next.clone()], &summary(1), &state())
+            .unwrap();
+        assert_eq!(
+            store.genome_and_trace(1).unwrap().unwrap(),
+            (next.genome_json, next.evaluation.movement_trace)
+        );
+        assert_eq!(store.genome_and_trace(0).unwrap().unwrap(), back);
+        let heads: Vec<Vec<u8>> = store
+            .conn
+            .prepare("SELECT substr(genomes, 1, 4) FROM evaluation_data ORDER BY first")
+            .unwrap()
+            .query_map([], |r| r.get(0))
+            .unwrap()
+            .collect::<rusqlite::Result<_>>()
+            .unwrap();
+        assert_eq!(heads[0][0], 0x78, "the old batch stays zlib");
+        assert_eq!(heads[1], packed::ZSTD_MAGIC, "the new one is zstd");
+        drop(store);
+        assert_eq!(RunStore::open(dir.path()).unwrap().version, SCHEMA_VERSION);
+    }
+
     /// A newer schema than this master knows is refused by name.
     #[test]
     fn a_newer_schema_is_refused() {
@@ -1317,7 +1416,7 @@ mod tests {
         drop(conn);
         let e = format!("{:#}", RunStore::open(dir.path()).err().unwrap());
         assert!(
-            e.contains("schema version 9") && e.contains("versions 1 to 2"),
+            e.contains("schema version 9") && e.contains("versions 1 to 3"),
             "{e}"
         );
     }

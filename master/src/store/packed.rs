@@ -1,59 +1,65 @@
 //! The run store's bulky columns, packed: each committed batch of
-//! evaluations keeps its genomes and movement traces as two zlib streams
-//! (`evaluation_data`), since relatives in one round share most of their
-//! genomes and traces are mostly zeros where panels rest. At the paper's
-//! length this takes a run from about 4.2 KB to under 1 KB per evaluation
-//! (docs/data.md gives the layout and how to read it from Python).
+//! evaluations keeps its genomes and movement traces as two compressed
+//! streams (`evaluation_data`), since relatives in one round share most of
+//! their genomes and traces are mostly zeros where panels rest. At the
+//! paper's length this takes a run from about 4.2 KB to under 1 KB per
+//! evaluation (docs/data.md gives the layout and how to read it from
+//! Python).
 //!
 //! - genomes: the batch's genomes as JSON, one line each, in evaluation
 //!   order (compact JSON holds no raw line break);
 //! - traces: the batch's movement traces as little-endian f64, in
 //!   evaluation order, each `trace_steps` values long.
+//!
+//! Since schema version 3 they are written as zstd frames; stores of
+//! version 2 hold zlib streams, and a version-2 store continued under
+//! version 3 holds both. Each stream says which it is by its first bytes
+//! (zstd's magic number; a zlib stream never begins with it), so a reader
+//! needs no other record of it.
 
 use anyhow::{Context, Result, ensure};
-use flate2::Compression;
 use flate2::read::ZlibDecoder;
-use flate2::write::ZlibEncoder;
-use std::io::{Read, Write};
+use std::io::Read;
+
+/// The first four bytes of a zstd frame (RFC 8878): a zlib stream's first
+/// byte is its method and window (0x78 for every zlib writer's default),
+/// never 0x28.
+pub const ZSTD_MAGIC: [u8; 4] = [0x28, 0xb5, 0x2f, 0xfd];
 
 /// The most a batch's genomes may unpack to per genome (the bound on a
 /// genome file).
 const MAX_GENOME_BYTES: u64 = 1 << 20;
 
-/// zlib's default level, for the checkpoint's text: level 9 saves ~2 %
-/// more for ~2× the time.
-const LEVEL: u32 = 6;
+/// zstd's level for every stream. Over a default run's rounds zstd level
+/// 1 packs the genomes smaller than zlib's level 4 did, in a fifth of the
+/// time, and the traces as small as zlib's level 1 in a third
+/// (docs/data.md gives the figures): the store thread's round was mostly
+/// deflate.
+const LEVEL: i32 = 1;
 
-/// The traces' level: movement traces are little-endian floats that
-/// deflate finds few matches in, so level 1 keeps them within 10 % of
-/// level 6's size (413 against 377 bytes an evaluation over a default
-/// run's 46 000) in a third of the time (0.31 against 0.85 ms a round).
-const TRACE_LEVEL: u32 = 1;
-
-/// The genomes' level: relatives in a round share most of their JSON, and
-/// level 4 packs it to 249 bytes an evaluation in 1.08 ms a round, where
-/// level 3 took 296 bytes and 0.97 ms, and level 6 211 bytes and 1.6 ms
-/// (zlib-rs over a default run's genomes). With the traces at level 1 a
-/// round is packed smaller and in 0.4 ms less than at levels 3 and 6.
-const GENOME_LEVEL: u32 = 4;
-
-fn deflate(bytes: &[u8], level: u32) -> Vec<u8> {
-    let mut encoder =
-        ZlibEncoder::new(Vec::with_capacity(bytes.len() / 3), Compression::new(level));
-    encoder.write_all(bytes).expect("writing to memory");
-    encoder.finish().expect("writing to memory")
+fn compress(bytes: &[u8]) -> Vec<u8> {
+    zstd::bulk::compress(bytes, LEVEL).expect("zstd compresses into memory")
 }
 
-/// Inflates `bytes`, refusing more than `limit` bytes of output (a damaged
-/// or hostile store must not exhaust memory).
+/// Unpacks `bytes` (a zstd frame or a zlib stream), refusing more than
+/// `limit` bytes of output (a damaged or hostile store must not exhaust
+/// memory).
 fn inflate(bytes: &[u8], limit: u64, what: &str) -> Result<Vec<u8>> {
+    let damaged = || format!("the stored {what} do not unpack (the run database is damaged)");
     let mut out = Vec::new();
-    ZlibDecoder::new(bytes)
-        .take(limit + 1)
-        .read_to_end(&mut out)
-        .with_context(|| {
-            format!("the stored {what} do not unpack (the run database is damaged)")
-        })?;
+    if bytes.starts_with(&ZSTD_MAGIC) {
+        zstd::stream::read::Decoder::with_buffer(bytes)
+            .with_context(damaged)?
+            .single_frame()
+            .take(limit + 1)
+            .read_to_end(&mut out)
+            .with_context(damaged)?;
+    } else {
+        ZlibDecoder::new(bytes)
+            .take(limit + 1)
+            .read_to_end(&mut out)
+            .with_context(damaged)?;
+    }
     ensure!(
         out.len() as u64 <= limit,
         "the stored {what} unpack to more than {limit} bytes (the run database is damaged)"
@@ -71,7 +77,7 @@ pub fn pack_genomes<'a>(genomes: impl IntoIterator<Item = &'a str>) -> Vec<u8> {
         }
         text.push_str(g);
     }
-    deflate(text.as_bytes(), GENOME_LEVEL)
+    compress(text.as_bytes())
 }
 
 /// Unpacks a batch of `count` genomes.
@@ -93,12 +99,16 @@ pub fn unpack_genomes(bytes: &[u8], count: usize) -> Result<Vec<String>> {
 
 /// Packs a batch's movement traces.
 pub fn pack_traces<'a>(traces: impl IntoIterator<Item = &'a [f64]>) -> Vec<u8> {
-    let bytes: Vec<u8> = traces
-        .into_iter()
-        .flatten()
-        .flat_map(|x| x.to_le_bytes())
-        .collect();
-    deflate(&bytes, TRACE_LEVEL)
+    // Slice by slice: a flat_map over every float's bytes took twice as
+    // long as compressing them.
+    let mut bytes = Vec::new();
+    for trace in traces {
+        bytes.reserve(trace.len() * 8);
+        for x in trace {
+            bytes.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    compress(&bytes)
 }
 
 /// Unpacks a batch's traces, `steps[i]` values for its i-th evaluation.
@@ -121,7 +131,7 @@ pub fn unpack_traces(bytes: &[u8], steps: &[usize]) -> Result<Vec<Vec<f64>>> {
 
 /// Packs a checkpoint's JSON.
 pub fn pack_text(text: &str) -> Vec<u8> {
-    deflate(text.as_bytes(), LEVEL)
+    compress(text.as_bytes())
 }
 
 /// Unpacks a checkpoint's JSON (at most 1 GiB: a population of 100 000
@@ -166,9 +176,49 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("damaged"), "{e}");
-        // A stream that unpacks to far more than its rows allow.
-        let bomb = deflate(&vec![0u8; 1 << 20], LEVEL);
-        let e = unpack_traces(&bomb, &[10]).unwrap_err().to_string();
-        assert!(e.contains("more than 80 bytes"), "{e}");
+        // A damaged zstd frame: its magic, then noise.
+        let mut torn = pack_genomes(["{\"states\":[1,2,3]}"]);
+        torn.truncate(torn.len() - 3);
+        let e = unpack_genomes(&torn, 1).unwrap_err().to_string();
+        assert!(e.contains("damaged"), "{e}");
+        // A stream that unpacks to far more than its rows allow, in either
+        // format.
+        let zeros = vec![0u8; 1 << 20];
+        for bomb in [compress(&zeros), zlib(&zeros)] {
+            let e = unpack_traces(&bomb, &[10]).unwrap_err().to_string();
+            assert!(e.contains("more than 80 bytes"), "{e}");
+        }
+    }
+
+    fn zlib(bytes: &[u8]) -> Vec<u8> {
+        use std::io::Write;
+        let mut encoder = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(4));
+        encoder.write_all(bytes).unwrap();
+        encoder.finish().unwrap()
+    }
+
+    /// What a version-2 store holds, zlib streams, reads as it did; what
+    /// is written now is zstd, and says so by its first bytes.
+    #[test]
+    fn zlib_batches_of_version_2_still_read() {
+        let genomes = ["{\"states\":[]}", "{}"];
+        let old = zlib(genomes.join("\n").as_bytes());
+        assert_eq!(old[0], 0x78);
+        assert_eq!(unpack_genomes(&old, 2).unwrap(), genomes);
+        let trace: Vec<u8> = [0.5f64, -1.0]
+            .iter()
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
+        assert_eq!(
+            unpack_traces(&zlib(&trace), &[2]).unwrap(),
+            [vec![0.5, -1.0]]
+        );
+        assert_eq!(
+            unpack_text(&zlib(b"{\"a\":1}"), "checkpoint").unwrap(),
+            "{\"a\":1}"
+        );
+        assert!(pack_genomes(genomes).starts_with(&ZSTD_MAGIC));
+        assert!(pack_traces([[0.5f64].as_slice()]).starts_with(&ZSTD_MAGIC));
+        assert!(pack_text("{}").starts_with(&ZSTD_MAGIC));
     }
 }
