@@ -670,6 +670,14 @@ mod tests {
     }
 
     #[test]
+    fn no_kind_has_more_than_64_faces() {
+        // Development keeps a module's occupied faces as bits of a u64.
+        for kind in ModuleKind::ALL {
+            assert!(kind.female_faces() <= 64, "{kind}");
+        }
+    }
+
+    #[test]
     fn face_counts_match_the_model() {
         assert_eq!(ModuleKind::Base.female_faces(), 3);
         assert_eq!(ModuleKind::Cube.female_faces(), 5);

@@ -22,7 +22,7 @@ use crate::environment::Environment;
 use crate::genome::{Genome, GenomeError};
 use crate::geometry::{CONTACT_TOLERANCE, Obb, Pose};
 use nalgebra::{Point3, Vector3};
-use std::collections::{BTreeMap, HashSet};
+use std::collections::BTreeMap;
 
 /// Development iterations (docs/model.md §3).
 pub const ITERATIONS: u32 = 5;
@@ -30,6 +30,9 @@ pub const ITERATIONS: u32 = 5;
 /// A box with a bounding sphere for a cheap first rejection.
 struct Placed {
     obb: Obb,
+    /// The box's axes ([`Obb::axes`]), worked out once: every test of a new
+    /// module against it needs them.
+    axes: [Vector3<f64>; 3],
     centre: Point3<f64>,
     radius: f64,
     /// Half the box's extent along each world axis (its bounding box).
@@ -43,17 +46,29 @@ const SURELY_APART: f64 = 1e-9;
 
 impl Placed {
     fn new(obb: Obb) -> Self {
+        let axes = obb.axes();
+        // `Obb::projected_radius` along each world axis, from the axes
+        // worked out once.
+        let h = obb.half_extents;
         let extent = Vector3::from_fn(|k, _| {
             let mut axis = Vector3::zeros();
             axis[k] = 1.0;
-            obb.projected_radius(&axis)
+            h.x * axes[0].dot(&axis).abs()
+                + h.y * axes[1].dot(&axis).abs()
+                + h.z * axes[2].dot(&axis).abs()
         });
         Placed {
             centre: obb.centre(),
             radius: obb.half_extents.norm(),
             extent,
+            axes,
             obb,
         }
+    }
+
+    /// [`Obb::lowest_z`]: its bounding box's floor.
+    fn lowest_z(&self) -> f64 {
+        self.centre.z - self.extent.z
     }
 
     /// [`Obb::overlaps`], after two cheap tests that can only say "apart":
@@ -72,7 +87,10 @@ impl Placed {
         let apart = (0..3).any(|k| {
             gap[k].abs() >= self.extent[k] + other.extent[k] - CONTACT_TOLERANCE + SURELY_APART
         });
-        !apart && self.obb.overlaps(&other.obb)
+        !apart
+            && self
+                .obb
+                .overlaps_with_axes(&self.axes, &other.obb, &other.axes)
     }
 }
 
@@ -92,7 +110,9 @@ struct Growth<'g> {
     obstacles: Vec<Placed>,
     placed: Vec<Placed>,
     plan: BodyPlan,
-    occupied: HashSet<(usize, u32)>,
+    /// Each placed module's occupied faces, one bit a face (every kind
+    /// has at most 64: a catalogue test holds it).
+    occupied: Vec<u64>,
 }
 
 impl<'g> Growth<'g> {
@@ -128,7 +148,7 @@ impl<'g> Growth<'g> {
                 .collect(),
             placed: vec![],
             plan,
-            occupied: HashSet::new(),
+            occupied: vec![],
         }
     }
 
@@ -180,7 +200,8 @@ impl<'g> Growth<'g> {
         orientation: u32,
         depth: u32,
     ) -> Option<usize> {
-        if self.occupied.contains(&(parent, face)) {
+        let face_bit = 1u64 << face;
+        if self.occupied[parent] & face_bit != 0 {
             self.plan.skipped.occupied += 1;
             return None;
         }
@@ -193,7 +214,7 @@ impl<'g> Growth<'g> {
         let face_spec = &parent_module.kind.spec().faces[face as usize];
         let pose = parent_module.pose * face_spec.frame * orientation_pose(orientation);
         let shapes = self.shapes_of(kind, &pose);
-        let below_floor = shapes.iter().any(|s| s.obb.lowest_z() < -CONTACT_TOLERANCE);
+        let below_floor = shapes.iter().any(|s| s.lowest_z() < -CONTACT_TOLERANCE);
         if below_floor {
             self.plan.skipped.floor += 1;
             return None;
@@ -212,7 +233,7 @@ impl<'g> Growth<'g> {
             self.plan.skipped.obstacle += 1;
             return None;
         }
-        self.occupied.insert((parent, face));
+        self.occupied[parent] |= face_bit;
         let parent_segment = self.plan.segment_of(parent, face_spec.part);
         let id = self.commit(
             kind,
@@ -323,6 +344,7 @@ impl<'g> Growth<'g> {
             });
         }
         self.plan.segments[segment].modules.push(id);
+        self.occupied.push(0);
         let (parent_id, parent_face) = parent.map_or((None, None), |(p, f, _)| (Some(p), Some(f)));
         self.plan.modules.push(PlacedModule {
             id,

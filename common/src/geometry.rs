@@ -138,8 +138,18 @@ impl Obb {
     /// True when the two boxes interpenetrate by more than
     /// [`CONTACT_TOLERANCE`]; boxes that touch or are apart do not overlap.
     pub fn overlaps(&self, other: &Obb) -> bool {
-        let a = self.axes();
-        let b = other.axes();
+        self.overlaps_with_axes(&self.axes(), other, &other.axes())
+    }
+
+    /// [`Obb::overlaps`] given both boxes' [`Obb::axes`], for a caller that
+    /// tests one box against many and keeps each box's axes: the same
+    /// arithmetic, so the same answer to the bit.
+    pub fn overlaps_with_axes(
+        &self,
+        a: &[Vector3<f64>; 3],
+        other: &Obb,
+        b: &[Vector3<f64>; 3],
+    ) -> bool {
         let offset = other.centre() - self.centre();
         // `projected_radius` with each box's axes worked out once, not once
         // per candidate axis: the same arithmetic, so the same bits.
@@ -156,7 +166,7 @@ impl Obb {
             let axis = axis / norm;
             let distance = offset.dot(&axis).abs();
             distance
-                >= radius(&self.half_extents, &a, &axis) + radius(&other.half_extents, &b, &axis)
+                >= radius(&self.half_extents, a, &axis) + radius(&other.half_extents, b, &axis)
                     - CONTACT_TOLERANCE
         };
         for axis in a.iter().chain(b.iter()) {
@@ -164,8 +174,8 @@ impl Obb {
                 return false;
             }
         }
-        for ea in &a {
-            for eb in &b {
+        for ea in a {
+            for eb in b {
                 if separates(ea.cross(eb)) {
                     return false;
                 }
