@@ -35,7 +35,7 @@ use pulvinus_worker::PhysicsSettings;
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{Notify, mpsc};
 use tokio::time::Instant;
 
 /// A worker that has been silent this long is taken for dead.
@@ -51,6 +51,16 @@ pub const MAX_LEASES: usize = 2;
 /// take milliseconds; re-issuing every round's last task at once would only
 /// duplicate work on a healthy cluster.
 pub const STRAGGLER_AFTER: Duration = Duration::from_secs(2);
+
+/// Runs that share a scheduler (a grid's cells at once) number their
+/// tasks apart: run `k`'s ids from `k << RUN_TASK_SHIFT`, so a task's run
+/// is `id >> RUN_TASK_SHIFT` (a single run's is 0), and an answer wakes
+/// only the run that waits for it.
+pub const RUN_TASK_SHIFT: u32 = 40;
+
+fn run_of(task_id: u64) -> u64 {
+    task_id >> RUN_TASK_SHIFT
+}
 
 /// An answered task.
 #[derive(Clone, Debug)]
@@ -206,6 +216,8 @@ struct State {
     /// Tasks sent so far, to number each lease.
     sent: u64,
     answers: Vec<Answer>,
+    /// Who waits in [`Scheduler::collect`], by the run of its tasks.
+    waiting: Vec<(u64, Arc<Notify>)>,
     /// Every run context tasks were submitted under, its id its place + 1.
     contexts: Vec<Arc<RunContext>>,
     /// Tasks charged to each worker identity.
@@ -240,6 +252,35 @@ impl State {
     }
 }
 
+/// A [`Scheduler::collect`] call's place among those waiting, by the runs
+/// of its tasks; left when the call returns or is dropped.
+struct Waiting<'s> {
+    scheduler: &'s Scheduler,
+    woken: Arc<Notify>,
+}
+
+impl<'s> Waiting<'s> {
+    fn new(scheduler: &'s Scheduler, ids: &[u64], woken: Arc<Notify>) -> Self {
+        let mut runs: Vec<u64> = ids.iter().map(|&t| run_of(t)).collect();
+        runs.sort_unstable();
+        runs.dedup();
+        let mut state = scheduler.lock();
+        for run in runs {
+            state.waiting.push((run, woken.clone()));
+        }
+        Waiting { scheduler, woken }
+    }
+}
+
+impl Drop for Waiting<'_> {
+    fn drop(&mut self) {
+        self.scheduler
+            .lock()
+            .waiting
+            .retain(|(_, w)| !Arc::ptr_eq(w, &self.woken));
+    }
+}
+
 /// Which of a dropped worker's tasks are charged for its loss.
 #[derive(Clone, Copy)]
 enum Blame {
@@ -255,8 +296,6 @@ enum Blame {
 #[derive(Clone)]
 pub struct Scheduler {
     state: Arc<Mutex<State>>,
-    /// Bumped whenever answers arrive.
-    answered: Arc<watch::Sender<u64>>,
     /// Set once the run is over: workers leaving then is expected.
     closing: Arc<std::sync::atomic::AtomicBool>,
 }
@@ -269,10 +308,8 @@ impl Default for Scheduler {
 
 impl Scheduler {
     pub fn new() -> Self {
-        let (answered, _) = watch::channel(0);
         Scheduler {
             state: Arc::new(Mutex::new(State::default())),
-            answered: Arc::new(answered),
             closing: Arc::new(std::sync::atomic::AtomicBool::new(false)),
         }
     }
@@ -381,26 +418,43 @@ impl Scheduler {
     pub async fn collect(&self, ids: &[u64]) -> HashMap<u64, Answer> {
         let wanted: HashSet<u64> = ids.iter().copied().collect();
         let mut got: HashMap<u64, Answer> = HashMap::new();
-        let mut changes = self.answered.subscribe();
+        let woken = Arc::new(Notify::new());
+        let waiting = Waiting::new(self, ids, woken.clone());
         loop {
             {
                 // Only this caller's: runs sharing the scheduler at once
                 // (a grid's concurrent cells) each collect their own.
                 let mut state = self.lock();
-                let mut others = Vec::new();
-                for a in std::mem::take(&mut state.answers) {
-                    if wanted.contains(&a.task_id) {
-                        got.entry(a.task_id).or_insert(a);
-                    } else {
-                        others.push(a);
+                if !state.answers.is_empty() {
+                    let mut others = Vec::new();
+                    for a in std::mem::take(&mut state.answers) {
+                        if wanted.contains(&a.task_id) {
+                            got.entry(a.task_id).or_insert(a);
+                        } else {
+                            others.push(a);
+                        }
                     }
+                    state.answers = others;
                 }
-                state.answers = others;
             }
             if got.len() == wanted.len() {
+                drop(waiting);
                 return got;
             }
-            let _ = tokio::time::timeout(Duration::from_millis(500), changes.changed()).await;
+            // An answer for one of these runs wakes this caller (a permit
+            // is kept if it comes before the wait); the timeout is a
+            // backstop.
+            let _ = tokio::time::timeout(Duration::from_millis(500), woken.notified()).await;
+        }
+    }
+
+    /// Wakes whoever collects the run of `task_id`.
+    fn wake_run_of(state: &State, task_id: u64) {
+        let run = run_of(task_id);
+        for (r, woken) in &state.waiting {
+            if *r == run {
+                woken.notify_one();
+            }
         }
     }
 
@@ -484,6 +538,7 @@ impl Scheduler {
             worker,
             seconds,
         });
+        Self::wake_run_of(state, task_id);
         true
     }
 
@@ -650,10 +705,10 @@ impl Scheduler {
 
     /// Removes a worker under the lock: its tasks go back to the front of
     /// the queue, those blamed are charged, and those charged enough are
-    /// answered as failed. Returns whether any was.
-    fn remove_worker(&self, state: &mut State, w: u64, why: &str, blame: Blame) -> bool {
+    /// answered as failed.
+    fn remove_worker(&self, state: &mut State, w: u64, why: &str, blame: Blame) {
         let Some(worker) = state.workers.remove(&w) else {
-            return false;
+            return;
         };
 
         // It ran its tasks in the order it was sent them, `slots` at a time:
@@ -703,7 +758,6 @@ impl Scheduler {
         for task_id in requeue.into_iter().rev() {
             state.queue.push_front(task_id);
         }
-        let any_failed = !failed.is_empty();
         for task_id in failed {
             let entry = &state.tasks[&task_id];
             let reason = format!(
@@ -722,18 +776,13 @@ impl Scheduler {
             );
         }
         Self::dispatch(state);
-        any_failed
     }
 
     /// Drops a worker whose stream ended or broke; the task it was running
     /// is charged for it.
     pub fn lose_worker(&self, w: u64, why: &str) {
         let mut state = self.lock();
-        let any_failed = self.remove_worker(&mut state, w, why, Blame::Running);
-        drop(state);
-        if any_failed {
-            self.answered.send_modify(|n| *n += 1);
-        }
+        self.remove_worker(&mut state, w, why, Blame::Running);
     }
 
     /// Drops workers that have missed their heartbeats.
@@ -817,12 +866,7 @@ impl Scheduler {
                         let why = format!("sent an invalid result for task {task_id}: {why}");
                         let name = &state.workers[&w].name;
                         tracing::warn!(worker = name, "result refused: {why}");
-                        let any_failed =
-                            self.remove_worker(&mut state, w, &why, Blame::Task(task_id));
-                        drop(state);
-                        if any_failed {
-                            self.answered.send_modify(|n| *n += 1);
-                        }
+                        self.remove_worker(&mut state, w, &why, Blame::Task(task_id));
                         return Err(Refusal::Invalid(why));
                     }
                 };
@@ -832,8 +876,6 @@ impl Scheduler {
                 worker.done += 1;
                 let name = worker.name.clone();
                 Self::answer(&mut state, task_id, evaluation, trace, name, seconds);
-                drop(state);
-                self.answered.send_modify(|n| *n += 1);
                 Ok(())
             }
         }

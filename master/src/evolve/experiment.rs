@@ -243,6 +243,23 @@ impl Concurrency {
     pub fn most_cells(slots: usize, population: usize) -> usize {
         2 * slots.div_ceil(population.max(1)) + 1
     }
+
+    /// `cells` at once, or a few more (never past `most`) when that
+    /// leaves the grid's `unfinished` cells one wave fewer: cells of one
+    /// length begun together end together, so 48 cells 11 at once end
+    /// with 4 alone on the pool, where 12 at once make 4 full waves.
+    pub fn balanced(cells: usize, unfinished: usize, most: usize) -> usize {
+        let waves = unfinished / cells.max(1);
+        if waves == 0 {
+            return cells;
+        }
+        let even = unfinished.div_ceil(waves);
+        if even > cells && even <= most {
+            even
+        } else {
+            cells
+        }
+    }
 }
 
 /// Automatic concurrency's choice, made from looks at the pool while the
@@ -258,8 +275,13 @@ pub struct AutoCells {
 }
 
 impl AutoCells {
-    /// Looks a decision to add cells is made over.
-    pub const WINDOW: usize = 5;
+    /// How often the pool is looked at: often, and not a round number of
+    /// milliseconds, so that the looks do not fall in step with rounds of
+    /// tasks of a steady length (looks every 100 ms at a pool of 100 ms
+    /// tasks saw it full between their bursts, and added no cells).
+    pub const LOOK_EVERY: std::time::Duration = std::time::Duration::from_millis(7);
+    /// Looks a decision to add cells is made over (about half a second).
+    pub const WINDOW: usize = 70;
     /// The share of slots idle on average that calls for more cells.
     pub const IDLE_SHARE: f64 = 0.05;
 
@@ -824,7 +846,11 @@ pub fn run_grid(
                     progress_bar: false,
                     progress: bar.clone(),
                     // Cells at once on one pool: tasks numbered apart.
-                    task_base: if several { (i as u64 + 1) << 40 } else { 0 },
+                    task_base: if several {
+                        (i as u64 + 1) << crate::cluster::scheduler::RUN_TASK_SHIFT
+                    } else {
+                        0
+                    },
                     ..execution.clone()
                 };
                 match run_cell(experiment, &cells, i, cell, physics, &inner, bar.as_ref()) {
@@ -856,15 +882,21 @@ pub fn run_grid(
             while !execution.stop.load(Ordering::SeqCst)
                 && next.load(Ordering::SeqCst) < chosen.len()
             {
-                std::thread::sleep(std::time::Duration::from_millis(100));
-                let wanted = auto
-                    .look(
-                        running,
-                        execution.backend.slots(),
-                        execution.backend.idle_slots(),
-                        experiment.population,
-                    )
-                    .min(chosen.len());
+                std::thread::sleep(AutoCells::LOOK_EVERY);
+                let slots = execution.backend.slots();
+                let looked = auto.look(
+                    running,
+                    slots,
+                    execution.backend.idle_slots(),
+                    experiment.population,
+                );
+                let unfinished = chosen.len() - next.load(Ordering::SeqCst).min(chosen.len());
+                let wanted = Concurrency::balanced(
+                    looked,
+                    unfinished + running,
+                    Concurrency::most_cells(slots, experiment.population),
+                )
+                .min(chosen.len());
                 while running < wanted {
                     scope.spawn(work);
                     running += 1;
@@ -967,6 +999,22 @@ mod tests {
             cells = auto.look(cells, 92, 30, population);
         }
         assert_eq!(cells, 2);
+    }
+
+    /// A few cells more when that saves the grid a last, thin wave; never
+    /// past the most, and none when the waves are even already.
+    #[test]
+    fn concurrency_is_balanced_over_the_grid() {
+        assert_eq!(Concurrency::balanced(11, 48, 13), 12);
+        assert_eq!(Concurrency::balanced(12, 48, 13), 12);
+        assert_eq!(Concurrency::balanced(7, 48, 13), 8);
+        assert_eq!(Concurrency::balanced(10, 48, 11), 10, "12 is past the most");
+        assert_eq!(
+            Concurrency::balanced(7, 5, 13),
+            7,
+            "fewer cells left than run"
+        );
+        assert_eq!(Concurrency::balanced(1, 1, 3), 1);
     }
 
     /// A grid begun on rapier starts its remaining cells on rapier; a new
