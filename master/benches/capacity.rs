@@ -16,8 +16,8 @@
 //!
 //! `cargo bench -p pulvinus-master --bench capacity -- [--evaluations N] [--work-ms M] [--cells K] [--grid-cells G] [--pool-only]`
 //! (defaults: 46 000 evaluations, fleets of 4 × 23 and 8 × 64 slots;
-//! 20 ms of work, 6 cells of 4 600 at once on the 8 × 64 fleet, then
-//! `auto` over 24).
+//! then the pool at 100 ms and at 20 ms of work a task: 6 cells of 4 600
+//! at once on the 8 × 64 fleet, then `auto` over 24).
 //!
 //! The fleet shares the machine with the master: on a 2-core machine the
 //! figures are what one master manages while its workers' connection
@@ -280,8 +280,9 @@ fn utilisation(cells: u64, concurrency: &str, connections: u32, slots: u32, work
     let busy = answered as f64 * work.as_secs_f64();
     let pool = (connections * slots) as f64;
     println!(
-        "pool of {connections} × {slots} slots, {cells} cells, --concurrent-cells {concurrency}, {} ms a task: {answered} tasks in {wall:.2} s (start-up included), utilisation {:.1} % (busy slot-seconds {busy:.1} ÷ {pool} slots × {wall:.2} s); the master process used {master_cpu:.2} CPU s ({:.2} cores, {:.0} µs a task); {}",
+        "pool of {connections} × {slots} slots, {cells} cells, --concurrent-cells {concurrency}, {} ms a task (the slots ask for {:.0} results/s): {answered} tasks in {wall:.2} s (start-up included), utilisation {:.1} % (busy slot-seconds {busy:.1} ÷ {pool} slots × {wall:.2} s); the master process used {master_cpu:.2} CPU s ({:.2} cores, {:.0} µs a task); {}",
         work.as_millis(),
+        pool / work.as_secs_f64().max(1e-9),
         100.0 * busy / (pool * wall),
         master_cpu / wall,
         master_cpu / answered.max(1) as f64 * 1e6,
@@ -303,7 +304,18 @@ fn main() {
         capacity(evaluations, 4, 23);
         capacity(evaluations, 8, 64);
     }
-    let work = Duration::from_millis(arg("--work-ms", 20));
-    utilisation(cells, &cells.to_string(), 8, 64, work);
-    utilisation(arg("--grid-cells", 24), "auto", 8, 64, work);
+    // 100 ms tasks ask 5 120 results/s of the master, well within what it
+    // takes in; 20 ms tasks ask 25 600, more than a master and a fleet of
+    // 512 slot threads sharing 2 cores can serve.
+    let given = std::env::args().any(|a| a == "--work-ms");
+    let times: Vec<u64> = if given {
+        vec![arg("--work-ms", 20)]
+    } else {
+        vec![100, 20]
+    };
+    for ms in times {
+        let work = Duration::from_millis(ms);
+        utilisation(cells, &cells.to_string(), 8, 64, work);
+        utilisation(arg("--grid-cells", 24), "auto", 8, 64, work);
+    }
 }

@@ -29,9 +29,12 @@ pub struct ExperimentArgs {
     pub add_cells: bool,
     /// How many cells run at once over the one worker pool, so that a pool
     /// with more slots than a population (92) stays busy: a number, or
-    /// `auto` (one cell, and another whenever the connected workers have
-    /// more slots than the running cells' rounds fill: slots ÷ population,
-    /// rounded up, plus one). Each cell's run is the same whatever the
+    /// `auto`: one cell; as soon as workers connect, as many as their
+    /// slots take in rounds of a population (slots ÷ population, rounded
+    /// up, plus one); then more while over half a second more than 5 % of
+    /// the slots sat idle (the phenotype cache makes rounds smaller), up to
+    /// twice that and one, and a cell or two more when that spares the
+    /// grid a thin last wave. Each cell's run is the same whatever the
     /// number. With --threads each cell gets that many threads of its own.
     #[arg(long, default_value = "auto", value_name = "K|auto")]
     pub concurrent_cells: experiment::Concurrency,
