@@ -16,7 +16,7 @@
 //!
 //! `cargo bench -p pulvinus-master --bench capacity -- [--evaluations N] [--work-ms M] [--cells K] [--grid-cells G] [--pool-only]`
 //! (defaults: 46 000 evaluations, fleets of 4 × 23 and 8 × 64 slots;
-//! then the pool at 100 ms and at 20 ms of work a task: 6 cells of 4 600
+//! then the pool at 100 ms and at 20 ms of work a task: 12 cells of 4 600
 //! at once on the 8 × 64 fleet, then `auto` over 24).
 //!
 //! The fleet shares the machine with the master: on a 2-core machine the
@@ -295,7 +295,7 @@ fn main() {
         return; // `cargo test --benches` runs this with --test: nothing to check
     }
     let evaluations = arg("--evaluations", 46_000);
-    let cells = arg("--cells", 6);
+    let cells = arg("--cells", 12);
     if cells == 0 || evaluations < 92 {
         eprintln!("--cells must be at least 1 and --evaluations at least 92 (a population)");
         std::process::exit(2);
