@@ -47,15 +47,10 @@ const SURELY_APART: f64 = 1e-9;
 impl Placed {
     fn new(obb: Obb) -> Self {
         let axes = obb.axes();
-        // `Obb::projected_radius` along each world axis, from the axes
-        // worked out once.
-        let h = obb.half_extents;
         let extent = Vector3::from_fn(|k, _| {
             let mut axis = Vector3::zeros();
             axis[k] = 1.0;
-            h.x * axes[0].dot(&axis).abs()
-                + h.y * axes[1].dot(&axis).abs()
-                + h.z * axes[2].dot(&axis).abs()
+            obb.projected_radius_with_axes(&axes, &axis)
         });
         Placed {
             centre: obb.centre(),

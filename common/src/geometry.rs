@@ -109,7 +109,16 @@ impl Obb {
 
     /// Half the box's extent when projected on the unit vector `axis`.
     pub fn projected_radius(&self, axis: &Vector3<f64>) -> f64 {
-        let [a, b, c] = self.axes();
+        self.projected_radius_with_axes(&self.axes(), axis)
+    }
+
+    /// [`Obb::projected_radius`] given the box's [`Obb::axes`], for a
+    /// caller that keeps them: the same arithmetic, so the same bits.
+    pub fn projected_radius_with_axes(
+        &self,
+        [a, b, c]: &[Vector3<f64>; 3],
+        axis: &Vector3<f64>,
+    ) -> f64 {
         self.half_extents.x * a.dot(axis).abs()
             + self.half_extents.y * b.dot(axis).abs()
             + self.half_extents.z * c.dot(axis).abs()
@@ -151,11 +160,6 @@ impl Obb {
         b: &[Vector3<f64>; 3],
     ) -> bool {
         let offset = other.centre() - self.centre();
-        // `projected_radius` with each box's axes worked out once, not once
-        // per candidate axis: the same arithmetic, so the same bits.
-        let radius = |h: &Vector3<f64>, [x, y, z]: &[Vector3<f64>; 3], axis: &Vector3<f64>| {
-            h.x * x.dot(axis).abs() + h.y * y.dot(axis).abs() + h.z * z.dot(axis).abs()
-        };
         let separates = |axis: Vector3<f64>| -> bool {
             let norm = axis.norm();
             // Cross products of (nearly) parallel edges carry no new
@@ -166,7 +170,8 @@ impl Obb {
             let axis = axis / norm;
             let distance = offset.dot(&axis).abs();
             distance
-                >= radius(&self.half_extents, a, &axis) + radius(&other.half_extents, b, &axis)
+                >= self.projected_radius_with_axes(a, &axis)
+                    + other.projected_radius_with_axes(b, &axis)
                     - CONTACT_TOLERANCE
         };
         for axis in a.iter().chain(b.iter()) {

@@ -122,10 +122,17 @@ fn main() {
         assert!(status.success(), "the bench's run failed");
         out
     });
+    if !run.join("run.db").is_file() {
+        eprintln!(
+            "--run {}: no run.db there (a run directory, `master run --out DIR`)",
+            run.display()
+        );
+        std::process::exit(2);
+    }
     let (batches, evaluations) = load(&run);
     let passes = arg("--passes", 5);
     let lines = |b: &Batch| b.genomes.join("\n");
-    let floats = |b: &Batch| -> Vec<u8> { b.traces.iter().flat_map(|x| x.to_le_bytes()).collect() };
+    let floats = |b: &Batch| packed::trace_bytes([b.traces.as_slice()]);
     println!(
         "{} batches, {evaluations} evaluations of {}",
         batches.len(),

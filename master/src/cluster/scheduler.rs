@@ -256,11 +256,13 @@ impl State {
 /// of its tasks; left when the call returns or is dropped.
 struct Waiting<'s> {
     scheduler: &'s Scheduler,
+    /// Notified when an answer for one of its runs comes.
     woken: Arc<Notify>,
 }
 
 impl<'s> Waiting<'s> {
-    fn new(scheduler: &'s Scheduler, ids: &[u64], woken: Arc<Notify>) -> Self {
+    fn new(scheduler: &'s Scheduler, ids: &[u64]) -> Self {
+        let woken = Arc::new(Notify::new());
         let mut runs: Vec<u64> = ids.iter().map(|&t| run_of(t)).collect();
         runs.sort_unstable();
         runs.dedup();
@@ -418,8 +420,7 @@ impl Scheduler {
     pub async fn collect(&self, ids: &[u64]) -> HashMap<u64, Answer> {
         let wanted: HashSet<u64> = ids.iter().copied().collect();
         let mut got: HashMap<u64, Answer> = HashMap::new();
-        let woken = Arc::new(Notify::new());
-        let waiting = Waiting::new(self, ids, woken.clone());
+        let waiting = Waiting::new(self, ids);
         loop {
             {
                 // Only this caller's: runs sharing the scheduler at once
@@ -438,13 +439,13 @@ impl Scheduler {
                 }
             }
             if got.len() == wanted.len() {
-                drop(waiting);
                 return got;
             }
             // An answer for one of these runs wakes this caller (a permit
             // is kept if it comes before the wait); the timeout is a
             // backstop.
-            let _ = tokio::time::timeout(Duration::from_millis(500), woken.notified()).await;
+            let _ =
+                tokio::time::timeout(Duration::from_millis(500), waiting.woken.notified()).await;
         }
     }
 
@@ -1280,6 +1281,41 @@ mod tests {
         };
         assert_eq!(ids(&first), [0, 1]);
         assert_eq!(ids(&second), [100, 101]);
+    }
+
+    /// An answer wakes the collector of its run at once, not at the
+    /// collector's half-second backstop; the collector of another run
+    /// stays waiting; a collector gone leaves no one waiting.
+    #[tokio::test(start_paused = true)]
+    async fn an_answer_wakes_the_collector_of_its_run_at_once() {
+        let scheduler = Scheduler::new();
+        let (w, _inbox) = join(&scheduler, "a", 2);
+        let other_run = 1 << RUN_TASK_SHIFT;
+        submit(&scheduler, tasks(0..1));
+        submit(&scheduler, tasks(other_run..other_run + 1));
+        request(&scheduler, w, 2).unwrap();
+        let started = Instant::now();
+        let (ours, theirs) = (scheduler.clone(), scheduler.clone());
+        let ours = tokio::spawn(async move { ours.collect(&[0]).await });
+        let theirs = tokio::spawn(async move { theirs.collect(&[other_run]).await });
+        tokio::task::yield_now().await;
+        assert_eq!(scheduler.lock().waiting.len(), 2);
+        send(&scheduler, w, honest(0)).unwrap();
+        let answers = ours.await.unwrap();
+        assert!(answers.contains_key(&0));
+        assert!(
+            started.elapsed() < Duration::from_millis(500),
+            "woken after {:?}",
+            started.elapsed()
+        );
+        assert!(!theirs.is_finished(), "the other run's answer is not in");
+        assert_eq!(scheduler.lock().waiting.len(), 1, "ours left");
+        theirs.abort();
+        let _ = theirs.await;
+        assert!(
+            scheduler.lock().waiting.is_empty(),
+            "a dropped collect leaves"
+        );
     }
 
     /// What the dashboard lists: each worker's tasks done and failures,

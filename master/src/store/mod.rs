@@ -1195,12 +1195,7 @@ mod tests {
                     Status::Broken(format!("joint {id}"))
                 };
                 let (origin, [p, s2, rv]) = origin_columns(&r.origin);
-                let trace: Vec<u8> = r
-                    .evaluation
-                    .movement_trace
-                    .iter()
-                    .flat_map(|x| x.to_le_bytes())
-                    .collect();
+                let trace = packed::trace_bytes([r.evaluation.movement_trace.as_slice()]);
                 tx.execute(
                     "INSERT INTO evaluations VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22)",
                     params![id as i64, round as i64, origin, p.map(|v| v as i64), s2.map(|v| v as i64), rv.map(|v| v as i64),
@@ -1333,17 +1328,8 @@ mod tests {
             .commit_round(&[first.clone()], &summary(0), &state())
             .unwrap();
         // As version 2 wrote it: zlib streams, user_version 2.
-        let zlib = |bytes: &[u8]| {
-            let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(4));
-            e.write_all(bytes).unwrap();
-            e.finish().unwrap()
-        };
-        let trace: Vec<u8> = first
-            .evaluation
-            .movement_trace
-            .iter()
-            .flat_map(|x| x.to_le_bytes())
-            .collect();
+        let zlib = packed::zlib;
+        let trace = packed::trace_bytes([first.evaluation.movement_trace.as_slice()]);
         let checkpoint = serde_json::to_string(&StoredState::slim(&state())).unwrap();
         store
             .conn

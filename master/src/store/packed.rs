@@ -97,8 +97,9 @@ pub fn unpack_genomes(bytes: &[u8], count: usize) -> Result<Vec<String>> {
     Ok(genomes)
 }
 
-/// Packs a batch's movement traces.
-pub fn pack_traces<'a>(traces: impl IntoIterator<Item = &'a [f64]>) -> Vec<u8> {
+/// Movement traces as the store keeps them, before packing: little-endian
+/// f64, one after another.
+pub fn trace_bytes<'a>(traces: impl IntoIterator<Item = &'a [f64]>) -> Vec<u8> {
     // Slice by slice: a flat_map over every float's bytes took twice as
     // long as compressing them.
     let mut bytes = Vec::new();
@@ -108,7 +109,22 @@ pub fn pack_traces<'a>(traces: impl IntoIterator<Item = &'a [f64]>) -> Vec<u8> {
             bytes.extend_from_slice(&x.to_le_bytes());
         }
     }
-    compress(&bytes)
+    bytes
+}
+
+/// Packs a batch's movement traces.
+pub fn pack_traces<'a>(traces: impl IntoIterator<Item = &'a [f64]>) -> Vec<u8> {
+    compress(&trace_bytes(traces))
+}
+
+/// A zlib stream of `bytes`, as schema version 2 packed them: for tests
+/// of stores of that version.
+#[cfg(test)]
+pub(super) fn zlib(bytes: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let mut encoder = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(4));
+    encoder.write_all(bytes).expect("writing to memory");
+    encoder.finish().expect("writing to memory")
 }
 
 /// Unpacks a batch's traces, `steps[i]` values for its i-th evaluation.
@@ -190,13 +206,6 @@ mod tests {
         }
     }
 
-    fn zlib(bytes: &[u8]) -> Vec<u8> {
-        use std::io::Write;
-        let mut encoder = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(4));
-        encoder.write_all(bytes).unwrap();
-        encoder.finish().unwrap()
-    }
-
     /// What a version-2 store holds, zlib streams, reads as it did; what
     /// is written now is zstd, and says so by its first bytes.
     #[test]
@@ -205,10 +214,7 @@ mod tests {
         let old = zlib(genomes.join("\n").as_bytes());
         assert_eq!(old[0], 0x78);
         assert_eq!(unpack_genomes(&old, 2).unwrap(), genomes);
-        let trace: Vec<u8> = [0.5f64, -1.0]
-            .iter()
-            .flat_map(|x| x.to_le_bytes())
-            .collect();
+        let trace = trace_bytes([[0.5f64, -1.0].as_slice()]);
         assert_eq!(
             unpack_traces(&zlib(&trace), &[2]).unwrap(),
             [vec![0.5, -1.0]]
