@@ -24,7 +24,8 @@
 //!
 //! 6. With `--core-only`, only the default engine's speed on the random
 //!    robots and the evolved one (a quick whole process, to compare
-//!    builds by).
+//!    builds by), and a digest of their results: two builds that print the
+//!    same digest scored every robot to the bit.
 //!
 //! `cargo bench -p pulvinus-worker --bench evaluate -- [--genomes N] [--reps R]
 //! [--genome FILE] [--no-revolve2] [--core-only] [--physics SPEC]`, SPEC the
@@ -34,10 +35,11 @@
 
 use pulvinus_common::catalogue::Caps;
 use pulvinus_common::genome::DEFAULT_LAYOUT;
-use pulvinus_common::scenario::Scenario;
+use pulvinus_common::scenario::{Evaluation, Scenario};
 use pulvinus_common::{BodyPlan, Environment, Genome, SeededRng, Variation, develop};
 use pulvinus_worker::{PhysicsSettings, RunOptions, Timing, articulated, bare_physics, run};
 use rand::SeedableRng;
+use sha2::{Digest, Sha256};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -150,24 +152,47 @@ fn main() {
 fn time_core_only(plans: &[BodyPlan], scenario: &Scenario, core: &PhysicsSettings, reps: usize) {
     let evolved = evolved_robot(scenario);
     let (mut random, mut robot) = (Vec::new(), Vec::new());
-    for _ in 0..reps {
+    let mut digest = Sha256::new();
+    for rep in 0..reps {
         let start = Instant::now();
         for plan in plans {
-            let _ = run(plan, scenario, core, RunOptions::default());
+            let outcome = run(plan, scenario, core, RunOptions::default());
+            if rep == 0 {
+                digest_evaluation(&mut digest, &outcome.evaluation);
+            }
         }
         random.push(plans.len() as f64 / start.elapsed().as_secs_f64());
         let start = Instant::now();
-        for _ in 0..20 {
-            let _ = run(&evolved, scenario, core, RunOptions::default());
+        for i in 0..20 {
+            let outcome = run(&evolved, scenario, core, RunOptions::default());
+            if rep == 0 && i == 0 {
+                digest_evaluation(&mut digest, &outcome.evaluation);
+            }
         }
         robot.push(start.elapsed().as_secs_f64() / 20.0);
     }
+    let digest: String = digest.finalize()[..8]
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
     println!(
-        "the articulated core alone: {} random genomes at {:.1} evaluations/s, the evolved robot at {:.2} ms per evaluation (medians of {reps})",
+        "the articulated core alone: {} random genomes at {:.1} evaluations/s, the evolved robot at {:.2} ms per evaluation (medians of {reps}); results digest {digest}",
         plans.len(),
         median(random),
         median(robot) * 1e3
     );
+}
+
+/// Adds an evaluation's bits to `digest`: two builds that print the same
+/// digest scored every robot of the bench the same to the bit.
+fn digest_evaluation(digest: &mut Sha256, e: &Evaluation) {
+    digest.update(format!("{:?}", e.status).as_bytes());
+    for x in [e.fitness, e.light, e.energy, e.angular_movement]
+        .iter()
+        .chain(&e.movement_trace)
+    {
+        digest.update(x.to_bits().to_le_bytes());
+    }
 }
 
 /// The evolved robot's body plan ([`EVOLVED_ROBOT`]).
