@@ -202,6 +202,75 @@ fn turn_about_x(angle: f64) -> Pose {
     )
 }
 
+/// The constant parts of a body plan's chain of segment frames, worked
+/// out once for the many poses a scorer asks for: each segment's frame at
+/// rest in its parent's, and the inverse of its frame (for
+/// [`BodyPlan::displacement`]). The poses come out as
+/// [`BodyPlan::segment_poses`] makes them, which goes through it.
+#[derive(Clone, Debug)]
+pub struct SegmentChain {
+    links: Vec<Link>,
+}
+
+#[derive(Clone, Debug)]
+struct Link {
+    /// The parent segment and the joint between, with the frame at rest in
+    /// the parent's; None: the frame is fixed (`fixed`).
+    hinge: Option<(usize, usize, Pose)>,
+    fixed: Pose,
+    frame_inverse: Pose,
+}
+
+impl SegmentChain {
+    pub fn of(plan: &BodyPlan) -> SegmentChain {
+        let links = plan
+            .segments
+            .iter()
+            .map(|seg| Link {
+                hinge: match (seg.parent, seg.joint) {
+                    (Some(parent), Some(joint)) => Some((
+                        parent,
+                        joint,
+                        plan.segments[parent].frame.inverse() * seg.frame,
+                    )),
+                    _ => None,
+                },
+                fixed: seg.frame,
+                frame_inverse: seg.frame.inverse(),
+            })
+            .collect();
+        SegmentChain { links }
+    }
+
+    /// Every segment's world pose at `angles` into `poses` (cleared first;
+    /// missing angles count as 0).
+    pub fn poses_into(&self, angles: &[f64], poses: &mut Vec<Pose>) {
+        poses.clear();
+        for link in &self.links {
+            let pose = match &link.hinge {
+                Some((parent, joint, rest)) => {
+                    let angle = angles.get(*joint).copied().unwrap_or(0.0);
+                    poses[*parent] * rest * turn_about_x(angle)
+                }
+                None => link.fixed,
+            };
+            poses.push(pose);
+        }
+    }
+
+    /// Each segment's [`BodyPlan::displacement`] under `poses`, into `out`
+    /// (cleared first).
+    pub fn displacements_into(&self, poses: &[Pose], out: &mut Vec<Pose>) {
+        out.clear();
+        out.extend(
+            poses
+                .iter()
+                .zip(&self.links)
+                .map(|(pose, link)| pose * link.frame_inverse),
+        );
+    }
+}
+
 impl BodyPlan {
     pub fn count(&self, kind: ModuleKind) -> u32 {
         self.counts.get(&kind).copied().unwrap_or(0)
@@ -220,18 +289,8 @@ impl BodyPlan {
     /// World poses of every segment frame for the given joint angles (one
     /// per joint, in joint order; missing angles count as 0).
     pub fn segment_poses(&self, angles: &[f64]) -> Vec<Pose> {
-        let mut poses: Vec<Pose> = Vec::with_capacity(self.segments.len());
-        for seg in &self.segments {
-            let pose = match (seg.parent, seg.joint) {
-                (Some(parent), Some(joint)) => {
-                    let rest = self.segments[parent].frame.inverse() * seg.frame;
-                    let angle = angles.get(joint).copied().unwrap_or(0.0);
-                    poses[parent] * rest * turn_about_x(angle)
-                }
-                _ => seg.frame,
-            };
-            poses.push(pose);
-        }
+        let mut poses = Vec::with_capacity(self.segments.len());
+        SegmentChain::of(self).poses_into(angles, &mut poses);
         poses
     }
 

@@ -7,8 +7,8 @@
 //! report, so a hardware run gets a light-equivalent score beside the
 //! simulated one, computed the same way.
 
-use crate::body::BodyPlan;
-use crate::geometry::{Obb, ray_passes_sphere};
+use crate::body::{BodyPlan, SegmentChain};
+use crate::geometry::{Obb, Pose, ray_passes_sphere};
 use crate::scenario::{Evaluation, LIGHT_FROM_SECONDS, Scenario, Status, Trace, TraceStep};
 use nalgebra::Point3;
 
@@ -29,12 +29,35 @@ pub struct Exposure {
 /// Tests rays of one body plan at given angles.
 pub struct LightProbe<'a> {
     plan: &'a BodyPlan,
+    chain: SegmentChain,
     obstacles: Vec<Obb>,
     /// Each segment's boxes with a sphere around them: a ray that passes
     /// outside a segment's sphere is not tested against its boxes. The
     /// culling leaves every result as it was; it only skips tests that
     /// would miss.
     segments: Vec<SegmentBound>,
+    /// What one pose's exposure works out, kept from call to call so that
+    /// scoring an episode allocates nothing per control step.
+    scratch: Scratch,
+}
+
+/// [`LightProbe::expose`]'s working storage.
+#[derive(Default)]
+struct Scratch {
+    poses: Vec<Pose>,
+    moves: Vec<Pose>,
+    spheres: Vec<Point3<f64>>,
+    /// Each box where the angles put it, valid if its stamp is this
+    /// call's (boxes are moved the first time a ray comes near them).
+    shapes: Vec<Obb>,
+    placed: Vec<u64>,
+    /// Per panel, whether each box lies wholly behind its rays' plane,
+    /// valid if its stamp is this panel's.
+    behind: Vec<bool>,
+    judged: Vec<u64>,
+    /// This call's stamp, and this panel's.
+    call: u64,
+    panel: u64,
 }
 
 /// A segment's boxes and a sphere around them at rest.
@@ -75,41 +98,47 @@ impl<'a> LightProbe<'a> {
                 shapes,
             });
         }
+        let boxes = plan.shapes.len();
         LightProbe {
             plan,
+            chain: SegmentChain::of(plan),
             obstacles: plan.environment.obstacles(),
             segments,
+            scratch: Scratch {
+                shapes: vec![Obb::new(Pose::identity(), nalgebra::Vector3::zeros()); boxes],
+                placed: vec![0; boxes],
+                behind: vec![false; boxes],
+                judged: vec![0; boxes],
+                ..Scratch::default()
+            },
         }
     }
 
     /// The panels' normals and visible rays with the joints at `angles`
     /// and the light at `light`.
-    pub fn expose(&self, angles: &[f64], light: &Point3<f64>) -> Exposure {
+    pub fn expose(&mut self, angles: &[f64], light: &Point3<f64>) -> Exposure {
         let plan = self.plan;
-        let poses = plan.segment_poses(angles);
-        let moves: Vec<_> = (0..plan.segments.len())
-            .map(|s| plan.displacement(&poses, s))
-            .collect();
-        let spheres: Vec<(Point3<f64>, f64)> = self
-            .segments
-            .iter()
-            .map(|s| (moves[s.segment] * s.centre, s.radius2))
-            .collect();
+        let scratch = &mut self.scratch;
+        self.chain.poses_into(angles, &mut scratch.poses);
+        self.chain
+            .displacements_into(&scratch.poses, &mut scratch.moves);
+        let moves = &scratch.moves;
+        scratch.spheres.clear();
+        scratch
+            .spheres
+            .extend(self.segments.iter().map(|s| moves[s.segment] * s.centre));
         // The robot's boxes where `angles` put them, each moved the first
         // time a ray comes near it (most never are): the same boxes as
         // `BodyPlan::shapes_at`.
-        let mut shapes: Vec<Option<Obb>> = vec![None; plan.shapes.len()];
+        scratch.call += 1;
+        let call = scratch.call;
         let mut exposure = Exposure {
             normals: Vec::with_capacity(plan.panels.len()),
             visible_rays: Vec::with_capacity(plan.panels.len()),
             harvest: Vec::with_capacity(plan.panels.len()),
         };
-        // Per panel, whether each box lies wholly behind the plane through
-        // its lowest ray origin (along its normal), worked out the first
-        // time a ray comes near the box.
-        let mut behind: Vec<Option<bool>> = vec![None; plan.shapes.len()];
         for panel in &plan.panels {
-            let moved = plan.displacement(&poses, panel.segment);
+            let moved = moves[panel.segment];
             let normal = moved * panel.normal;
             let (mut visible, mut sum) = (0u8, 0.0);
             // A ray that counts leaves its origin towards the panel's side
@@ -125,7 +154,10 @@ impl<'a> LightProbe<'a> {
                 .map(|o| normal.dot(&(moved * o).coords))
                 .fold(f64::INFINITY, f64::min)
                 - BEHIND_MARGIN;
-            behind.iter_mut().for_each(|b| *b = None);
+            // Whether each box lies wholly behind that plane is worked
+            // out the first time one of this panel's rays comes near it.
+            scratch.panel += 1;
+            let panel_stamp = scratch.panel;
             for origin in &panel.ray_origins {
                 let from = moved * origin;
                 let to_light = light - from;
@@ -142,29 +174,38 @@ impl<'a> LightProbe<'a> {
                     b.ray_may_hit(&from, &direction, distance)
                         && b.ray_hit(&from, &direction, distance).is_some()
                 };
-                let blocked = self.segments.iter().zip(&spheres).any(|(s, sphere)| {
-                    ray_passes_sphere(&from, &direction, distance, &sphere.0, sphere.1)
-                        && s.shapes.iter().any(|&i| {
-                            let shape = &plan.shapes[i];
-                            let obb = shapes[i].get_or_insert_with(|| {
-                                shape.obb.transformed(&moves[shape.segment])
-                            });
-                            let behind = *behind[i].get_or_insert_with(|| {
-                                // The box's centre, then its sphere, settle
-                                // most boxes without turning the normal
-                                // into the box's frame.
-                                let centre = normal.dot(&obb.pose.translation.vector);
-                                if centre >= plane {
-                                    false
-                                } else if centre + obb.half_extents.norm() < plane {
-                                    true
-                                } else {
-                                    obb.reach_along(&normal) < plane
+                let blocked = self
+                    .segments
+                    .iter()
+                    .zip(&scratch.spheres)
+                    .any(|(s, centre)| {
+                        ray_passes_sphere(&from, &direction, distance, centre, s.radius2)
+                            && s.shapes.iter().any(|&i| {
+                                if scratch.placed[i] != call {
+                                    let shape = &plan.shapes[i];
+                                    scratch.shapes[i] =
+                                        shape.obb.transformed(&moves[shape.segment]);
+                                    scratch.placed[i] = call;
                                 }
-                            });
-                            !behind && hits(obb)
-                        })
-                }) || self.obstacles.iter().any(hits);
+                                let obb = &scratch.shapes[i];
+                                if scratch.judged[i] != panel_stamp {
+                                    // The box's centre, then its sphere, settle
+                                    // most boxes without turning the normal
+                                    // into the box's frame.
+                                    let centre = normal.dot(&obb.pose.translation.vector);
+                                    scratch.behind[i] = if centre >= plane {
+                                        false
+                                    } else if centre + obb.half_extents.norm() < plane {
+                                        true
+                                    } else {
+                                        obb.reach_along(&normal) < plane
+                                    };
+                                    scratch.judged[i] = panel_stamp;
+                                }
+                                !scratch.behind[i] && hits(obb)
+                            })
+                    })
+                    || self.obstacles.iter().any(hits);
                 if !blocked {
                     visible += 1;
                     sum += cos;
@@ -300,7 +341,7 @@ pub fn score_motion(
     scenario: &Scenario,
     steps: &[(Vec<f64>, Vec<f64>)],
 ) -> (Evaluation, Trace) {
-    let probe = LightProbe::new(plan);
+    let mut probe = LightProbe::new(plan);
     let mut scorer = Scorer::new(scenario, plan);
     let mut trace = Trace::default();
     for (k, (targets, angles)) in steps.iter().enumerate() {
@@ -429,7 +470,7 @@ mod tests {
             if plan.panels.is_empty() {
                 continue;
             }
-            let probe = LightProbe::new(&plan);
+            let mut probe = LightProbe::new(&plan);
             for _ in 0..5 {
                 let angles: Vec<f64> = (0..plan.joints.len())
                     .map(|_| rng.random_range(-1.5..1.5))
@@ -467,7 +508,7 @@ mod tests {
             .map(|_| (vec![0.0; n], vec![0.0; n]))
             .collect();
         let (evaluation, trace) = score_motion(&plan, &scenario, &steps);
-        let probe = LightProbe::new(&plan);
+        let mut probe = LightProbe::new(&plan);
         let rest = probe.expose(&vec![0.0; n], &Point3::new(0.0, 0.0, 1.0));
         let per_step: f64 = rest.harvest.iter().sum();
         let expected = per_step * 0.05 / 5.0 * 96.0;

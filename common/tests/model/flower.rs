@@ -105,7 +105,7 @@ fn the_petals_catch_the_light_that_reaches_their_rays() {
     let plan = flower_on_base(1.0, Environment::Stationary);
     let module = &plan.modules[1];
     let lamp = Point3::new(0.0, 0.0, 1.0);
-    let probe = LightProbe::new(&plan);
+    let mut probe = LightProbe::new(&plan);
     for angle in [0.0, FRAC_PI_4, FRAC_PI_2] {
         let exposure = probe.expose(&[angle; 5], &lamp);
         for i in 0..5 {

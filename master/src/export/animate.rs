@@ -114,7 +114,7 @@ pub fn record(
         panel: false,
         ghost: true,
     }));
-    let probe = LightProbe::new(plan);
+    let mut probe = LightProbe::new(plan);
     let mut scorer = Scorer::new(scenario, plan);
     let mut steps = Vec::with_capacity(trace.steps.len());
     let mut angles = Vec::with_capacity(trace.steps.len());
