@@ -100,6 +100,11 @@ struct Group {
     /// neighbouring segments' spheres overlap).
     pending: f64,
     nearest: f64,
+    /// While the group is near: how far its spheres overlapped (less the
+    /// prediction distance) when last measured, less what its segments
+    /// have moved since. While positive they still overlap, and are not
+    /// measured again.
+    inside: f64,
 }
 
 struct Obstacle {
@@ -236,6 +241,7 @@ impl Detector {
                     margin: 0.0,
                     pending: 0.0,
                     nearest: 0.0,
+                    inside: 0.0,
                 }),
             }
         }
@@ -332,14 +338,8 @@ impl Detector {
             }
         }
         // Each segment's sphere where it is now.
-        let spheres: [Option<(Vector3<f64>, f64)>; MAX_HINGES] = std::array::from_fn(|j| {
-            self.spheres
-                .get(j)
-                .copied()
-                .flatten()
-                .map(|s| (origin[j] + rotation[j] * s.centre, s.radius))
-        });
-        let sphere = |j: usize| spheres[j];
+        let spheres = &self.spheres;
+        let sphere = |j: usize| spheres[j].map(|s| (origin[j] + rotation[j] * s.centre, s.radius));
         for group in &mut self.groups {
             let (a, b) = (group.joint, group.other);
             let step = moved[a] + if b < MAX_HINGES { moved[b] } else { 0.0 };
@@ -347,26 +347,34 @@ impl Detector {
             if group.margin > 0.0 {
                 continue;
             }
-            let Some(first) = sphere(a) else { continue };
-            let second = if b < MAX_HINGES {
-                sphere(b)
-            } else {
-                let o = &self.obstacles[b - MAX_HINGES];
-                Some((o.centre, o.radius))
-            };
-            let Some(second) = second else { continue };
-            group.margin = (first.0 - second.0).norm() - (first.1 + second.1 + prediction);
-            if group.margin > 0.0 {
-                // Apart: its pairs are looked at afresh once it is near.
-                self.pair_margin[group.pairs.clone()].fill(0.0);
-                group.pending = 0.0;
-                group.nearest = 0.0;
-                for pair in &mut self.pairs[group.pairs.clone()] {
-                    if !pair.manifold.points.is_empty() {
-                        pair.manifold.clear();
+            // Spheres that overlapped by more than their segments have
+            // moved since still overlap: only a group that may have come
+            // apart is measured again.
+            group.inside -= step;
+            if group.inside <= 0.0 {
+                let Some(first) = sphere(a) else { continue };
+                let second = if b < MAX_HINGES {
+                    sphere(b)
+                } else {
+                    let o = &self.obstacles[b - MAX_HINGES];
+                    Some((o.centre, o.radius))
+                };
+                let Some(second) = second else { continue };
+                group.margin = (first.0 - second.0).norm() - (first.1 + second.1 + prediction);
+                if group.margin > 0.0 {
+                    // Apart: its pairs are looked at afresh once it is near.
+                    self.pair_margin[group.pairs.clone()].fill(0.0);
+                    group.pending = 0.0;
+                    group.nearest = 0.0;
+                    group.inside = 0.0;
+                    for pair in &mut self.pairs[group.pairs.clone()] {
+                        if !pair.manifold.points.is_empty() {
+                            pair.manifold.clear();
+                        }
                     }
+                    continue;
                 }
-                continue;
+                group.inside = -group.margin;
             }
             group.pending += step;
             if group.nearest - group.pending > 0.0 {
