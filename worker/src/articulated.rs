@@ -833,6 +833,10 @@ struct ContactRows<const N: usize> {
     on_a_path: Vec<bool>,
     /// Whether each touching row is in the guessed set of pushing rows.
     pushing: Vec<bool>,
+    /// How far each touching row's velocity falls short of its target
+    /// under the last guess's solution (a pushing row's impulse is that
+    /// over its regulariser).
+    shortfall: Vec<f64>,
     /// Whether point i's rows are worked out this step.
     shaped: Vec<bool>,
     /// The system matrix with the pushing rows' springs added, factored:
@@ -1102,7 +1106,12 @@ fn solve_in_joint_space<const N: usize>(
     velocity: &mut VecN<N>,
     contacts: &mut [Contact<N>],
 ) -> Option<VecN<N>> {
-    let (jacobian, active, pushing) = (&rows.jacobian, &rows.active, &mut rows.pushing);
+    let (jacobian, active, pushing, shortfall) = (
+        &rows.jacobian,
+        &rows.active,
+        &mut rows.pushing,
+        &mut rows.shortfall,
+    );
     let n = system.n;
     pushing.clear();
     pushing.extend(
@@ -1175,8 +1184,10 @@ fn solve_in_joint_space<const N: usize>(
         }
         let solved = springs.solve(&right, velocity);
         let mut changed = false;
+        shortfall.clear();
         for (a, row) in active.iter().enumerate() {
             let short = row.target - dot(&jacobian[row.row], &solved);
+            shortfall.push(short);
             if pushing[a] && short < 0.0 {
                 pushing[a] = false;
                 changed = true;
@@ -1193,7 +1204,7 @@ fn solve_in_joint_space<const N: usize>(
         }
         let mut impulse = VecN::<N>::zeros();
         for (&a, &(r, g)) in pushed.iter().zip(&rows.springs_of) {
-            let lambda = (active[a].target - dot(&jacobian[r], &solved)) * g;
+            let lambda = shortfall[a] * g;
             contacts[r / EDGES].impulse[r % EDGES] = lambda;
             impulse += jacobian[r] * lambda;
         }
