@@ -11,7 +11,7 @@ use crate::catalogue::{JointKind, ModuleKind, Part, servo};
 use crate::controller::Network;
 use crate::environment::Environment;
 use crate::geometry::{Obb, Pose, plain_pose};
-use nalgebra::{Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Point3, Translation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -198,7 +198,7 @@ pub fn state_colour(state: u32) -> [u8; 3] {
 fn turn_about_x(angle: f64) -> Pose {
     Pose::from_parts(
         Translation3::identity(),
-        UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::x()), angle),
+        crate::geometry::rotation_about(&Unit::new_unchecked(Vector3::x()), angle),
     )
 }
 

@@ -510,7 +510,7 @@ fn flower() -> ModuleSpec {
             part,
             anchor,
             axis: z().cross(&radial),
-            rotation: Some(nalgebra::UnitQuaternion::from_axis_angle(
+            rotation: Some(crate::geometry::rotation_about(
                 &Vector3::z_axis(),
                 around + FRAC_PI_2,
             )),

@@ -31,12 +31,24 @@ pub fn angle_between(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     libm::atan2(a.cross(b).norm(), a.dot(b))
 }
 
+/// The rotation by `angle` about the unit `axis`: nalgebra's
+/// `UnitQuaternion::from_axis_angle` (cos ½θ, sin ½θ · axis), with the
+/// sine and cosine from libm. nalgebra takes them from the platform's C
+/// library, whose routines are picked by CPU (glibc has FMA versions) and
+/// may differ in the last bit from one machine to another; libm's are the
+/// same arithmetic everywhere, so a body plan and its scored poses are the
+/// same bits on every worker.
+pub fn rotation_about(axis: &nalgebra::Unit<Vector3<f64>>, angle: f64) -> UnitQuaternion<f64> {
+    let (sin, cos) = libm::sincos(angle / 2.0);
+    UnitQuaternion::new_unchecked(nalgebra::Quaternion::from_parts(cos, axis.as_ref() * sin))
+}
+
 /// Builds a pose from a translation and a rotation about an axis.
 pub fn pose(translation: [f64; 3], axis: Vector3<f64>, angle: f64) -> Pose {
     let rotation = if angle == 0.0 {
         UnitQuaternion::identity()
     } else {
-        UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle)
+        rotation_about(&nalgebra::Unit::new_normalize(axis), angle)
     };
     Isometry3::from_parts(
         Translation3::new(translation[0], translation[1], translation[2]),
@@ -315,6 +327,22 @@ pub mod plain_pose {
 mod tests {
     use super::*;
     use std::f64::consts::FRAC_PI_4;
+
+    /// `rotation_about` is nalgebra's rotation (to rounding), its sine and
+    /// cosine libm's to the bit.
+    #[test]
+    fn rotation_about_is_nalgebras_with_libms_trigonometry() {
+        let axis = nalgebra::Unit::new_normalize(Vector3::new(0.3, -1.2, 0.7));
+        for step in -400..=400 {
+            let angle = step as f64 * 0.0123;
+            let ours = rotation_about(&axis, angle);
+            let theirs = UnitQuaternion::from_axis_angle(&axis, angle);
+            assert!(ours.angle_to(&theirs) < 1e-14, "{angle}");
+            let q = ours.quaternion();
+            assert_eq!(q.w.to_bits(), libm::cos(angle / 2.0).to_bits());
+            assert_eq!(q.i.to_bits(), (axis.x * libm::sin(angle / 2.0)).to_bits());
+        }
+    }
 
     #[test]
     fn angle_between_is_exact_for_tiny_and_large_turns() {

@@ -118,11 +118,14 @@ impl ServoModel {
     }
 }
 
-/// Rotation about x by `angle` (libm's `sincos`: one argument reduction
-/// for both, the same bits as `sin` and `cos` apart, tested).
-fn rot_x(angle: f64) -> Matrix3<f64> {
+/// `frame` turned by `angle` about its x axis (frame · Rx(angle)), its
+/// columns worked out alone: x stays, y and z turn in their plane. The
+/// angle's sine and cosine are libm's `sincos` (one argument reduction for
+/// both, the same bits as `sin` and `cos` apart, tested).
+fn turned_about_x(frame: &Matrix3<f64>, angle: f64) -> Matrix3<f64> {
     let (s, c) = libm::sincos(angle);
-    Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
+    let (y, z) = (frame.column(1), frame.column(2));
+    Matrix3::from_columns(&[frame.column(0).into_owned(), y * c + z * s, z * c - y * s])
 }
 
 /// The tree: constant data of the robot.
@@ -363,7 +366,7 @@ impl<const N: usize> Tree<N> {
                 };
             let frame = parent_rotation * self.rest_rotation[j];
             k.axis[j] = frame.column(0).into_owned();
-            k.rotation[j] = frame * rot_x(state.angle[j]);
+            k.rotation[j] = turned_about_x(&frame, state.angle[j]);
             k.origin[j] = parent_origin + parent_rotation * self.rest_origin[j];
             k.centre[j] = k.origin[j] + k.rotation[j] * self.centre[j];
             k.inertia[j] = k.rotation[j] * self.inertia[j] * k.rotation[j].transpose();
@@ -376,51 +379,60 @@ impl<const N: usize> Tree<N> {
         }
     }
 
-    /// The joint-space mass matrix (composite-rigid-body algorithm).
+    /// The joint-space mass matrix (composite-rigid-body algorithm, in
+    /// spatial form about the world origin). Each subtree's composite is
+    /// its mass m, first moment h = Σ m·c and inertia J about the origin.
+    /// A unit acceleration of hinge i (axis a through o) is the motion
+    /// (ω = a, v = o × a) at the origin; the subtree's momentum rate is
+    /// then (J·a + h × v, m·v + a × h), and column i of the matrix is the
+    /// power of that wrench on each ancestor's motion (its own entry
+    /// included): a·n + (o × a)·f. No inertia is shifted to a centre of
+    /// mass or a hinge (half the arithmetic of shifting each subtree's
+    /// twice, which it replaced).
     fn mass_matrix(&self, k: &Kinematics<N>) -> MatN<N> {
-        // Composite of each subtree: mass, centre, inertia about that centre.
         let mut mass = [0.0; N];
-        let mut centre = [Vector3::zeros(); N];
+        let mut moment = [Vector3::zeros(); N];
+        let mut inertia = [Matrix3::zeros(); N];
+        // Each hinge's motion at the origin: o × a.
+        let mut sweep = [Vector3::zeros(); N];
         for j in 0..self.n {
-            mass[j] = self.mass[j];
-            centre[j] = k.centre[j] * self.mass[j];
+            let (m, c) = (self.mass[j], k.centre[j]);
+            mass[j] = m;
+            moment[j] = c * m;
+            // The body's inertia about the origin (parallel axes).
+            let cc = c.dot(&c);
+            inertia[j] = k.inertia[j]
+                + Matrix3::new(
+                    cc - c.x * c.x,
+                    -c.x * c.y,
+                    -c.x * c.z,
+                    -c.y * c.x,
+                    cc - c.y * c.y,
+                    -c.y * c.z,
+                    -c.z * c.x,
+                    -c.z * c.y,
+                    cc - c.z * c.z,
+                ) * m;
+            sweep[j] = k.origin[j].cross(&k.axis[j]);
         }
-        // First moments and inertias about the world origin, summed leaf to root.
-        let about_origin = |m: f64, c: &Vector3<f64>, i: &Matrix3<f64>| {
-            i + (Matrix3::identity() * c.dot(c) - c * c.transpose()) * m
-        };
-        let mut origin_inertia = [Matrix3::zeros(); N];
-        for (j, slot) in origin_inertia.iter_mut().enumerate().take(self.n) {
-            *slot = about_origin(self.mass[j], &k.centre[j], &k.inertia[j]);
-        }
+        // The composites, summed leaf to root.
         for j in (0..self.n).rev() {
             if let Some(p) = self.parent[j] {
                 mass[p] += mass[j];
-                let (cj, ij) = (centre[j], origin_inertia[j]);
-                centre[p] += cj;
-                origin_inertia[p] += ij;
+                let (h, i) = (moment[j], inertia[j]);
+                moment[p] += h;
+                inertia[p] += i;
             }
         }
         let mut m = MatN::<N>::zeros();
         for i in 0..self.n {
-            if mass[i] == 0.0 {
-                continue;
-            }
-            // The subtree's inertia about joint i's hinge point.
-            let com = centre[i] / mass[i];
-            let about_com = origin_inertia[i]
-                - (Matrix3::identity() * com.dot(&com) - com * com.transpose()) * mass[i];
-            let d = com - k.origin[i];
-            let about_hinge =
-                about_com + (Matrix3::identity() * d.dot(&d) - d * d.transpose()) * mass[i];
-            // The wrench that accelerates the subtree about axis i.
-            let a = k.axis[i];
-            let force = a.cross(&d) * mass[i];
-            let moment = about_hinge * a;
-            m[(i, i)] = a.dot(&moment);
+            let (a, v, h) = (k.axis[i], sweep[i], moment[i]);
+            let torque = inertia[i] * a + h.cross(&v);
+            let force = v * mass[i] + a.cross(&h);
+            m[(i, i)] = a.dot(&torque) + v.dot(&force);
             let mut j = self.parent[i];
             while let Some(p) = j {
-                let value = k.axis[p].dot(&(moment + (k.origin[i] - k.origin[p]).cross(&force)));
+                let value = k.axis[p].dot(&torque) + sweep[p].dot(&force);
                 m[(p, i)] = value;
                 m[(i, p)] = value;
                 j = self.parent[p];
