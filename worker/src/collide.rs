@@ -126,8 +126,11 @@ pub struct Detector {
     /// Each moving segment's bounding sphere, by the joint that turns it.
     spheres: [Option<Sphere>; MAX_HINGES],
     groups: Vec<Group>,
-    /// Each segment's frame at the last call (None: not seen yet).
-    last: [Option<(Matrix3<f64>, Vector3<f64>)>; MAX_HINGES],
+    /// Each segment's rotation and its sphere's centre (world) at the last
+    /// call, and whether there was one.
+    last_rotation: [Matrix3<f64>; MAX_HINGES],
+    last_centre: [Vector3<f64>; MAX_HINGES],
+    seen: bool,
     boxes: Vec<RobotBox>,
     obstacles: Vec<Obstacle>,
     pairs: Vec<Pair>,
@@ -261,7 +264,9 @@ impl Detector {
         Detector {
             spheres,
             groups,
-            last: [None; MAX_HINGES],
+            last_rotation: [Matrix3::zeros(); MAX_HINGES],
+            last_centre: [Vector3::zeros(); MAX_HINGES],
+            seen: false,
             placed: vec![None; boxes.len()],
             floor_margin: vec![0.0; boxes.len()],
             pair_margin: vec![0.0; pairs.len()],
@@ -302,15 +307,21 @@ impl Detector {
         // How far any point of each segment may have moved since the last
         // call (infinite on the first), with room for rounding.
         let mut moved = [f64::INFINITY; MAX_HINGES];
+        // Each segment's sphere's centre where it is now.
+        let mut centres = [Vector3::zeros(); MAX_HINGES];
+        let carried = self.seen && self.carry_margins;
         for (j, sphere) in self.spheres.iter().enumerate() {
             let Some(s) = sphere else { continue };
-            if let Some((r, o)) = self.last[j].filter(|_| self.carry_margins) {
-                let centre = (origin[j] + rotation[j] * s.centre) - (o + r * s.centre);
-                let turn = (rotation[j] - r).norm();
+            centres[j] = origin[j] + rotation[j] * s.centre;
+            if carried {
+                let centre = centres[j] - self.last_centre[j];
+                let turn = (rotation[j] - self.last_rotation[j]).norm();
                 moved[j] = (centre.norm() + turn * s.radius) * (1.0 + 1e-9) + 1e-12;
             }
-            self.last[j] = Some((rotation[j], origin[j]));
+            self.last_rotation[j] = rotation[j];
+            self.last_centre[j] = centres[j];
         }
+        self.seen = true;
         self.placed.iter_mut().for_each(|p| *p = None);
         let boxes = &self.boxes;
         let placed = &mut self.placed;
@@ -337,9 +348,8 @@ impl Detector {
                 floor_contacts(i as u32, b, &pose, prediction, out);
             }
         }
-        // Each segment's sphere where it is now.
         let spheres = &self.spheres;
-        let sphere = |j: usize| spheres[j].map(|s| (origin[j] + rotation[j] * s.centre, s.radius));
+        let sphere = |j: usize| spheres[j].map(|s| (centres[j], s.radius));
         for group in &mut self.groups {
             let (a, b) = (group.joint, group.other);
             let step = moved[a] + if b < MAX_HINGES { moved[b] } else { 0.0 };
