@@ -36,6 +36,8 @@ pub struct LightProbe<'a> {
     /// culling leaves every result as it was; it only skips tests that
     /// would miss.
     segments: Vec<SegmentBound>,
+    /// Each box's half diagonal (the radius of its sphere).
+    half_norms: Vec<f64>,
     /// What one pose's exposure works out, kept from call to call so that
     /// scoring an episode allocates nothing per control step.
     scratch: Scratch,
@@ -101,6 +103,11 @@ impl<'a> LightProbe<'a> {
         let boxes = plan.shapes.len();
         LightProbe {
             plan,
+            half_norms: plan
+                .shapes
+                .iter()
+                .map(|s| s.obb.half_extents.norm())
+                .collect(),
             chain: SegmentChain::of(plan),
             obstacles: plan.environment.obstacles(),
             segments,
@@ -148,18 +155,17 @@ impl<'a> LightProbe<'a> {
             // and is not tested (most of a ray's tests were such boxes).
             // The margin is far above rounding, so no result changes
             // (`tests::culling_changes_no_ray`).
-            let plane = panel
-                .ray_origins
+            let origins = panel.ray_origins.map(|o| moved * o);
+            let plane = origins
                 .iter()
-                .map(|o| normal.dot(&(moved * o).coords))
+                .map(|o| normal.dot(&o.coords))
                 .fold(f64::INFINITY, f64::min)
                 - BEHIND_MARGIN;
             // Whether each box lies wholly behind that plane is worked
             // out the first time one of this panel's rays comes near it.
             scratch.panel += 1;
             let panel_stamp = scratch.panel;
-            for origin in &panel.ray_origins {
-                let from = moved * origin;
+            for from in origins {
                 let to_light = light - from;
                 let distance = to_light.norm();
                 if distance <= 0.0 {
@@ -195,7 +201,7 @@ impl<'a> LightProbe<'a> {
                                     let centre = normal.dot(&obb.pose.translation.vector);
                                     scratch.behind[i] = if centre >= plane {
                                         false
-                                    } else if centre + obb.half_extents.norm() < plane {
+                                    } else if centre + self.half_norms[i] < plane {
                                         true
                                     } else {
                                         obb.reach_along(&normal) < plane
