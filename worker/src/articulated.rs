@@ -788,6 +788,10 @@ pub struct Contact<const N: usize = MAX_JOINTS> {
     pub key: [u32; 4],
     /// The two sides' mean inverse masses ([`Tree`]'s `invweight`), 1/kg.
     weight: f64,
+    /// Whether one side is the world or the base (the floor, an
+    /// obstacle): the rows then move only joints on the other side's path
+    /// from the root.
+    one_body: bool,
 }
 
 /// The contacts' softness: MuJoCo's default `solref` (time constant, s;
@@ -918,17 +922,20 @@ impl<const N: usize> ContactRows<N> {
         }
         // The joints the point's rows move lie on one path from the root
         // if walking up from the deepest of them (joints are numbered
-        // after their parents) meets them all.
-        let moves =
-            |j: usize| c.normal[j] != 0.0 || c.tangent[0][j] != 0.0 || c.tangent[1][j] != 0.0;
-        let moved = (0..N).filter(|&j| moves(j)).count();
-        let mut met = 0;
-        let mut joint = (0..N).rev().find(|&j| moves(j));
-        while let Some(j) = joint {
-            met += usize::from(moves(j));
-            joint = parent[j];
-        }
-        self.on_a_path[i] = met == moved;
+        // after their parents) meets them all; they do if the point moves
+        // one body only (they are among its ancestors).
+        self.on_a_path[i] = c.one_body || {
+            let moves =
+                |j: usize| c.normal[j] != 0.0 || c.tangent[0][j] != 0.0 || c.tangent[1][j] != 0.0;
+            let moved = (0..N).filter(|&j| moves(j)).count();
+            let mut met = 0;
+            let mut joint = (0..N).rev().find(|&j| moves(j));
+            while let Some(j) = joint {
+                met += usize::from(moves(j));
+                joint = parent[j];
+            }
+            met == moved
+        };
         self.shaped[i] = true;
     }
 
@@ -1872,6 +1879,7 @@ fn contact_rows<const N: usize>(
             .flatten()
             .map(|&j| tree.invweight[j])
             .sum(),
+        one_body: point.joints.contains(&None),
     }
 }
 
@@ -2162,6 +2170,9 @@ mod tests {
                         }),
                         key: [0; 4],
                         weight: rng.random_range(5.0..50.0),
+                        // Some join two branches: the rows' joints are
+                        // looked at.
+                        one_body: false,
                     }
                 })
                 .collect();
