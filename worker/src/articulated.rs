@@ -1524,6 +1524,10 @@ struct ConnectionWatch<const N: usize> {
     /// Consecutive overloaded steps per servo connection, and the base's.
     overload: [u32; N],
     base_overload: u32,
+    /// Whether a step whose loads are bounded far below the limits is
+    /// passed without the sums (false: every step summed, for the test
+    /// that holds the two ways equal).
+    bounded: bool,
 }
 
 impl<const N: usize> ConnectionWatch<N> {
@@ -1532,6 +1536,7 @@ impl<const N: usize> ConnectionWatch<N> {
             previous: None,
             overload: [0; N],
             base_overload: 0,
+            bounded: true,
         }
     }
 
@@ -1547,11 +1552,37 @@ impl<const N: usize> ConnectionWatch<N> {
         );
         let per_second = 1.0 / h;
         let steps = crate::sim::BREAK_STEPS;
-        // Each subtree's force and its moment about the world origin.
+        // Each body's force, and each subtree's force and its moment about
+        // the world origin.
         let mut force = [Vector3::zeros(); N];
-        let mut moment = [Vector3::zeros(); N];
         for j in 0..n {
             force[j] = ((k.velocity[j] - before[j]) * per_second - GRAVITY) * tree.mass[j];
+        }
+        // Every connection's load is at most the sum of the bodies' forces
+        // (its torque at most that times the farthest a centre of mass can
+        // lie from a hinge, twice the farthest either lies from the
+        // origin). Far below the limits, as the load of any robot that is
+        // not flying apart is, nothing is overloaded and the sums are not
+        // made (with a margin far above their rounding; a NaN fails it).
+        let mut sum = 0.0;
+        let mut farthest = 0.0f64;
+        for j in 0..n {
+            sum += force[j].norm();
+            farthest = farthest
+                .max(k.centre[j].norm_squared())
+                .max(k.origin[j].norm_squared());
+        }
+        let (spare_force, spare_torque) = (
+            crate::sim::BREAK_FORCE as f64 * 0.999,
+            crate::sim::BREAK_TORQUE as f64 * 0.999,
+        );
+        if self.bounded && sum <= spare_force && 2.0 * farthest.sqrt() * sum <= spare_torque {
+            self.overload[..n].fill(0);
+            self.base_overload = 0;
+            return None;
+        }
+        let mut moment = [Vector3::zeros(); N];
+        for j in 0..n {
             moment[j] = k.centre[j].cross(&force[j]);
         }
         let mut whole = Vector3::zeros();
@@ -2024,6 +2055,60 @@ mod tests {
             .check(&tree, &shaken(2 * steps - 2), h)
             .expect("broken");
         assert!(broken.contains("overloaded"), "{broken}");
+    }
+
+    /// Passing the steps whose loads are bounded far below the limits
+    /// changes no verdict: with random loads on every body, from far below
+    /// the limits to past them, the watch gives what it gives when every
+    /// step is summed, step by step.
+    #[test]
+    fn the_connection_watch_bound_changes_no_verdict() {
+        let v = Variation::default();
+        let mut rng = SeededRng::seed_from_u64(11);
+        let (mut broken, mut passed) = (0, 0);
+        for _ in 0..40 {
+            let plan = loop {
+                let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
+                let plan = develop(&g, Environment::Stationary, &Caps::inventory()).unwrap();
+                if (1..=MAX_JOINTS).contains(&plan.joints.len()) {
+                    break plan;
+                }
+            };
+            let settings = PhysicsSettings::default();
+            let tree = Tree::new(&plan, |j| ServoModel::of(&plan, j, &settings)).unwrap();
+            let n = tree.joints();
+            let (mut fast, mut summed) = (ConnectionWatch::new(), ConnectionWatch::new());
+            summed.bounded = false;
+            // Velocities whose changes over a 5 ms step give accelerations
+            // past 1e6 m/s² on a body of some 0.1 kg: past the limits.
+            let scale = 10f64.powf(rng.random_range(-2.0..4.0));
+            for step in 0..400 {
+                let mut k = tree.kinematics(&State {
+                    angle: VecN::from_fn(|j, _| {
+                        if j < n {
+                            rng.random_range(-1.5..1.5)
+                        } else {
+                            0.0
+                        }
+                    }),
+                    velocity: Vec8::zeros(),
+                });
+                for j in 0..n {
+                    k.velocity[j] = Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0) * scale);
+                }
+                let (a, b) = (fast.check(&tree, &k, 0.005), summed.check(&tree, &k, 0.005));
+                assert_eq!(a, b, "step {step} at scale {scale}");
+                if a.is_some() {
+                    broken += 1;
+                    break;
+                }
+                passed += 1;
+            }
+        }
+        assert!(
+            broken > 3 && passed > 4000,
+            "{broken} broken, {passed} steps"
+        );
     }
 
     /// A random tree of 1 to 8 joints and a symmetric positive definite
