@@ -716,10 +716,7 @@ mod tests {
             let angle = (step as f64).to_radians();
             let turn = Pose::from_parts(
                 nalgebra::Translation3::from(joint.anchor.coords),
-                nalgebra::UnitQuaternion::from_axis_angle(
-                    &nalgebra::Unit::new_normalize(joint.axis),
-                    angle,
-                ),
+                crate::geometry::rotation_about(&nalgebra::Unit::new_normalize(joint.axis), angle),
             ) * Pose::from_parts(
                 nalgebra::Translation3::from(-joint.anchor.coords),
                 Default::default(),

@@ -331,6 +331,7 @@ mod tests {
     /// `rotation_about` is nalgebra's rotation (to rounding), its sine and
     /// cosine libm's to the bit.
     #[test]
+    #[allow(clippy::disallowed_methods)] // nalgebra's, to compare with
     fn rotation_about_is_nalgebras_with_libms_trigonometry() {
         let axis = nalgebra::Unit::new_normalize(Vector3::new(0.3, -1.2, 0.7));
         for step in -400..=400 {

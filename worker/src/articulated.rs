@@ -10,7 +10,8 @@
 //! - **Dynamics** in f64 with fixed-size storage (the contact rows' buffers
 //!   grow to the robot's count of contact points and are then reused):
 //!   forward kinematics, the mass matrix by the composite-rigid-body
-//!   algorithm, gravity and Coriolis terms by recursive Newton–Euler, and a
+//!   algorithm (in spatial form about the world origin), gravity and
+//!   Coriolis terms by recursive Newton–Euler, and a
 //!   factorisation that follows the tree's sparsity (Featherstone's LTDL),
 //!   kept over the substeps while the servos' modes keep their kinds.
 //! - **Steps.** The mass matrix and the bias forces are built once per
@@ -1566,11 +1567,9 @@ impl<const N: usize> ConnectionWatch<N> {
         // made (with a margin far above their rounding; a NaN fails it).
         let mut sum = 0.0;
         let mut farthest = 0.0f64;
-        for j in 0..n {
-            sum += force[j].norm();
-            farthest = farthest
-                .max(k.centre[j].norm_squared())
-                .max(k.origin[j].norm_squared());
+        for ((f, c), o) in force.iter().zip(&k.centre).zip(&k.origin).take(n) {
+            sum += f.norm();
+            farthest = farthest.max(c.norm_squared()).max(o.norm_squared());
         }
         let (spare_force, spare_torque) = (
             crate::sim::BREAK_FORCE as f64 * 0.999,
@@ -2081,7 +2080,7 @@ mod tests {
             summed.bounded = false;
             // Velocities whose changes over a 5 ms step give accelerations
             // past 1e6 m/s² on a body of some 0.1 kg: past the limits.
-            let scale = 10f64.powf(rng.random_range(-2.0..4.0));
+            let scale = libm::pow(10.0, rng.random_range(-2.0..4.0));
             for step in 0..400 {
                 let mut k = tree.kinematics(&State {
                     angle: VecN::from_fn(|j, _| {

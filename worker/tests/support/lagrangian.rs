@@ -19,9 +19,7 @@
 
 #![allow(dead_code)]
 
-use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3,
-};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, Unit, Vector3};
 use pulvinus_common::BodyPlan;
 use pulvinus_common::controller::Controller;
 use pulvinus_common::scenario::Scenario;
@@ -119,7 +117,10 @@ impl Model {
             let x = match (b.parent, b.joint) {
                 (Some(p), Some(j)) => {
                     let about_hinge = Translation3::from(b.anchor.coords)
-                        * UnitQuaternion::from_axis_angle(&Unit::new_normalize(b.axis), q[j])
+                        * pulvinus_common::geometry::rotation_about(
+                            &Unit::new_normalize(b.axis),
+                            q[j],
+                        )
                         * Translation3::from(-b.anchor.coords);
                     out[p] * about_hinge
                 }
