@@ -214,11 +214,22 @@ pub struct SegmentChain {
 
 #[derive(Clone, Debug)]
 struct Link {
-    /// The parent segment and the joint between, with the frame at rest in
-    /// the parent's; None: the frame is fixed (`fixed`).
-    hinge: Option<(usize, usize, Pose)>,
-    fixed: Pose,
+    place: Place,
     frame_inverse: Pose,
+}
+
+/// Where a segment's frame is.
+#[derive(Clone, Debug)]
+enum Place {
+    /// Turned by `joint` on `parent`, `rest` its frame in the parent's at
+    /// zero angle.
+    Hinged {
+        parent: usize,
+        joint: usize,
+        rest: Pose,
+    },
+    /// Fixed in the world (the base).
+    Fixed(Pose),
 }
 
 impl SegmentChain {
@@ -227,15 +238,14 @@ impl SegmentChain {
             .segments
             .iter()
             .map(|seg| Link {
-                hinge: match (seg.parent, seg.joint) {
-                    (Some(parent), Some(joint)) => Some((
+                place: match (seg.parent, seg.joint) {
+                    (Some(parent), Some(joint)) => Place::Hinged {
                         parent,
                         joint,
-                        plan.segments[parent].frame.inverse() * seg.frame,
-                    )),
-                    _ => None,
+                        rest: plan.segments[parent].frame.inverse() * seg.frame,
+                    },
+                    _ => Place::Fixed(seg.frame),
                 },
-                fixed: seg.frame,
                 frame_inverse: seg.frame.inverse(),
             })
             .collect();
@@ -247,12 +257,16 @@ impl SegmentChain {
     pub fn poses_into(&self, angles: &[f64], poses: &mut Vec<Pose>) {
         poses.clear();
         for link in &self.links {
-            let pose = match &link.hinge {
-                Some((parent, joint, rest)) => {
+            let pose = match &link.place {
+                Place::Hinged {
+                    parent,
+                    joint,
+                    rest,
+                } => {
                     let angle = angles.get(*joint).copied().unwrap_or(0.0);
                     poses[*parent] * rest * turn_about_x(angle)
                 }
-                None => link.fixed,
+                Place::Fixed(frame) => *frame,
             };
             poses.push(pose);
         }

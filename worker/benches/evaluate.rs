@@ -35,8 +35,9 @@
 
 use pulvinus_common::catalogue::Caps;
 use pulvinus_common::genome::DEFAULT_LAYOUT;
-use pulvinus_common::scenario::{Evaluation, Scenario};
+use pulvinus_common::scenario::Scenario;
 use pulvinus_common::{BodyPlan, Environment, Genome, SeededRng, Variation, develop};
+use pulvinus_worker::fingerprint::hash_evaluation;
 use pulvinus_worker::{PhysicsSettings, RunOptions, Timing, articulated, bare_physics, run};
 use rand::SeedableRng;
 use sha2::{Digest, Sha256};
@@ -158,7 +159,7 @@ fn time_core_only(plans: &[BodyPlan], scenario: &Scenario, core: &PhysicsSetting
         for plan in plans {
             let outcome = run(plan, scenario, core, RunOptions::default());
             if rep == 0 {
-                digest_evaluation(&mut digest, &outcome.evaluation);
+                hash_evaluation(&mut digest, &outcome.evaluation);
             }
         }
         random.push(plans.len() as f64 / start.elapsed().as_secs_f64());
@@ -166,7 +167,7 @@ fn time_core_only(plans: &[BodyPlan], scenario: &Scenario, core: &PhysicsSetting
         for i in 0..20 {
             let outcome = run(&evolved, scenario, core, RunOptions::default());
             if rep == 0 && i == 0 {
-                digest_evaluation(&mut digest, &outcome.evaluation);
+                hash_evaluation(&mut digest, &outcome.evaluation);
             }
         }
         robot.push(start.elapsed().as_secs_f64() / 20.0);
@@ -181,18 +182,6 @@ fn time_core_only(plans: &[BodyPlan], scenario: &Scenario, core: &PhysicsSetting
         median(random),
         median(robot) * 1e3
     );
-}
-
-/// Adds an evaluation's bits to `digest`: two builds that print the same
-/// digest scored every robot of the bench the same to the bit.
-fn digest_evaluation(digest: &mut Sha256, e: &Evaluation) {
-    digest.update(format!("{:?}", e.status).as_bytes());
-    for x in [e.fitness, e.light, e.energy, e.angular_movement]
-        .iter()
-        .chain(&e.movement_trace)
-    {
-        digest.update(x.to_bits().to_le_bytes());
-    }
 }
 
 /// The evolved robot's body plan ([`EVOLVED_ROBOT`]).

@@ -2009,17 +2009,23 @@ mod tests {
     /// The connection watch breaks a connection shaken past the break
     /// force for [`crate::sim::BREAK_STEPS`] steps in a row, and not a
     /// robot at rest or one shaken for a step fewer.
+    /// A random robot in the stationary light with a count of hinges in
+    /// `joints`.
+    fn random_plan(rng: &mut SeededRng, joints: std::ops::RangeInclusive<usize>) -> BodyPlan {
+        let v = Variation::default();
+        loop {
+            let g = v.random_genome(&DEFAULT_LAYOUT, rng);
+            let plan = develop(&g, Environment::Stationary, &Caps::inventory()).unwrap();
+            if joints.contains(&plan.joints.len()) {
+                return plan;
+            }
+        }
+    }
+
     #[test]
     fn the_connection_watch_breaks_what_is_overloaded() {
-        let v = Variation::default();
         let mut rng = SeededRng::seed_from_u64(5);
-        let plan = loop {
-            let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
-            let plan = develop(&g, Environment::Stationary, &Caps::inventory()).unwrap();
-            if (2..=MAX_JOINTS).contains(&plan.joints.len()) {
-                break plan;
-            }
-        };
+        let plan = random_plan(&mut rng, 2..=MAX_JOINTS);
         let settings = PhysicsSettings::default();
         let tree = Tree::new(&plan, |j| ServoModel::of(&plan, j, &settings)).unwrap();
         let rest = tree.kinematics(&State {
@@ -2062,17 +2068,10 @@ mod tests {
     /// step is summed, step by step.
     #[test]
     fn the_connection_watch_bound_changes_no_verdict() {
-        let v = Variation::default();
         let mut rng = SeededRng::seed_from_u64(11);
         let (mut broken, mut passed) = (0, 0);
         for _ in 0..40 {
-            let plan = loop {
-                let g = v.random_genome(&DEFAULT_LAYOUT, &mut rng);
-                let plan = develop(&g, Environment::Stationary, &Caps::inventory()).unwrap();
-                if (1..=MAX_JOINTS).contains(&plan.joints.len()) {
-                    break plan;
-                }
-            };
+            let plan = random_plan(&mut rng, 1..=MAX_JOINTS);
             let settings = PhysicsSettings::default();
             let tree = Tree::new(&plan, |j| ServoModel::of(&plan, j, &settings)).unwrap();
             let n = tree.joints();

@@ -19,7 +19,7 @@
 //! 10–20 ms in all on a release build.
 
 use crate::{PhysicsSettings, RunOptions, run};
-use pulvinus_common::scenario::Scenario;
+use pulvinus_common::scenario::{Evaluation, Scenario};
 use pulvinus_common::{Genome, develop};
 use sha2::{Digest, Sha256};
 use std::sync::OnceLock;
@@ -59,17 +59,22 @@ fn compute() -> [u8; 32] {
             .expect("the fingerprint's robots develop");
         for settings in [PhysicsSettings::default(), PhysicsSettings::rapier()] {
             let outcome = run(&plan, &scenario, &settings, RunOptions::default());
-            let e = &outcome.evaluation;
-            hash.update(format!("{:?}", e.status).as_bytes());
-            for x in [e.fitness, e.light, e.energy, e.angular_movement]
-                .iter()
-                .chain(&e.movement_trace)
-            {
-                hash.update(x.to_bits().to_le_bytes());
-            }
+            hash_evaluation(&mut hash, &outcome.evaluation);
         }
     }
     hash.finalize().into()
+}
+
+/// Adds an evaluation's bits to `hash`: its status, its scores and its
+/// movement trace (also the speed bench's digest of what it scored).
+pub fn hash_evaluation(hash: &mut Sha256, e: &Evaluation) {
+    hash.update(format!("{:?}", e.status).as_bytes());
+    for x in [e.fitness, e.light, e.energy, e.angular_movement]
+        .iter()
+        .chain(&e.movement_trace)
+    {
+        hash.update(x.to_bits().to_le_bytes());
+    }
 }
 
 #[cfg(test)]
