@@ -58,9 +58,19 @@ down() {
     podman network rm -f "${project}_default" >/dev/null 2>&1 || true
 }
 
+# The workers take at least 5 ms an evaluation (the fault-injection hook
+# PULVINUS_FAULT_DELAY_MS, in an override file), so the run lasts 15 s or
+# more however fast the machine is, and the stop and the restart below
+# land mid-run.
+cat >"$work/slow-workers.yaml" <<'YAML'
+services:
+  worker:
+    environment:
+      PULVINUS_FAULT_DELAY_MS: "5"
+YAML
 compose() {
     PULVINUS_TOKEN=$token PULVINUS_EVALUATIONS=$budget PULVINUS_SEED=0 PULVINUS_WORKERS=3 \
-        podman-compose -p "$project" -f "$root/deploy/docker/compose.yaml" "$@"
+        podman-compose -p "$project" -f "$root/deploy/docker/compose.yaml" -f "$work/slow-workers.yaml" "$@"
 }
 
 cleanup() {
@@ -165,6 +175,10 @@ if ((rejoined < 2)); then
 fi
 podman logs "$master" >"$work/master.log" 2>&1
 grep -q "holds a run; resuming it" "$work/master.log" || { say "the restarted master did not resume"; exit 1; }
+resumed_at=$(sed -n 's/.*run resumed.*evaluations=\([0-9]*\).*/\1/p' "$work/master.log" | tail -1)
+[[ -n $resumed_at ]] || { say "the restarted master's 'run resumed' line is missing"; exit 1; }
+((resumed_at < budget)) || { say "the master was restarted after its run was complete ($resumed_at evaluations)"; exit 1; }
+say "the restarted master resumed at $resumed_at of $budget evaluations"
 say "the run is complete: $(committed) evaluations"
 
 # The deterministic columns (all but worker, seconds and reason).

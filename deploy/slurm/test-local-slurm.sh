@@ -51,6 +51,7 @@ munged --foreground --force --key-file="$work/munge.key" --socket="$work/munge.s
     2>>"$work/munged.log" &
 pids+=($!)
 for _ in $(seq 100); do [[ -S "$work/munge.sock" ]] && break; sleep 0.1; done
+[[ -S "$work/munge.sock" ]] || { echo "munged never made its socket: $(cat "$work/munged.log")" >&2; exit 1; }
 
 cat > "$work/slurm.conf" <<CONF
 ClusterName=pulvinustest
@@ -96,9 +97,15 @@ echo "test-local-slurm: cluster up in $(( $(date +%s) - started )) s"
 
 job_script=$root/deploy/slurm/pulvinus.sbatch
 run_args=(--evaluations 1380 --population 46 --seed 5 --env moving)
-submit() { # NAME RUN_DIR
-    sbatch --parsable --ntasks="$(nproc)" --output="$work/$1.out" \
-        --export=ALL,PULVINUS_BIN="$bin" "$job_script" run "$2" "${run_args[@]}"
+# Two tasks (the master's and one worker's) whatever the machine's size, so
+# that a run's length does not shrink with its core count. A run that is
+# to be interrupted is given at least 20 ms an evaluation (the worker's
+# PULVINUS_FAULT_DELAY_MS): its 1 380 take 28 s however fast the machine
+# is, and the interruption lands mid-run.
+submit() { # NAME RUN_DIR [slow]
+    local slow=${3:+,PULVINUS_FAULT_DELAY_MS=20}
+    sbatch --parsable --ntasks=2 --output="$work/$1.out" \
+        --export=ALL,PULVINUS_BIN="$bin$slow" "$job_script" run "$2" "${run_args[@]}"
 }
 gone() { [[ -z "$(squeue -h -j "$1" -o %i 2>/dev/null)" ]]; }
 wait_gone() { # JOB SECONDS
@@ -123,14 +130,14 @@ echo "test-local-slurm: [$(( $(date +%s) - started )) s] job $job ran the run to
 
 # 2. Cancelled mid-run, submitted again: resumes.
 b=$work/runs/b
-job=$(submit b "$b")
+job=$(submit b "$b" slow)
 wait_rows "$b" 300 120
 scancel "$job"
 wait_gone "$job" 120
 echo "test-local-slurm: [$(( $(date +%s) - started )) s] job $job cancelled"
 cut_at=$(row_count "$b")
 if complete "$b" 2>/dev/null; then echo "run b finished before it was cancelled" >&2; exit 1; fi
-job=$(submit b2 "$b")
+job=$(submit b2 "$b" slow)
 wait_gone "$job" 300
 grep -q "resuming $b" "$work/b2.out" || { echo "the resubmitted job did not resume" >&2; exit 1; }
 complete "$b" || { echo "run b did not complete after resubmission" >&2; exit 1; }
@@ -139,18 +146,22 @@ echo "test-local-slurm: [$(( $(date +%s) - started )) s] job cancelled at $((cut
 
 # 3. Requeued mid-run (what preemption does): SLURM restarts the job itself.
 c=$work/runs/c
-job=$(submit c "$c")
+job=$(submit c "$c" slow)
 wait_rows "$c" 300 120
 scontrol requeue "$job"
 # A requeued job waits (BeginTime, 2 min) before it is eligible again; a
 # real preemption waits just the same. Let it start as soon as it is pending.
+pending=""
 for _ in $(seq 1200); do
     if [[ "$(squeue -h -j "$job" -o %T 2>/dev/null)" == PENDING ]]; then
-        scontrol update JobId="$job" StartTime=now
+        pending=yes
         break
     fi
     sleep 0.1
 done
+[[ -n $pending ]] || { echo "job $job never went back to pending after its requeue" >&2; exit 1; }
+if complete "$c" 2>/dev/null; then echo "run c finished before it was requeued" >&2; exit 1; fi
+scontrol update JobId="$job" StartTime=now
 echo "test-local-slurm: [$(( $(date +%s) - started )) s] job $job requeued"
 wait_gone "$job" 300
 grep -q "resuming $c (job $job, restart 1)" "$work/c.out" || { echo "the requeued job did not resume" >&2; exit 1; }

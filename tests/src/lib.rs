@@ -88,13 +88,68 @@ pub fn run_ok(cmd: &mut Command) -> String {
     String::from_utf8(out.stdout).expect("utf-8 stdout")
 }
 
-/// The `master` binary as a command.
+/// The `master` binary as a command, logging at the level the tests read
+/// (whatever `RUST_LOG` the developer's shell has).
 pub fn master() -> Command {
-    Command::new(binary("master"))
+    let mut cmd = Command::new(binary("master"));
+    cmd.env("RUST_LOG", "info");
+    cmd
+}
+
+/// The `worker` binary as a command, logging as `master()` does.
+pub fn worker() -> Command {
+    let mut cmd = Command::new(binary("worker"));
+    cmd.env("RUST_LOG", "info");
+    cmd
 }
 
 /// Lines a spawned process has written to stderr so far.
 pub type Log = std::sync::Arc<std::sync::Mutex<Vec<String>>>;
+
+/// A child process that is killed and reaped when dropped, so that a test
+/// that fails leaves no process behind to load the machine for the next.
+pub struct Reaped(pub std::process::Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl std::ops::Deref for Reaped {
+    type Target = std::process::Child;
+    fn deref(&self) -> &std::process::Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Reaped {
+    fn deref_mut(&mut self) -> &mut std::process::Child {
+        &mut self.0
+    }
+}
+
+/// Spawns `cmd` with stdout discarded and its stderr lines collected into
+/// a log as they come.
+pub fn spawn_logged(cmd: &mut Command) -> (Reaped, Log) {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let mut child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawning {cmd:?}: {e}"));
+    let stderr = child.stderr.take().expect("piped stderr");
+    let log: Log = Default::default();
+    let lines = log.clone();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            lines.lock().unwrap().push(line);
+        }
+    });
+    (Reaped(child), log)
+}
 
 /// Spawns `cmd` (stdout piped, stderr read here) and waits until it
 /// writes `marker` followed by an address (`…:PORT`) on stderr; returns

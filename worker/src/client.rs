@@ -76,16 +76,47 @@ impl Evaluator for Simulator {
     }
 }
 
-/// Fault injection for the cross-process tests: a worker whose environment
-/// names a task in `PULVINUS_FAULT_ABORT_ON_TASK` aborts (as a crash
-/// would) when it is handed that task.
+/// Fault injection for the cross-process tests, so that a test can act on
+/// a worker at a known point of a run instead of after a guessed sleep:
+///
+/// - `PULVINUS_FAULT_ABORT_ON_TASK=N[,M…]`: the worker aborts (as a crash
+///   would) when it is handed one of those tasks.
+/// - `PULVINUS_FAULT_STALL_ON_TASK=N[,M…]` or `first`: the worker never
+///   answers that task (or the first it is handed), holding its lease, and
+///   says so on stderr (`fault injection: stalling on task N`) once it
+///   holds it. Its connection stays alive.
+/// - `PULVINUS_FAULT_DELAY_MS=N`: every evaluation takes at least N ms, so
+///   that a run's length does not depend on how fast the machine is.
 fn fault_injection(task: u64) {
-    if let Ok(spec) = std::env::var("PULVINUS_FAULT_ABORT_ON_TASK")
-        && spec.split(',').any(|t| t.trim().parse() == Ok(task))
-    {
+    let names = |var: &str, task: u64| {
+        std::env::var(var).is_ok_and(|spec| {
+            spec.split(',')
+                .any(|t| t.trim().parse() == Ok(task) || t.trim() == "first" && first_task())
+        })
+    };
+    if names("PULVINUS_FAULT_ABORT_ON_TASK", task) {
         eprintln!("fault injection: aborting on task {task}");
         std::process::abort();
     }
+    if names("PULVINUS_FAULT_STALL_ON_TASK", task) {
+        eprintln!("fault injection: stalling on task {task}");
+        loop {
+            std::thread::park();
+        }
+    }
+    if let Some(ms) = std::env::var("PULVINUS_FAULT_DELAY_MS")
+        .ok()
+        .and_then(|v| v.trim().parse::<u64>().ok())
+    {
+        std::thread::sleep(Duration::from_millis(ms));
+    }
+}
+
+/// Whether this is the first call in this process (the first task handed
+/// to this worker), for `first` in the fault-injection variables.
+fn first_task() -> bool {
+    static TAKEN: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    !TAKEN.swap(true, std::sync::atomic::Ordering::SeqCst)
 }
 
 impl From<&PhysicsSettings> for wire::PhysicsSettings {

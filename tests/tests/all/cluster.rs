@@ -6,7 +6,9 @@
 
 use pulvinus_common::proto::v1 as wire;
 use pulvinus_proto::v1::master_client::MasterClient;
-use pulvinus_tests::{Log, binary, master, run_ok, spawn_announcing, wait_for_line};
+use pulvinus_tests::{
+    Log, Reaped, binary, master, run_ok, spawn_announcing, spawn_logged, wait_for_line, worker,
+};
 use std::path::Path;
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
@@ -124,18 +126,39 @@ fn reference(dir: &Path) -> Vec<String> {
 
 /// A `worker` process named `name` joining the master on `port` with the token "sesame".
 fn external_worker(port: u16, name: &str) -> Child {
-    std::process::Command::new(binary("worker"))
-        .args([
-            "--master",
-            &format!("http://127.0.0.1:{port}"),
-            "--token",
-            "sesame",
-            "--name",
-            name,
-        ])
+    worker_command(port, name)
         .stderr(Stdio::null())
         .spawn()
         .unwrap()
+}
+
+/// The command of `external_worker`, to add to.
+fn worker_command(port: u16, name: &str) -> std::process::Command {
+    let mut cmd = worker();
+    cmd.args([
+        "--master",
+        &format!("http://127.0.0.1:{port}"),
+        "--token",
+        "sesame",
+        "--name",
+        name,
+    ]);
+    cmd
+}
+
+/// A worker that takes the first task it is handed and never answers it
+/// (`PULVINUS_FAULT_STALL_ON_TASK=first`), returned once it holds that
+/// task's lease: the point at which a test acts on a worker mid-task.
+fn stalling_worker(port: u16, name: &str) -> (Reaped, Log) {
+    let (child, log) =
+        spawn_logged(worker_command(port, name).env("PULVINUS_FAULT_STALL_ON_TASK", "first"));
+    assert!(
+        wait_for_line(&log, Duration::from_secs(60), |l| l
+            .contains("fault injection: stalling on task")),
+        "{name} never held a task: {:?}",
+        log.lock().unwrap()
+    );
+    (child, log)
 }
 
 /// Sends a signal (e.g. "-STOP") to a process.
@@ -147,14 +170,16 @@ fn signal(child: &Child, which: &str) {
     assert!(status.success(), "kill {which}");
 }
 
-/// The RUN with one local worker, serving remote workers with token
-/// "sesame" on a random loopback port, writing to `out`.
-fn serving_master(out: &Path) -> (Child, u16, Log) {
+/// The RUN with no local worker, serving remote workers with token
+/// "sesame" on a random loopback port, writing to `out`: nothing is
+/// evaluated until a test's own worker joins, so the run cannot end
+/// before the test has done what it came to do.
+fn idle_master(out: &Path) -> (Reaped, u16, Log) {
     let out = out.to_str().unwrap();
     let mut args: Vec<&str> = RUN.to_vec();
     args.extend([
         "--workers",
-        "1",
+        "0",
         "--listen",
         "127.0.0.1:0",
         "--token",
@@ -162,7 +187,8 @@ fn serving_master(out: &Path) -> (Child, u16, Log) {
         "--out",
         out,
     ]);
-    start_master(&args)
+    let (child, port, log) = start_master(&args);
+    (Reaped(child), port, log)
 }
 
 /// Starts a master serving on a random loopback port; returns it, the port
@@ -179,7 +205,8 @@ fn wait_for(child: &mut Child, within: Duration) -> std::process::ExitStatus {
         }
         assert!(
             Instant::now() < deadline,
-            "the master did not finish in time"
+            "{} did not finish within {within:?}",
+            child.id()
         );
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -190,54 +217,35 @@ fn killing_a_worker_mid_round_loses_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, hurt) = (dir.path().join("whole"), dir.path().join("hurt"));
     let whole_rows = reference(&whole);
-    // A master with one local worker, serving a second, external worker that
-    // we kill once it has joined and taken work. A worker killed between
-    // rounds holds nothing (the run is quick), so up to five victims are
-    // sent until one dies holding a lease.
-    let (mut m, port, log) = serving_master(&hurt);
-    let line_with = |what: &str, name: &str, within: Duration| {
-        let deadline = Instant::now() + within;
-        loop {
-            let found = log
-                .lock()
-                .unwrap()
-                .iter()
-                .find(|l| l.contains(what) && l.contains(&format!("\"{name}\"")))
-                .cloned();
-            if found.is_some() || Instant::now() > deadline {
-                return found;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    };
-    let mut held = None;
-    for attempt in 0..5 {
-        let name = format!("victim{attempt}");
-        let mut external = external_worker(port, &name);
-        let joined = line_with("worker joined", &name, Duration::from_secs(10));
-        if joined.is_some() {
-            std::thread::sleep(Duration::from_millis(60));
-        }
-        external.kill().unwrap();
-        external.wait().unwrap();
-        let Some(lost) = line_with("worker lost", &name, Duration::from_secs(10)) else {
-            break; // the run ended first
-        };
-        // It holds the task it runs and the one it keeps ready (`--prefetch 1`).
-        let requeued: usize = lost
-            .split(" tasks requeued")
-            .next()
-            .and_then(|head| head.rsplit(' ').next())
-            .and_then(|n| n.parse().ok())
-            .expect("a requeued count");
-        assert!(requeued <= 2, "{lost}");
-        if requeued >= 1 {
-            held = Some(lost);
-            break;
-        }
-    }
+    // The victim is the run's only worker, killed with SIGKILL while it
+    // holds a task; a second worker then finishes the run.
+    let (mut m, port, log) = idle_master(&hurt);
+    let (mut victim, _) = stalling_worker(port, "victim");
+    victim.kill().unwrap();
+    victim.wait().unwrap();
+    assert!(
+        wait_for_line(&log, Duration::from_secs(60), |l| l.contains("worker lost")
+            && l.contains("\"victim\"")),
+        "the master did not notice the victim's death: {:?}",
+        log.lock().unwrap()
+    );
+    let lost = log
+        .lock()
+        .unwrap()
+        .iter()
+        .find(|l| l.contains("worker lost") && l.contains("\"victim\""))
+        .cloned()
+        .unwrap();
+    // It held the task it ran and the one it kept ready (`--prefetch 1`).
+    let requeued: usize = lost
+        .split(" tasks requeued")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .expect("a requeued count");
+    assert!((1..=2).contains(&requeued), "{lost}");
+    let _finisher = Reaped(external_worker(port, "finisher"));
     assert!(wait_for(&mut m, Duration::from_secs(120)).success());
-    assert!(held.is_some(), "no victim held a lease when it died");
     assert_eq!(rows(&hurt), whole_rows);
 }
 
@@ -307,7 +315,8 @@ async fn join_with(port: u16, greeting: wire::WorkerMessage) -> Result<(), tonic
 fn wrong_token_or_version_is_refused_and_health_is_served() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("guarded");
-    let (mut m, port, _) = serving_master(&out);
+    // No worker joins, so the run waits and the master serves throughout.
+    let (_master, port, _) = idle_master(&out);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         let e = try_join(port, "wrong", pulvinus_proto::PROTOCOL_VERSION)
@@ -361,15 +370,14 @@ fn wrong_token_or_version_is_refused_and_health_is_served() {
     let url = format!("http://127.0.0.1:{port}");
     let out = run_ok(master().args(["health", "--url", &url]));
     assert_eq!(out.trim(), "serving");
-    assert!(wait_for(&mut m, Duration::from_secs(120)).success());
 }
 
 #[test]
 fn a_worker_without_the_token_is_refused_with_a_clear_message() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("guarded");
-    let (mut m, port, _) = serving_master(&out);
-    let output = std::process::Command::new(binary("worker"))
+    let (_master, port, _) = idle_master(&out);
+    let output = worker()
         .args([
             "--master",
             &format!("http://127.0.0.1:{port}"),
@@ -384,7 +392,6 @@ fn a_worker_without_the_token_is_refused_with_a_clear_message() {
         err.contains("refused") && err.contains("wrong token"),
         "{err}"
     );
-    assert!(wait_for(&mut m, Duration::from_secs(120)).success());
 }
 
 #[test]
@@ -588,7 +595,11 @@ fn malformed_results_do_no_harm() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, rogue) = (dir.path().join("whole"), dir.path().join("rogue"));
     let whole_rows = reference(&whole);
-    let (mut m, port, log) = serving_master(&rogue);
+    // An honest worker runs the first round; it is then frozen (SIGSTOP)
+    // while the rogue has its go, so the run cannot end before the rogue
+    // is done, and thawed to finish the run.
+    let (mut m, port, log) = idle_master(&rogue);
+    let mut honest = Reaped(external_worker(port, "honest"));
     // Once the first round is committed, task 0 has been answered: the
     // rogue's duplicate of it comes too late.
     let deadline = Instant::now() + Duration::from_secs(60);
@@ -598,6 +609,7 @@ fn malformed_results_do_no_harm() {
         assert!(Instant::now() < deadline, "the first round never committed");
         std::thread::sleep(Duration::from_millis(20));
     }
+    signal(&honest, "-STOP");
     let rt = tokio::runtime::Runtime::new().unwrap();
     let mut refused = vec![];
     rt.block_on(async {
@@ -620,9 +632,7 @@ fn malformed_results_do_no_harm() {
             let started = Instant::now();
             let session = rogue_session(port, behaviour).await;
             eprintln!("{behaviour:?}: {:?} after {:?}", session, started.elapsed());
-            let Some((_, end)) = session else {
-                return; // the run is over
-            };
+            let (_, end) = session.unwrap_or_else(|| panic!("{behaviour:?}: no session"));
             if !matches!(behaviour, Rogue::DropsMidTask | Rogue::GoesSilent) {
                 let status = end.unwrap_or_else(|| panic!("{behaviour:?} ended without an error"));
                 assert_ne!(status.code(), tonic::Code::Ok, "{behaviour:?}");
@@ -630,7 +640,9 @@ fn malformed_results_do_no_harm() {
             }
         }
     });
+    signal(&honest, "-CONT");
     assert!(wait_for(&mut m, Duration::from_secs(120)).success());
+    assert!(wait_for(&mut honest, Duration::from_secs(60)).success());
     for line in log.lock().unwrap().iter() {
         if ["WARN", "ERROR", "re-issued"]
             .iter()
@@ -656,21 +668,16 @@ fn a_stalled_worker_does_not_stall_the_round() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, slow) = (dir.path().join("whole"), dir.path().join("slow"));
     let whole_rows = reference(&whole);
-    let (mut m, port, log) = serving_master(&slow);
-    let mut stalled = external_worker(port, "sloth");
-    // Freeze it (SIGSTOP) once it has joined and taken a task: it holds its lease
-    // but never answers.
-    assert!(
-        wait_for_line(&log, Duration::from_secs(30), |l| l.contains("sloth")
-            && l.contains("worker joined")),
-        "the worker joined"
-    );
-    std::thread::sleep(Duration::from_millis(300));
-    signal(&stalled, "-STOP");
+    // The sloth takes a task and is frozen (SIGSTOP) holding its lease: it
+    // never answers, nor sends a heartbeat. Only then does a second worker
+    // join, and the run must finish without the sloth.
+    let (mut m, port, log) = idle_master(&slow);
+    let (sloth, _) = stalling_worker(port, "sloth");
+    signal(&sloth, "-STOP");
+    let _honest = Reaped(external_worker(port, "honest"));
     let status = wait_for(&mut m, Duration::from_secs(120));
-    signal(&stalled, "-CONT");
-    let _ = stalled.kill();
-    let _ = stalled.wait();
+    signal(&sloth, "-CONT");
+    drop(sloth);
     assert!(status.success());
     let lines = log.lock().unwrap().clone();
     assert!(
@@ -680,7 +687,7 @@ fn a_stalled_worker_does_not_stall_the_round() {
             || lines
                 .iter()
                 .any(|l| l.contains("sloth") && l.contains("missed its heartbeats")),
-        "the frozen worker's task was taken over"
+        "the frozen worker's task was taken over: {lines:?}"
     );
     assert_eq!(rows(&slow), whole_rows);
 }
@@ -784,17 +791,20 @@ fn a_remote_worker_waits_for_a_restarted_master() {
         master().args(LONGER).args(serve).arg("--out").arg(&out),
         "serving workers at ",
     );
-    let mut worker = std::process::Command::new(binary("worker"))
-        .args([
-            "--master",
-            &format!("http://{address}"),
-            "--token",
-            "sesame",
-        ])
-        .args(["--name", "patient", "--retry-seconds", "60"])
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    // Each evaluation takes at least 5 ms on the patient worker, so the
+    // 1 104 evaluations after the first rounds take 5.5 s however fast
+    // the machine is, and the stop lands mid-run.
+    let (mut worker, worker_log) = spawn_logged(
+        worker()
+            .args([
+                "--master",
+                &format!("http://{address}"),
+                "--token",
+                "sesame",
+            ])
+            .args(["--name", "patient", "--retry-seconds", "60"])
+            .env("PULVINUS_FAULT_DELAY_MS", "5"),
+    );
     assert!(wait_for_line(&log, Duration::from_secs(60), |l| l
         .contains("worker joined")));
     let committed = || pulvinus_tests::committed(&out);
@@ -807,7 +817,12 @@ fn a_remote_worker_waits_for_a_restarted_master() {
     assert!(wait_for(&mut first, Duration::from_secs(60)).success());
     let stopped_at = committed();
     assert!(stopped_at < 1200, "the run ended before it was stopped");
-    std::thread::sleep(Duration::from_secs(1));
+    assert!(
+        wait_for_line(&worker_log, Duration::from_secs(30), |l| l
+            .contains("master stopping; reconnecting")),
+        "the worker did not wait for the master: {:?}",
+        worker_log.lock().unwrap()
+    );
     assert!(
         worker.try_wait().unwrap().is_none(),
         "the worker left with a master that was only stopping"
@@ -839,20 +854,22 @@ fn sigterm_makes_a_worker_leave_at_once() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, left) = (dir.path().join("whole"), dir.path().join("left"));
     let whole_rows = reference(&whole);
-    let (mut m, port, log) = serving_master(&left);
-    let mut leaver = external_worker(port, "leaver");
-    // Once it has joined and been sent work.
-    assert!(
-        wait_for_line(&log, Duration::from_secs(30), |l| l.contains("leaver")
-            && l.contains("worker joined")),
-        "the worker joined"
-    );
-    std::thread::sleep(Duration::from_millis(300));
+    // The leaver is the run's only worker and holds a task when SIGTERM
+    // comes; a second worker then finishes the run.
+    let (mut m, port, log) = idle_master(&left);
+    let (mut leaver, _) = stalling_worker(port, "leaver");
     signal(&leaver, "-TERM");
     assert!(
         wait_for(&mut leaver, Duration::from_secs(10)).success(),
         "SIGTERM ends the worker cleanly"
     );
+    assert!(
+        wait_for_line(&log, Duration::from_secs(5), |l| l.contains("leaver")
+            && l.contains("worker lost")),
+        "the master did not notice the leaver go: {:?}",
+        log.lock().unwrap()
+    );
+    let _finisher = Reaped(external_worker(port, "finisher"));
     assert!(wait_for(&mut m, Duration::from_secs(120)).success());
     let lines = log.lock().unwrap().clone();
     let gone: Vec<&String> = lines
@@ -861,8 +878,8 @@ fn sigterm_makes_a_worker_leave_at_once() {
         .collect();
     assert_eq!(gone.len(), 1, "{gone:?}");
     assert!(
-        !gone[0].contains("heartbeats"),
-        "noticed at once, not by a missed heartbeat: {gone:?}"
+        !gone[0].contains("heartbeats") && !gone[0].contains(" 0 tasks requeued"),
+        "noticed at once, not by a missed heartbeat, with its task: {gone:?}"
     );
     assert_eq!(rows(&left), whole_rows);
 }
@@ -941,8 +958,11 @@ fn local_workers_die_with_a_killed_master() {
     m.wait().unwrap();
     let killed = Instant::now();
     while workers.iter().any(|&w| alive(w)) {
+        // They go within milliseconds (their stdin closes); the bound is
+        // loose for a loaded machine, and the failure it guards against
+        // was workers left running for good.
         assert!(
-            killed.elapsed() < Duration::from_secs(3),
+            killed.elapsed() < Duration::from_secs(10),
             "local workers still running {:?} after the master died",
             killed.elapsed()
         );
@@ -964,6 +984,7 @@ fn a_worker_gives_up_at_its_retry_deadline() {
     let worker = binary("worker"); // (may build it: not timed)
     let started = Instant::now();
     let out = std::process::Command::new(worker)
+        .env("RUST_LOG", "info")
         .args([
             "--master",
             &format!("http://127.0.0.1:{port}"),
@@ -973,14 +994,48 @@ fn a_worker_gives_up_at_its_retry_deadline() {
         .output()
         .unwrap();
     let took = started.elapsed();
+    let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
+    assert!(stderr.contains("no master at"), "{stderr}");
+    // The pauses between tries fit in the retry period: the last one is
+    // cut to what is left of it, not the backoff's full length.
+    let pauses: Vec<Duration> = stderr
+        .lines()
+        .filter_map(|l| l.split("retrying in ").nth(1))
+        .map(|p| parse_debug_duration(p.trim()))
+        .collect();
+    assert!(pauses.len() >= 4, "{stderr}");
+    let paused: Duration = pauses.iter().sum();
     assert!(
-        String::from_utf8_lossy(&out.stderr).contains("no master at"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        paused <= Duration::from_secs(5),
+        "paused {paused:?}: {pauses:?}"
     );
     assert!(
-        took >= Duration::from_millis(4900) && took < Duration::from_millis(6000),
+        paused >= Duration::from_millis(4000),
+        "gave up early, after pauses of {paused:?}: {pauses:?}"
+    );
+    // A loose bound on the whole: start-up and dials on a loaded machine.
+    assert!(
+        took >= Duration::from_millis(4900) && took < Duration::from_secs(15),
         "gave up after {took:?}"
     );
+}
+
+/// A `Duration` as its `Debug` writes it ("100ms", "1.6s", "12.5µs").
+fn parse_debug_duration(text: &str) -> Duration {
+    let split = text
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(text.len());
+    let (number, unit) = text.split_at(split);
+    let number: f64 = number
+        .parse()
+        .unwrap_or_else(|_| panic!("a duration: {text:?}"));
+    let seconds = match unit {
+        "s" => number,
+        "ms" => number / 1e3,
+        "µs" | "us" => number / 1e6,
+        "ns" => number / 1e9,
+        _ => panic!("a duration's unit: {text:?}"),
+    };
+    Duration::from_secs_f64(seconds)
 }

@@ -129,26 +129,42 @@ fn a_grid_runs_every_cell_once_and_resumes() {
     assert!(!beyond.status.success());
     assert!(String::from_utf8_lossy(&beyond.stderr).contains("cells 0..=5"));
 
-    // Kill a second grid once its third cell has started, then run it again.
+    // Kill a second grid once its third cell has started, then run it
+    // again. Its one worker takes at least 20 ms an evaluation, so the
+    // grid's 288 take 5.8 s however fast the machine is: the kill lands
+    // mid-grid.
     let killed = dir.path().join("killed");
     let mut child = master()
         .arg("experiment")
         .arg(&file)
-        .args(["--threads", "1", "--out"])
+        .args(["--workers", "1", "--out"])
         .arg(&killed)
+        .env("PULVINUS_FAULT_DELAY_MS", "20")
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
     let deadline = Instant::now() + Duration::from_secs(120);
     while !killed.exists() || cells(&killed).len() < 3 {
-        assert!(Instant::now() < deadline);
-        if child.try_wait().unwrap().is_some() {
-            break;
-        }
+        assert!(
+            Instant::now() < deadline,
+            "the grid never started its third cell"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the grid ended before it could be killed"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
-    let _ = child.kill();
+    child.kill().unwrap();
     child.wait().unwrap();
+    let finished = cells(&killed)
+        .iter()
+        .filter(|c| {
+            std::fs::read_to_string(c.join("summary.json"))
+                .is_ok_and(|t| t.contains("\"complete\""))
+        })
+        .count();
+    assert!(finished < 6, "killed mid-grid ({finished} cells complete)");
     run_ok(
         master()
             .arg("experiment")

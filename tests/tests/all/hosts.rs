@@ -11,10 +11,10 @@
 //! removed when it ends, whatever the outcome.
 
 use pulvinus_tests::deterministic_rows as rows;
-use pulvinus_tests::{Log, binary, committed, master, run_ok, wait_for_line};
+use pulvinus_tests::{Log, Reaped, binary, committed, master, run_ok, spawn_logged, wait_for_line};
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// The run: the paper's moving light, long enough to cut a link and
@@ -164,31 +164,9 @@ impl Drop for Network {
 }
 
 /// Kills a child when dropped (a failing assertion leaves none running).
-struct Reaped(Child);
-
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 /// Starts `cmd` with its stderr collected into a log.
 fn logged(mut cmd: Command) -> (Reaped, Log) {
-    let mut child = cmd
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("spawning {cmd:?}: {e}"));
-    let stderr = child.stderr.take().unwrap();
-    let log: Log = Default::default();
-    let lines = log.clone();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            lines.lock().unwrap().push(line);
-        }
-    });
-    (Reaped(child), log)
+    spawn_logged(&mut cmd)
 }
 
 fn wait_until(what: &str, within: Duration, done: impl Fn() -> bool) {
@@ -246,7 +224,12 @@ fn a_cluster_of_hosts_survives_a_cut_link() {
             .args(["--tls-domain", "master.test", "--token", "t0ken"])
             .arg("--tls-ca")
             .arg(&cert)
-            .args(["--name", &format!("host{k}"), "--retry-seconds", "120"]);
+            .args(["--name", &format!("host{k}"), "--retry-seconds", "120"])
+            // At least 20 ms an evaluation: the run after the cut lasts
+            // longer than the master takes to notice it (a 10 s heartbeat
+            // timeout) and the worker to come back, however fast the
+            // machine is.
+            .env("PULVINUS_FAULT_DELAY_MS", "20");
         workers.push(logged(cmd));
     }
     for k in 1..=3 {
@@ -259,11 +242,12 @@ fn a_cluster_of_hosts_survives_a_cut_link() {
             log.lock().unwrap()
         );
     }
-    wait_until("a fifth of the run", Duration::from_secs(300), || {
-        committed(&out) >= 1104
+    wait_until("two rounds of the run", Duration::from_secs(300), || {
+        committed(&out) >= 184
     });
     net.set_link(2, false);
     let cut_at = committed(&out);
+    assert!(cut_at < 5520, "the run ended before the link was cut");
     assert!(
         wait_for_line(&log, Duration::from_secs(60), |l| l.contains("worker lost")
             && l.contains("worker=\"host2\"")),
@@ -284,7 +268,7 @@ fn a_cluster_of_hosts_survives_a_cut_link() {
     let status = {
         let deadline = Instant::now() + Duration::from_secs(600);
         loop {
-            if let Some(status) = master_process.0.try_wait().unwrap() {
+            if let Some(status) = master_process.try_wait().unwrap() {
                 break status;
             }
             assert!(Instant::now() < deadline, "the run did not finish");
@@ -335,6 +319,7 @@ s.bind(('0.0.0.0', 53))
 print('listening', flush=True)
 while True:
     s.recvfrom(512)
+    print('query', flush=True)
 ";
 
 /// A worker whose first lookup of the master's name hangs (its query lost,
@@ -355,11 +340,18 @@ fn a_worker_whose_name_lookup_hangs_dials_again() {
         .arg(SILENT_NAME_SERVER)
         .stdout(Stdio::piped());
     let mut silent = Reaped(silent.spawn().expect("python3 for the silent name server"));
+    let mut said = BufReader::new(silent.0.stdout.take().unwrap());
     let mut listening = String::new();
-    BufReader::new(silent.0.stdout.take().unwrap())
-        .read_line(&mut listening)
-        .unwrap();
+    said.read_line(&mut listening).unwrap();
     assert_eq!(listening.trim(), "listening", "the silent name server");
+    // Each query it swallows, as it comes.
+    let queries: Log = Default::default();
+    let heard = queries.clone();
+    std::thread::spawn(move || {
+        for line in said.lines().map_while(Result::ok) {
+            heard.lock().unwrap().push(line);
+        }
+    });
     // The host asks only the silent server, and waits for it as long as
     // glibc allows; its hosts file does not name the master yet.
     Network::etc(
@@ -393,9 +385,13 @@ fn a_worker_whose_name_lookup_hangs_dials_again() {
         ]);
     let started = Instant::now();
     let (_worker, worker_log) = logged(cmd);
-    // The first lookup is under way, at the silent server; the name is
-    // then made known (in place: the file is mounted in the namespace).
-    std::thread::sleep(Duration::from_secs(1));
+    // Once the first lookup is under way, at the silent server, the name
+    // is made known (in place: the file is mounted in the namespace).
+    assert!(
+        wait_for_line(&queries, Duration::from_secs(30), |l| l == "query"),
+        "the worker's lookup never reached the name server; its log: {:?}",
+        worker_log.lock().unwrap()
+    );
     std::fs::OpenOptions::new()
         .append(true)
         .open(Path::new("/etc/netns").join(host).join("hosts"))

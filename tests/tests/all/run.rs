@@ -166,7 +166,10 @@ fn kill_nine_then_resume_gives_the_undisturbed_run() {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
-    // While it runs, a second master is refused the directory.
+    // Frozen, it keeps its lock and its PID, and cannot finish before the
+    // kill however fast the machine is.
+    stop(&child);
+    // While it holds the directory, a second master is refused it.
     let second = run(master().arg("resume").arg(&killed).args(["--threads", "1"]));
     let err = String::from_utf8_lossy(&second.stderr);
     assert!(!second.status.success(), "a second master ran: {err}");
@@ -244,9 +247,16 @@ fn map_elites_runs_alike_on_any_workers_and_resumes_exactly() {
     let deadline = Instant::now() + Duration::from_secs(120);
     while !resumed.join("summary.json").exists() {
         assert!(Instant::now() < deadline, "no round was committed");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before it could be killed"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
-    let _ = child.kill();
+    stop(&child);
+    let partial = deterministic(&resumed, true).len();
+    assert!(partial < 141, "killed before the end ({partial} rows)");
+    child.kill().unwrap();
     child.wait().unwrap();
     run_ok(
         master()
@@ -708,4 +718,13 @@ fn ctrl_c_stops_a_run_quietly() {
     assert!(stdout.starts_with("stopped: "), "{stdout}");
     assert!(!stderr.contains("WARN"), "{stderr}");
     assert!(!stderr.contains("restarting"), "{stderr}");
+}
+
+/// Freezes a process (SIGSTOP): it holds what it holds, and does no more.
+fn stop(child: &std::process::Child) {
+    let status = std::process::Command::new("kill")
+        .args(["-STOP", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success(), "kill -STOP");
 }
