@@ -222,6 +222,10 @@ struct State {
     contexts: Vec<Arc<RunContext>>,
     /// Tasks charged to each worker identity.
     charged: HashMap<String, u32>,
+    /// Worker identities that have had a result accepted: only a task
+    /// that also took one of them down is recorded as failed, for a
+    /// client that never answers anything proves nothing about a task.
+    proven: HashSet<String>,
     /// Workers that left, oldest first.
     departed: VecDeque<Departed>,
     /// Before this time no task can be a straggler: set by a look that
@@ -695,13 +699,17 @@ impl Scheduler {
             entry.failed_by.push(identity.to_owned());
         }
         let kind = entry.kind;
-        let every_live_worker_failed_it = state
+        // The worker being charged has left the roster already, and it
+        // failed the task: "every worker failed it" is over the rest.
+        let every_other_worker_failed_it = state
             .workers
             .values()
             .filter(|w| w.kind == kind)
             .all(|w| entry.failed_by.contains(&w.identity));
-        entry.failed_by.len() >= ALLOWED_FAILURES as usize
-            || (entry.failures >= ALLOWED_FAILURES && every_live_worker_failed_it)
+        let failed_a_proven_worker = entry.failed_by.iter().any(|i| state.proven.contains(i));
+        failed_a_proven_worker
+            && (entry.failed_by.len() >= ALLOWED_FAILURES as usize
+                || (entry.failures >= ALLOWED_FAILURES && every_other_worker_failed_it))
     }
 
     /// Removes a worker under the lock: its tasks go back to the front of
@@ -876,6 +884,8 @@ impl Scheduler {
                 worker.leased.remove(&task_id);
                 worker.done += 1;
                 let name = worker.name.clone();
+                let identity = worker.identity.clone();
+                state.proven.insert(identity);
                 Self::answer(&mut state, task_id, evaluation, trace, name, seconds);
                 Ok(())
             }
@@ -1363,12 +1373,43 @@ mod tests {
         assert_eq!(roster[1].holding, 0);
     }
 
+    /// Worker `name` joins, answers task `task` (the next it is sent)
+    /// honestly and leaves: an identity with an accepted result.
+    fn prove(scheduler: &Scheduler, name: &str, task: u64) {
+        let (w, _i) = join(scheduler, name, 1);
+        request(scheduler, w, 1).unwrap();
+        assert_eq!(held(scheduler, w), [task]);
+        send(scheduler, w, honest(task)).unwrap();
+        scheduler.lose_worker(w, "done");
+    }
+
     #[test]
     fn a_task_that_takes_down_three_distinct_workers_fails() {
         let scheduler = Scheduler::new();
         let (_stays, _is) = join(&scheduler, "bystander", 1);
-        submit(&scheduler, tasks(0..1));
+        submit(&scheduler, tasks(0..2));
+        prove(&scheduler, "x", 0);
         for name in ["x", "y", "z"] {
+            let (w, _i) = join(&scheduler, name, 1);
+            request(&scheduler, w, 1).unwrap();
+            assert_eq!(held(&scheduler, w), [1]);
+            scheduler.lose_worker(w, "crashed");
+            check_invariant(&scheduler.lock());
+        }
+        let state = scheduler.lock();
+        assert_eq!(state.answers.len(), 2);
+        let reason = state.answers[1].evaluation.status.reason().unwrap();
+        assert!(reason.contains("took down 3 workers (x, y, z"), "{reason}");
+    }
+
+    /// Names prove nothing: three that never had a result accepted cannot
+    /// fail a task between them.
+    #[test]
+    fn unproven_workers_cannot_fail_a_task() {
+        let scheduler = Scheduler::new();
+        let (_stays, _is) = join(&scheduler, "bystander", 1);
+        submit(&scheduler, tasks(0..1));
+        for name in ["x", "y", "z", "w"] {
             let (w, _i) = join(&scheduler, name, 1);
             request(&scheduler, w, 1).unwrap();
             assert_eq!(held(&scheduler, w), [0]);
@@ -1376,27 +1417,59 @@ mod tests {
             check_invariant(&scheduler.lock());
         }
         let state = scheduler.lock();
-        assert_eq!(state.answers.len(), 1);
-        let reason = state.answers[0].evaluation.status.reason().unwrap();
-        assert!(reason.contains("took down 3 workers (x, y, z"), "{reason}");
+        assert!(state.answers.is_empty());
+        assert_eq!(state.queue, [0]);
     }
 
-    /// With one worker (restarted under its own name), three crashes fail
-    /// the task: there is no other worker to try.
+    /// With one worker (restarted under its own name) that has answered
+    /// other tasks, three crashes fail the task: there is no other worker
+    /// to try.
     #[test]
     fn a_lone_worker_crashing_three_times_fails_the_task() {
         let scheduler = Scheduler::new();
-        submit(&scheduler, tasks(0..2));
+        submit(&scheduler, tasks(0..3));
+        prove(&scheduler, "local-0", 0);
         for crash in 0..3 {
-            assert!(scheduler.lock().answers.is_empty(), "crash {crash}");
+            assert_eq!(scheduler.lock().answers.len(), 1, "crash {crash}");
             let (w, _i) = join(&scheduler, "local-0", 1);
             request(&scheduler, w, 1).unwrap();
-            assert_eq!(held(&scheduler, w), [0]);
+            assert_eq!(held(&scheduler, w), [1]);
             scheduler.lose_worker(w, "aborted");
             check_invariant(&scheduler.lock());
         }
+        assert_eq!(scheduler.lock().answers.len(), 2);
+        assert_eq!(scheduler.lock().queue, [2]);
+    }
+
+    /// Found by the rogue-worker test: a lone client that sends garbage
+    /// for a task before any other worker is connected had the task
+    /// recorded as failed, "every connected worker failed it" holding for
+    /// an empty set.
+    #[test]
+    fn a_lone_rogue_cannot_fail_a_task() {
+        let scheduler = Scheduler::new();
+        submit(&scheduler, tasks(0..1));
+        for attempt in 0..5 {
+            let (w, _i) = join(&scheduler, "rogue", 1);
+            request(&scheduler, w, 1).unwrap();
+            assert_eq!(held(&scheduler, w), [0], "attempt {attempt}");
+            let mut garbage = honest(0);
+            garbage.evaluation = None;
+            assert!(send(&scheduler, w, garbage).is_err());
+            check_invariant(&scheduler.lock());
+        }
+        assert!(scheduler.lock().answers.is_empty());
+        // An honest worker then answers it.
+        prove(&scheduler, "honest", 0);
         assert_eq!(scheduler.lock().answers.len(), 1);
-        assert_eq!(scheduler.lock().queue, [1]);
+        assert!(
+            scheduler.lock().answers[0]
+                .evaluation
+                .status
+                .reason()
+                .unwrap()
+                .contains("honest answer 0")
+        );
     }
 
     /// Random events from honest and rogue workers; the invariant holds
