@@ -108,6 +108,13 @@ impl ServoJoint {
         }
     }
 
+    /// The motor's back-EMF on this hinge as a joint damping, N·m·s/rad
+    /// (docs/model.md §2): a servo's [`servo::BACK_EMF`], a petal's scaled
+    /// by its torque share as its stiffness and damping are.
+    pub fn back_emf(&self) -> f64 {
+        servo::BACK_EMF * self.torque_share()
+    }
+
     /// What a radian of this hinge costs, relative to a servo's radian: its
     /// [`torque_share`](Self::torque_share). The paper's energy term prices
     /// servo turns; a petal's hinge, with a fifth of a micro servo's

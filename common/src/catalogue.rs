@@ -202,6 +202,13 @@ pub mod servo {
     pub const MAX_SPEED: f64 = 5.236;
     /// Height of the hinge above the mounting face, m.
     pub const HINGE_HEIGHT: f64 = 0.045;
+    /// The motor's back-EMF as a damping on the joint, N·m·s/rad: a DC
+    /// motor driven at a set voltage gives a torque that falls linearly
+    /// with speed, from its stall torque at rest to none at its no-load
+    /// speed, so its slope is stall torque over no-load speed. The AX-18A
+    /// stalls at 1.8 N·m and runs 97 rpm unloaded at 12 V (ROBOTIS
+    /// e-manual, AX-18A specifications): 1.8 / (97 · 2π / 60).
+    pub const BACK_EMF: f64 = 1.8 / (97.0 * 2.0 * std::f64::consts::PI / 60.0);
 }
 
 /// The flower's petal actuator and sizes (docs/model.md §1-2; all ours).

@@ -156,6 +156,35 @@ impl Obb {
         out
     }
 
+    /// How deep the two boxes interpenetrate, m: the least distance one
+    /// must move for them to come apart (0 when they touch or are apart).
+    /// For two convex polyhedra that is the least overlap of their
+    /// projections over the separating-axis candidates, the boxes' face
+    /// normals and the cross products of their edges.
+    pub fn penetration(&self, other: &Obb) -> f64 {
+        let (a, b) = (self.axes(), other.axes());
+        let offset = other.centre() - self.centre();
+        let overlap = |axis: Vector3<f64>| -> Option<f64> {
+            let norm = axis.norm();
+            // (Nearly) parallel edges: the face axes cover that direction.
+            if norm < 1e-6 {
+                return None;
+            }
+            let axis = axis / norm;
+            Some(
+                self.projected_radius_with_axes(&a, &axis)
+                    + other.projected_radius_with_axes(&b, &axis)
+                    - offset.dot(&axis).abs(),
+            )
+        };
+        let faces = a.iter().chain(b.iter()).filter_map(|&axis| overlap(axis));
+        let edges = a
+            .iter()
+            .flat_map(|ea| b.iter().map(move |eb| ea.cross(eb)))
+            .filter_map(overlap);
+        faces.chain(edges).fold(f64::INFINITY, f64::min).max(0.0)
+    }
+
     /// True when the two boxes interpenetrate by more than
     /// [`CONTACT_TOLERANCE`]; boxes that touch or are apart do not overlap.
     pub fn overlaps(&self, other: &Obb) -> bool {
@@ -343,6 +372,63 @@ mod tests {
             assert_eq!(q.w.to_bits(), libm::cos(angle / 2.0).to_bits());
             assert_eq!(q.i.to_bits(), (axis.x * libm::sin(angle / 2.0)).to_bits());
         }
+    }
+
+    /// Worked cases: faces pushed into each other, a box turned 45° with
+    /// an edge in a face, boxes touching and apart; and on random pairs,
+    /// boxes interpenetrate exactly when the separating-axis test says
+    /// they overlap, as deep whichever is first.
+    #[test]
+    fn penetration_is_the_least_distance_that_parts_the_boxes() {
+        let unit = Obb::aligned([0.0, 0.0, 0.0], [0.5, 0.5, 0.5]);
+        let pushed = Obb::aligned([0.998, 0.3, -0.2], [0.5, 0.5, 0.5]);
+        assert!((unit.penetration(&pushed) - 0.002).abs() < 1e-12);
+        // Turned 45° about z, its edge 0.003 inside the face x = 0.5.
+        let reach = 0.5 * std::f64::consts::SQRT_2;
+        let turned = Obb::new(
+            pose([0.5 + reach - 0.003, 0.0, 0.0], Vector3::z(), FRAC_PI_4),
+            Vector3::new(0.5, 0.5, 0.5),
+        );
+        assert!((unit.penetration(&turned) - 0.003).abs() < 1e-12);
+        let apart = Obb::aligned([1.2, 0.0, 0.0], [0.5, 0.5, 0.5]);
+        assert_eq!(unit.penetration(&apart), 0.0);
+        let touching = Obb::aligned([1.0, 0.0, 0.0], [0.5, 0.5, 0.5]);
+        assert_eq!(unit.penetration(&touching), 0.0);
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut deep, mut apart) = (0, 0);
+        for _ in 0..20_000 {
+            let mut random_box = || {
+                let axis = Vector3::new(next() - 0.5, next() - 0.5, next() - 0.5);
+                Obb::new(
+                    pose(
+                        [next() * 0.1, next() * 0.1, next() * 0.1],
+                        axis,
+                        next() * 6.0,
+                    ),
+                    Vector3::new(
+                        0.005 + next() * 0.05,
+                        0.003 + next() * 0.05,
+                        0.003 + next() * 0.03,
+                    ),
+                )
+            };
+            let (a, b) = (random_box(), random_box());
+            let depth = a.penetration(&b);
+            assert!((depth - b.penetration(&a)).abs() < 1e-12);
+            if depth > CONTACT_TOLERANCE {
+                assert!(a.overlaps(&b), "{depth}");
+                deep += 1;
+            } else if !a.overlaps(&b) {
+                apart += 1;
+            }
+        }
+        assert!(deep > 1_000 && apart > 1_000, "{deep} deep, {apart} apart");
     }
 
     #[test]

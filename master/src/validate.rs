@@ -138,7 +138,7 @@ pub fn validate_with(
         &plan,
         &config.scenario,
         &config.physics,
-        RunOptions { trace: true },
+        RunOptions::traced(),
     );
     let simulated_trace = simulated.trace.context("the simulator made no trace")?;
     let validation = Validation {

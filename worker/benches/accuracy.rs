@@ -211,7 +211,7 @@ fn sample(args: &Args, settings: &[PhysicsSettings], is_core: &[bool]) -> (Vec<R
             environment,
             ..Scenario::default()
         };
-        let traced = |s: &PhysicsSettings| run(&plan, &scenario, s, RunOptions { trace: true });
+        let traced = |s: &PhysicsSettings| run(&plan, &scenario, s, RunOptions::traced());
         let fine_run = traced(&fine);
         let check_run = traced(&check);
         if !(fine_run.evaluation.status.is_ok() && check_run.evaluation.status.is_ok()) {
@@ -290,12 +290,7 @@ fn tally(robots: &[Robot], references: &[mujoco::MujocoRun], candidates: usize) 
         mujoco_light.push(mujoco_scored.light);
         mujoco_fitness.push(mujoco_scored.fitness);
         let lagrangian = (!touches && robot.plan.joints.len() <= 3).then(|| {
-            let servo = lagrangian::Servo {
-                stiffness: PhysicsSettings::default().stiffness as f64,
-                damping: PhysicsSettings::default().damping as f64,
-                max_torque: robot.plan.joints[0].max_torque,
-                max_speed: robot.plan.joints[0].max_speed,
-            };
+            let servo = lagrangian::Servo::of(&robot.plan, &PhysicsSettings::default());
             lagrangian::simulate(&robot.plan, &robot.scenario, servo, 1e-4)
         });
         let lagrangian = lagrangian.filter(|l| l.within_limits(0.01));
@@ -473,15 +468,10 @@ fn arm_errors(settings: &PhysicsSettings, core: bool) -> (f64, f64) {
     let ours = if core {
         on_core(&plan, &scenario, settings)
     } else {
-        run(&plan, &scenario, settings, RunOptions { trace: true })
+        run(&plan, &scenario, settings, RunOptions::traced())
     };
     let ours = angles(ours.trace.as_ref().unwrap());
-    let servo = lagrangian::Servo {
-        stiffness: settings.stiffness as f64,
-        damping: settings.damping as f64,
-        max_torque: plan.joints[0].max_torque,
-        max_speed: plan.joints[0].max_speed,
-    };
+    let servo = lagrangian::Servo::of(&plan, settings);
     let reference = lagrangian::simulate(&plan, &scenario, servo, 1e-4);
     let worst = |a: &[f64], b: &[f64]| {
         a.iter()
@@ -511,5 +501,6 @@ fn on_core(plan: &BodyPlan, scenario: &Scenario, settings: &PhysicsSettings) -> 
         timing: Default::default(),
         max_joint_gap: 0.0,
         contact_steps: outcome.contact_steps,
+        step_angles: Vec::new(),
     }
 }

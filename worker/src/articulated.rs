@@ -99,6 +99,9 @@ pub struct ServoModel {
     pub damping: f64,
     /// τmax, N·m.
     pub max_torque: f64,
+    /// The motor's back-EMF b, N·m·s/rad: −b·θ̇ on the joint beside the
+    /// capped torque.
+    pub back_emf: f64,
     /// Limits, rad.
     pub lower: f64,
     pub upper: f64,
@@ -113,6 +116,7 @@ impl ServoModel {
             stiffness: settings.stiffness as f64 * share,
             damping: settings.damping as f64 * share,
             max_torque: joint.max_torque,
+            back_emf: joint.back_emf(),
             lower: joint.lower_limit,
             upper: joint.upper_limit,
         }
@@ -212,6 +216,7 @@ impl<const N: usize> Tree<N> {
                 stiffness: 0.0,
                 damping: 0.0,
                 max_torque: 0.0,
+                back_emf: 0.0,
                 lower: 0.0,
                 upper: 0.0,
             }; N],
@@ -633,8 +638,11 @@ impl<const N: usize> Articulated<N> {
                     let a = &mut self.system.a;
                     *a = mass;
                     for j in 0..n {
+                        let s = &self.tree.servo[j];
+                        // The back-EMF in every mode, implicit as the
+                        // tracking servo's spring and damper are.
+                        a[(j, j)] += h * s.back_emf;
                         if modes[j] == Mode::Tracking {
-                            let s = &self.tree.servo[j];
                             a[(j, j)] += h * (h * s.stiffness + s.damping);
                         }
                     }
@@ -709,7 +717,8 @@ impl<const N: usize> Articulated<N> {
                         Mode::AtLimit(limit) => {
                             // The servo's torque plus the limit's must hold the
                             // joint; the limit can only push away from itself.
-                            let servo = spring.clamp(-s.max_torque, s.max_torque);
+                            let servo = spring.clamp(-s.max_torque, s.max_torque)
+                                - s.back_emf * velocity[j];
                             let stop = implied.as_ref().map_or(0.0, |t| t[j]) - servo;
                             let pushes = if limit == s.upper {
                                 stop <= 0.0
@@ -737,7 +746,7 @@ impl<const N: usize> Articulated<N> {
                     _ => (s.stiffness * (target[j] - q[j] - h * velocity[j])
                         + s.damping * (slew[j] - velocity[j]))
                         .clamp(-s.max_torque, s.max_torque),
-                };
+                } - s.back_emf * velocity[j];
             }
             let mut rate = velocity;
             for j in 0..n {
@@ -795,16 +804,23 @@ pub struct Contact<const N: usize = MAX_JOINTS> {
     one_body: bool,
 }
 
-/// The contacts' softness: MuJoCo's default `solref` (time constant, s;
-/// damping ratio) and `solimp` (impedance at no penetration, at `width`
-/// metres and beyond, the sigmoid's midpoint; its power is 2). The MJCF
-/// export writes the same figures, so the core and its MuJoCo reference
-/// share one contact model. Soft rows are what make a pressed contact's
-/// forces definite: a segment held by its hinge and pressed on the floor is
+/// The contacts' softness as MuJoCo's `solref` (time constant, s; damping
+/// ratio) and `solimp` (impedance at no penetration, at `width` metres and
+/// beyond, the sigmoid's midpoint; its power is 2). The MJCF export writes
+/// the same figures, so the core and its MuJoCo reference share one
+/// contact model. Soft rows are what make a pressed contact's forces
+/// definite: a segment held by its hinge and pressed on the floor is
 /// statically indeterminate, and rigid rows settle on whatever split the
-/// solver reached first (the evolved robot stuck on the floor by friction
-/// where MuJoCo and rapier slide: docs/physics.md).
-pub const CONTACT_SOLREF: [f64; 2] = [0.02, 1.0];
+/// solver reached first (docs/physics.md).
+///
+/// `solimp` is MuJoCo's default. The time constant is a quarter of
+/// MuJoCo's default 0.02 s, twice the core's 2.5 ms servo substep (the
+/// shortest MuJoCo's soft rows stay stable at): the robot's parts are
+/// 3 mm plates, brackets and 6 mm panels pushed by 1.5 N·m servos, which
+/// at 0.02 s sank several millimetres into each other and went through
+/// (docs/physics.md, *Self-collision*); at 0.005 s a stalled servo holds
+/// them a few tenths of a millimetre apart.
+pub const CONTACT_SOLREF: [f64; 2] = [0.005, 1.0];
 pub const CONTACT_SOLIMP: [f64; 4] = [0.9, 0.95, 0.001, 0.5];
 /// Projected Gauss–Seidel sweeps over the contact rows per solve, at most;
 /// they stop once a sweep changes no impulse by more than this share of
@@ -1458,10 +1474,14 @@ pub fn contact_free_episode(
 pub struct CoreOutcome {
     pub evaluation: Evaluation,
     pub trace: Trace,
-    /// Physics steps that began with a contact point.
+    /// Physics steps that began with two parts touching (or a part and
+    /// the floor or an obstacle).
     pub contact_steps: u64,
     /// Where the time went; zeros unless asked for ([`timed_episode`]).
     pub timing: CoreTiming,
+    /// The hinges' angles after every physics step; empty unless asked
+    /// for ([`recorded_episode`]).
+    pub step_angles: Vec<Vec<f64>>,
 }
 
 /// Where a core episode's time went.
@@ -1621,11 +1641,9 @@ impl<const N: usize> ConnectionWatch<N> {
 
 /// One episode on the core: the servo setpoints slewed per physics step
 /// of `settings.physics_dt`, `settings.core_substeps()` servo substeps in
-/// each; with
-/// `settings.contacts`, rapier finds the contacts of the robot's boxes (the
-/// simulator's filtered colliders, moved to the core's poses) at every
-/// physics step and the core resolves them with friction
-/// `settings.friction`. The angles at every control step are scored as
+/// each; with `settings.contacts`, [`crate::collide`] finds the contacts
+/// of the robot's boxes (under the self-collision filter) at every physics
+/// step and the core resolves them with friction `settings.friction`. The angles at every control step are scored as
 /// every measured motion is (`score_motion`: light, energy, angular
 /// movement, the trace). A non-finite state or a joint faster than the
 /// settings' angular bound is `unstable`.
@@ -1634,7 +1652,35 @@ pub fn episode(
     scenario: &Scenario,
     settings: &PhysicsSettings,
 ) -> Result<CoreOutcome, TreeError> {
-    episode_with(plan, scenario, settings, false)
+    episode_with(plan, scenario, settings, Record::default())
+}
+
+/// [`episode`] with the angles of every physics step kept
+/// ([`CoreOutcome::step_angles`]): for audits of the motion between
+/// control steps.
+pub fn recorded_episode(
+    plan: &BodyPlan,
+    scenario: &Scenario,
+    settings: &PhysicsSettings,
+) -> Result<CoreOutcome, TreeError> {
+    episode_with(
+        plan,
+        scenario,
+        settings,
+        Record {
+            every_step: true,
+            ..Record::default()
+        },
+    )
+}
+
+/// What an episode keeps beside its evaluation.
+#[derive(Clone, Copy, Debug, Default)]
+struct Record {
+    /// Where the time went.
+    timed: bool,
+    /// The angles after every physics step.
+    every_step: bool,
 }
 
 /// [`episode`] with its time taken apart ([`CoreOutcome::timing`]): for
@@ -1644,7 +1690,15 @@ pub fn timed_episode(
     scenario: &Scenario,
     settings: &PhysicsSettings,
 ) -> Result<CoreOutcome, TreeError> {
-    episode_with(plan, scenario, settings, true)
+    episode_with(
+        plan,
+        scenario,
+        settings,
+        Record {
+            timed: true,
+            ..Record::default()
+        },
+    )
 }
 
 /// The episode of [`episode`] and [`timed_episode`]: per control step the
@@ -1655,12 +1709,12 @@ fn episode_with(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
-    timed: bool,
+    record: Record,
 ) -> Result<CoreOutcome, TreeError> {
     if plan.joints.len() <= MAX_JOINTS {
-        episode_on::<MAX_JOINTS>(plan, scenario, settings, timed)
+        episode_on::<MAX_JOINTS>(plan, scenario, settings, record)
     } else {
-        episode_on::<MAX_HINGES>(plan, scenario, settings, timed)
+        episode_on::<MAX_HINGES>(plan, scenario, settings, record)
     }
 }
 
@@ -1669,9 +1723,11 @@ fn episode_on<const N: usize>(
     plan: &BodyPlan,
     scenario: &Scenario,
     settings: &PhysicsSettings,
-    timed: bool,
+    record: Record,
 ) -> Result<CoreOutcome, TreeError> {
+    let timed = record.timed;
     let whole = Instant::now();
+    let mut step_angles = Vec::new();
     let mut timing = CoreTiming::default();
     let n = plan.joints.len();
     let tree = Tree::<N>::new(plan, |j| ServoModel::of(plan, j, settings))?;
@@ -1726,7 +1782,9 @@ fn episode_on<const N: usize>(
             let clock = now(timed);
             if let Some(collisions) = collisions.as_mut() {
                 collisions.find(&core.tree, &kinematics, &mut contacts);
-                contact_steps += u64::from(!contacts.is_empty());
+                // Touching, not merely within the prediction distance (a
+                // servo's bracket runs 1.5 mm from its own body).
+                contact_steps += u64::from(contacts.iter().any(|c| c.gap <= 0.0));
             }
             lap(clock, &mut timing.detection);
             let clock = now(timed);
@@ -1743,6 +1801,9 @@ fn episode_on<const N: usize>(
             let clock = now(timed);
             for j in 0..n {
                 setpoint[j] += slew[j] * outer;
+            }
+            if record.every_step {
+                step_angles.push(core.state.angle.iter().take(n).copied().collect());
             }
             let bound = settings.max_angular_speed as f64;
             if let Some(j) = (0..n).find(|&j| {
@@ -1771,6 +1832,7 @@ fn episode_on<const N: usize>(
             trace: Trace::default(),
             contact_steps,
             timing,
+            step_angles,
         });
     }
     let clock = now(timed);
@@ -1782,6 +1844,7 @@ fn episode_on<const N: usize>(
         trace,
         contact_steps,
         timing,
+        step_angles,
     })
 }
 
@@ -1997,7 +2060,7 @@ mod tests {
                 } else {
                     episode_on::<MAX_JOINTS>
                 };
-                f(&plan, &scenario, &settings, false).unwrap()
+                f(&plan, &scenario, &settings, Record::default()).unwrap()
             };
             let (narrow, wide) = (run(false), run(true));
             assert_eq!(narrow.evaluation, wide.evaluation, "robot {compared}");

@@ -6,10 +6,11 @@
 //! without a physics world:
 //!
 //! - **Broad phase by hand**: the candidate pairs are fixed when the robot
-//!   is built (each moving box with the floor and each obstacle; boxes of
-//!   segments the simulator's self-collision filter lets meet, panels only
-//!   with the environment), and a pair is looked at only when its bounding
-//!   spheres come within the prediction distance. rapier's broad phase,
+//!   is built (each moving box with the floor, each obstacle and each box
+//!   of the fixed base segment the self-collision filter lets it meet;
+//!   boxes of two moving segments the filter lets meet, panels as every
+//!   other part), and a pair is looked at only when its bounding spheres
+//!   come within the prediction distance. rapier's broad phase,
 //!   which rebuilds its tree for every moved body each step, costs more
 //!   than the whole rest of a contact-free step on these robots.
 //! - **Margins carried over steps**: a pair (or a box and the floor) found
@@ -31,12 +32,14 @@
 //!   manifold (separating axes and face clipping), kept per pair so its
 //!   feature ids follow a point from step to step.
 //!
-//! The base segment is fixed, so its boxes (which touch only fixed things
-//! or are filtered out) are not looked at.
+//! The base segment is fixed, so its boxes are looked at as the obstacles
+//! are (fixed boxes), each against the moving boxes the filter lets it
+//! meet.
 
 use crate::articulated::MAX_HINGES;
+use crate::self_collision::SelfCollision;
 use crate::settings::PhysicsSettings;
-use crate::world::{RobotWorld, excluded_segments, pose};
+use crate::world::{RobotWorld, pose};
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use pulvinus_common::BodyPlan;
 use rapier3d::parry::query::ContactManifold;
@@ -60,10 +63,11 @@ pub struct ContactPoint {
     pub key: [u32; 4],
 }
 
-/// One robot box, in its segment's frame.
+/// One box of a moving segment, in its segment's frame.
 struct RobotBox {
     joint: usize,
-    segment: usize,
+    /// Its place in the body plan's shapes.
+    shape: usize,
     /// Rotation and centre in the segment's frame (the frame at the hinge).
     rotation: Matrix3<f64>,
     centre: Vector3<f64>,
@@ -74,7 +78,9 @@ struct RobotBox {
 
 /// What a box can meet besides the floor.
 enum Other {
-    Obstacle(usize),
+    /// A fixed box: an obstacle, or a box of the base segment.
+    Fixed(usize),
+    /// A box of another moving segment.
     Box(usize),
 }
 
@@ -87,11 +93,11 @@ struct Pair {
 /// The pairs between one segment and another segment or an obstacle.
 struct Group {
     joint: usize,
-    /// The other segment's joint, or `MAX_HINGES` + the obstacle's index.
+    /// The other segment's joint, or `MAX_HINGES` + the fixed box's index.
     other: usize,
     pairs: std::ops::Range<usize>,
     /// As a pair's (`Detector::pair_margin`), for the two segments'
-    /// bounding spheres (or the segment's and the obstacle's).
+    /// bounding spheres (or the segment's and the fixed box's).
     margin: f64,
     /// While the group is near: what its segments may have moved since its
     /// pairs' margins were last brought up to date, and the smallest of
@@ -107,11 +113,16 @@ struct Group {
     inside: f64,
 }
 
-struct Obstacle {
+/// A box that never moves: an obstacle of the environment, or a box of the
+/// base segment (fixed to the world), in world coordinates.
+struct Fixed {
     rotation: Matrix3<f64>,
     centre: Vector3<f64>,
     cuboid: Cuboid,
     radius: f64,
+    /// The base box's place in the body plan's shapes (None: an obstacle,
+    /// which every box meets).
+    shape: Option<usize>,
 }
 
 /// A segment's bounding sphere, in its frame.
@@ -132,7 +143,7 @@ pub struct Detector {
     last_centre: [Vector3<f64>; MAX_HINGES],
     seen: bool,
     boxes: Vec<RobotBox>,
-    obstacles: Vec<Obstacle>,
+    fixed: Vec<Fixed>,
     pairs: Vec<Pair>,
     /// Each pair's margin: how far apart the two boxes' bounding spheres
     /// are beyond the prediction distance, less what their segments may
@@ -155,63 +166,71 @@ const FLOOR: u32 = u32::MAX;
 
 impl Detector {
     /// The detector for `plan`, reporting points within `prediction` m.
-    /// Long because it precomputes, once per robot, everything `find`
-    /// reads: each box in its segment's frame, the segments' spheres, the
-    /// filtered pairs and parry's shapes.
+    /// It precomputes, once per robot, everything `find` reads: each box in
+    /// its segment's frame, the fixed boxes in the world, the segments'
+    /// spheres, the pairs the self-collision filter lets meet and parry's
+    /// shapes.
     pub fn new(plan: &BodyPlan, prediction: f64) -> Detector {
+        let filter = SelfCollision::of(plan);
+        let cuboid =
+            |h: &Vector3<f64>| Cuboid::new(Vector::new(h.x as f32, h.y as f32, h.z as f32));
         let mut boxes = Vec::new();
-        let mut panel = Vec::new();
-        for shape in &plan.shapes {
-            let segment = &plan.segments[shape.segment];
-            let Some(joint) = segment.joint else {
-                continue;
-            };
-            let h = shape.obb.half_extents;
-            let local = segment.frame.inverse() * shape.obb.pose;
-            boxes.push(RobotBox {
-                joint,
-                segment: shape.segment,
-                rotation: local.rotation.to_rotation_matrix().into_inner(),
-                centre: local.translation.vector,
-                half: h,
-                cuboid: Cuboid::new(Vector::new(h.x as f32, h.y as f32, h.z as f32)),
-                radius: h.norm(),
-            });
-            panel.push(shape.is_panel);
-        }
-        let obstacles: Vec<Obstacle> = plan
+        let mut fixed: Vec<Fixed> = plan
             .environment
             .obstacles()
             .iter()
-            .map(|o| {
-                let h = o.half_extents;
-                Obstacle {
-                    rotation: o.pose.rotation.to_rotation_matrix().into_inner(),
-                    centre: o.pose.translation.vector,
-                    cuboid: Cuboid::new(Vector::new(h.x as f32, h.y as f32, h.z as f32)),
-                    radius: h.norm(),
-                }
+            .map(|o| Fixed {
+                rotation: o.pose.rotation.to_rotation_matrix().into_inner(),
+                centre: o.pose.translation.vector,
+                cuboid: cuboid(&o.half_extents),
+                radius: o.half_extents.norm(),
+                shape: None,
             })
             .collect();
-        let excluded: Vec<Vec<usize>> = plan
-            .segments
-            .iter()
-            .map(|s| excluded_segments(plan, s.id))
-            .collect();
+        for (index, shape) in plan.shapes.iter().enumerate() {
+            let segment = &plan.segments[shape.segment];
+            let h = shape.obb.half_extents;
+            let Some(joint) = segment.joint else {
+                fixed.push(Fixed {
+                    rotation: shape.obb.pose.rotation.to_rotation_matrix().into_inner(),
+                    centre: shape.obb.pose.translation.vector,
+                    cuboid: cuboid(&h),
+                    radius: h.norm(),
+                    shape: Some(index),
+                });
+                continue;
+            };
+            let local = segment.frame.inverse() * shape.obb.pose;
+            boxes.push(RobotBox {
+                joint,
+                shape: index,
+                rotation: local.rotation.to_rotation_matrix().into_inner(),
+                centre: local.translation.vector,
+                half: h,
+                cuboid: cuboid(&h),
+                radius: h.norm(),
+            });
+        }
+        // Pairs the filter lets collide, but for the pairs of a segment and
+        // its parent that the hinge between them keeps apart (they never
+        // touch: looking at them would find points that never push).
+        let meets = |a: usize, b: usize| {
+            filter.may_collide(a, b)
+                && !SelfCollision::apart_along_hinge(plan, a, b, crate::self_collision::TOUCHING)
+        };
         let mut pairs = Vec::new();
         for (i, b) in boxes.iter().enumerate() {
-            for o in 0..obstacles.len() {
-                pairs.push(Pair {
-                    first: i,
-                    other: Other::Obstacle(o),
-                    manifold: ContactManifold::new(),
-                });
-            }
-            if panel[i] {
-                continue;
+            for (f, other) in fixed.iter().enumerate() {
+                if other.shape.is_none_or(|s| meets(b.shape, s)) {
+                    pairs.push(Pair {
+                        first: i,
+                        other: Other::Fixed(f),
+                        manifold: ContactManifold::new(),
+                    });
+                }
             }
             for (j, c) in boxes.iter().enumerate().skip(i + 1) {
-                if !panel[j] && !excluded[b.segment].contains(&c.segment) {
+                if meets(b.shape, c.shape) {
                     pairs.push(Pair {
                         first: i,
                         other: Other::Box(j),
@@ -220,13 +239,13 @@ impl Detector {
                 }
             }
         }
-        // Pairs of the same two segments (or segment and obstacle) side by
+        // Pairs of the same two segments (or segment and fixed box) side by
         // side: the order their points are reported in.
         let side = |pair: &Pair| {
             (
                 boxes[pair.first].joint,
                 match pair.other {
-                    Other::Obstacle(o) => MAX_HINGES + o,
+                    Other::Fixed(f) => MAX_HINGES + f,
                     Other::Box(j) => boxes[j].joint,
                 },
             )
@@ -272,7 +291,7 @@ impl Detector {
             pair_margin: vec![0.0; pairs.len()],
             carry_margins: true,
             boxes,
-            obstacles,
+            fixed,
             pairs,
             prediction,
         }
@@ -292,7 +311,7 @@ impl Detector {
     ///
     /// Long on purpose: one pass of the broad phase and the narrow phase
     /// (each segment's sphere and how far it moved, then the floor, the
-    /// obstacles and the filtered segment pairs, each culled by spheres and
+    /// fixed boxes and the filtered segment pairs, each culled by spheres and
     /// separating axes before parry is asked) over the detector's cached
     /// bounds, in one fixed order so the contacts come out the same on
     /// every run.
@@ -366,8 +385,8 @@ impl Detector {
                 let second = if b < MAX_HINGES {
                     sphere(b)
                 } else {
-                    let o = &self.obstacles[b - MAX_HINGES];
-                    Some((o.centre, o.radius))
+                    let f = &self.fixed[b - MAX_HINGES];
+                    Some((f.centre, f.radius))
                 };
                 let Some(second) = second else { continue };
                 group.margin = (first.0 - second.0).norm() - (first.1 + second.1 + prediction);
@@ -402,14 +421,12 @@ impl Detector {
                 let pair = &mut self.pairs[pair_index];
                 let first = &boxes[pair.first];
                 let (joint2, cuboid2, radius2) = match pair.other {
-                    Other::Obstacle(o) => {
-                        (None, &self.obstacles[o].cuboid, self.obstacles[o].radius)
-                    }
+                    Other::Fixed(f) => (None, &self.fixed[f].cuboid, self.fixed[f].radius),
                     Other::Box(j) => (Some(boxes[j].joint), &boxes[j].cuboid, boxes[j].radius),
                 };
                 let pose1 = place(pair.first);
                 let pose2 = match pair.other {
-                    Other::Obstacle(o) => (self.obstacles[o].rotation, self.obstacles[o].centre),
+                    Other::Fixed(f) => (self.fixed[f].rotation, self.fixed[f].centre),
                     Other::Box(j) => place(j),
                 };
                 let reach = first.radius + radius2 + prediction;
@@ -511,8 +528,9 @@ fn floor_contacts(
 }
 
 /// rapier's collision pipeline on kinematic copies of the segments (the
-/// simulator's own filtered compound colliders), giving the same points:
-/// the reference [`Detector`] is tested against.
+/// simulator's own compound colliders, under the same self-collision
+/// filter), giving the same points: the reference [`Detector`] is tested
+/// against.
 pub struct RapierDetector {
     robot: RobotWorld,
     /// The joint that turns each segment (None: the base).
@@ -569,6 +587,14 @@ impl RapierDetector {
                 pair.collider2.into_raw_parts().0,
             );
             for (m, manifold) in pair.manifolds().iter().enumerate() {
+                if self.robot.hooks.excludes(
+                    pair.collider1,
+                    manifold.subshape1,
+                    pair.collider2,
+                    manifold.subshape2,
+                ) {
+                    continue;
+                }
                 let shape1 = *collider1.position()
                     * manifold.subshape_pos1().copied().unwrap_or(Pose::IDENTITY);
                 let normal = shape1.rotation * manifold.local_n1;

@@ -20,6 +20,7 @@ pub mod client;
 pub mod collide;
 pub mod fingerprint;
 pub mod mjcf;
+pub mod self_collision;
 pub mod settings;
 pub mod sim;
 mod world;

@@ -3,8 +3,9 @@
 //! independent reference (and for anyone who works in MuJoCo).
 //!
 //! - One body per rigid segment, nested as the servo tree, each with a
-//!   hinge about its frame's x axis (±90°, no joint damping, friction or
-//!   armature: the servo model is all the torque a joint gets) and one box
+//!   hinge about its frame's x axis (±90°, the motor's back-EMF as the
+//!   joint's damping, no friction or armature: the servo model is all the
+//!   torque a joint gets) and one box
 //!   geom per module box, with the box's mass (MuJoCo derives each body's
 //!   inertia from them, as the simulator does).
 //! - One actuator per servo that is exactly the servo model of
@@ -12,12 +13,14 @@
 //!   k·ctrl − k·q − d·q̇ capped at the servo torque; fed
 //!   ctrl = s + (d/k)·ṡ (setpoint s, its slew rate ṡ), it gives
 //!   τ = clamp(k·(s − q) + d·(ṡ − q̇), ±τmax).
-//! - Contacts as the simulator filters them: the floor (a plane at z = 0)
-//!   and obstacles touch every segment; panels touch only those
-//!   (`contype`/`conaffinity` bits); segment pairs the simulator never
-//!   lets touch (parent, grandparent, siblings, children, grandchildren,
-//!   the base) are `<exclude>`d; friction is the simulator's. The base
-//!   touches nothing (it is fixed, and the simulator filters it out).
+//! - Contacts as the simulator's self-collision filter has them
+//!   ([`crate::self_collision`]): every box touches the floor (a plane at
+//!   z = 0), the obstacles and every box of another segment, panels and
+//!   the fixed base (a static body, `segment_0`) included; MuJoCo's own
+//!   parent–child filter is off. Where two segments have boxes that touch
+//!   by construction, the pair of bodies is `<exclude>`d and each of their
+//!   other pairs of boxes is listed as an explicit `<pair>` with the same
+//!   contact parameters; friction is the simulator's.
 //!
 //! - The servo model's stiffness, damping and per-servo top speed as
 //!   `<custom><numeric>` fields, so that a control sequence (the episode's
@@ -25,8 +28,8 @@
 //!
 //! Written by hand: the schema needed is small and every name in it is ours.
 
+use crate::self_collision::{SelfCollision, part_name};
 use crate::settings::PhysicsSettings;
-use crate::world::excluded_segments;
 use pulvinus_common::BodyPlan;
 use pulvinus_common::geometry::Pose;
 use std::fmt::Write;
@@ -41,7 +44,7 @@ fn placement(pose: &Pose) -> String {
     )
 }
 
-/// Body name of segment `s` (0 is the base, part of the world body).
+/// Body name of segment `s` (0 is the base, a static body).
 pub fn body_name(s: usize) -> String {
     format!("segment_{s}")
 }
@@ -60,11 +63,6 @@ pub fn joint_name(joint: &pulvinus_common::body::ServoJoint) -> String {
 /// Panels' colour in the viewer (as `master render` draws them).
 const PANEL_RGB: [u8; 3] = [28, 44, 86];
 
-// Contact bits: robot boxes collide with robot boxes and the environment;
-// panels only with the environment.
-const ROBOT_BIT: u32 = 1;
-const PANEL_BIT: u32 = 2;
-
 /// The robot, its environment and the servo actuators as MJCF, stepped
 /// every `timestep` seconds.
 pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> String {
@@ -82,7 +80,7 @@ pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> Strin
     let _ = writeln!(out, "  <compiler angle=\"radian\" autolimits=\"true\"/>");
     let _ = writeln!(
         out,
-        "  <option timestep=\"{timestep}\" gravity=\"0 0 -9.81\" integrator=\"Euler\"/>"
+        "  <option timestep=\"{timestep}\" gravity=\"0 0 -9.81\" integrator=\"Euler\">\n    <flag filterparent=\"disable\"/>\n  </option>"
     );
     // Stiff limits (their time constant at MuJoCo's floor of two steps),
     // friction without torsion or rolling, as the simulator has it, and
@@ -90,9 +88,12 @@ pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> Strin
     // out so that the two cannot part).
     let [timeconst, dampratio] = crate::articulated::CONTACT_SOLREF;
     let [low, high, width, mid] = crate::articulated::CONTACT_SOLIMP;
+    let contact = format!(
+        "condim=\"3\" solref=\"{timeconst} {dampratio}\" solimp=\"{low} {high} {width} {mid} 2\""
+    );
     let _ = writeln!(
         out,
-        "  <default>\n    <joint solreflimit=\"{} 1\"/>\n    <geom condim=\"3\" friction=\"{friction} 0 0\" solref=\"{timeconst} {dampratio}\" solimp=\"{low} {high} {width} {mid} 2\"/>\n  </default>",
+        "  <default>\n    <joint solreflimit=\"{} 1\"/>\n    <geom {contact} friction=\"{friction} 0 0\" contype=\"1\" conaffinity=\"1\"/>\n    <pair {contact} friction=\"{friction} {friction} 0 0 0\"/>\n  </default>",
         2.0 * timestep
     );
     // Looks only: a lit scene and a light floor for MuJoCo's viewer.
@@ -107,41 +108,22 @@ pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> Strin
     );
     let _ = writeln!(
         out,
-        "    <geom name=\"floor\" type=\"plane\" size=\"5 5 0.1\" rgba=\"0.82 0.82 0.8 1\" contype=\"{ROBOT_BIT}\" conaffinity=\"{}\"/>",
-        ROBOT_BIT | PANEL_BIT
+        "    <geom name=\"floor\" type=\"plane\" size=\"5 5 0.1\" rgba=\"0.82 0.82 0.8 1\"/>"
     );
     for (i, obstacle) in plan.environment.obstacles().iter().enumerate() {
         let h = obstacle.half_extents;
         let _ = writeln!(
             out,
-            "    <geom name=\"obstacle_{i}\" type=\"box\" size=\"{} {} {}\" {} contype=\"{ROBOT_BIT}\" conaffinity=\"{}\"/>",
+            "    <geom name=\"obstacle_{i}\" type=\"box\" size=\"{} {} {}\" {}/>",
             h.x,
             h.y,
             h.z,
             placement(&obstacle.pose),
-            ROBOT_BIT | PANEL_BIT
         );
     }
-    write_geoms(&mut out, plan, 0, "    ");
-    for child in plan.segments.iter().filter(|s| s.parent == Some(0)) {
-        write_body(&mut out, plan, child.id, 2);
-    }
+    write_body(&mut out, plan, 0, 2);
     let _ = writeln!(out, "  </worldbody>");
-    let _ = writeln!(out, "  <contact>");
-    for a in 1..plan.segments.len() {
-        let mut excluded = excluded_segments(plan, a);
-        excluded.sort_unstable();
-        excluded.dedup();
-        for b in excluded.into_iter().filter(|&b| b > a) {
-            let _ = writeln!(
-                out,
-                "    <exclude body1=\"{}\" body2=\"{}\"/>",
-                body_name(a),
-                body_name(b)
-            );
-        }
-    }
-    let _ = writeln!(out, "  </contact>");
+    write_contacts(&mut out, plan);
     let _ = writeln!(out, "  <actuator>");
     let (k, d) = (settings.stiffness as f64, settings.damping as f64);
     for joint in &plan.joints {
@@ -182,18 +164,54 @@ pub fn mjcf(plan: &BodyPlan, settings: &PhysicsSettings, timestep: f64) -> Strin
     out
 }
 
+/// The self-collision filter's exclusions: per pair of segments with boxes
+/// that touch by construction, the bodies excluded and their other pairs
+/// of boxes listed.
+fn write_contacts(out: &mut String, plan: &BodyPlan) {
+    let filter = SelfCollision::of(plan);
+    let mut segment_pairs: Vec<(usize, usize)> = filter
+        .excluded()
+        .iter()
+        .map(|&(a, b)| {
+            let (sa, sb) = (plan.shapes[a].segment, plan.shapes[b].segment);
+            (sa.min(sb), sa.max(sb))
+        })
+        .collect();
+    segment_pairs.sort_unstable();
+    segment_pairs.dedup();
+    let _ = writeln!(out, "  <contact>");
+    for &(sa, sb) in &segment_pairs {
+        let _ = writeln!(
+            out,
+            "    <exclude body1=\"{}\" body2=\"{}\"/>",
+            body_name(sa),
+            body_name(sb)
+        );
+        let of = |s: usize| (0..plan.shapes.len()).filter(move |&i| plan.shapes[i].segment == s);
+        for a in of(sa) {
+            for b in of(sb).filter(|&b| filter.may_collide(a, b)) {
+                let _ = writeln!(
+                    out,
+                    "    <pair geom1=\"{}\" geom2=\"{}\"/>",
+                    part_name(plan, a),
+                    part_name(plan, b)
+                );
+            }
+        }
+    }
+    let _ = writeln!(out, "  </contact>");
+}
+
 /// One box geom per shape of segment `s`, in the segment's frame.
 fn write_geoms(out: &mut String, plan: &BodyPlan, s: usize, indent: &str) {
     let to_segment = plan.segments[s].frame.inverse();
-    for shape in plan.shapes.iter().filter(|x| x.segment == s) {
+    for (i, shape) in plan
+        .shapes
+        .iter()
+        .enumerate()
+        .filter(|(_, x)| x.segment == s)
+    {
         let h = shape.obb.half_extents;
-        let (contype, conaffinity) = if s == 0 {
-            (0, 0)
-        } else if shape.is_panel {
-            (PANEL_BIT, 0)
-        } else {
-            (ROBOT_BIT, ROBOT_BIT)
-        };
         // The module's colour, as the pictures draw it (looks only).
         let [r, g, b] = if shape.is_panel {
             PANEL_RGB
@@ -203,9 +221,8 @@ fn write_geoms(out: &mut String, plan: &BodyPlan, s: usize, indent: &str) {
         .map(|c| f64::from(c) / 255.0);
         let _ = writeln!(
             out,
-            "{indent}<geom name=\"m{}_{}\" type=\"box\" size=\"{} {} {}\" {} mass=\"{}\" contype=\"{contype}\" conaffinity=\"{conaffinity}\" rgba=\"{r:.3} {g:.3} {b:.3} 1\"/>",
-            shape.module,
-            shape.name,
+            "{indent}<geom name=\"{}\" type=\"box\" size=\"{} {} {}\" {} mass=\"{}\" rgba=\"{r:.3} {g:.3} {b:.3} 1\"/>",
+            part_name(plan, i),
             h.x,
             h.y,
             h.z,
@@ -215,26 +232,32 @@ fn write_geoms(out: &mut String, plan: &BodyPlan, s: usize, indent: &str) {
     }
 }
 
+/// Segment `s` as a body (the base's fixed to the world, every other on
+/// its hinge), with its boxes and, nested, the segments it carries.
 fn write_body(out: &mut String, plan: &BodyPlan, s: usize, depth: usize) {
     let indent = "  ".repeat(depth);
     let segment = &plan.segments[s];
-    let parent = &plan.segments[segment.parent.unwrap_or(0)];
-    let joint = &plan.joints[segment
-        .joint
-        .expect("a segment off the base hangs on a servo")];
+    let to_parent = match segment.parent {
+        Some(p) => plan.segments[p].frame.inverse() * segment.frame,
+        None => segment.frame,
+    };
     let _ = writeln!(
         out,
         "{indent}<body name=\"{}\" {}>",
         body_name(s),
-        placement(&(parent.frame.inverse() * segment.frame))
+        placement(&to_parent)
     );
-    let _ = writeln!(
-        out,
-        "{indent}  <joint name=\"{}\" type=\"hinge\" axis=\"1 0 0\" range=\"{} {}\" damping=\"0\" armature=\"0\" frictionloss=\"0\"/>",
-        joint_name(joint),
-        joint.lower_limit,
-        joint.upper_limit
-    );
+    if let Some(j) = segment.joint {
+        let joint = &plan.joints[j];
+        let _ = writeln!(
+            out,
+            "{indent}  <joint name=\"{}\" type=\"hinge\" axis=\"1 0 0\" range=\"{} {}\" damping=\"{}\" armature=\"0\" frictionloss=\"0\"/>",
+            joint_name(joint),
+            joint.lower_limit,
+            joint.upper_limit,
+            joint.back_emf()
+        );
+    }
     write_geoms(out, plan, s, &format!("{indent}  "));
     for child in plan.segments.iter().filter(|c| c.parent == Some(s)) {
         write_body(out, plan, child.id, depth + 1);

@@ -93,7 +93,9 @@ pub struct PhysicsSettings {
     /// rapier's `length_unit`: the scale its contact tolerances (allowed
     /// penetration, prediction distance) are multiples of, m.
     pub length_unit: f32,
-    /// Natural frequency of rapier's soft contacts, Hz (its default is 30).
+    /// Natural frequency of rapier's soft contacts, Hz (rapier's default is
+    /// 30; at 30 the robot's 3 mm plates and 6 mm panels sank 1.5–4 mm into
+    /// each other under a stalled servo, at 100 under 1 mm).
     pub contact_frequency: f32,
     /// Friction coefficient of every contact.
     pub friction: f32,
@@ -132,7 +134,7 @@ impl Default for PhysicsSettings {
             physics_dt: 0.005,
             solver_iterations: 1,
             length_unit: 0.1,
-            contact_frequency: 30.0,
+            contact_frequency: 100.0,
             friction: 0.5,
             contacts: true,
             stiffness: 20.0,

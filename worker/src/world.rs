@@ -9,16 +9,20 @@
 //!   no joint drift by construction; one multibody per branch off the base,
 //!   see [`MultibodyLayout`]), driven by a force-based position motor
 //!   capped at the servo torque, with ±90° limits.
-//! - Self-collision is filtered (see docs/physics.md): a segment
-//!   does not touch its parent, children, siblings, grandparent or
-//!   grandchildren, or the base segment; panels touch only the floor and
-//!   obstacles; everything touches the floor and obstacles.
+//! - Every box collides with the floor, the obstacles and every box of
+//!   another segment, panels included, except the pairs that touch by
+//!   construction ([`crate::self_collision`]): collision groups let every
+//!   segment meet every other, and [`SelfCollisionHooks`] drops the
+//!   solver contacts of an excluded pair of boxes (a compound's parts are
+//!   told apart by their sub-shape index).
 
+use crate::self_collision::SelfCollision;
 use crate::settings::PhysicsSettings;
 use nalgebra::{Isometry3, Point3, Vector3};
 use pulvinus_common::BodyPlan;
 use pulvinus_common::body::PlacedShape;
 use rapier3d::prelude::*;
+use std::collections::HashMap;
 
 pub(crate) fn vec3(v: &Vector3<f64>) -> Vector {
     Vector::new(v.x as f32, v.y as f32, v.z as f32)
@@ -66,9 +70,58 @@ pub(crate) struct LocalJoint {
     pub gain_scale: f32,
 }
 
+/// The self-collision filter as rapier's contact-modification hook: the
+/// solver contacts of a manifold between two boxes the filter keeps apart
+/// are dropped.
+pub(crate) struct SelfCollisionHooks {
+    /// The body plan's shape behind each part of each robot collider
+    /// (a compound's parts in order).
+    pub shapes: HashMap<ColliderHandle, Vec<usize>>,
+    pub filter: SelfCollision,
+}
+
+impl SelfCollisionHooks {
+    /// Whether the manifold between part `sub1` of `collider1` and part
+    /// `sub2` of `collider2` is between boxes the filter keeps apart.
+    pub fn excludes(
+        &self,
+        collider1: ColliderHandle,
+        sub1: u32,
+        collider2: ColliderHandle,
+        sub2: u32,
+    ) -> bool {
+        let shape = |c: ColliderHandle, sub: u32| {
+            self.shapes
+                .get(&c)
+                .and_then(|parts| parts.get(sub as usize).copied())
+        };
+        match (shape(collider1, sub1), shape(collider2, sub2)) {
+            (Some(a), Some(b)) => !self.filter.may_collide(a, b),
+            _ => false,
+        }
+    }
+}
+
+impl PhysicsHooks for SelfCollisionHooks {
+    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
+        if let ModifiableContacts::Rigid(contacts) = &mut context.contacts
+            && self.excludes(
+                context.collider1,
+                contacts.manifold.subshape1,
+                context.collider2,
+                contacts.manifold.subshape2,
+            )
+        {
+            contacts.solver_contacts.clear();
+        }
+    }
+}
+
 /// The simulated robot and its world.
 pub(crate) struct RobotWorld {
     pub world: PhysicsWorld,
+    /// The self-collision filter, to step the world with.
+    pub hooks: SelfCollisionHooks,
     pub bodies: Vec<RigidBodyHandle>,
     pub joints: Vec<LocalJoint>,
     pub panels: Vec<LocalPanel>,
@@ -114,38 +167,9 @@ pub(crate) enum ColliderLayout {
     Compound,
 }
 
-/// Segments that one segment must not collide with.
-pub(crate) fn excluded_segments(plan: &BodyPlan, s: usize) -> Vec<usize> {
-    let parent = |i: usize| plan.segments[i].parent;
-    let mut out = vec![s, 0];
-    if let Some(p) = parent(s) {
-        out.push(p);
-        if let Some(g) = parent(p) {
-            out.push(g);
-        }
-        // siblings
-        out.extend(
-            plan.segments
-                .iter()
-                .filter(|o| o.parent == Some(p))
-                .map(|o| o.id),
-        );
-    }
-    for child in plan.segments.iter().filter(|o| o.parent == Some(s)) {
-        out.push(child.id);
-        out.extend(
-            plan.segments
-                .iter()
-                .filter(|o| o.parent == Some(child.id))
-                .map(|o| o.id),
-        );
-    }
-    out
-}
-
 fn segment_bit(s: usize) -> u32 {
-    // Segments beyond 30 (not reachable with the lab's 8 servos) share the
-    // last bit, which only makes them collide less.
+    // Segments beyond 30 (the lab's inventory makes at most 19) would
+    // share the last bit, and not collide with each other.
     1 << s.min(30)
 }
 
@@ -166,31 +190,16 @@ fn new_world(settings: &PhysicsSettings, physics_dt: f64) -> PhysicsWorld {
     world
 }
 
-/// What segment `s`'s colliders (its panels', when `panels`) may touch:
-/// nothing without contacts; a panel only the environment; the rest the
-/// environment and every segment not excluded (PHYSICS.md's filter).
-fn segment_groups(
-    plan: &BodyPlan,
-    s: usize,
-    panels: bool,
-    settings: &PhysicsSettings,
-    all_segments: u32,
-) -> InteractionGroups {
+/// What segment `s`'s colliders may touch: nothing without contacts;
+/// otherwise the environment and every other segment (the pairs of boxes
+/// that touch by construction are dropped by [`SelfCollisionHooks`]).
+fn segment_groups(s: usize, settings: &PhysicsSettings, all_segments: u32) -> InteractionGroups {
     if !settings.contacts {
         return InteractionGroups::none();
     }
-    let touches = if panels {
-        ENVIRONMENT_BIT
-    } else {
-        let excluded: u32 = excluded_segments(plan, s)
-            .into_iter()
-            .map(segment_bit)
-            .fold(0, |a, b| a | b);
-        (all_segments & !excluded) | ENVIRONMENT_BIT
-    };
     InteractionGroups::new(
         Group::from_bits_retain(segment_bit(s)),
-        Group::from_bits_retain(touches),
+        Group::from_bits_retain((all_segments & !segment_bit(s)) | ENVIRONMENT_BIT),
         InteractionTestMode::And,
     )
 }
@@ -303,7 +312,9 @@ fn insert_servo_joints(
                 settings.damping * joint.torque_share() as f32,
             )
             .motor_max_force(JointAxis::AngX, joint.max_torque as f32)
-            .contacts_enabled(false)
+            // A segment meets its parent as any other: the filter keeps
+            // apart only the boxes that touch by construction.
+            .contacts_enabled(true)
             .build();
         let parent_body = if layout == MultibodyLayout::PerBaseBranch && joint.parent_segment == 0 {
             // This branch's own fixed root, where the base is; the
@@ -326,13 +337,21 @@ fn insert_servo_joints(
     }
     // rapier gives every free angular dof of a multibody a damping of
     // 0.1 N·m·s/rad when its link is added (`default_damping`); it acts
-    // outside the servo's torque cap and is no part of the servo model
-    // (docs/model.md §2), so it goes: the motor is all the torque a joint gets.
-    // (After every joint is in: adding a link to a multibody copies the
-    // damping of the ones it merges.)
+    // outside the servo's torque cap, as the motor's back-EMF does, so each
+    // hinge's dof gets the back-EMF of the servo model (docs/model.md §2)
+    // and every other dof none. (After every joint is in: adding a link to
+    // a multibody copies the damping of the ones it merges.)
     for joint in &joints {
         if let Some((multibody, _)) = world.multibody_joints.get_mut(joint.handle) {
             multibody.damping_mut().fill(0.0);
+        }
+    }
+    for (joint, spec) in joints.iter().zip(&plan.joints) {
+        if let Some((multibody, link)) = world.multibody_joints.get_mut(joint.handle) {
+            let dof = multibody.link(link).map(|l| l.assembly_id());
+            if let Some(dof) = dof {
+                multibody.damping_mut()[dof] = spec.back_emf() as f32;
+            }
         }
     }
     joints
@@ -378,24 +397,46 @@ impl RobotWorld {
             let builder = RigidBodyBuilder::fixed().can_sleep(false);
             bodies.push(world.insert_body(builder.pose(pose(&seg.frame))));
         }
+        let filter = SelfCollision::of(plan);
+        let mut shapes = HashMap::new();
         for seg in &plan.segments {
             for panels in [false, true] {
-                let parts: Vec<&PlacedShape> = plan
-                    .shapes
-                    .iter()
-                    .filter(|sh| sh.segment == seg.id && sh.is_panel == panels)
+                let parts: Vec<usize> = (0..plan.shapes.len())
+                    .filter(|&i| {
+                        let sh = &plan.shapes[i];
+                        sh.segment == seg.id && sh.is_panel == panels
+                    })
                     .collect();
                 if parts.is_empty() {
                     continue;
                 }
-                let groups = segment_groups(plan, seg.id, panels, settings, all_segments);
-                for collider in segment_colliders(&parts, &seg.frame, colliders) {
-                    world.insert_collider(
+                let placed: Vec<&PlacedShape> = parts.iter().map(|&i| &plan.shapes[i]).collect();
+                let groups = segment_groups(seg.id, settings, all_segments);
+                let per_collider: Vec<Vec<usize>> = match colliders {
+                    ColliderLayout::PerBox => parts.iter().map(|&i| vec![i]).collect(),
+                    ColliderLayout::Compound => vec![parts.clone()],
+                };
+                let touches_by_construction = |own: &[usize]| {
+                    own.iter()
+                        .any(|&a| filter.excluded().iter().any(|&(x, y)| x == a || y == a))
+                };
+                for (collider, own) in segment_colliders(&placed, &seg.frame, colliders)
+                    .into_iter()
+                    .zip(per_collider)
+                {
+                    let hooks = if touches_by_construction(&own) {
+                        ActiveHooks::MODIFY_SOLVER_CONTACTS
+                    } else {
+                        ActiveHooks::empty()
+                    };
+                    let handle = world.insert_collider(
                         collider
                             .collision_groups(groups)
+                            .active_hooks(hooks)
                             .friction(settings.friction),
                         Some(bodies[seg.id]),
                     );
+                    shapes.insert(handle, own);
                 }
             }
         }
@@ -413,6 +454,7 @@ impl RobotWorld {
         let joints = insert_servo_joints(&mut world, plan, settings, &bodies, layout);
         RobotWorld {
             world,
+            hooks: SelfCollisionHooks { shapes, filter },
             bodies,
             joints,
             panels: local_panels(plan),
@@ -444,8 +486,20 @@ impl RobotWorld {
             robot.world.colliders[h].set_active_collision_types(ActiveCollisionTypes::all());
         }
         robot.joints.clear();
-        robot.world.detect_collisions(&(), &());
+        robot.world.detect_collisions(&robot.hooks, &());
         robot
+    }
+
+    /// Whether a contact pair touches (a point at or below zero distance,
+    /// not merely within the prediction distance) between boxes the
+    /// self-collision filter lets meet.
+    pub fn touching(&self, pair: &ContactPair) -> bool {
+        pair.manifolds().iter().any(|m| {
+            !self
+                .hooks
+                .excludes(pair.collider1, m.subshape1, pair.collider2, m.subshape2)
+                && m.points.iter().any(|p| p.dist <= 0.0)
+        })
     }
 
     /// Measured joint angle of servo `j`, rad.

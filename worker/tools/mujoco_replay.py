@@ -17,12 +17,25 @@ fed ctrl = s + (d/k)·ṡ, exactly as in `mujoco_reference.py`.
 until the window is closed. Without it the episode runs headless and the
 script reports, per servo, how closely MuJoCo's angles track the pulvinus
 angles (RMS and largest difference, degrees); --json prints that as JSON.
+
+It also reports how far the robot's parts interpenetrate, by MuJoCo's own
+collision pass over the model's contact pairs (the simulator's
+self-collision filter): in the poses pulvinus measured, and in MuJoCo's.
+
+With --genome (the genome file or best.json the model was exported from),
+MuJoCo's motion is scored by the same scorer as pulvinus's (`master
+evaluate GENOME --motion`, the master binary from --master or the PATH)
+and its light, energy and fitness are reported beside pulvinus's own.
+--motion-out writes MuJoCo's motion as a control sequence.
 """
 
 import argparse
 import csv
 import json
 import math
+import os
+import shutil
+import subprocess
 import sys
 import time
 
@@ -98,13 +111,70 @@ class Replay:
                 each()
 
 
+def environment(name):
+    """Whether a geom is the floor or an obstacle, not a part of the robot."""
+    return name == "floor" or name.startswith("obstacle_")
+
+
+def deepest_contact(model, data):
+    """The deepest interpenetrations MuJoCo's collision pass finds in the
+    current pose: {"self": two of the robot's parts, "environment": a part
+    and the floor or an obstacle}, each (depth in m, first geom, second
+    geom) or None."""
+    deepest = {"self": None, "environment": None}
+    for i in range(data.ncon):
+        contact = data.contact[i]
+        depth = -float(contact.dist)
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom {g}" for g in (contact.geom1, contact.geom2)]
+        kind = "environment" if any(environment(n) for n in names) else "self"
+        if depth > 0 and (deepest[kind] is None or depth > deepest[kind][0]):
+            deepest[kind] = (depth, *sorted(names, key=environment))
+    return deepest
+
+
+def overlap_report(deepest_per_step, limit):
+    """Per kind of overlap (of two parts, of a part and the environment),
+    the deepest over the steps and how many steps had one deeper than
+    `limit` (m)."""
+    report = {}
+    for kind in ("self", "environment"):
+        found = [(d[kind], k) for k, d in enumerate(deepest_per_step) if d[kind] is not None]
+        worst = max(found, default=None, key=lambda x: x[0][0])
+        report[kind] = {
+            "deepest_mm": 1000 * worst[0][0] if worst else 0.0,
+            "parts": list(worst[0][1:]) if worst else [],
+            "step": worst[1] if worst else None,
+            "steps_over_1mm": sum(1 for d, _ in found if d[0] > limit),
+        }
+    return report
+
+
+def collide_at(model, scratch, qpos, pose):
+    """MuJoCo's collision pass with the hinges at `pose`, on `scratch` (its
+    own data, so the episode's solver state is untouched): the deepest
+    overlap, as `deepest_contact`."""
+    scratch.qpos[qpos] = pose
+    mujoco.mj_kinematics(model, scratch)
+    mujoco.mj_collision(model, scratch)
+    return deepest_contact(model, scratch)
+
+
+def interpenetration_in(replay, angles):
+    """MuJoCo's collision pass in each of the poses `angles` (per control
+    step, the hinges' angles), no dynamics involved."""
+    scratch = mujoco.MjData(replay.model)
+    return [collide_at(replay.model, scratch, replay.qpos, pose) for pose in angles]
+
+
 def tracking(replay, targets, angles, servos):
-    """MuJoCo's angles against pulvinus's, per servo, in degrees."""
+    """MuJoCo's angles against pulvinus's, per servo, in degrees, and the
+    overlaps of the robot's parts in pulvinus's poses and in MuJoCo's."""
     measured = []
     for target in targets:
         measured.append(replay.angles())
         replay.step(target)
-    diff = np.degrees(np.array(measured).reshape(angles.shape) - angles)
+    measured = np.array(measured).reshape(angles.shape)
+    diff = np.degrees(measured - angles)
     return {
         "mujoco": mujoco.__version__,
         "control_steps": len(targets),
@@ -112,7 +182,46 @@ def tracking(replay, targets, angles, servos):
             {"servo": s, "rms_degrees": float(math.sqrt(np.mean(diff[:, j] ** 2))), "max_degrees": float(np.abs(diff[:, j]).max())}
             for j, s in enumerate(servos)
         ],
-    }
+        "overlap_in_pulvinus_poses": overlap_report(interpenetration_in(replay, angles), 0.001),
+        "overlap_in_mujoco_poses": overlap_report(interpenetration_in(replay, measured), 0.001),
+    }, measured
+
+
+def write_motion(path, servos, times, targets, measured):
+    """A motion as a control sequence: step, time, targets and angles."""
+    with open(path, "w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(["step", "time"] + [f"target_{s}" for s in servos] + [f"angle_{s}" for s in servos])
+        for k, t in enumerate(times):
+            out.writerow([k, repr(float(t))] + [repr(float(x)) for x in targets[k]] + [repr(float(x)) for x in measured[k]])
+
+
+def master_binary(given):
+    """The master binary: --master, else the repository's release build,
+    else the PATH."""
+    if given:
+        return given
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "target", "release", "master")
+    if os.access(here, os.X_OK):
+        return here
+    found = shutil.which("master")
+    if not found:
+        sys.exit("no master binary: build it (cargo build --release) or give --master")
+    return found
+
+
+def scores(master, genome, motion):
+    """pulvinus's own evaluation of the genome, and the same scorer's on
+    the motion file: each {fitness, light, energy, status}."""
+
+    def evaluate(extra):
+        done = subprocess.run([master, "evaluate", genome] + extra, capture_output=True, text=True)
+        if done.returncode != 0:
+            sys.exit(f"master evaluate {genome} {' '.join(extra)} failed: {done.stderr.strip()}")
+        e = json.loads(done.stdout)["evaluation"]
+        return {k: e[k] for k in ("fitness", "light", "energy", "status")}
+
+    return evaluate([]), evaluate(["--motion", motion])
 
 
 def view(replay, targets, period):
@@ -137,6 +246,9 @@ def main():
     parser.add_argument("controls", help="its control sequence (master export-mjcf --controls)")
     parser.add_argument("--view", action="store_true", help="play it in MuJoCo's viewer")
     parser.add_argument("--json", action="store_true", help="print the tracking report as JSON")
+    parser.add_argument("--genome", help="the genome file or best.json the model was exported from: score MuJoCo's motion beside pulvinus's")
+    parser.add_argument("--master", help="the master binary that scores (default: target/release/master, else the PATH)")
+    parser.add_argument("--motion-out", help="write MuJoCo's motion to this control sequence (CSV)")
     args = parser.parse_args()
     model = mujoco.MjModel.from_xml_path(args.model)
     servos, times, targets, angles = read_controls(args.controls)
@@ -145,7 +257,18 @@ def main():
     if args.view:
         view(replay, targets, period)
         return
-    report = tracking(replay, targets, angles, servos)
+    report, measured = tracking(replay, targets, angles, servos)
+    motion = args.motion_out
+    if args.genome:
+        import tempfile
+
+        motion = motion or os.path.join(tempfile.mkdtemp(prefix="mujoco-motion-"), "motion.csv")
+    if motion:
+        write_motion(motion, servos, times, targets, measured)
+    if args.genome:
+        ours, theirs = scores(master_binary(args.master), args.genome, motion)
+        report["pulvinus_score"], report["mujoco_score"] = ours, theirs
+        report["fitness_difference"] = (theirs["fitness"] - ours["fitness"]) / abs(ours["fitness"]) if ours["fitness"] else 0.0
     if args.json:
         json.dump(report, sys.stdout)
         print()
@@ -154,6 +277,16 @@ def main():
     print("servo        RMS (deg)  largest (deg)")
     for s in report["servos"]:
         print(f"{s['servo']:<12} {s['rms_degrees']:9.4f}  {s['max_degrees']:13.4f}")
+    for poses in ("pulvinus", "mujoco"):
+        for kind, what in (("self", "two parts"), ("environment", "a part and the floor or an obstacle")):
+            o = report[f"overlap_in_{poses}_poses"][kind]
+            where = f" ({o['parts'][0]} in {o['parts'][1]}, step {o['step']})" if o["parts"] else ""
+            print(f"in {poses}'s poses, {what} overlap by {o['deepest_mm']:.2f} mm at most{where}; {o['steps_over_1mm']} steps over 1 mm")
+    if args.genome:
+        ours, theirs = report["pulvinus_score"], report["mujoco_score"]
+        print("             fitness      light     energy")
+        print(f"pulvinus  {ours['fitness']:10.4f} {ours['light']:10.4f} {ours['energy']:10.4f}")
+        print(f"MuJoCo    {theirs['fitness']:10.4f} {theirs['light']:10.4f} {theirs['energy']:10.4f}   (fitness {100 * report['fitness_difference']:+.2f} %)")
 
 
 if __name__ == "__main__":

@@ -421,7 +421,7 @@ fn run_replay(args: &ReplayArgs, stop: Arc<AtomicBool>) -> Result<()> {
         &plan,
         &scenario,
         &PhysicsSettings::default(),
-        RunOptions { trace: true },
+        RunOptions::traced(),
     );
     if let (Some(out), Some(trace)) = (&args.sim_out, &simulated.trace) {
         pulvinus_common::write_file(out, trace.to_csv().as_bytes())?;

@@ -56,8 +56,7 @@ pub fn render(args: RenderArgs) -> Result<()> {
                 "--at {t}: expected a time from 0 to the episode's {} s",
                 scenario.episode_seconds
             );
-            let outcome =
-                pulvinus_worker::run(&plan, &scenario, &physics, RunOptions { trace: true });
+            let outcome = pulvinus_worker::run(&plan, &scenario, &physics, RunOptions::traced());
             anyhow::ensure!(
                 outcome.evaluation.status.is_ok(),
                 "the episode did not end ok ({}): there is no pose to draw",
@@ -181,7 +180,7 @@ pub fn export_mjcf(args: ExportMjcfArgs) -> Result<()> {
     pulvinus_common::write_file(&out, mjcf.as_bytes())?;
     eprintln!("{}: {}", out.display(), summary(&plan));
     if let Some(controls) = controls {
-        let outcome = pulvinus_worker::run(&plan, &scenario, &physics, RunOptions { trace: true });
+        let outcome = pulvinus_worker::run(&plan, &scenario, &physics, RunOptions::traced());
         let trace = outcome.trace.context("the simulator returned no trace")?;
         pulvinus_common::write_file(&controls, control_sequence(&plan, &trace).as_bytes())?;
         eprintln!(

@@ -255,6 +255,19 @@ pub struct EvaluateArgs {
     /// Write the full per-step trace to this CSV file.
     #[arg(long, value_name = "FILE.csv")]
     pub trace: Option<PathBuf>,
+    /// Score this recorded motion instead of simulating one: a control
+    /// sequence (CSV with `step,time` and an `angle_<joint>` column per
+    /// hinge, one row per control step, as `export-mjcf --controls` and
+    /// `mujoco_replay.py --motion-out` write it), scored by the same code
+    /// that scores the simulator's motion.
+    #[arg(long, value_name = "FILE.csv")]
+    pub motion: Option<PathBuf>,
+    /// Also look, at every physics step of the episode, for parts of the
+    /// robot inside each other (or inside the floor or an obstacle) by a
+    /// test the engines' collision detection does not use, and report the
+    /// deepest ("deepest_overlap", mm, with the parts and the time).
+    #[arg(long, conflicts_with = "motion")]
+    pub audit: bool,
 }
 
 pub fn evaluate(args: EvaluateArgs) -> Result<()> {
@@ -263,35 +276,150 @@ pub fn evaluate(args: EvaluateArgs) -> Result<()> {
         conditions,
         episode,
         trace,
+        motion,
+        audit,
     } = args;
     let path = genome;
     let (genome, stored) = load_genome(&path)?;
     let (environment, caps) = conditions.for_genome(&path, stored.as_ref())?;
     let (scenario, settings) = episode.resolve(stored.as_ref(), environment, caps)?;
     let plan = develop(&genome, environment, &caps)?;
-    let outcome = pulvinus_worker::run(
-        &plan,
-        &scenario,
-        &settings,
-        RunOptions {
-            trace: trace.is_some(),
-        },
-    );
-    if let (Some(file), Some(t)) = (&trace, &outcome.trace) {
+    let mut overlaps = None;
+    let (evaluation, recorded, seconds) = match &motion {
+        Some(file) => {
+            let started = std::time::Instant::now();
+            let steps = read_motion(file, &plan, &scenario)?;
+            let (evaluation, recorded) =
+                pulvinus_common::light::score_motion(&plan, &scenario, &steps);
+            (evaluation, Some(recorded), started.elapsed())
+        }
+        None => {
+            let outcome = pulvinus_worker::run(
+                &plan,
+                &scenario,
+                &settings,
+                RunOptions {
+                    trace: trace.is_some(),
+                    every_step: audit,
+                },
+            );
+            if audit {
+                let deepest = pulvinus_worker::self_collision::SelfCollision::of(&plan)
+                    .deepest_overlaps(&plan, &outcome.step_angles);
+                let step =
+                    scenario.control_period / settings.substeps(scenario.control_period) as f64;
+                let json = |o: Option<pulvinus_worker::self_collision::Overlap>| {
+                    o.map_or(serde_json::json!({"depth_mm": 0.0}), |o| {
+                        serde_json::json!({
+                            "depth_mm": o.depth * 1000.0,
+                            "parts": [o.first, o.second],
+                            "time": (o.step + 1) as f64 * step,
+                        })
+                    })
+                };
+                overlaps = Some((json(deepest.parts), json(deepest.environment)));
+            }
+            (outcome.evaluation, outcome.trace, outcome.timing.total)
+        }
+    };
+    if let (Some(file), Some(t)) = (&trace, &recorded) {
         pulvinus_common::write_file(file, t.to_csv().as_bytes())?;
     }
-    let report = serde_json::json!({
+    let mut report = serde_json::json!({
         "genome": path,
         "scenario": scenario,
         "robot": summary(&plan),
-        "evaluation": outcome.evaluation,
-        "seconds": outcome.timing.total.as_secs_f64(),
+        "motion": motion,
+        "evaluation": evaluation,
+        "seconds": seconds.as_secs_f64(),
         "trace": trace,
     });
+    if let Some((parts, environment)) = overlaps {
+        report["deepest_overlap"] = parts;
+        report["deepest_in_environment"] = environment;
+    }
     writeln!(
         std::io::stdout(),
         "{}",
         serde_json::to_string_pretty(&report)?
     )?;
     Ok(())
+}
+
+/// A recorded motion of `plan` (see `evaluate --motion`): per control step
+/// the hinges' targets (0 where the file has none) and angles.
+fn read_motion(
+    file: &std::path::Path,
+    plan: &pulvinus_common::BodyPlan,
+    scenario: &Scenario,
+) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
+    let text =
+        std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    anyhow::ensure!(
+        header.starts_with(&["step", "time"]),
+        "{}: not a motion (its header must start with step,time)",
+        file.display()
+    );
+    let column =
+        |prefix: &str, name: &str| header.iter().position(|h| *h == format!("{prefix}_{name}"));
+    let names: Vec<String> = plan
+        .joints
+        .iter()
+        .map(pulvinus_worker::mjcf::joint_name)
+        .collect();
+    let angle_at: Vec<usize> = names
+        .iter()
+        .map(|n| {
+            column("angle", n).with_context(|| {
+                format!(
+                    "{}: no column angle_{n}; the robot's hinges are {}",
+                    file.display(),
+                    names.join(", ")
+                )
+            })
+        })
+        .collect::<Result<_>>()?;
+    let target_at: Vec<Option<usize>> = names.iter().map(|n| column("target", n)).collect();
+    let mut steps = Vec::new();
+    for (row, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let cells: Vec<&str> = line.split(',').collect();
+        let number = |i: usize| -> Result<f64> {
+            let cell = cells.get(i).copied().unwrap_or_default();
+            let value: f64 = cell.trim().parse().with_context(|| {
+                format!(
+                    "{} row {}: {cell:?} is not a number",
+                    file.display(),
+                    row + 2
+                )
+            })?;
+            anyhow::ensure!(
+                value.is_finite(),
+                "{} row {}: {value} is not finite",
+                file.display(),
+                row + 2
+            );
+            Ok(value)
+        };
+        let angles = angle_at
+            .iter()
+            .map(|&i| number(i))
+            .collect::<Result<Vec<_>>>()?;
+        let targets = target_at
+            .iter()
+            .map(|t| t.map_or(Ok(0.0), &number))
+            .collect::<Result<Vec<_>>>()?;
+        steps.push((targets, angles));
+    }
+    anyhow::ensure!(
+        steps.len() == scenario.steps(),
+        "{}: {} control steps; the scenario has {} ({} s of {} s steps)",
+        file.display(),
+        steps.len(),
+        scenario.steps(),
+        scenario.episode_seconds,
+        scenario.control_period
+    );
+    Ok(steps)
 }

@@ -91,7 +91,7 @@ pub fn record(
     physics: &PhysicsSettings,
     title: &str,
 ) -> Result<Recording> {
-    let outcome = pulvinus_worker::run(plan, scenario, physics, RunOptions { trace: true });
+    let outcome = pulvinus_worker::run(plan, scenario, physics, RunOptions::traced());
     let trace: Trace = outcome.trace.context("the simulator returned no trace")?;
     let mut boxes: Vec<SceneBox> = plan
         .shapes

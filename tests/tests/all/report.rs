@@ -344,12 +344,16 @@ fn an_exported_mjcf_loads_in_mujoco_with_one_actuator_per_servo() {
     assert_eq!(seen["joints"].as_u64().unwrap(), servos);
     assert_eq!(seen["actuators"].as_u64().unwrap(), servos);
     assert_eq!(seen["timestep"].as_f64().unwrap(), 1e-4);
+    // Each hinge's damping is its motor's back-EMF, and nothing else.
+    let back_emf = pulvinus_common::catalogue::servo::BACK_EMF;
     assert!(
         seen["damping"]
             .as_array()
             .unwrap()
             .iter()
-            .all(|d| d.as_f64() == Some(0.0))
+            .all(|d| d.as_f64().is_some_and(|d| (d - back_emf).abs() < 1e-12)),
+        "{}",
+        seen["damping"]
     );
     assert_eq!(seen["finite"], true);
     // Bad input is refused with a clear error.

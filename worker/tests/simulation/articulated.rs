@@ -21,13 +21,7 @@ fn servo(plan: &BodyPlan, j: usize) -> ServoModel {
 }
 
 fn servo_model(plan: &BodyPlan) -> lagrangian::Servo {
-    let settings = PhysicsSettings::default();
-    lagrangian::Servo {
-        stiffness: settings.stiffness as f64,
-        damping: settings.damping as f64,
-        max_torque: plan.joints[0].max_torque,
-        max_speed: plan.joints[0].max_speed,
-    }
+    lagrangian::Servo::of(plan, &PhysicsSettings::default())
 }
 
 fn random_robots(seed: u64, servos: std::ops::RangeInclusive<usize>) -> Vec<BodyPlan> {
@@ -229,7 +223,7 @@ fn engine_core_is_the_core_behind_the_simulator() {
             &plan,
             &scenario,
             &settings,
-            pulvinus_worker::RunOptions { trace: true },
+            pulvinus_worker::RunOptions::traced(),
         );
         assert_eq!(through.evaluation, direct.evaluation);
         assert_eq!(through.trace.as_ref(), Some(&direct.trace));
@@ -304,7 +298,9 @@ fn the_core_finds_the_contacts_rapier_finds() {
                 .map(canonical)
                 .collect();
             for (a, b, name) in [(&ours, &theirs, "ours"), (&theirs, &ours, "rapier's")] {
-                for p in a.iter().filter(|p| p.3 < -1e-4) {
+                // Penetrating by 20 µm or more (the contacts' stiffness
+                // keeps pressed parts within a few tenths of a millimetre).
+                for p in a.iter().filter(|p| p.3 < -2e-5) {
                     let found = b.iter().find(|q| {
                         q.0 == p.0
                             && (q.1 - p.1).norm() < 1e-4
@@ -446,7 +442,7 @@ fn rapier_s_scoring_and_the_shared_scorer_agree() {
             &plan,
             &scenario,
             &PhysicsSettings::rapier(),
-            RunOptions { trace: true },
+            RunOptions::traced(),
         );
         if !outcome.evaluation.status.is_ok() {
             continue;

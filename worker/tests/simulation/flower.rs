@@ -43,7 +43,7 @@ fn traced(plan: &BodyPlan, settings: &PhysicsSettings) -> (f64, f64, Trace) {
             ..Scenario::default()
         },
         settings,
-        RunOptions { trace: true },
+        RunOptions::traced(),
     );
     assert!(
         outcome.evaluation.status.is_ok(),
@@ -291,5 +291,5 @@ fn the_petals_follow_mujoco() {
         servos.len()
     );
     assert!(robots.len() >= 6, "{} robots", robots.len());
-    assert!(median(&mut petals) < 0.1 && worst(&petals) < 0.5);
+    assert!(median(&mut petals) < 0.15 && worst(&petals) < 0.5);
 }

@@ -163,7 +163,7 @@ fn a_module_shading_a_panel_takes_exactly_its_rays() {
         &p,
         &scenario(Environment::Stationary),
         &PhysicsSettings::rapier(),
-        RunOptions { trace: true },
+        RunOptions::traced(),
     );
     let e = outcome.evaluation;
     assert!(
@@ -204,12 +204,7 @@ fn a_sweeping_servo_pays_for_its_path() {
         energy_cost: 2.0,
         ..scenario(Environment::Stationary)
     };
-    let outcome = run(
-        &p,
-        &s,
-        &PhysicsSettings::rapier(),
-        RunOptions { trace: true },
-    );
+    let outcome = run(&p, &s, &PhysicsSettings::rapier(), RunOptions::traced());
     let e = &outcome.evaluation;
     assert_eq!(e.status, Status::Ok);
     assert!(
@@ -284,7 +279,7 @@ fn angular_movement_is_exact_for_creeping_and_random_robots() {
             p,
             &scenario(p.environment),
             &PhysicsSettings::rapier(),
-            RunOptions { trace: true },
+            RunOptions::traced(),
         );
         let e = &outcome.evaluation;
         assert_eq!(e.status, Status::Ok);
@@ -329,7 +324,7 @@ fn servo_never_passes_its_limits() {
         &p,
         &scenario(Environment::Stationary),
         &PhysicsSettings::rapier(),
-        RunOptions { trace: true },
+        RunOptions::traced(),
     );
     let trace = out.trace.unwrap();
     let last = trace.steps.last().unwrap().angles[0];
@@ -347,19 +342,14 @@ fn same_robot_same_bits() {
         let g = v.random_genome(&pulvinus_common::genome::DEFAULT_LAYOUT, &mut rng);
         let p = develop(&g, Environment::Moving, &Caps::inventory()).unwrap();
         let s = Scenario::default();
-        let a = run(
-            &p,
-            &s,
-            &PhysicsSettings::rapier(),
-            RunOptions { trace: true },
-        );
+        let a = run(&p, &s, &PhysicsSettings::rapier(), RunOptions::traced());
         let p2 = p.clone();
         let b = std::thread::spawn(move || {
             run(
                 &p2,
                 &Scenario::default(),
                 &PhysicsSettings::rapier(),
-                RunOptions { trace: true },
+                RunOptions::traced(),
             )
         })
         .join()

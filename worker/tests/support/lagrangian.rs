@@ -33,6 +33,22 @@ pub struct Servo {
     pub damping: f64,
     pub max_torque: f64,
     pub max_speed: f64,
+    /// The motor's back-EMF, N·m·s/rad: −b·θ̇ beside the capped torque.
+    pub back_emf: f64,
+}
+
+impl Servo {
+    /// The servo model of `plan`'s servos (all alike) under `settings`.
+    pub fn of(plan: &BodyPlan, settings: &pulvinus_worker::PhysicsSettings) -> Servo {
+        let joint = &plan.joints[0];
+        Servo {
+            stiffness: settings.stiffness as f64,
+            damping: settings.damping as f64,
+            max_torque: joint.max_torque,
+            max_speed: joint.max_speed,
+            back_emf: joint.back_emf(),
+        }
+    }
 }
 
 struct Body {
@@ -214,6 +230,9 @@ pub struct Reference {
     pub angles: Vec<Vec<f64>>,
     /// Largest |angle| reached at any integration step, rad.
     pub largest_angle: f64,
+    /// Per servo, the integration steps that began with its torque at
+    /// the cap.
+    pub saturated_steps: Vec<usize>,
 }
 
 impl Reference {
@@ -242,6 +261,7 @@ pub fn simulate(plan: &BodyPlan, scenario: &Scenario, servo: Servo, h: f64) -> R
     let mut setpoint = DVector::<f64>::zeros(n);
     let mut angles = Vec::with_capacity(scenario.steps());
     let mut largest = 0.0f64;
+    let mut saturated = vec![0; n];
     for _ in 0..scenario.steps() {
         angles.push(q.iter().copied().collect());
         let targets: Vec<f64> = controllers
@@ -261,12 +281,18 @@ pub fn simulate(plan: &BodyPlan, scenario: &Scenario, servo: Servo, h: f64) -> R
                         (servo.stiffness * (setpoint[j] + slew[j] * s - q[j])
                             + servo.damping * (slew[j] - qd[j]))
                             .clamp(-servo.max_torque, servo.max_torque)
+                            - servo.back_emf * qd[j]
                     }),
                 )
             };
             let f = |s: f64, q: &DVector<f64>, qd: &DVector<f64>| {
                 model.acceleration(q, qd, &torque(s, q, qd))
             };
+            for (j, count) in saturated.iter_mut().enumerate() {
+                let spring: f64 =
+                    servo.stiffness * (setpoint[j] - q[j]) + servo.damping * (slew[j] - qd[j]);
+                *count += usize::from(spring.abs() > servo.max_torque);
+            }
             let k1v = qd.clone();
             let k1a = f(0.0, &q, &qd);
             let k2v = &qd + &k1a * (h / 2.0);
@@ -284,5 +310,6 @@ pub fn simulate(plan: &BodyPlan, scenario: &Scenario, servo: Servo, h: f64) -> R
     Reference {
         angles,
         largest_angle: largest,
+        saturated_steps: saturated,
     }
 }
